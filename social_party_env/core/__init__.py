@@ -1,0 +1,20 @@
+"""The functional core: actions, parameters, the world's rules, the expert, observations."""
+
+from social_party_env.core.actions import Action, SCENARIO_ACTIONS, TALKING_ACTIONS, n_actions
+from social_party_env.core.expert import Expert, action_probs, sample_actions
+from social_party_env.core.observation import (
+    Observation,
+    ObservationLayout,
+    observe,
+    pairwise_relative,
+    rotate_into_frame,
+    window_times,
+)
+from social_party_env.core.params import WorldParams
+from social_party_env.core.world import World, group_view, initial, transition
+
+__all__ = [
+    "Action", "SCENARIO_ACTIONS", "TALKING_ACTIONS", "n_actions", "Expert", "action_probs",
+    "sample_actions", "Observation", "ObservationLayout", "observe", "pairwise_relative",
+    "rotate_into_frame", "window_times", "WorldParams", "World", "group_view", "initial", "transition",
+]

@@ -1,0 +1,220 @@
+"""The paper's per-agent state S_t^m, as one vectorised function.
+
+The same function serves the env (one time step, every agent observing) and the
+learner (a batch of windows cut from recorded trajectories, on any torch device):
+it is written against the array API (``array_api_compat``), so NumPy arrays and
+torch tensors go through identical code and training can never disagree with
+closed-loop use.
+
+For observer ``m`` at step ``t`` and each of its ``J`` nearest neighbours at step
+``t`` (nearest first; ties broken by index), over the ``H`` steps ``t-H+1 .. t``
+(oldest first):
+
+- ``rel_gaze``: the neighbour's gaze rotated into m's frame at that step
+  (m's own gaze along +x), unit vectors;
+- ``rel_pos``: the neighbour's position minus m's, rotated the same way, metres;
+- ``neighbour_actions``: the neighbour's one-hot action at that step;
+- ``own_actions``: m's own one-hot action history;
+- ``mask``: 1 for a real neighbour slot, 0 for padding (a scene with fewer than
+  ``J + 1`` people). Padded slots hold zeros everywhere.
+
+Before ``H`` steps exist, the history is padded with the initial state
+(:func:`window_times` clamps times at 0).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import array_api_compat
+import numpy as np
+
+Array = Any  # a NumPy array or a torch tensor
+
+FIELDS = ("rel_gaze", "rel_pos", "neighbour_actions", "own_actions", "mask")
+
+
+class Observation(NamedTuple):
+    """Structured observations; leading dims ``(*batch)`` are shared by all fields."""
+
+    rel_gaze: Array  # (*batch, J, H, 2) unit vectors in the observer's frame
+    rel_pos: Array  # (*batch, J, H, 2) metres, observer's frame
+    neighbour_actions: Array  # (*batch, J, H, A) one-hot
+    own_actions: Array  # (*batch, H, A) one-hot
+    mask: Array  # (*batch, J) 1 real neighbour, 0 padding
+
+
+def rotate_into_frame(vectors: Array, gaze: Array) -> Array:
+    """Rotate ``vectors (..., 2)`` by minus the angle of unit ``gaze (..., 2)``.
+
+    After the rotation the gaze itself lies along +x: this is R(phi) of the paper
+    with phi = -atan2(gaze).
+    """
+    xp = array_api_compat.array_namespace(vectors, gaze)
+    c, s = gaze[..., 0], gaze[..., 1]
+    x, y = vectors[..., 0], vectors[..., 1]
+    return xp.stack([c * x + s * y, c * y - s * x], axis=-1)
+
+
+def pairwise_relative(positions: Array, gazes: Array) -> tuple[Array, Array]:
+    """Every person seen from every other, at one instant.
+
+    Args:
+        positions: ``(..., N, 2)`` metres.
+        gazes: ``(..., N, 2)`` unit vectors.
+
+    Returns:
+        ``rel_gaze, rel_pos`` of shape ``(..., N, N, 2)``: entry ``[m, n]`` is
+        person ``n`` in the frame of observer ``m`` (the KPM gate's input).
+    """
+    observer_gaze = gazes[..., :, None, :]
+    rel_pos = rotate_into_frame(positions[..., None, :, :] - positions[..., :, None, :], observer_gaze)
+    rel_gaze = rotate_into_frame(gazes[..., None, :, :], observer_gaze)
+    return rel_gaze, rel_pos
+
+
+def window_times(times: Array, history: int) -> Array:
+    """``(B,)`` current steps -> ``(B, H)`` steps ``t-H+1 .. t``, clamped at 0."""
+    xp = array_api_compat.array_namespace(times)
+    offsets = xp.arange(history - 1, -1, -1)
+    if hasattr(times, "device") and not isinstance(times, np.ndarray):
+        offsets = xp.asarray(offsets, device=times.device)
+    return xp.clip(times[:, None] - offsets[None, :], 0, None)
+
+
+def observe(
+    positions: Array,
+    gazes: Array,
+    actions: Array,
+    present: Array,
+    *,
+    n_neighbours: int,
+    n_actions: int,
+    observers: Array | None = None,
+) -> Observation:
+    """Observations of ``observers`` over history windows.
+
+    Args:
+        positions: ``(B, H, N, 2)`` positions over the window, oldest first, metres.
+        gazes: ``(B, H, N, 2)`` unit gaze vectors over the window.
+        actions: ``(B, H, N)`` integer actions over the window.
+        present: ``(B, N)`` bool, which of the ``N`` slots are real people.
+        n_neighbours: ``J``, neighbour slots per observer.
+        n_actions: ``A``, size of the one-hot action encoding.
+        observers: ``(B, M)`` integer slots of the observers; default all ``N``.
+
+    Returns:
+        An :class:`Observation` with leading dims ``(B, M)``, float32.
+    """
+    xp = array_api_compat.array_namespace(positions, gazes, actions, present)
+    device = array_api_compat.device(positions)
+    B, H, N = actions.shape
+    J = int(n_neighbours)
+
+    def arange(n: int) -> Array:
+        return xp.arange(n, device=device)
+
+    if observers is None:
+        observers = xp.broadcast_to(arange(N)[None, :], (B, N))
+    M = observers.shape[1]
+    batch = arange(B)
+
+    current = positions[:, H - 1]  # (B, N, 2)
+    observer_now = current[batch[:, None], observers]  # (B, M, 2)
+    sq_dist = xp.sum((current[:, None, :, :] - observer_now[:, :, None, :]) ** 2, axis=-1)
+    invalid = xp.logical_not(present)[:, None, :] | (arange(N)[None, None, :] == observers[..., None])
+    sq_dist = xp.where(invalid, xp.asarray(float("inf"), dtype=sq_dist.dtype, device=device), sq_dist)
+    k = min(J, N)
+    order = xp.argsort(sq_dist, axis=-1, stable=True)[..., :k]  # (B, M, k)
+    valid = xp.take_along_axis(sq_dist, order, axis=-1) < float("inf")
+    if k < J:  # fewer people than neighbour slots: pad
+        order = xp.concat([order, xp.zeros((B, M, J - k), dtype=order.dtype, device=device)], axis=-1)
+        valid = xp.concat([valid, xp.zeros((B, M, J - k), dtype=xp.bool, device=device)], axis=-1)
+    mask = xp.astype(valid, xp.float32)
+
+    b4 = batch[:, None, None, None]
+    h4 = arange(H)[None, None, None, :]
+    neighbour = order[..., None]  # (B, M, J, 1)
+    b3 = batch[:, None, None]
+    h3 = arange(H)[None, None, :]
+    me = observers[..., None]  # (B, M, 1)
+
+    own_pos = positions[b3, h3, me][:, :, None]  # (B, M, 1, H, 2)
+    own_gaze = gazes[b3, h3, me][:, :, None]
+    m5 = mask[..., None, None]
+    rel_pos = rotate_into_frame(positions[b4, h4, neighbour] - own_pos, own_gaze) * m5
+    rel_gaze = rotate_into_frame(gazes[b4, h4, neighbour], own_gaze) * m5
+
+    eye = xp.eye(n_actions, dtype=xp.float32, device=device)
+    neighbour_actions = eye[actions[b4, h4, neighbour]] * m5
+    own_actions = eye[actions[b3, h3, me]]
+    return Observation(
+        xp.astype(rel_gaze, xp.float32),
+        xp.astype(rel_pos, xp.float32),
+        neighbour_actions,
+        own_actions,
+        mask,
+    )
+
+
+@dataclass(frozen=True)
+class ObservationLayout:
+    """Field-by-field layout of the flat ``Box`` observation.
+
+    The flat vector is the concatenation, in this order, of ``rel_gaze``
+    (J*H*2), ``rel_pos`` (J*H*2), ``neighbour_actions`` (J*H*A),
+    ``own_actions`` (H*A) and ``mask`` (J), each flattened in C order.
+    """
+
+    n_neighbours: int
+    history: int
+    n_actions: int
+
+    @property
+    def shapes(self) -> dict[str, tuple[int, ...]]:
+        J, H, A = self.n_neighbours, self.history, self.n_actions
+        return {
+            "rel_gaze": (J, H, 2),
+            "rel_pos": (J, H, 2),
+            "neighbour_actions": (J, H, A),
+            "own_actions": (H, A),
+            "mask": (J,),
+        }
+
+    @property
+    def slices(self) -> dict[str, slice]:
+        out, start = {}, 0
+        for name, shape in self.shapes.items():
+            size = int(np.prod(shape))
+            out[name] = slice(start, start + size)
+            start += size
+        return out
+
+    @property
+    def size(self) -> int:
+        return sum(int(np.prod(s)) for s in self.shapes.values())
+
+    def flatten(self, observation: Observation) -> Array:
+        """``Observation`` with leading dims ``(*batch)`` -> ``(*batch, size)``."""
+        xp = array_api_compat.array_namespace(*observation)
+        batch = observation.mask.shape[:-1]
+        parts = [
+            xp.reshape(getattr(observation, name), (*batch, int(np.prod(shape))))
+            for name, shape in self.shapes.items()
+        ]
+        return xp.concat(parts, axis=-1)
+
+    def split(self, flat: Array) -> Observation:
+        """``(*batch, size)`` flat observations -> named :class:`Observation` views."""
+        if flat.shape[-1] != self.size:
+            raise ValueError(
+                f"flat observation has {flat.shape[-1]} features, expected {self.size} "
+                f"for J={self.n_neighbours}, H={self.history}, A={self.n_actions}"
+            )
+        xp = array_api_compat.array_namespace(flat)
+        batch = flat.shape[:-1]
+        slices = self.slices
+        return Observation(
+            *(xp.reshape(flat[..., slices[n]], (*batch, *self.shapes[n])) for n in FIELDS)
+        )

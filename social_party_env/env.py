@@ -1,0 +1,326 @@
+"""The thin stateful PettingZoo layer over the functional core (``social_party_env.core``)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from numbers import Integral
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from social_party_env.core import expert as expert_rules
+from social_party_env.core import world as world_rules
+from social_party_env.core.actions import n_actions as scenario_n_actions
+from social_party_env.core.observation import ObservationLayout, observe, window_times
+from social_party_env.core.params import WorldParams
+from social_party_env.core.world import World
+
+REWARD_MODES = ("expert", "none")
+OBSERVATION_FORMATS = ("flat", "dict")
+MAX_NEIGHBOURS = 64
+MAX_HISTORY = 256
+
+
+class SocialPartyEnv(ParallelEnv):
+    """Conversation in a crowd: see :mod:`social_party_env.social_party_v0` for the docs."""
+
+    metadata = {
+        "name": "social_party_v0",
+        "render_modes": ["human", "rgb_array"],
+        "render_fps": 5,
+        "is_parallelizable": True,
+    }
+
+    def __init__(
+        self,
+        scenario: str = "static",
+        layouts: Any = "procedural",
+        data_dir: str | None = None,
+        n_neighbours: int = 12,
+        history: int = 15,
+        max_cycles: int = 600,
+        reward: str = "expert",
+        observation_format: str = "flat",
+        params: WorldParams | None = None,
+        render_mode: str | None = None,
+    ) -> None:
+        from social_party_env.layouts import make_layout_source
+
+        scenario_n_actions(scenario)  # clear error for an unknown scenario
+        if params is None:
+            params = WorldParams(scenario=scenario)
+        elif params.scenario != scenario:
+            raise ValueError(f"params.scenario={params.scenario!r} but scenario={scenario!r}")
+        _check_int("n_neighbours", n_neighbours, 1, MAX_NEIGHBOURS)
+        _check_int("history", history, 1, MAX_HISTORY)
+        _check_int("max_cycles", max_cycles, 1, 10**7)
+        if reward not in REWARD_MODES:
+            raise ValueError(f"unknown reward {reward!r}: expected one of {REWARD_MODES}")
+        if observation_format not in OBSERVATION_FORMATS:
+            raise ValueError(
+                f"unknown observation_format {observation_format!r}: expected one of {OBSERVATION_FORMATS}"
+            )
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"unknown render_mode {render_mode!r}: expected None or one of {self.metadata['render_modes']}"
+            )
+        self.scenario = scenario
+        self.params = params
+        self.layout_source = make_layout_source(layouts, data_dir=data_dir)
+        self.n_neighbours = int(n_neighbours)
+        self.history = int(history)
+        self.max_cycles = int(max_cycles)
+        self.reward_mode = reward
+        self.observation_format = observation_format
+        self.render_mode = render_mode
+        self.n_actions = params.n_actions
+        self.observation_layout = ObservationLayout(self.n_neighbours, self.history, self.n_actions)
+        self.possible_agents = [f"guest_{i}" for i in range(self.layout_source.max_agents)]
+        self.agent_name_mapping = {name: i for i, name in enumerate(self.possible_agents)}
+        self.agents: list[str] = []
+        self._observation_space = _observation_space(self.observation_layout, observation_format)
+        self._action_space = spaces.Discrete(self.n_actions)
+        n_max = len(self.possible_agents)
+        self.state_space = spaces.Box(-np.inf, np.inf, shape=(n_max * (5 + self.n_actions),), dtype=np.float32)
+        self._seed_sequence = np.random.SeedSequence()
+        self._make_generators(None)
+        self.world: World | None = None
+        self.layout = None
+        self._renderer = None
+
+    # --- PettingZoo API -------------------------------------------------------------------
+
+    def observation_space(self, agent: str) -> spaces.Space:
+        self._check_agent_name(agent)
+        return self._observation_space
+
+    def action_space(self, agent: str) -> spaces.Space:
+        self._check_agent_name(agent)
+        return self._action_space
+
+    def reset(self, seed: int | None = None, options: Mapping[str, Any] | None = None):
+        if seed is not None:
+            self._make_generators(seed)
+        options = dict(options or {})
+        if "layout" in options and options["layout"] is not None:
+            index = options["layout"]
+            if not isinstance(index, Integral) or not 0 <= int(index) < len(self.layout_source):
+                raise ValueError(
+                    f"options['layout']={index!r} is not a layout index of {self.layout_source.name!r} "
+                    f"(0 .. {len(self.layout_source) - 1})"
+                )
+            index = int(index)
+        else:
+            index = int(self._layout_rng.integers(len(self.layout_source)))
+        self.layout_index = index
+        self.layout = self.layout_source[index]
+        self.world = world_rules.initial(self.layout, self.params, self._world_rng)
+        n = self.world.n_agents
+        self.agents = self.possible_agents[:n]
+        length = self.max_cycles + 1
+        self._positions = np.zeros((length, n, 2), dtype=np.float64)
+        self._gazes = np.zeros((length, n, 2), dtype=np.float64)
+        self._actions = np.zeros((length, n), dtype=np.int64)
+        self._present = np.ones((1, n), dtype=bool)
+        self._record(self.world)
+        self._expert_probs = expert_rules.action_probs(self.world, self.params)
+        self._expert_actions = expert_rules.sample_actions(self._expert_probs, self._expert_rng)
+        return self._observations(), self._infos()
+
+    def step(self, actions: Mapping[str, Any]):
+        if self.world is None or not self.agents:
+            raise RuntimeError("step() called on an env whose episode is over (or never began): call reset() first")
+        joint = self._validate_actions(actions)
+        probs_taken = self._expert_probs[np.arange(joint.size), joint]
+        self.world = world_rules.transition(self.world, joint, self.params, self._world_rng)
+        self._record(self.world)
+        self._expert_probs = expert_rules.action_probs(self.world, self.params)
+        self._expert_actions = expert_rules.sample_actions(self._expert_probs, self._expert_rng)
+        observations = self._observations()
+        infos = self._infos()
+        if self.reward_mode == "expert":
+            rewards = {a: float(p) for a, p in zip(self.agents, probs_taken)}
+        else:
+            rewards = {a: 0.0 for a in self.agents}
+        truncated = self.world.t >= self.max_cycles
+        terminations = {a: False for a in self.agents}
+        truncations = {a: truncated for a in self.agents}
+        if truncated:
+            self.agents = []
+        if self.render_mode == "human":
+            self.render()
+        return observations, rewards, terminations, truncations, infos
+
+    def state(self) -> np.ndarray:
+        """Global state for centralised critics: per possible agent ``[x, y, gx, gy, one-hot action, present]``."""
+        if self.world is None:
+            raise RuntimeError("state() called before reset()")
+        n_max, n = len(self.possible_agents), self.world.n_agents
+        rows = np.zeros((n_max, 5 + self.n_actions), dtype=np.float32)
+        rows[:n, 0:2] = self.world.positions
+        rows[:n, 2:4] = self.world.gazes
+        rows[np.arange(n), 4 + self.world.actions] = 1.0
+        rows[:n, -1] = 1.0
+        return rows.reshape(-1)
+
+    def render(self):
+        if self.render_mode is None:
+            import gymnasium
+
+            gymnasium.logger.warn("render() called with render_mode=None: nothing to render")
+            return None
+        if self.world is None:
+            raise RuntimeError("render() called before reset()")
+        from social_party_env import rendering
+
+        if self._renderer is None:
+            self._renderer = rendering.FrameRenderer(scenario=self.scenario)
+        frame = self._renderer.render(self.world, bounds=self._bounds())
+        if self.render_mode == "human":
+            if getattr(self, "_window", None) is None:
+                self._window = rendering.HumanRenderer()
+            self._window.show(frame)
+            return None
+        return frame
+
+    def close(self) -> None:
+        if getattr(self, "_window", None) is not None:
+            self._window.close()
+            self._window = None
+        self._renderer = None
+
+    # --- helpers ----------------------------------------------------------------------------
+
+    def expert_action_probs(self) -> np.ndarray:
+        """``(n_agents, n_actions)`` the expert's distribution for the coming step."""
+        if self.world is None:
+            raise RuntimeError("expert_action_probs() called before reset()")
+        return self._expert_probs.copy()
+
+    def trajectory(self) -> dict[str, np.ndarray]:
+        """The episode so far: positions, gazes, actions for steps ``0 .. t``."""
+        if self.world is None:
+            raise RuntimeError("trajectory() called before reset()")
+        end = self.world.t + 1
+        return {
+            "positions": self._positions[:end].copy(),
+            "gazes": self._gazes[:end].copy(),
+            "actions": self._actions[:end].copy(),
+        }
+
+    def _make_generators(self, seed: int | None) -> None:
+        sequence = np.random.SeedSequence(seed)
+        layout_seq, world_seq, expert_seq = sequence.spawn(3)
+        self._layout_rng = np.random.default_rng(layout_seq)
+        self._world_rng = np.random.default_rng(world_seq)
+        self._expert_rng = np.random.default_rng(expert_seq)
+
+    def _record(self, world: World) -> None:
+        t = world.t
+        self._positions[t] = world.positions
+        self._gazes[t] = world.gazes
+        self._actions[t] = world.actions
+
+    def _observations(self) -> dict[str, Any]:
+        t = self.world.t
+        times = window_times(np.array([t]), self.history)[0]
+        observation = observe(
+            self._positions[times][None],
+            self._gazes[times][None],
+            self._actions[times][None],
+            self._present,
+            n_neighbours=self.n_neighbours,
+            n_actions=self.n_actions,
+        )
+        if self.observation_format == "dict":
+            return {
+                a: {name: field[0, i] for name, field in observation._asdict().items()}
+                for i, a in enumerate(self.agents)
+            }
+        flat = self.observation_layout.flatten(observation)[0]
+        return dict(zip(self.agents, flat))
+
+    def _infos(self) -> dict[str, dict[str, int]]:
+        groups = self.world.group_ids
+        expert = self._expert_actions
+        return {
+            a: {"group_id": int(groups[i]), "expert_action": int(expert[i])}
+            for i, a in enumerate(self.agents)
+        }
+
+    def _validate_actions(self, actions: Mapping[str, Any]) -> np.ndarray:
+        if not isinstance(actions, Mapping):
+            raise TypeError(f"step() expects a dict agent name -> action, got {type(actions).__name__}")
+        unknown = [a for a in actions if a not in self.agent_name_mapping]
+        if unknown:
+            raise KeyError(f"unknown agent name(s) {unknown}: agents are {self.agents}")
+        dead = [a for a in actions if a not in self.agents]
+        if dead:
+            raise KeyError(f"agent(s) {dead} are not in this episode: live agents are {self.agents}")
+        missing = [a for a in self.agents if a not in actions]
+        if missing:
+            raise KeyError(f"missing action(s) for agent(s) {missing}: every live agent must act")
+        joint = np.empty(len(self.agents), dtype=np.int64)
+        for i, agent in enumerate(self.agents):
+            value = actions[agent]
+            if isinstance(value, np.ndarray) and value.size == 1:
+                value = value.reshape(()).item()
+            if isinstance(value, (bool, np.bool_)) or not isinstance(value, Integral):
+                raise TypeError(
+                    f"action for {agent} must be an integer in [0, {self.n_actions - 1}], got {value!r} "
+                    f"({type(value).__name__})"
+                )
+            if not 0 <= int(value) < self.n_actions:
+                raise ValueError(
+                    f"action {int(value)} for {agent} is out of range: the {self.scenario} scenario has "
+                    f"actions 0 .. {self.n_actions - 1}"
+                )
+            joint[i] = int(value)
+        return joint
+
+    def _check_agent_name(self, agent: str) -> None:
+        if agent not in self.agent_name_mapping:
+            raise KeyError(f"unknown agent {agent!r}: possible agents are guest_0 .. guest_{len(self.possible_agents) - 1}")
+
+    def _bounds(self) -> tuple[float, float, float, float]:
+        from social_party_env import rendering
+
+        if getattr(self, "_episode_bounds", None) is None or self._bounds_layout is not self.layout:
+            self._episode_bounds = rendering.episode_bounds([self.layout.positions], margin_m=1.5)
+            self._bounds_layout = self.layout
+        return self._episode_bounds
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_renderer"] = None
+        state["_window"] = None
+        return state
+
+
+def _check_int(name: str, value: Any, low: int, high: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, Integral) or not low <= int(value) <= high:
+        raise ValueError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
+
+
+def _observation_space(layout: ObservationLayout, observation_format: str) -> spaces.Space:
+    bounds = {
+        "rel_gaze": (-1.0 - 1e-5, 1.0 + 1e-5),  # unit vectors; the margin absorbs float rounding
+        "rel_pos": (-1e3, 1e3),  # metres; any room up to a kilometre across
+        "neighbour_actions": (0.0, 1.0),
+        "own_actions": (0.0, 1.0),
+        "mask": (0.0, 1.0),
+    }
+    if observation_format == "dict":
+        return spaces.Dict(
+            {
+                name: spaces.Box(low, high, shape=layout.shapes[name], dtype=np.float32)
+                for name, (low, high) in bounds.items()
+            }
+        )
+    low = np.empty(layout.size, dtype=np.float32)
+    high = np.empty(layout.size, dtype=np.float32)
+    for name, part in layout.slices.items():
+        low[part], high[part] = bounds[name]
+    return spaces.Box(low, high, dtype=np.float32)
