@@ -83,7 +83,7 @@ class SocialPartyEnv(ParallelEnv):
         self._observation_space = _observation_space(self.observation_layout, observation_format)
         self._action_space = spaces.Discrete(self.n_actions)
         n_max = len(self.possible_agents)
-        self.state_space = spaces.Box(-np.inf, np.inf, shape=(n_max * (5 + self.n_actions),), dtype=np.float32)
+        self.state_space = spaces.Box(-1e3, 1e3, shape=(n_max * (5 + self.n_actions),), dtype=np.float32)
         self._seed_sequence = np.random.SeedSequence()
         self._make_generators(None)
         self.world: World | None = None

@@ -1,0 +1,89 @@
+"""The one observation function: frames, padding, and env == recorded history."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from social_party_env import social_party_v0
+from social_party_env.core.observation import ObservationLayout, observe, pairwise_relative, rotate_into_frame, window_times
+
+
+def random_window(rng, B=2, H=5, N=6, A=6):
+    pos = rng.normal(size=(B, H, N, 2)) * 2
+    gaze = rng.normal(size=(B, H, N, 2))
+    gaze /= np.linalg.norm(gaze, axis=-1, keepdims=True)
+    actions = rng.integers(0, A, size=(B, H, N))
+    return pos, gaze, actions
+
+
+def test_rotation_puts_observer_gaze_on_plus_x() -> None:
+    rng = np.random.default_rng(0)
+    gaze = rng.normal(size=(50, 2))
+    gaze /= np.linalg.norm(gaze, axis=1, keepdims=True)
+    np.testing.assert_allclose(rotate_into_frame(gaze, gaze), np.tile([1.0, 0.0], (50, 1)), atol=1e-12)
+    # a person straight ahead at 2 m is at (2, 0) in the observer's frame
+    positions = np.array([[1.0, 1.0], [1.0, 3.0]])
+    gazes = np.array([[0.0, 1.0], [0.0, -1.0]])
+    rel_gaze, rel_pos = pairwise_relative(positions, gazes)
+    np.testing.assert_allclose(rel_pos[0, 1], [2.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(rel_gaze[0, 1], [-1.0, 0.0], atol=1e-12)  # facing back at me
+
+
+def test_neighbours_nearest_first_and_padding() -> None:
+    positions = np.array([[0, 0], [3, 0], [1, 0]], float)[None, None]  # (B=1, H=1, N=3, 2)
+    gazes = np.tile([1.0, 0.0], (1, 1, 3, 1))
+    actions = np.array([[[0, 1, 2]]])
+    obs = observe(positions, gazes, actions, np.ones((1, 3), bool), n_neighbours=4, n_actions=6)
+    assert obs.mask[0, 0].tolist() == [1, 1, 0, 0]
+    np.testing.assert_allclose(obs.rel_pos[0, 0, :, 0], [[1, 0], [3, 0], [0, 0], [0, 0]])
+    assert obs.neighbour_actions[0, 0, 0, 0].argmax() == 2 and obs.neighbour_actions[0, 0, 2].sum() == 0
+    assert obs.own_actions[0, 1, 0].argmax() == 1
+
+
+def test_absent_slots_are_never_neighbours() -> None:
+    rng = np.random.default_rng(1)
+    pos, gaze, act = random_window(rng)
+    present = np.ones((2, 6), bool)
+    present[:, 5] = False
+    obs = observe(pos, gaze, act, present, n_neighbours=8, n_actions=6)
+    assert (obs.mask[:, :5].sum(-1) == 4).all()  # the absent slot 5 is nobody's neighbour
+
+
+def test_window_times_pad_with_initial_state() -> None:
+    np.testing.assert_array_equal(window_times(np.array([0, 2]), 4), [[0, 0, 0, 0], [0, 0, 1, 2]])
+
+
+def test_numpy_and_torch_give_the_same_observations() -> None:
+    torch = pytest.importorskip("torch")
+    rng = np.random.default_rng(2)
+    pos, gaze, act = random_window(rng)
+    present = np.ones((2, 6), bool)
+    a = observe(pos, gaze, act, present, n_neighbours=12, n_actions=6)
+    b = observe(torch.tensor(pos), torch.tensor(gaze), torch.tensor(act), torch.tensor(present), n_neighbours=12, n_actions=6)
+    for x, y in zip(a, b):
+        np.testing.assert_allclose(x, y.numpy(), atol=1e-6)
+
+
+@pytest.mark.parametrize("scenario", ["static", "dynamic"])
+def test_env_observations_equal_recorded_history(scenario: str) -> None:
+    env = social_party_v0.parallel_env(scenario=scenario, max_cycles=40, history=6, n_neighbours=5)
+    obs, infos = env.reset(seed=4)
+    seen = [obs]
+    while env.agents:
+        agents = list(env.agents)
+        obs, _, _, _, infos = env.step({a: infos[a]["expert_action"] for a in agents})
+        seen.append(obs)
+    traj = env.trajectory()
+    layout = ObservationLayout(5, 6, env.n_actions)
+    times = np.arange(len(seen))
+    windows = window_times(times, 6)
+    n = traj["actions"].shape[1]
+    recorded = observe(
+        traj["positions"][windows], traj["gazes"][windows], traj["actions"][windows],
+        np.ones((len(times), n), bool), n_neighbours=5, n_actions=env.n_actions,
+    )
+    flat = layout.flatten(recorded)
+    for t, obs_t in enumerate(seen):
+        for i, agent in enumerate(sorted(obs_t, key=lambda s: int(s.split("_")[1]))):
+            np.testing.assert_array_equal(flat[t, i], obs_t[agent])
