@@ -1,0 +1,174 @@
+"""Per-frame latency of ``detect_groups``: gate distances, clustering, reference.
+
+Run as ``python benchmarks/bench_detect_groups.py`` (``--help`` for options).
+Prints a Markdown table, in milliseconds per frame (median over batches), for
+frames of 6, 12 and 50 people standing in small facing groups:
+
+- ``distances``: :func:`gate_distance_matrix` (pairwise frames + the gate call +
+  symmetrising), and within it ``gate call``, the gate alone;
+- ``cluster``: :func:`cluster` with scikit-learn's DBSCAN (``sklearn``) and the
+  equivalent NumPy backend (``numpy``);
+- ``detect_groups``: the whole call (validation, distances, clustering);
+- references measured in the same run: a bare ``DBSCAN(metric="precomputed").fit``
+  on the same matrices, and the pose-only baseline end to end, with ratios.
+
+``--gate module:attr`` plugs in any :class:`~mgpi_agent.groups.detector.GateFunction`
+(e.g. a wrapped KPM gate); by default a NumPy stand-in gate is used, and the
+output says so.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import inspect
+import platform
+import statistics
+import time
+from collections.abc import Callable
+
+import numpy as np
+from sklearn.cluster import DBSCAN
+
+from mgpi_agent.groups.detector import (
+    DEFAULT_GATE_EPS,
+    GateFunction,
+    GroupDetector,
+    cluster,
+    detect_groups,
+    gate_distance_matrix,
+)
+from social_party_env.core.observation import pairwise_relative
+
+
+def standin_gate(rel_gaze: np.ndarray, rel_pos: np.ndarray) -> np.ndarray:
+    """NumPy stand-in for the KPM gate: neighbour in front, within ~1.5 m, facing back."""
+    dist = np.sqrt(np.einsum("...k,...k->...", rel_pos, rel_pos))
+    unit = rel_pos / np.maximum(dist, 1e-9)[..., None]
+    facing_back = -np.einsum("...k,...k->...", rel_gaze, unit)
+    z = np.minimum(unit[..., 0], facing_back) * 10.0 - 2.0 + (1.5 - dist) * 20.0
+    return 1.0 / (1.0 + np.exp(-np.clip(z, -50.0, 50.0)))
+
+
+def load_gate(spec: str | None) -> tuple[GateFunction, str]:
+    """``module:attr`` -> the gate (called with no arguments if it is a factory)."""
+    if spec is None:
+        return standin_gate, "NumPy stand-in gate (benchmarks.bench_detect_groups.standin_gate)"
+    module_name, _, attr = spec.partition(":")
+    if not attr:
+        raise SystemExit(f"--gate must look like module:attr, got {spec!r}")
+    obj = getattr(importlib.import_module(module_name), attr, None)
+    if obj is None:
+        raise SystemExit(f"--gate {spec}: {module_name} has no attribute {attr!r}")
+    required = [
+        p
+        for p in inspect.signature(obj).parameters.values()
+        if p.default is p.empty and p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)
+    ]
+    if not required:  # a factory such as mgpi_agent.groups.default_gate
+        obj = obj()
+    return obj, spec
+
+
+def make_frame(n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` people in groups of 1 to 5 around o-space centres, facing the centre."""
+    sizes: list[int] = []
+    while sum(sizes) < n:
+        sizes.append(int(min(rng.integers(1, 6), n - sum(sizes))))
+    side = 3.0 * np.sqrt(len(sizes))
+    pos, ori = [], []
+    for size in sizes:
+        centre = rng.uniform(0.0, side, 2)
+        theta = rng.uniform(0, 2 * np.pi) + 2 * np.pi * np.arange(size) / size
+        radius = 0.45 + 0.1 * size
+        pos.append(centre + radius * np.stack([np.cos(theta), np.sin(theta)], axis=1))
+        ori.append(theta + np.pi + rng.normal(0.0, 0.2, size))
+    return np.concatenate(pos), np.concatenate(ori)
+
+
+def per_frame_ms(fn: Callable[[int], object], n_frames: int, batches: int) -> float:
+    """Median over ``batches`` of the mean time of ``fn(k)``, k over frames, in ms."""
+    for k in range(min(n_frames, 20)):  # warm-up
+        fn(k)
+    times = []
+    for _ in range(batches):
+        start = time.perf_counter()
+        for k in range(n_frames):
+            fn(k)
+        times.append((time.perf_counter() - start) / n_frames * 1e3)
+    return statistics.median(times)
+
+
+def bench_size(
+    n: int,
+    frames: list[tuple[np.ndarray, np.ndarray]],
+    gate: GateFunction,
+    args: argparse.Namespace,
+) -> str:
+    """One Markdown row for frames of ``n`` people."""
+    pose_only = GroupDetector.from_pose_only()
+    bare = DBSCAN(eps=args.eps, min_samples=2, metric="precomputed")
+    pairs = [pairwise_relative(p, np.stack([np.cos(o), np.sin(o)], 1)) for p, o in frames]
+    mats = [gate_distance_matrix(p, o, gate) for p, o in frames]
+    t_dist = per_frame_ms(
+        lambda k: gate_distance_matrix(*frames[k], gate), args.frames, args.batches
+    )
+    t_gate = per_frame_ms(lambda k: gate(*pairs[k]), args.frames, args.batches)
+    t_sk = per_frame_ms(lambda k: cluster(mats[k], args.eps), args.frames, args.batches)
+    t_np = per_frame_ms(
+        lambda k: cluster(mats[k], args.eps, backend="numpy"), args.frames, args.batches
+    )
+    t_det = per_frame_ms(
+        lambda k: detect_groups(*frames[k], gate, args.eps), args.frames, args.batches
+    )
+    t_det_np = per_frame_ms(
+        lambda k: detect_groups(*frames[k], gate, args.eps, backend="numpy"),
+        args.frames,
+        args.batches,
+    )
+    t_bare = per_frame_ms(lambda k: bare.fit(mats[k]), args.frames, args.batches)
+    t_pose = per_frame_ms(lambda k: pose_only(*frames[k]), args.frames, args.batches)
+    return (
+        f"| {n} | {t_dist:.3f} | {t_gate:.3f} | {t_sk:.3f} | {t_np:.3f} | {t_det:.3f} "
+        f"| {t_det_np:.3f} | {t_bare:.3f} | {t_sk / t_bare:.2f} | {t_pose:.3f} "
+        f"| {t_det_np / t_pose:.2f} |"
+    )
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--gate", default=None, help="module:attr of a GateFunction (or factory)")
+    parser.add_argument("--sizes", type=int, nargs="+", default=[6, 12, 50])
+    parser.add_argument("--frames", type=int, default=200, help="distinct frames per size")
+    parser.add_argument("--batches", type=int, default=7)
+    parser.add_argument("--eps", type=float, default=DEFAULT_GATE_EPS)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+
+    gate, gate_name = load_gate(args.gate)
+    rng = np.random.default_rng(args.seed)
+
+    print(f"Gate: {gate_name}")
+    print(
+        f"Per-frame latency in ms (median of {args.batches} batches of {args.frames} frames); "
+        f"eps={args.eps}, min_samples=2; {platform.processor() or platform.machine()}, "
+        f"Python {platform.python_version()}, NumPy {np.__version__}"
+    )
+    print()
+    print(
+        "| people | distances | gate call | cluster sklearn | cluster numpy "
+        "| detect_groups (sklearn) | detect_groups (numpy) | bare DBSCAN.fit "
+        "| cluster sklearn / bare fit | pose-only detect | detect (numpy) / pose-only |"
+    )
+    print("|" + "---|" * 11)
+    for n in args.sizes:
+        print(bench_size(n, [make_frame(n, rng) for _ in range(args.frames)], gate, args))
+    print()
+    print(
+        "Clustering excludes the gate; 'distances' includes the gate call. The pose-only "
+        "baseline uses the sklearn backend."
+    )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,1 @@
+"""MGpi agent: the imitation learner and its KPM gate."""

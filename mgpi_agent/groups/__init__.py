@@ -1,0 +1,1 @@
+"""Conversational-group detection from a gate function, and its metric."""

@@ -1,0 +1,484 @@
+"""Unsupervised conversational-group detection from a gate function (paper §6).
+
+Once MGpi is trained, its KPM gate ``K(g, l)`` tells how much observer ``m``
+attends to a neighbour seen with relative gaze ``g`` and relative position
+``l`` (both in ``m``'s frame, ``m``'s gaze along +x). The paper turns it into a
+distance between two people ``n`` and ``j``::
+
+    D(n, j) = 1 - (K(g^(j<-n), l^(j<-n)) + K(g^(n<-j), l^(n<-j))) / 2
+
+(:func:`gate_distance_matrix`) and clusters the frame's distance matrix with
+DBSCAN (:func:`cluster`). The pose-only baseline of the paper uses plain
+Euclidean distances scaled by the frame's largest one
+(:func:`pose_distance_matrix`), without any orientation.
+
+Conventions:
+
+- ``labels`` are ``(N,)`` int64 in ``0..k-1``, numbered in order of first
+  appearance; a person DBSCAN leaves in no cluster (noise) gets a label of its
+  own, i.e. is a singleton group. An empty frame gives empty labels; one person
+  gives ``[0]``.
+- Gates follow :class:`GateFunction`: plain NumPy in, weights in ``[0, 1]``
+  out, so this module needs no torch. The learned KPM gate is wrapped to it
+  elsewhere; the package-level hook ``mgpi_agent.groups.default_gate()``, once
+  installed, supplies the default gate of :func:`detect_groups`.
+- ``eps`` is DBSCAN's neighbourhood radius on the distance matrix (a pair is
+  neighbours when ``D <= eps``). On gate distances ``eps = 0.5`` means "the two
+  gates agree on average more than half"; pick it with :func:`choose_eps`, on
+  simulated frames (label-free protocol) or on labelled frames (upper bound).
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Hashable, Sequence
+from typing import Literal, Protocol, runtime_checkable
+
+import numpy as np
+import sklearn
+from sklearn.cluster import DBSCAN
+
+from social_party_env.core.observation import pairwise_relative
+
+from .metric import TOLERANCE_ALL, score_frames
+
+__all__ = [
+    "DEFAULT_GATE_EPS",
+    "DEFAULT_POSE_EPS",
+    "GateFunction",
+    "GroupDetector",
+    "NoDefaultGateError",
+    "choose_eps",
+    "cluster",
+    "detect_groups",
+    "gate_distance_matrix",
+    "labels_to_groups",
+    "pose_distance_matrix",
+    "resolve_default_gate",
+    "validate_frame",
+]
+
+DEFAULT_GATE_EPS: float = 0.5
+"""Default DBSCAN radius on gate distances (mean gate above one half)."""
+
+DEFAULT_POSE_EPS: float = 0.2
+"""Default DBSCAN radius on pose distances (a fifth of the frame's extent)."""
+
+_GATE_RANGE_SLACK = 1e-6
+Backend = Literal["sklearn", "numpy"]
+
+
+@runtime_checkable
+class GateFunction(Protocol):
+    """A gate ``K``: social attention of an observer to a neighbour.
+
+    ``gate(rel_gaze, rel_pos)`` takes arrays of shape ``(..., 2)``: the
+    neighbour's unit gaze and its position (metres), both in the observer's
+    frame (observer's gaze along +x), and returns weights of shape ``(...)`` in
+    ``[0, 1]``. Any callable with this signature qualifies (a plain function or
+    an object with ``__call__``).
+    """
+
+    def __call__(self, rel_gaze: np.ndarray, rel_pos: np.ndarray) -> np.ndarray: ...
+
+
+class NoDefaultGateError(RuntimeError):
+    """Raised when no gate is given and no default gate weights are installed."""
+
+
+# --------------------------------------------------------------------------- validation
+
+
+def _as_finite_array(value: object, name: str) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{name} must be numeric, got {type(value).__name__}: {err}") from err
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{name} must be finite (found NaN or inf)")
+    return arr
+
+
+def validate_frame(positions: object, orientations: object) -> tuple[np.ndarray, np.ndarray]:
+    """Check one frame; return ``positions (N, 2)`` and ``orientations (N,)`` float64.
+
+    An empty frame may be given as ``[]`` or arrays of shape ``(0, 2)`` / ``(0,)``.
+
+    Raises:
+        ValueError: wrong shapes, different numbers of people, NaN or inf; the
+            message names the offending argument.
+    """
+    pos = _as_finite_array(positions, "positions")
+    ori = _as_finite_array(orientations, "orientations")
+    if pos.size == 0 and pos.ndim <= 2 and (pos.ndim < 2 or pos.shape[-1] in (0, 2)):
+        pos = pos.reshape(0, 2)
+    if pos.ndim != 2 or pos.shape[1] != 2:
+        raise ValueError(f"positions must have shape (N, 2), got {pos.shape}")
+    if ori.ndim != 1:
+        raise ValueError(f"orientations must have shape (N,), got {ori.shape}")
+    if ori.shape[0] != pos.shape[0]:
+        raise ValueError(f"positions has {pos.shape[0]} people but orientations has {ori.shape[0]}")
+    return pos, ori
+
+
+def _validate_distance_matrix(distance_matrix: object) -> np.ndarray:
+    d = _as_finite_array(distance_matrix, "distance_matrix")
+    if d.size == 0 and d.ndim <= 2:
+        return d.reshape(0, 0)
+    if d.ndim != 2 or d.shape[0] != d.shape[1]:
+        raise ValueError(f"distance_matrix must be square (N, N), got {d.shape}")
+    if (d < 0).any():
+        raise ValueError("distance_matrix must be non-negative")
+    return d
+
+
+def _validate_eps(eps: float, min_samples: int) -> tuple[float, int]:
+    e = float(eps)
+    if not (np.isfinite(e) and e > 0.0):
+        raise ValueError(f"eps must be a positive finite number, got {eps!r}")
+    if int(min_samples) != min_samples or int(min_samples) < 1:
+        raise ValueError(f"min_samples must be a positive integer, got {min_samples!r}")
+    return e, int(min_samples)
+
+
+# --------------------------------------------------------------------------- distances
+
+
+def _gazes(orientations: np.ndarray) -> np.ndarray:
+    return np.stack([np.cos(orientations), np.sin(orientations)], axis=-1)
+
+
+def gate_distance_matrix(
+    positions: np.ndarray, orientations: np.ndarray, gate: GateFunction
+) -> np.ndarray:
+    """``(N, N)`` gate distances ``D(n, j) = 1 - (K(j<-n) + K(n<-j)) / 2``.
+
+    The gate is called once, on every ordered pair at once: its inputs are the
+    ``(N, N, 2)`` arrays of :func:`~social_party_env.core.observation.pairwise_relative`
+    (entry ``[m, n]`` is person ``n`` seen by observer ``m``), its output the
+    ``(N, N)`` weights ``W[m, n]``. Then ``D = 1 - (W + W.T) / 2``, with a zero
+    diagonal (the self-pairs the gate also saw are discarded); ``D`` is
+    symmetric and lies in ``[0, 1]``.
+
+    Raises:
+        ValueError: invalid frame, or a gate output of the wrong shape, not
+            finite, or outside ``[0, 1]``.
+    """
+    pos, ori = validate_frame(positions, orientations)
+    n = pos.shape[0]
+    if n < 2:
+        return np.zeros((n, n), dtype=np.float64)
+    rel_gaze, rel_pos = pairwise_relative(pos, _gazes(ori))
+    weights = np.asarray(gate(rel_gaze, rel_pos), dtype=np.float64)
+    if weights.shape != (n, n):
+        raise ValueError(
+            f"gate returned shape {weights.shape} for inputs of shape {rel_pos.shape}; "
+            f"expected {(n, n)}"
+        )
+    if not np.isfinite(weights).all():
+        raise ValueError("gate returned NaN or inf")
+    if weights.min() < -_GATE_RANGE_SLACK or weights.max() > 1.0 + _GATE_RANGE_SLACK:
+        raise ValueError(
+            f"gate weights must lie in [0, 1], got [{weights.min():.3g}, {weights.max():.3g}]"
+        )
+    distance = 1.0 - 0.5 * (weights + weights.T)
+    np.clip(distance, 0.0, 1.0, out=distance)
+    np.fill_diagonal(distance, 0.0)
+    return distance
+
+
+def pose_distance_matrix(positions: np.ndarray) -> np.ndarray:
+    """``(N, N)`` Euclidean distances divided by the frame's largest distance.
+
+    The paper's pose-only baseline: no orientation is used. Values lie in
+    ``[0, 1]``; a frame whose people all stand on one spot (or with fewer than
+    two people) gives zeros.
+    """
+    pos = _as_finite_array(positions, "positions")
+    if pos.size == 0 and pos.ndim <= 2:
+        return np.zeros((0, 0), dtype=np.float64)
+    if pos.ndim != 2 or pos.shape[1] != 2:
+        raise ValueError(f"positions must have shape (N, 2), got {pos.shape}")
+    diff = pos[:, None, :] - pos[None, :, :]
+    distance = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+    largest = distance.max()
+    return distance / largest if largest > 0.0 else distance
+
+
+# --------------------------------------------------------------------------- clustering
+
+
+def _relabel(raw: np.ndarray) -> np.ndarray:
+    """DBSCAN labels (``-1`` noise) -> ``0..k-1`` by first appearance, noise singletons."""
+    n = raw.shape[0]
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    keys = np.where(raw < 0, raw.max(initial=-1) + 1 + np.arange(n), raw)
+    _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+    rank = np.empty_like(first)
+    rank[np.argsort(first, kind="stable")] = np.arange(first.shape[0])
+    return rank[inverse].astype(np.int64).reshape(n)
+
+
+def _dbscan_sklearn(distance: np.ndarray, eps: float, min_samples: int) -> np.ndarray:
+    model = DBSCAN(eps=eps, min_samples=min_samples, metric="precomputed")
+    # inputs were validated above: skip scikit-learn's own (costly) re-validation
+    with sklearn.config_context(assume_finite=True, skip_parameter_validation=True):
+        return model.fit(distance).labels_
+
+
+def _dbscan_numpy(distance: np.ndarray, eps: float, min_samples: int) -> np.ndarray:
+    """DBSCAN on a precomputed matrix, same partition as scikit-learn's.
+
+    Core points have at least ``min_samples`` points (themselves included)
+    within ``eps``; clusters are the connected components of core points
+    (transitive closure by repeated boolean squaring, ``log2 N`` products); a
+    border point joins the cluster with the lowest-index seed among its core
+    neighbours, which is the cluster scikit-learn's sequential expansion
+    reaches it with first.
+    """
+    n = distance.shape[0]
+    neighbours = distance <= eps
+    np.fill_diagonal(neighbours, True)
+    core = neighbours.sum(axis=1) >= min_samples
+    if not core.any():
+        return np.full(n, -1, dtype=np.int64)
+    reach = (neighbours & core[:, None] & core[None, :]).astype(np.float32)
+    for _ in range(max(1, int(np.ceil(np.log2(n))))):
+        nxt = (reach @ reach > 0).astype(np.float32)
+        if np.array_equal(nxt, reach):
+            break
+        reach = nxt
+    seed = np.where(core, np.argmax(reach > 0, axis=1), n)  # lowest core index of component
+    linked = neighbours & core[None, :]
+    border_seed = np.where(linked, seed[None, :], n).min(axis=1)
+    seed = np.where(core, seed, border_seed)
+    return np.where(seed < n, seed, -1).astype(np.int64)
+
+
+def cluster(
+    distance_matrix: np.ndarray,
+    eps: float,
+    min_samples: int = 2,
+    *,
+    backend: Backend = "sklearn",
+) -> np.ndarray:
+    """DBSCAN on a precomputed distance matrix; every person gets a label.
+
+    Args:
+        distance_matrix: ``(N, N)`` non-negative, finite distances.
+        eps: DBSCAN radius; ``i`` and ``j`` are neighbours when ``D[i, j] <= eps``.
+        min_samples: points (the point itself included) within ``eps`` that make
+            a core point; 2 means any neighbouring pair starts a group.
+        backend: ``"sklearn"`` runs scikit-learn's ``DBSCAN(metric="precomputed")``;
+            ``"numpy"`` runs an equivalent vectorised version (same partition),
+            faster on the few-dozen-people frames of the data sets.
+
+    Returns:
+        ``(N,)`` int64 labels in ``0..k-1`` by order of first appearance; people
+        DBSCAN marks as noise get labels of their own (singleton groups).
+    """
+    d = _validate_distance_matrix(distance_matrix)
+    e, m = _validate_eps(eps, min_samples)
+    n = d.shape[0]
+    if n <= 1:
+        return np.zeros(n, dtype=np.int64)
+    if backend == "sklearn":
+        raw = _dbscan_sklearn(d, e, m)
+    elif backend == "numpy":
+        raw = _dbscan_numpy(d, e, m)
+    else:
+        raise ValueError(f"backend must be 'sklearn' or 'numpy', got {backend!r}")
+    return _relabel(np.asarray(raw))
+
+
+def labels_to_groups(
+    labels: np.ndarray,
+    person_ids: Sequence[Hashable] | np.ndarray | None = None,
+    min_size: int = 1,
+) -> list[list]:
+    """Labels -> groups (lists of ``person_ids``, default row indices), by label.
+
+    Groups with fewer than ``min_size`` members are left out (``min_size=2``
+    drops singletons; the metric drops them anyway).
+    """
+    lab = np.asarray(labels).reshape(-1)
+    ids = np.arange(lab.shape[0]) if person_ids is None else np.asarray(person_ids).reshape(-1)
+    if ids.shape[0] != lab.shape[0]:
+        raise ValueError(f"person_ids has {ids.shape[0]} entries but labels has {lab.shape[0]}")
+    if lab.shape[0] == 0:
+        return []
+    order = np.argsort(lab, kind="stable")
+    values, starts = np.unique(lab[order], return_index=True)
+    members = np.split(ids[order], starts[1:])
+    return [m.tolist() for m in members if m.shape[0] >= min_size]
+
+
+# --------------------------------------------------------------------------- detection
+
+
+def resolve_default_gate() -> GateFunction:
+    """The package's default gate from the hook ``mgpi_agent.groups.default_gate()``.
+
+    Raises:
+        NoDefaultGateError: the hook is absent or returns ``None``.
+    """
+    package = importlib.import_module("mgpi_agent.groups")
+    hook = getattr(package, "default_gate", None)
+    gate = hook() if callable(hook) else None
+    if gate is None:
+        raise NoDefaultGateError(
+            "no default gate weights are installed (mgpi_agent.groups.default_gate() is not "
+            "available): pass gate=... (a GateFunction, e.g. a trained KPM gate) or use "
+            "GroupDetector.from_pose_only(eps) for the pose-only baseline"
+        )
+    return gate
+
+
+def detect_groups(
+    positions: np.ndarray,
+    orientations: np.ndarray,
+    gate: GateFunction | None = None,
+    eps: float = DEFAULT_GATE_EPS,
+    min_samples: int = 2,
+    *,
+    backend: Backend = "sklearn",
+) -> np.ndarray:
+    """Group labels of one frame: gate distances, then DBSCAN.
+
+    Args:
+        positions: ``(N, 2)`` metres.
+        orientations: ``(N,)`` radians (0 = +x, counter-clockwise).
+        gate: a :class:`GateFunction`; ``None`` uses the package's default gate
+            (:func:`resolve_default_gate`).
+        eps, min_samples, backend: see :func:`cluster`.
+
+    Returns:
+        ``(N,)`` int64 labels (see :func:`cluster`).
+
+    Raises:
+        ValueError: invalid inputs (naming the argument).
+        NoDefaultGateError: ``gate`` is ``None`` and no default gate is installed.
+    """
+    pos, ori = validate_frame(positions, orientations)
+    _validate_eps(eps, min_samples)
+    if pos.shape[0] <= 1:
+        return np.zeros(pos.shape[0], dtype=np.int64)
+    if gate is None:
+        gate = resolve_default_gate()
+    return cluster(gate_distance_matrix(pos, ori, gate), eps, min_samples, backend=backend)
+
+
+class GroupDetector:
+    """A configured detector: ``detector(positions, orientations) -> labels``.
+
+    Args:
+        gate: a :class:`GateFunction`; ``None`` resolves the package's default
+            gate now (raising :class:`NoDefaultGateError` if none is installed).
+        eps, min_samples, backend: see :func:`cluster`.
+
+    Use :meth:`from_pose_only` for the paper's pose-only baseline.
+    """
+
+    def __init__(
+        self,
+        gate: GateFunction | None = None,
+        eps: float = DEFAULT_GATE_EPS,
+        min_samples: int = 2,
+        *,
+        backend: Backend = "sklearn",
+        _pose_only: bool = False,
+    ) -> None:
+        self.eps, self.min_samples = _validate_eps(eps, min_samples)
+        if backend not in ("sklearn", "numpy"):
+            raise ValueError(f"backend must be 'sklearn' or 'numpy', got {backend!r}")
+        self.backend: Backend = backend
+        self.pose_only = bool(_pose_only)
+        self.gate: GateFunction | None = (
+            None if self.pose_only else (gate if gate is not None else resolve_default_gate())
+        )
+
+    @classmethod
+    def from_pose_only(
+        cls, eps: float = DEFAULT_POSE_EPS, min_samples: int = 2, *, backend: Backend = "sklearn"
+    ) -> GroupDetector:
+        """The pose-only baseline: DBSCAN on :func:`pose_distance_matrix`."""
+        return cls(None, eps, min_samples, backend=backend, _pose_only=True)
+
+    def distance_matrix(self, positions: np.ndarray, orientations: np.ndarray) -> np.ndarray:
+        """The ``(N, N)`` distance matrix this detector clusters."""
+        pos, ori = validate_frame(positions, orientations)
+        if self.pose_only:
+            return pose_distance_matrix(pos)
+        assert self.gate is not None
+        return gate_distance_matrix(pos, ori, self.gate)
+
+    def __call__(self, positions: np.ndarray, orientations: np.ndarray) -> np.ndarray:
+        """``(N,)`` labels of one frame (see :func:`cluster`)."""
+        return cluster(
+            self.distance_matrix(positions, orientations),
+            self.eps,
+            self.min_samples,
+            backend=self.backend,
+        )
+
+    def groups(
+        self,
+        positions: np.ndarray,
+        orientations: np.ndarray,
+        person_ids: Sequence[Hashable] | np.ndarray | None = None,
+    ) -> list[list]:
+        """Groups of one frame as lists of ``person_ids`` (singletons included)."""
+        return labels_to_groups(self(positions, orientations), person_ids)
+
+    def __repr__(self) -> str:
+        kind = "pose_only" if self.pose_only else f"gate={self.gate!r}"
+        return f"GroupDetector({kind}, eps={self.eps}, min_samples={self.min_samples})"
+
+
+def choose_eps(
+    distance_matrices: Sequence[np.ndarray],
+    truth_groups: Sequence[Sequence[Sequence[int]]],
+    candidates: Sequence[float] | np.ndarray,
+    tolerance: float = TOLERANCE_ALL,
+    min_samples: int = 2,
+    *,
+    backend: Backend = "sklearn",
+) -> tuple[float, np.ndarray]:
+    """The DBSCAN radius with the best F1 on the given frames.
+
+    Use it on simulated frames (whose groups the simulator knows) for the
+    label-free protocol, or on the test frames themselves for a labelled upper
+    bound.
+
+    Args:
+        distance_matrices: per frame, its ``(N, N)`` distance matrix.
+        truth_groups: per frame, its true groups as lists of row indices of
+            that frame's matrix.
+        candidates: radii to try (positive).
+        tolerance: the metric's ``T``.
+        min_samples: see :func:`cluster`.
+
+    Returns:
+        ``(best_eps, f1)`` with ``f1[k]`` the F1 of ``candidates[k]``. Among
+        candidates tied for the best F1 the median one (in increasing order of
+        eps, lower median) is returned, away from the edges of the plateau.
+    """
+    cands = np.asarray(candidates, dtype=np.float64).reshape(-1)
+    if cands.size == 0:
+        raise ValueError("candidates must not be empty")
+    if len(distance_matrices) != len(truth_groups):
+        raise ValueError(
+            f"distance_matrices has {len(distance_matrices)} frames but truth_groups has "
+            f"{len(truth_groups)}"
+        )
+    matrices = [_validate_distance_matrix(d) for d in distance_matrices]
+    f1 = np.empty(cands.shape[0], dtype=np.float64)
+    for k, eps in enumerate(cands):
+        detected = [
+            labels_to_groups(cluster(d, eps, min_samples, backend=backend)) for d in matrices
+        ]
+        f1[k] = score_frames(detected, truth_groups, tolerance).f1
+    best = np.flatnonzero(np.isclose(f1, f1.max(), rtol=0.0, atol=1e-12))
+    tied = best[np.argsort(cands[best], kind="stable")]
+    return float(cands[tied[(tied.shape[0] - 1) // 2]]), f1

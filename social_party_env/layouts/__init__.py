@@ -1,0 +1,107 @@
+"""Initial layouts of a scene: who stands where, facing which way, in which group.
+
+:func:`make_layout_source` turns what a user asks for into a :class:`LayoutSource`:
+procedural scenes (the default), one of the public data sets, the three pooled, a
+folder of ``.mat`` files, or layouts the user built in memory. See ``docs/layouts.md``.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+
+from social_party_env.layouts.datasets import (
+    DATA_ENV_VAR,
+    DATASET_NAMES,
+    DATASET_SCALES,
+    ConcatLayouts,
+    DatasetLayouts,
+)
+from social_party_env.layouts.layout import Layout
+from social_party_env.layouts.procedural import ProceduralLayouts, ProceduralParams
+from social_party_env.layouts.source import InMemoryLayouts, LayoutSource
+
+__all__ = [
+    "DATA_ENV_VAR",
+    "DATASET_NAMES",
+    "DATASET_SCALES",
+    "LAYOUT_NAMES",
+    "ConcatLayouts",
+    "DatasetLayouts",
+    "InMemoryLayouts",
+    "Layout",
+    "LayoutSource",
+    "ProceduralLayouts",
+    "ProceduralParams",
+    "make_layout_source",
+]
+
+LAYOUT_NAMES: tuple[str, ...] = ("procedural", *DATASET_NAMES, "real")
+"""The names :func:`make_layout_source` knows."""
+
+
+def _looks_like_path(text: str) -> bool:
+    return (
+        os.sep in text
+        or (os.altsep is not None and os.altsep in text)
+        or text.startswith(("~", "."))
+        or os.path.isdir(text)
+    )
+
+
+def make_layout_source(
+    layouts: str
+    | os.PathLike[str]
+    | Sequence[Layout]
+    | Layout
+    | LayoutSource
+    | None = "procedural",
+    data_dir: str | os.PathLike[str] | None = None,
+    seed: int = 0,
+) -> LayoutSource:
+    """Resolve ``layouts`` to a :class:`LayoutSource`.
+
+    Args:
+        layouts: ``"procedural"`` (default; :class:`ProceduralLayouts` with ``seed``),
+            ``"synthetic"``, ``"coffee_break"``, ``"cocktail_party"`` (a public data set,
+            :class:`DatasetLayouts`), ``"real"`` (the three pooled in that order, a
+            :class:`ConcatLayouts` whose layouts keep their own ``source`` name), a folder
+            path (``str`` with a path separator or an existing folder, or any
+            ``os.PathLike``) holding ``features.mat`` + ``groundtruth.mat`` in metres, a
+            sequence of :class:`Layout` (or one), or an object that already satisfies
+            :class:`LayoutSource` (returned as is). ``None`` means ``"procedural"``.
+        data_dir: folder of the public data sets; else ``$SOCIAL_PARTY_DATA``.
+        seed: seed of the procedural scenes.
+
+    Raises:
+        ValueError: an unknown name (the message lists the valid ones), an empty sequence.
+        TypeError: anything else.
+    """
+    if layouts is None:
+        layouts = "procedural"
+    if isinstance(layouts, str):
+        if layouts == "procedural":
+            return ProceduralLayouts(seed=seed)
+        if layouts in DATASET_NAMES:
+            return DatasetLayouts(layouts, data_dir)
+        if layouts == "real":
+            return ConcatLayouts([DatasetLayouts(n, data_dir) for n in DATASET_NAMES], name="real")
+        if _looks_like_path(layouts):
+            return DatasetLayouts(layouts)
+        raise ValueError(
+            f"unknown layout source {layouts!r}: use one of {', '.join(map(repr, LAYOUT_NAMES))}, "
+            "a folder path holding features.mat + groundtruth.mat, a sequence of Layout, "
+            "or a LayoutSource"
+        )
+    if isinstance(layouts, os.PathLike):
+        return DatasetLayouts(layouts)
+    if isinstance(layouts, Layout):
+        return InMemoryLayouts([layouts])
+    if isinstance(layouts, LayoutSource):
+        return layouts
+    if isinstance(layouts, Sequence):
+        return InMemoryLayouts(layouts)
+    raise TypeError(
+        f"cannot make a layout source from a {type(layouts).__name__}: pass a name "
+        f"({', '.join(LAYOUT_NAMES)}), a folder path, a sequence of Layout or a LayoutSource"
+    )
