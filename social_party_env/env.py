@@ -175,15 +175,14 @@ class SocialPartyEnv(ParallelEnv):
             raise RuntimeError("render() called before reset()")
         from social_party_env import rendering
 
-        if self._renderer is None:
-            self._renderer = rendering.FrameRenderer(scenario=self.scenario)
-        frame = self._renderer.render(self.world, bounds=self._bounds())
         if self.render_mode == "human":
             if getattr(self, "_window", None) is None:
-                self._window = rendering.HumanRenderer()
-            self._window.show(frame)
+                self._window = rendering.HumanRenderer(self.scenario, fps=self.metadata["render_fps"])
+            self._window.show(self.world, bounds=self._bounds())
             return None
-        return frame
+        if self._renderer is None:
+            self._renderer = rendering.FrameRenderer(scenario=self.scenario)
+        return self._renderer.render(self.world, bounds=self._bounds())
 
     def close(self) -> None:
         if getattr(self, "_window", None) is not None:

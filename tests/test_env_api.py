@@ -225,3 +225,18 @@ def test_bad_input_is_a_clear_error_and_env_stays_usable() -> None:
         social_party_v0.parallel_env(reward="money")
     with pytest.raises(ValueError, match="layout"):
         env.reset(options={"layout": 10**9})
+
+
+def test_render_modes() -> None:
+    import warnings
+
+    from pettingzoo.test import render_test
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # no display here: human mode warns once
+        render_test(lambda **kw: social_party_v0.env(max_cycles=10, **kw))
+    env = social_party_v0.parallel_env(render_mode="rgb_array", max_cycles=5)
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    pickle.loads(pickle.dumps(env))  # a rendering env still pickles
