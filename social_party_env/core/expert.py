@@ -38,9 +38,18 @@ import numpy as np
 
 from social_party_env.core.actions import Action
 from social_party_env.core.params import WorldParams
-from social_party_env.core.world import _TALKING, World, group_view
-
-_ADDRESSING = (Action.STRONGLY_ADDRESSING, Action.WEAKLY_ADDRESSING)
+from social_party_env.core.world import (
+    _TALKING,
+    DISTRACTED,
+    IS_ADDRESSING,
+    LISTENING,
+    MOVING,
+    RESPONDING,
+    SPEAKING,
+    STRONGLY_ADDRESSING,
+    WEAKLY_ADDRESSING,
+    World,
+)
 
 
 class ScriptedPolicy(Protocol):
@@ -52,11 +61,11 @@ class ScriptedPolicy(Protocol):
 def action_probs(world: World, params: WorldParams) -> np.ndarray:
     """``(n_agents, n_actions)`` probability of each next action under the expert's rules."""
     n, n_actions = world.n_agents, params.n_actions
-    view = group_view(world)
+    view = world.view
     actions, steps, index = world.actions, world.steps_in_action, np.arange(n)
     # primary (deterministic) choice; stochastic rules set an alternative and its probability
-    choice = np.full(n, int(Action.LISTENING))
-    alternative = np.full(n, int(Action.LISTENING))
+    choice = np.full(n, LISTENING)
+    alternative = np.full(n, LISTENING)
     p_alternative = np.zeros(n)
     decided = np.zeros(n, dtype=bool)
 
@@ -66,61 +75,61 @@ def action_probs(world: World, params: WorldParams) -> np.ndarray:
         choice[where] = action if np.isscalar(action) else np.asarray(action)[where]
         decided |= where
 
-    moving = actions == Action.MOVING
+    moving = actions == MOVING
     alone = view.n_others == 0
-    rule(moving & (world.move_targets >= 0), Action.MOVING)
-    rule(moving, np.where(alone, Action.DISTRACTED, Action.LISTENING))
-    rule(alone, Action.DISTRACTED)
+    rule(moving & (world.move_targets >= 0), MOVING)
+    rule(moving, np.where(alone, DISTRACTED, LISTENING))
+    rule(alone, DISTRACTED)
 
     holder = view.holder
     is_holder = holder == index
     holder_action = np.where(holder >= 0, actions[np.maximum(holder, 0)], -1)
-    others_distracted = (view.others & (actions == Action.DISTRACTED)[None, :]).any(axis=1)
-    address = np.where(others_distracted, Action.STRONGLY_ADDRESSING, Action.WEAKLY_ADDRESSING)
-    speaking = actions == Action.SPEAKING
-    rule(is_holder & speaking & (steps < world.turn_length), Action.SPEAKING)
+    others_distracted = (view.others & (actions == DISTRACTED)[None, :]).any(axis=1)
+    address = np.where(others_distracted, STRONGLY_ADDRESSING, WEAKLY_ADDRESSING)
+    speaking = actions == SPEAKING
+    rule(is_holder & speaking & (steps < world.turn_length), SPEAKING)
     rule(is_holder & speaking, address)
-    addressing = np.isin(actions, _ADDRESSING)
+    addressing = IS_ADDRESSING[actions]
     partner = world.partner
     partner_ok = (partner >= 0) & view.others[index, np.maximum(partner, 0)]
-    rule(is_holder & addressing & ~partner_ok, Action.SPEAKING)
+    rule(is_holder & addressing & ~partner_ok, SPEAKING)
     rule(is_holder & addressing & (steps < world.response_delay), actions)
-    rule(is_holder & addressing, Action.LISTENING)
-    responding = actions == Action.RESPONDING
-    rule(is_holder & responding & (steps < world.respond_length), Action.RESPONDING)
-    rule(is_holder & responding, Action.SPEAKING)
-    rule(_TALKING[actions], Action.LISTENING)  # talkers that do not hold the floor
+    rule(is_holder & addressing, LISTENING)
+    responding = actions == RESPONDING
+    rule(is_holder & responding & (steps < world.respond_length), RESPONDING)
+    rule(is_holder & responding, SPEAKING)
+    rule(_TALKING[actions], LISTENING)  # talkers that do not hold the floor
 
     holder_safe = np.maximum(holder, 0)
     handing_over = (
         (holder >= 0)
-        & np.isin(holder_action, _ADDRESSING)
+        & IS_ADDRESSING[np.maximum(holder_action, 0)] & (holder_action >= 0)
         & (partner[holder_safe] == index)
         & (steps[holder_safe] >= world.response_delay[holder_safe])
         & partner_ok[holder_safe]
     )
-    rule(handing_over, Action.RESPONDING)
+    rule(handing_over, RESPONDING)
     # nobody talks: the lowest slot of the group takes the floor
     lowest = np.where(view.same_group, index[None, :], n).min(axis=1)
-    rule((holder < 0) & (lowest == index), Action.SPEAKING)
+    rule((holder < 0) & (lowest == index), SPEAKING)
 
-    distracted = actions == Action.DISTRACTED
-    rule(distracted & (holder_action == Action.STRONGLY_ADDRESSING), Action.LISTENING)
+    distracted = actions == DISTRACTED
+    rule(distracted & (holder_action == STRONGLY_ADDRESSING), LISTENING)
     can_leave = np.zeros(n, dtype=bool)
     if params.scenario == "dynamic":
         other_group_exists = (
             (world.group_ids[None, :] != world.group_ids[:, None]) & view.participant[None, :]
         ).any(axis=1)
         can_leave = distracted & (view.n_others + 1 >= params.min_group_to_leave) & other_group_exists & ~decided
-        alternative[can_leave] = Action.MOVING
+        alternative[can_leave] = MOVING
         p_alternative[can_leave] = params.p_move
-    rule(distracted, Action.DISTRACTED)
+    rule(distracted, DISTRACTED)
 
-    addressee = (holder >= 0) & np.isin(holder_action, _ADDRESSING) & (partner[holder_safe] == index)
-    may_drift = ~decided & (actions == Action.LISTENING) & (steps >= params.distraction_onset_steps) & ~addressee
-    alternative[may_drift] = Action.DISTRACTED
+    addressee = (holder >= 0) & IS_ADDRESSING[np.maximum(holder_action, 0)] & (holder_action >= 0) & (partner[holder_safe] == index)
+    may_drift = ~decided & (actions == LISTENING) & (steps >= params.distraction_onset_steps) & ~addressee
+    alternative[may_drift] = DISTRACTED
     p_alternative[may_drift] = params.p_distract
-    rule(np.ones(n, dtype=bool), Action.LISTENING)
+    rule(np.ones(n, dtype=bool), LISTENING)
 
     probs = np.zeros((n, n_actions))
     probs[index, choice] += 1.0 - p_alternative

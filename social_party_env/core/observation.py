@@ -45,13 +45,21 @@ class Observation(NamedTuple):
     mask: Array  # (*batch, J) 1 real neighbour, 0 padding
 
 
+def _namespace(*arrays: Array):
+    """NumPy itself for NumPy arrays (it implements the array API since 2.0, and its
+    compat wrapper costs microseconds per call in the env's step); else the compat namespace."""
+    if all(isinstance(a, np.ndarray) for a in arrays):
+        return np
+    return array_api_compat.array_namespace(*arrays)
+
+
 def rotate_into_frame(vectors: Array, gaze: Array) -> Array:
     """Rotate ``vectors (..., 2)`` by minus the angle of unit ``gaze (..., 2)``.
 
     After the rotation the gaze itself lies along +x: this is R(phi) of the paper
     with phi = -atan2(gaze).
     """
-    xp = array_api_compat.array_namespace(vectors, gaze)
+    xp = _namespace(vectors, gaze)
     c, s = gaze[..., 0], gaze[..., 1]
     x, y = vectors[..., 0], vectors[..., 1]
     return xp.stack([c * x + s * y, c * y - s * x], axis=-1)
@@ -107,7 +115,7 @@ def observe(
     Returns:
         An :class:`Observation` with leading dims ``(B, M)``, float32.
     """
-    xp = array_api_compat.array_namespace(positions, gazes, actions, present)
+    xp = _namespace(positions, gazes, actions, present)
     device = array_api_compat.device(positions)
     B, H, N = actions.shape
     J = int(n_neighbours)

@@ -10,6 +10,7 @@ when it joins) is done here, and is well defined for ANY joint action.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import cached_property
 from typing import NamedTuple
 
 import numpy as np
@@ -18,8 +19,12 @@ from social_party_env.core.actions import TALKING_ACTIONS, Action
 from social_party_env.core.params import WorldParams
 from social_party_env.layouts.layout import Layout
 
+# plain ints and lookup tables: IntEnum attribute access and np.isin are slow in the step loop
+SPEAKING, LISTENING, DISTRACTED, STRONGLY_ADDRESSING, WEAKLY_ADDRESSING, RESPONDING, MOVING = (int(a) for a in Action)
 _TALKING = np.array([a in TALKING_ACTIONS for a in Action])
-_ADDRESSING = (Action.STRONGLY_ADDRESSING, Action.WEAKLY_ADDRESSING)
+_ADDRESSING = (STRONGLY_ADDRESSING, WEAKLY_ADDRESSING)
+IS_ADDRESSING = np.isin(np.arange(len(Action)), _ADDRESSING)
+IS_TALKING_TO_PARTNER = np.isin(np.arange(len(Action)), (*_ADDRESSING, RESPONDING))
 _EPS = 1e-9
 
 
@@ -61,6 +66,11 @@ class World:
     def n_agents(self) -> int:
         return int(self.actions.shape[0])
 
+    @cached_property
+    def view(self) -> GroupView:
+        """Who is with whom (computed once per world, shared by the rules and the expert)."""
+        return group_view(self)
+
 
 class GroupView(NamedTuple):
     """Who is with whom right now (derived from a :class:`World`, never stored)."""
@@ -75,7 +85,7 @@ class GroupView(NamedTuple):
 
 def group_view(world: World) -> GroupView:
     n = world.n_agents
-    participant = world.actions != Action.MOVING
+    participant = world.actions != MOVING
     same = (world.group_ids[:, None] == world.group_ids[None, :]) & participant[:, None] & participant[None, :]
     others = same & ~np.eye(n, dtype=bool)
     n_others = others.sum(axis=1)
@@ -97,7 +107,7 @@ def draw_duration(mean: float, noise: float, rng: np.random.Generator, size: int
 
 def unit(vectors: np.ndarray, fallback: np.ndarray) -> np.ndarray:
     """Row-normalise ``vectors``; rows of (near) zero length take ``fallback`` instead: no NaN."""
-    norm = np.linalg.norm(vectors, axis=-1, keepdims=True)
+    norm = np.sqrt((vectors * vectors).sum(axis=-1, keepdims=True))
     return np.where(norm > _EPS, vectors / np.maximum(norm, _EPS), fallback)
 
 
@@ -119,7 +129,7 @@ def initial(layout: Layout, params: WorldParams, rng: np.random.Generator) -> Wo
     speaker = np.zeros(n, dtype=bool)
     speaker[order[first]] = True
     speaker &= sizes > 1
-    actions = np.where(sizes > 1, np.where(speaker, Action.SPEAKING, Action.LISTENING), Action.DISTRACTED)
+    actions = np.where(sizes > 1, np.where(speaker, SPEAKING, LISTENING), DISTRACTED)
     turn_length = draw_duration(params.speak_steps, params.duration_noise, rng, n)
     steps = np.where(
         speaker,
@@ -158,11 +168,11 @@ def transition(world: World, actions: np.ndarray, params: WorldParams, rng: np.r
     old = world.actions
     started = new != old
     steps = np.where(started, 1, world.steps_in_action + 1)
-    view_before = group_view(world)
+    view_before = world.view
     index = np.arange(n)
 
     turn_length = world.turn_length.copy()
-    start_speaking = started & (new == Action.SPEAKING)
+    start_speaking = started & (new == SPEAKING)
     if start_speaking.any():
         turn_length[start_speaking] = draw_duration(params.speak_steps, params.duration_noise, rng, int(start_speaking.sum()))
 
@@ -171,15 +181,15 @@ def transition(world: World, actions: np.ndarray, params: WorldParams, rng: np.r
     partner = world.partner.copy()
     newcomer = world.newcomer & ~start_speaking
 
-    addressing = (new == Action.STRONGLY_ADDRESSING) | (new == Action.WEAKLY_ADDRESSING)
-    start_addressing = addressing & ~np.isin(old, _ADDRESSING)
+    addressing = (new == STRONGLY_ADDRESSING) | (new == WEAKLY_ADDRESSING)
+    start_addressing = addressing & ~IS_ADDRESSING[old]
     if start_addressing.any():
         rows = np.flatnonzero(start_addressing)
         candidates = view_before.others[rows]
         # whom to address: a newcomer first (it is welcomed as the next speaker), else for strong
         # addressing a distracted member (to draw them back), else anyone in the group
-        distracted = candidates & (old == Action.DISTRACTED)[None, :]
-        strong = (new[rows] == Action.STRONGLY_ADDRESSING)[:, None]
+        distracted = candidates & (old == DISTRACTED)[None, :]
+        strong = (new[rows] == STRONGLY_ADDRESSING)[:, None]
         preferred = np.where(strong & distracted.any(axis=1, keepdims=True), distracted, candidates)
         fresh = candidates & newcomer[None, :]
         preferred = np.where(fresh.any(axis=1, keepdims=True), fresh, preferred)
@@ -188,25 +198,25 @@ def transition(world: World, actions: np.ndarray, params: WorldParams, rng: np.r
         addressed = partner[rows][partner[rows] >= 0]
         newcomer[addressed] = False
 
-    start_responding = started & (new == Action.RESPONDING)
+    start_responding = started & (new == RESPONDING)
     if start_responding.any():
         rows = np.flatnonzero(start_responding)
         # the responder answers whoever in its group is addressing it
-        addresser = view_before.others[rows] & np.isin(old, _ADDRESSING)[None, :] & (world.partner[None, :] == rows[:, None])
+        addresser = view_before.others[rows] & IS_ADDRESSING[old][None, :] & (world.partner[None, :] == rows[:, None])
         partner[rows] = np.where(addresser.any(axis=1), addresser.argmax(axis=1), -1)
         respond_length[rows] = draw_duration(params.respond_steps, params.duration_noise, rng, rows.size)
-    partner[~(addressing | (new == Action.RESPONDING))] = -1
+    partner[~(addressing | (new == RESPONDING))] = -1
 
     distraction_targets = world.distraction_targets.copy()
-    start_distracted = started & (new == Action.DISTRACTED)
+    start_distracted = started & (new == DISTRACTED)
     if start_distracted.any():
         rows = np.flatnonzero(start_distracted)
         away = unit(world.positions[rows] - view_before.centre_of_others[rows], world.gazes[rows])
         angle = np.arctan2(away[:, 1], away[:, 0]) + rng.uniform(-np.pi / 2, np.pi / 2, rows.size)
         distraction_targets[rows] = world.positions[rows] + params.distraction_distance_m * np.stack([np.cos(angle), np.sin(angle)], axis=1)
 
-    move_targets = np.where(new == Action.MOVING, world.move_targets, -1)
-    start_moving = started & (new == Action.MOVING)
+    move_targets = np.where(new == MOVING, world.move_targets, -1)
+    start_moving = started & (new == MOVING)
     if start_moving.any():
         rows = np.flatnonzero(start_moving)
         # walk to another group, chosen uniformly among the groups of the other participants
@@ -224,7 +234,7 @@ def transition(world: World, actions: np.ndarray, params: WorldParams, rng: np.r
     walking = move_targets >= 0
     join_points = positions.copy()
     if walking.any():
-        participant_after = new != Action.MOVING
+        participant_after = new != MOVING
         rows = np.flatnonzero(walking)
         members = (group_ids[None, :] == move_targets[rows][:, None]) & participant_after[None, :]
         count = members.sum(axis=1)
@@ -270,7 +280,9 @@ def transition(world: World, actions: np.ndarray, params: WorldParams, rng: np.r
         newcomer=newcomer,
         t=world.t + 1,
     )
-    return replace(after, gazes=_turn_gazes(after, join_points, params))
+    turned = replace(after, gazes=_turn_gazes(after, join_points, params))
+    turned.__dict__["view"] = after.view  # the view does not depend on gazes: keep it
+    return turned
 
 
 def gaze_targets(world: World, join_points: np.ndarray | None = None) -> np.ndarray:
@@ -280,7 +292,7 @@ def gaze_targets(world: World, join_points: np.ndarray | None = None) -> np.ndar
     Speaker: the centre of the other members. Addresser / responder: its partner.
     Distracted: its distraction point. Mover: its joining spot. Alone: straight ahead.
     """
-    view = group_view(world)
+    view = world.view
     ahead = world.positions + world.gazes
     actions = world.actions
     has_others = view.n_others > 0
@@ -289,13 +301,13 @@ def gaze_targets(world: World, join_points: np.ndarray | None = None) -> np.ndar
     partner_ok = world.partner >= 0
     partner_pos = np.where(partner_ok[:, None], world.positions[np.maximum(world.partner, 0)], centre)
     targets = centre.copy()
-    targets = np.where((actions == Action.LISTENING)[:, None], holder_pos, targets)
-    listening_self = (actions == Action.LISTENING) & (view.holder == np.arange(world.n_agents))
+    targets = np.where((actions == LISTENING)[:, None], holder_pos, targets)
+    listening_self = (actions == LISTENING) & (view.holder == np.arange(world.n_agents))
     targets = np.where(listening_self[:, None], centre, targets)
-    talking_to = np.isin(actions, (*_ADDRESSING, Action.RESPONDING))
+    talking_to = IS_TALKING_TO_PARTNER[actions]
     targets = np.where(talking_to[:, None], partner_pos, targets)
-    targets = np.where((actions == Action.DISTRACTED)[:, None], world.distraction_targets, targets)
-    moving = actions == Action.MOVING
+    targets = np.where((actions == DISTRACTED)[:, None], world.distraction_targets, targets)
+    moving = actions == MOVING
     if join_points is not None:
         walking = moving & (world.move_targets >= 0)
         targets = np.where(walking[:, None], join_points, targets)
