@@ -141,22 +141,22 @@ def observe(
         valid = xp.concat([valid, xp.zeros((B, M, J - k), dtype=xp.bool, device=device)], axis=-1)
     mask = xp.astype(valid, xp.float32)
 
-    b4 = batch[:, None, None, None]
-    h4 = arange(H)[None, None, None, :]
-    neighbour = order[..., None]  # (B, M, J, 1)
+    # agent-major copies, so that gathering a neighbour copies its whole history at once
+    positions_by_agent = xp.permute_dims(positions, (0, 2, 1, 3))  # (B, N, H, 2)
+    gazes_by_agent = xp.permute_dims(gazes, (0, 2, 1, 3))
+    actions_by_agent = xp.permute_dims(actions, (0, 2, 1))  # (B, N, H)
     b3 = batch[:, None, None]
-    h3 = arange(H)[None, None, :]
-    me = observers[..., None]  # (B, M, 1)
+    b2 = batch[:, None]
 
-    own_pos = positions[b3, h3, me][:, :, None]  # (B, M, 1, H, 2)
-    own_gaze = gazes[b3, h3, me][:, :, None]
+    own_pos = positions_by_agent[b2, observers][:, :, None]  # (B, M, 1, H, 2)
+    own_gaze = gazes_by_agent[b2, observers][:, :, None]
     m5 = mask[..., None, None]
-    rel_pos = rotate_into_frame(positions[b4, h4, neighbour] - own_pos, own_gaze) * m5
-    rel_gaze = rotate_into_frame(gazes[b4, h4, neighbour], own_gaze) * m5
+    rel_pos = rotate_into_frame(positions_by_agent[b3, order] - own_pos, own_gaze) * m5
+    rel_gaze = rotate_into_frame(gazes_by_agent[b3, order], own_gaze) * m5
 
     eye = xp.eye(n_actions, dtype=xp.float32, device=device)
-    neighbour_actions = eye[actions[b4, h4, neighbour]] * m5
-    own_actions = eye[actions[b3, h3, me]]
+    neighbour_actions = eye[actions_by_agent[b3, order]] * m5
+    own_actions = eye[actions_by_agent[b2, observers]]
     return Observation(
         xp.astype(rel_gaze, xp.float32),
         xp.astype(rel_pos, xp.float32),
