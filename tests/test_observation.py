@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 
 from social_party_env import social_party_v0
-from social_party_env.core.observation import ObservationLayout, observe, pairwise_relative, rotate_into_frame, window_times
+from social_party_env.core.observation import (
+    ObservationLayout,
+    observe,
+    pairwise_relative,
+    rotate_into_frame,
+    window_times,
+)
 
 
 def random_window(rng, B=2, H=5, N=6, A=6):

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from social_party_env import Action, Layout, WorldParams, social_party_v0
-from social_party_env.core import expert, world as world_rules
+from social_party_env.core import expert
+from social_party_env.core import world as world_rules
 from social_party_env.core.actions import TALKING_ACTIONS
 
 TALKING = np.array([a in TALKING_ACTIONS for a in Action])

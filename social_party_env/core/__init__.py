@@ -1,6 +1,6 @@
 """The functional core: actions, parameters, the world's rules, the expert, observations."""
 
-from social_party_env.core.actions import Action, SCENARIO_ACTIONS, TALKING_ACTIONS, n_actions
+from social_party_env.core.actions import SCENARIO_ACTIONS, TALKING_ACTIONS, Action, n_actions
 from social_party_env.core.expert import Expert, action_probs, sample_actions
 from social_party_env.core.observation import (
     Observation,

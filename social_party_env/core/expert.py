@@ -36,7 +36,6 @@ from typing import Protocol
 
 import numpy as np
 
-from social_party_env.core.actions import Action
 from social_party_env.core.params import WorldParams
 from social_party_env.core.world import (
     _TALKING,

@@ -1,0 +1,100 @@
+"""Hyper-parameters of the MGpi network and of its ablation baselines."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+#: Architectures :func:`mgpi_agent.models.build_model` knows, with what each keeps of MGpi.
+ARCHITECTURES: dict[str, str] = {
+    "mgpi": "Social-STM + KPM gate + average pooling, and Self-STM (the full model)",
+    "nso": "neighbour state only: MGpi without the Self-STM",
+    "sso": "self state only: MGpi without the social signal gating module",
+    "eqpool": "equal pooling: MGpi without the KPM gate (plain average of messages)",
+    "socpool": "social pooling: messages averaged per cell of a grid around the agent",
+}
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Everything needed to rebuild a network; plain types only (checkpoint-safe).
+
+    The number of neighbour slots ``J`` and the history length ``H`` are *not*
+    here: a model accepts any ``J`` (each sample's real neighbours given by the
+    mask) and, being recurrent, any ``H``.
+    """
+
+    architecture: str = "mgpi"
+    """One of :data:`ARCHITECTURES`: ``mgpi``, ``nso``, ``sso``, ``eqpool``, ``socpool``."""
+
+    n_actions: int = 7
+    """``A``, the size of the one-hot action encoding: 6 static scenario, 7 dynamic."""
+
+    hidden_size: int = 64
+    """Units of every GRU (non-verbal N, conversational C, Self-STM C'); the paper uses 64."""
+
+    gate_hidden_size: int = 32
+    """Units of the KPM gate's hidden (ELU) layer; the paper does not give it.
+
+    The gate maps 4 numbers (current relative gaze and rotated position) to one
+    weight, a smooth function of relative pose (roughly: near and facing me ->
+    1). 32 ELU units are plenty for such a 4-D -> 1-D map while keeping the gate
+    a negligible share of the compute (it runs once per neighbour, on the
+    current step only), and few parameters keep it smooth, which helps when its
+    output is reused as an affinity for group identification.
+    """
+
+    policy_hidden_size: int = 64
+    """Units of the interaction policy's hidden (ELU) layer; the paper does not give
+    it, 64 matches the GRU width."""
+
+    socpool_grid: int = 4
+    """SOCPOOL only: the grid has ``socpool_grid x socpool_grid`` cells (paper: 4 x 4)."""
+
+    socpool_cell_size_m: float = 0.75
+    """SOCPOOL only: side of one square grid cell, metres.
+
+    The paper used 50 x 50 pixel cells on Synthetic, whose metric scale it does
+    not state. We pick 0.75 m so that the 4 x 4 grid, centred on the agent in
+    its rotated frame, spans 3 m x 3 m (+-1.5 m ahead/behind and left/right, up to
+    2.1 m in the corners). That covers Hall's personal zone (<= 1.2 m) and the
+    far side of an F-formation's o-space for groups of up to ~6 people (ring
+    diameter ~1.5-2 m), while cells stay small enough (about one person wide) to
+    separate neighbours, and people in other groups a few metres away fall off
+    the grid, as in the paper's setting.
+    """
+
+    def __post_init__(self) -> None:
+        if self.architecture not in ARCHITECTURES:
+            raise ValueError(
+                f"unknown architecture {self.architecture!r}: expected one of {sorted(ARCHITECTURES)}"
+            )
+        for name in (
+            "n_actions",
+            "hidden_size",
+            "gate_hidden_size",
+            "policy_hidden_size",
+            "socpool_grid",
+        ):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"ModelConfig.{name} must be a positive int, got {value!r}")
+        cell = self.socpool_cell_size_m
+        if isinstance(cell, bool) or not isinstance(cell, (int, float)) or not cell > 0:
+            raise ValueError(f"ModelConfig.socpool_cell_size_m must be > 0 metres, got {cell!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """The config as a dict of plain Python types."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> ModelConfig:
+        """Inverse of :meth:`to_dict`; unknown keys are an error (``ValueError``)."""
+        if not isinstance(values, dict):
+            raise ValueError(f"a model config must be a dict, got {type(values).__name__}")
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(f"unknown ModelConfig fields {unknown}; known fields: {sorted(known)}")
+        return cls(**values)

@@ -1,0 +1,306 @@
+"""The MGpi network (Sanghvi et al., AAMAS 2020) and its ablation baselines.
+
+One class, :class:`ConversationPolicy`, builds every architecture from a
+:class:`ModelConfig`; the architectures differ only in which modules exist:
+
+=========  =================  ==============  ========================
+name       Social-STM (N, C)  pooling         Self-STM (C')
+=========  =================  ==============  ========================
+mgpi       yes                KPM-gated mean  yes
+nso        yes                KPM-gated mean  no
+sso        no                 --              yes
+eqpool     yes                plain mean      yes
+socpool    yes                4 x 4 grid      yes
+=========  =================  ==============  ========================
+
+Every forward pass takes an :class:`~social_party_env.core.observation.Observation`
+with leading dims ``(*batch)``, any number of neighbour slots ``J`` and any
+history length ``H``, and returns action logits ``(*batch, A)`` (softmax lives in
+the loss, or in :meth:`ConversationPolicy.probs`).
+
+Speed notes (training runs at J=12, H=15, batch 4096 on a 2-core CPU): the
+neighbour GRUs run as ONE batched call over ``batch x J`` rows, and only on the
+rows of real neighbours (boolean selection, then a scatter back into a zero
+tensor), so padded slots cost nothing but the selection.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from mgpi_agent.models.config import ARCHITECTURES, ModelConfig
+from social_party_env.core.observation import Observation
+
+#: Size of a neighbour's non-verbal feature at one step: relative gaze (2) + rotated position (2).
+NONVERBAL_FEATURES = 4
+
+#: How each architecture pools its neighbours' messages (``None``: it has no neighbour branch).
+POOLING: dict[str, str | None] = {
+    "mgpi": "kpm",
+    "nso": "kpm",
+    "sso": None,
+    "eqpool": "mean",
+    "socpool": "grid",
+}
+
+#: Architectures that keep the Self-STM encoder C'.
+HAS_SELF_MEMORY: dict[str, bool] = {
+    "mgpi": True,
+    "nso": False,
+    "sso": True,
+    "eqpool": True,
+    "socpool": True,
+}
+
+
+class NoKPMGateError(RuntimeError):
+    """Raised when the KPM gate of an architecture that has none is asked for."""
+
+
+def last_hidden_state(gru: nn.GRU, sequences: torch.Tensor) -> torch.Tensor:
+    """Final hidden state of a one-layer ``batch_first`` GRU: ``(R, H, I) -> (R, hidden)``.
+
+    This is the paper's "linearly-activated GRU" message: the last state as is,
+    with no extra nonlinearity on top.
+    """
+    _, final_state = gru(sequences)
+    return final_state[0]
+
+
+class ConversationPolicy(nn.Module):
+    """MGpi or one of its baselines, chosen by ``config.architecture``.
+
+    Attributes:
+        nonverbal_encoder: N, GRU over a neighbour's ``[rel_gaze, rel_pos]`` history.
+        conversational_encoder: C, GRU over a neighbour's one-hot action history.
+        gate: K, the KPM gate ``Linear(4, G) -> ELU -> Linear(G, 1) -> hard-sigmoid``.
+        self_encoder: C', GRU over the agent's own one-hot action history.
+        policy: ``Linear -> ELU -> Linear`` to action logits.
+        Modules an architecture does not use are ``None``.
+    """
+
+    def __init__(self, config: ModelConfig) -> None:
+        super().__init__()
+        self.config = config
+        self.pooling = POOLING[config.architecture]
+        self.has_self_memory = HAS_SELF_MEMORY[config.architecture]
+        hidden, n_actions = config.hidden_size, config.n_actions
+
+        self.nonverbal_encoder: nn.GRU | None = None
+        self.conversational_encoder: nn.GRU | None = None
+        self.gate: nn.Sequential | None = None
+        self.self_encoder: nn.GRU | None = None
+
+        policy_inputs = 0
+        if self.pooling is not None:
+            self.nonverbal_encoder = nn.GRU(NONVERBAL_FEATURES, hidden, batch_first=True)
+            self.conversational_encoder = nn.GRU(n_actions, hidden, batch_first=True)
+            message_size = 2 * hidden
+            n_cells = config.socpool_grid**2 if self.pooling == "grid" else 1
+            policy_inputs += n_cells * message_size
+        if self.pooling == "kpm":
+            self.gate = nn.Sequential(
+                nn.Linear(NONVERBAL_FEATURES, config.gate_hidden_size),
+                nn.ELU(),
+                nn.Linear(config.gate_hidden_size, 1),
+                nn.Hardsigmoid(),
+            )
+        if self.has_self_memory:
+            self.self_encoder = nn.GRU(n_actions, hidden, batch_first=True)
+            policy_inputs += hidden
+        self.policy = nn.Sequential(
+            nn.Linear(policy_inputs, config.policy_hidden_size),
+            nn.ELU(),
+            nn.Linear(config.policy_hidden_size, n_actions),
+        )
+
+    @property
+    def has_kpm_gate(self) -> bool:
+        """Whether :meth:`kpm_gate` is available (``mgpi`` and ``nso``)."""
+        return self.gate is not None
+
+    def kpm_gate(self, rel_gaze: torch.Tensor, rel_pos: torch.Tensor) -> torch.Tensor:
+        """Importance weight K in [0, 1] of neighbours seen at one instant.
+
+        Args:
+            rel_gaze: ``(..., 2)`` neighbour gaze in the observer's frame (unit vectors).
+            rel_pos: ``(..., 2)`` neighbour position in the observer's frame, metres.
+
+        Returns:
+            ``(...)`` weights, the same function the forward pass applies to each
+            neighbour's current (last-step) ``rel_gaze, rel_pos``.
+
+        Raises:
+            NoKPMGateError: the architecture has no KPM gate.
+        """
+        if self.gate is None:
+            gated = sorted(name for name, pooling in POOLING.items() if pooling == "kpm")
+            raise NoKPMGateError(
+                f"architecture {self.config.architecture!r} has no KPM gate; only {gated} have one"
+            )
+        return self.gate(torch.cat([rel_gaze, rel_pos], dim=-1)).squeeze(-1)
+
+    def forward(self, observation: Observation) -> torch.Tensor:
+        """Action logits ``(*batch, A)`` of observations with leading dims ``(*batch)``."""
+        own_actions = observation.own_actions
+        batch_shape = own_actions.shape[:-2]
+        history, n_actions = own_actions.shape[-2:]
+        if n_actions != self.config.n_actions:
+            raise ValueError(
+                f"observation has A={n_actions} actions, model was built for "
+                f"A={self.config.n_actions}"
+            )
+        features: list[torch.Tensor] = []
+        if self.pooling is not None:
+            features.append(self._pooled_neighbour_message(observation))
+        if self.self_encoder is not None:
+            features.append(
+                last_hidden_state(self.self_encoder, own_actions.reshape(-1, history, n_actions))
+            )
+        logits = self.policy(torch.cat(features, dim=-1))
+        return logits.reshape(*batch_shape, n_actions)
+
+    def probs(self, observation: Observation) -> torch.Tensor:
+        """Action probabilities ``(*batch, A)`` (softmax of :meth:`forward`)."""
+        return torch.softmax(self(observation), dim=-1)
+
+    # ------------------------------------------------------------------ social signal gating
+
+    def _pooled_neighbour_message(self, observation: Observation) -> torch.Tensor:
+        """``(B, P)`` pooled neighbour message, ``B`` the flattened batch."""
+        rel_gaze, rel_pos = observation.rel_gaze, observation.rel_pos
+        n_neighbours, history = rel_gaze.shape[-3:-1]
+        n_actions = self.config.n_actions
+        rel_gaze = rel_gaze.reshape(-1, n_neighbours, history, 2)
+        rel_pos = rel_pos.reshape(-1, n_neighbours, history, 2)
+        neighbour_actions = observation.neighbour_actions.reshape(
+            -1, n_neighbours, history, n_actions
+        )
+        is_real = observation.mask.reshape(-1, n_neighbours) > 0.5  # (B, J)
+
+        nonverbal = torch.cat([rel_gaze, rel_pos], dim=-1)  # (B, J, H, 4)
+        messages = self._neighbour_messages(nonverbal, neighbour_actions, is_real)  # (B, J, 2h)
+
+        # current step only; padded slots are zeroed so that garbage (even NaN) in
+        # them can reach neither the output nor the gradients
+        current_gaze = torch.where(is_real[..., None], rel_gaze[:, :, -1], 0.0)
+        current_pos = torch.where(is_real[..., None], rel_pos[:, :, -1], 0.0)
+        real_weight = is_real.to(messages.dtype)
+
+        if self.pooling == "grid":
+            return self._grid_pool(messages, current_pos, is_real)
+        if self.pooling == "kpm":
+            weights = self.kpm_gate(current_gaze, current_pos) * real_weight
+        else:  # "mean": every real neighbour counts the same
+            weights = real_weight
+        n_real = real_weight.sum(dim=1, keepdim=True).clamp(min=1.0)  # no neighbour -> zero message
+        return torch.einsum("bj,bjd->bd", weights, messages) / n_real
+
+    def _neighbour_messages(
+        self, nonverbal: torch.Tensor, neighbour_actions: torch.Tensor, is_real: torch.Tensor
+    ) -> torch.Tensor:
+        """Social-STM messages ``[N, C]`` ``(B, J, 2h)``; zeros for padded slots.
+
+        Both GRUs run once over all real ``(sample, neighbour)`` rows together.
+        """
+        assert self.nonverbal_encoder is not None and self.conversational_encoder is not None
+        n_samples, n_neighbours, history, _ = nonverbal.shape
+        rows = n_samples * n_neighbours
+        nonverbal = nonverbal.reshape(rows, history, NONVERBAL_FEATURES)
+        neighbour_actions = neighbour_actions.reshape(rows, history, -1)
+        message_size = 2 * self.config.hidden_size
+
+        def encode(nonverbal_rows: torch.Tensor, action_rows: torch.Tensor) -> torch.Tensor:
+            return torch.cat(
+                [
+                    last_hidden_state(self.nonverbal_encoder, nonverbal_rows),
+                    last_hidden_state(self.conversational_encoder, action_rows),
+                ],
+                dim=-1,
+            )
+
+        is_real_row = is_real.reshape(rows)
+        if bool(is_real_row.all()):
+            messages = encode(nonverbal, neighbour_actions)
+        else:
+            real_rows = is_real_row.nonzero().squeeze(1)
+            messages = nonverbal.new_zeros(rows, message_size)
+            if real_rows.numel() > 0:
+                real_messages = encode(nonverbal[real_rows], neighbour_actions[real_rows])
+                messages = messages.index_copy(0, real_rows, real_messages)
+        return messages.reshape(n_samples, n_neighbours, message_size)
+
+    def _grid_pool(
+        self, messages: torch.Tensor, current_pos: torch.Tensor, is_real: torch.Tensor
+    ) -> torch.Tensor:
+        """SOCPOOL: average messages per grid cell, cells concatenated -> ``(B, G*G*2h)``.
+
+        The ``G x G`` grid of ``socpool_cell_size_m`` cells is centred on the agent
+        in its rotated frame (+x = its gaze). Cell ``(i, j)`` covers
+        ``x in [(i - G/2) c, (i - G/2 + 1) c)`` and likewise ``y`` with ``j``; cells
+        are concatenated row-major in ``(i, j)``. Neighbours off the grid are
+        dropped; an empty cell contributes zeros.
+        """
+        grid, cell_size = self.config.socpool_grid, self.config.socpool_cell_size_m
+        n_samples = messages.shape[0]
+        cell_xy = torch.floor(current_pos / cell_size + grid / 2).long()  # (B, J, 2)
+        on_grid = is_real & ((cell_xy >= 0) & (cell_xy < grid)).all(dim=-1)
+        cell_index = (cell_xy[..., 0] * grid + cell_xy[..., 1]).clamp(0, grid * grid - 1)
+        membership = F.one_hot(cell_index, grid * grid).to(messages.dtype)
+        membership = membership * on_grid[..., None].to(messages.dtype)  # (B, J, cells)
+        cell_sums = torch.einsum("bjc,bjd->bcd", membership, messages)
+        cell_counts = membership.sum(dim=1).clamp(min=1.0)  # (B, cells)
+        return (cell_sums / cell_counts[..., None]).reshape(n_samples, -1)
+
+
+def build_model(config: ModelConfig) -> ConversationPolicy:
+    """The network ``config`` describes (``ValueError`` for an unknown architecture)."""
+    if config.architecture not in ARCHITECTURES:
+        raise ValueError(
+            f"unknown architecture {config.architecture!r}: expected one of {sorted(ARCHITECTURES)}"
+        )
+    return ConversationPolicy(config)
+
+
+def count_flops_per_sample(config: ModelConfig, n_neighbours: int, history: int) -> int:
+    """Forward-pass FLOPs of one sample with ``J = n_neighbours`` real neighbours.
+
+    Counted as 2 x multiply-adds of the matrix products (elementwise gate
+    arithmetic, activations, biases and pooling are ignored, a few percent):
+
+    - a GRU with input size ``I`` and ``h`` units over ``H`` steps:
+      ``H * 3h * (I + h)`` multiply-adds (reset, update and candidate gates, each
+      an input and a hidden projection);
+    - Social-STM: ``J * (GRU(I=4) + GRU(I=A))``;
+    - KPM gate (mgpi, nso): ``J * (4 g + g)``, ``g = gate_hidden_size``;
+    - Self-STM (all but nso): ``GRU(I=A)``;
+    - policy: ``P_in * p + p * A``, ``p = policy_hidden_size`` and ``P_in`` the
+      pooled message (``2h``, or ``G^2 * 2h`` for socpool) plus ``h`` with a Self-STM.
+
+    A training step (forward + backward) costs about 3x this.
+    """
+    hidden, n_actions = config.hidden_size, config.n_actions
+    pooling = POOLING[config.architecture]
+
+    def gru_multiply_adds(input_size: int) -> int:
+        return history * 3 * hidden * (input_size + hidden)
+
+    multiply_adds = 0
+    policy_inputs = 0
+    if pooling is not None:
+        multiply_adds += n_neighbours * (
+            gru_multiply_adds(NONVERBAL_FEATURES) + gru_multiply_adds(n_actions)
+        )
+        policy_inputs += (config.socpool_grid**2 if pooling == "grid" else 1) * 2 * hidden
+    if pooling == "kpm":
+        gate_hidden = config.gate_hidden_size
+        multiply_adds += n_neighbours * (NONVERBAL_FEATURES * gate_hidden + gate_hidden)
+    if HAS_SELF_MEMORY[config.architecture]:
+        multiply_adds += gru_multiply_adds(n_actions)
+        policy_inputs += hidden
+    multiply_adds += (
+        policy_inputs * config.policy_hidden_size + config.policy_hidden_size * n_actions
+    )
+    return 2 * multiply_adds

@@ -1,0 +1,439 @@
+"""Tests of the MGpi network, its baselines, and checkpoints."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import torch
+import torch.nn.functional as F
+
+from mgpi_agent.models import (
+    ARCHITECTURES,
+    CHECKPOINT_FORMAT_VERSION,
+    ModelConfig,
+    NoKPMGateError,
+    build_model,
+    count_flops_per_sample,
+    load_checkpoint,
+    save_checkpoint,
+)
+from mgpi_agent.models.checkpoint import CHECKPOINT_FORMAT
+from social_party_env.core.observation import Observation, ObservationLayout
+
+ALL_ARCHITECTURES = sorted(ARCHITECTURES)
+NEIGHBOUR_ARCHITECTURES = ["eqpool", "mgpi", "nso", "socpool"]
+GATED_ARCHITECTURES = ["mgpi", "nso"]
+
+
+def small_config(architecture: str, n_actions: int = 6) -> ModelConfig:
+    return ModelConfig(
+        architecture=architecture,
+        n_actions=n_actions,
+        hidden_size=8,
+        gate_hidden_size=8,
+        policy_hidden_size=8,
+    )
+
+
+def random_observation(
+    generator: torch.Generator,
+    batch: tuple[int, ...],
+    n_neighbours: int,
+    history: int,
+    n_actions: int,
+    real_probability: float = 0.7,
+) -> Observation:
+    """Observations like the env's: padded slots hold zeros; positions within ~2 m."""
+    angle = torch.rand(*batch, n_neighbours, history, generator=generator) * 2 * math.pi
+    rel_gaze = torch.stack([torch.cos(angle), torch.sin(angle)], dim=-1)
+    rel_pos = (torch.rand(*batch, n_neighbours, history, 2, generator=generator) - 0.5) * 4.0
+    neighbour_actions = F.one_hot(
+        torch.randint(n_actions, (*batch, n_neighbours, history), generator=generator), n_actions
+    ).float()
+    own_actions = F.one_hot(
+        torch.randint(n_actions, (*batch, history), generator=generator), n_actions
+    ).float()
+    mask = (torch.rand(*batch, n_neighbours, generator=generator) < real_probability).float()
+    m4 = mask[..., None, None]
+    return Observation(rel_gaze * m4, rel_pos * m4, neighbour_actions * m4, own_actions, mask)
+
+
+def with_padding(
+    observation: Observation, extra_slots: int, generator: torch.Generator, fill: str = "garbage"
+) -> Observation:
+    """Append ``extra_slots`` padded neighbour slots (mask 0) holding garbage or NaN."""
+
+    def pad(tensor: torch.Tensor, neighbour_dim: int) -> torch.Tensor:
+        shape = list(tensor.shape)
+        shape[neighbour_dim] = extra_slots
+        if fill == "nan":
+            junk = torch.full(shape, float("nan"))
+        else:
+            junk = torch.randn(shape, generator=generator) * 100.0
+        return torch.cat([tensor, junk], dim=neighbour_dim)
+
+    mask = torch.cat(
+        [observation.mask, torch.zeros(*observation.mask.shape[:-1], extra_slots)], dim=-1
+    )
+    return Observation(
+        pad(observation.rel_gaze, -3),
+        pad(observation.rel_pos, -3),
+        pad(observation.neighbour_actions, -3),
+        observation.own_actions,
+        mask,
+    )
+
+
+@pytest.fixture(autouse=True)
+def single_thread() -> Iterator[None]:
+    """Tiny tensors: one intra-op thread is faster, and immune to a busy machine."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+# ----------------------------------------------------------------------------- shapes, config
+
+
+@pytest.mark.parametrize("architecture", ALL_ARCHITECTURES)
+@pytest.mark.parametrize("n_actions", [6, 7])
+def test_output_shape_for_any_leading_dims(architecture: str, n_actions: int) -> None:
+    generator = torch.Generator().manual_seed(0)
+    model = build_model(small_config(architecture, n_actions))
+    observation = random_observation(generator, (2, 3), 5, 4, n_actions)
+    logits = model(observation)
+    assert logits.shape == (2, 3, n_actions)
+    assert torch.isfinite(logits).all()
+    probs = model.probs(observation)
+    torch.testing.assert_close(probs.sum(-1), torch.ones(2, 3))
+
+
+def test_flat_env_observations_go_through_the_layout() -> None:
+    generator = torch.Generator().manual_seed(1)
+    layout = ObservationLayout(n_neighbours=4, history=3, n_actions=7)
+    observation = random_observation(generator, (10,), 4, 3, 7)
+    flat = layout.flatten(observation)
+    model = build_model(small_config("mgpi", 7))
+    torch.testing.assert_close(model(layout.split(flat)), model(observation))
+
+
+def test_unknown_architecture_lists_valid_names() -> None:
+    with pytest.raises(ValueError, match="mgpi.*nso|eqpool.*mgpi"):
+        ModelConfig(architecture="transformer")
+    with pytest.raises(ValueError, match="positive int"):
+        ModelConfig(hidden_size=0)
+    with pytest.raises(ValueError, match="unknown ModelConfig fields"):
+        ModelConfig.from_dict({"architecture": "mgpi", "layers": 3})
+
+
+def test_wrong_action_count_is_a_clear_error() -> None:
+    generator = torch.Generator().manual_seed(2)
+    model = build_model(small_config("mgpi", 7))
+    with pytest.raises(ValueError, match="A=6"):
+        model(random_observation(generator, (3,), 2, 2, 6))
+
+
+# ----------------------------------------------------------------------------- masking, J, H
+
+
+@pytest.mark.parametrize("architecture", ALL_ARCHITECTURES)
+@pytest.mark.parametrize("fill", ["garbage", "nan"])
+def test_padded_slots_change_nothing(architecture: str, fill: str) -> None:
+    generator = torch.Generator().manual_seed(3)
+    torch.manual_seed(3)
+    model = build_model(small_config(architecture))
+    observation = random_observation(generator, (16,), 4, 5, 6, real_probability=1.0)
+    observation = observation._replace(mask=observation.mask.clone())
+    observation.mask[0] = 0.0  # one sample with no neighbour at all
+    padded = with_padding(observation, extra_slots=8, generator=generator, fill=fill)
+    expected = model(observation)
+    logits = model(padded)
+    torch.testing.assert_close(logits, expected, rtol=1e-5, atol=1e-6)
+    logits.sum().backward()
+    assert all(torch.isfinite(p.grad).all() for p in model.parameters() if p.grad is not None)
+
+
+@pytest.mark.parametrize("architecture", NEIGHBOUR_ARCHITECTURES)
+def test_neighbour_order_does_not_matter(architecture: str) -> None:
+    generator = torch.Generator().manual_seed(4)
+    torch.manual_seed(4)
+    model = build_model(small_config(architecture))
+    observation = random_observation(generator, (12,), 6, 4, 6)
+    permutation = torch.randperm(6, generator=generator)
+    permuted = Observation(
+        observation.rel_gaze[:, permutation],
+        observation.rel_pos[:, permutation],
+        observation.neighbour_actions[:, permutation],
+        observation.own_actions,
+        observation.mask[:, permutation],
+    )
+    torch.testing.assert_close(model(permuted), model(observation), rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("architecture", ALL_ARCHITECTURES)
+def test_any_number_of_neighbours_and_history_at_test_time(architecture: str) -> None:
+    generator = torch.Generator().manual_seed(5)
+    model = build_model(small_config(architecture))
+    train_time = random_observation(generator, (8,), 4, 15, 6)
+    model(train_time).sum().backward()  # "trained" at J=4
+    with torch.no_grad():
+        many = model(random_observation(generator, (8,), 12, 15, 6))
+        short = model(random_observation(generator, (8,), 12, 3, 6))
+    assert many.shape == short.shape == (8, 6)
+
+
+def test_neighbours_change_the_output_unless_the_architecture_ignores_them() -> None:
+    generator = torch.Generator().manual_seed(6)
+    observation = random_observation(generator, (8,), 3, 4, 6, real_probability=1.0)
+    alone = observation._replace(mask=torch.zeros_like(observation.mask))
+    for architecture in ALL_ARCHITECTURES:
+        torch.manual_seed(6)
+        model = build_model(small_config(architecture))
+        differs = not torch.allclose(model(observation), model(alone))
+        assert differs == (architecture != "sso"), architecture
+
+
+def test_nso_ignores_own_actions_and_sso_uses_them() -> None:
+    generator = torch.Generator().manual_seed(7)
+    observation = random_observation(generator, (8,), 3, 4, 6)
+    other_self = observation._replace(own_actions=observation.own_actions.roll(1, dims=0))
+    for architecture, uses_self in [("nso", False), ("sso", True), ("mgpi", True)]:
+        model = build_model(small_config(architecture))
+        assert (not torch.allclose(model(observation), model(other_self))) == uses_self
+
+
+def test_socpool_drops_neighbours_off_the_grid() -> None:
+    generator = torch.Generator().manual_seed(8)
+    torch.manual_seed(8)
+    config = small_config("socpool")
+    model = build_model(config)
+    observation = random_observation(generator, (4,), 2, 3, 6, real_probability=1.0)
+    half_width = config.socpool_grid / 2 * config.socpool_cell_size_m
+    far = observation.rel_pos.clone()
+    far[:, 1, -1] = torch.tensor([half_width + 0.01, 0.0])  # just ahead of the grid's edge
+    far_observation = observation._replace(rel_pos=far)
+    only_first = far_observation._replace(mask=torch.tensor([[1.0, 0.0]]).expand(4, 2))
+    torch.testing.assert_close(model(far_observation), model(only_first))
+    near = far.clone()
+    near[:, 1, -1] = torch.tensor([half_width - 0.01, 0.0])
+    assert not torch.allclose(model(observation._replace(rel_pos=near)), model(only_first))
+
+
+# ----------------------------------------------------------------------------- KPM gate
+
+
+@pytest.mark.parametrize("architecture", GATED_ARCHITECTURES)
+def test_gate_is_in_unit_interval_even_for_extreme_inputs(architecture: str) -> None:
+    generator = torch.Generator().manual_seed(9)
+    model = build_model(small_config(architecture))
+    with torch.no_grad():
+        for parameter in model.gate.parameters():
+            parameter.mul_(20.0)  # push the hard-sigmoid into saturation both ways
+        weights = model.kpm_gate(
+            torch.randn(1000, 2, generator=generator) * 10,
+            torch.randn(1000, 2, generator=generator) * 10,
+        )
+    assert weights.shape == (1000,)
+    assert weights.min() >= 0.0 and weights.max() <= 1.0
+    assert weights.min() == 0.0 and weights.max() == 1.0
+
+
+@pytest.mark.parametrize("architecture", GATED_ARCHITECTURES)
+def test_kpm_gate_is_the_gate_used_in_forward(architecture: str) -> None:
+    generator = torch.Generator().manual_seed(10)
+    model = build_model(small_config(architecture))
+    observation = random_observation(generator, (3, 5), 6, 4, 6)
+    seen: list[torch.Tensor] = []
+    handle = model.gate.register_forward_hook(lambda module, inputs, output: seen.append(output))
+    model(observation)
+    handle.remove()
+    assert len(seen) == 1
+    inside = seen[0].squeeze(-1).reshape(3, 5, 6)
+    standalone = model.kpm_gate(observation.rel_gaze[..., -1, :], observation.rel_pos[..., -1, :])
+    assert standalone.shape == (3, 5, 6)
+    real = observation.mask > 0
+    torch.testing.assert_close(inside[real], standalone[real])
+
+
+@pytest.mark.parametrize("architecture", ["sso", "eqpool", "socpool"])
+def test_architectures_without_gate_say_so(architecture: str) -> None:
+    model = build_model(small_config(architecture))
+    assert not model.has_kpm_gate
+    with pytest.raises(NoKPMGateError, match=architecture):
+        model.kpm_gate(torch.zeros(3, 2), torch.zeros(3, 2))
+
+
+# ----------------------------------------------------------------------------- FLOPs
+
+
+def test_flop_count_follows_the_documented_formula() -> None:
+    config = ModelConfig(architecture="mgpi", n_actions=7)  # h=64, g=32, p=64
+    J, H, h, A = 12, 15, 64, 7
+    gru = lambda inputs: H * 3 * h * (inputs + h)  # noqa: E731
+    expected = (J * (gru(4) + gru(A)) + J * (4 * 32 + 32) + gru(A) + (2 * h + h) * 64 + 64 * A) * 2
+    assert count_flops_per_sample(config, J, H) == expected
+    sso = ModelConfig(architecture="sso", n_actions=7)
+    assert count_flops_per_sample(sso, 2, H) == count_flops_per_sample(sso, 12, H)
+    for architecture in ALL_ARCHITECTURES:
+        assert count_flops_per_sample(ModelConfig(architecture=architecture), J, H) > 0
+
+
+# ----------------------------------------------------------------------------- checkpoints
+
+
+@pytest.mark.parametrize("architecture", ALL_ARCHITECTURES)
+def test_checkpoint_round_trip(tmp_path: Path, architecture: str) -> None:
+    generator = torch.Generator().manual_seed(11)
+    config = small_config(architecture)
+    model = build_model(config)
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
+    observation = random_observation(generator, (6,), 3, 4, 6)
+    model(observation).sum().backward()
+    optimizer.step()
+    extra = {
+        "optimizer": optimizer.state_dict(),
+        "epoch": 3,
+        "torch_rng": torch.get_rng_state(),
+        "note": "hello",
+    }
+    path = save_checkpoint(tmp_path / "run" / "model.pt", model, config, extra)
+    assert sorted(p.name for p in path.parent.iterdir()) == ["model.pt"]  # no temp file left
+
+    loaded, loaded_config, loaded_extra = load_checkpoint(path)
+    assert loaded_config == config
+    with torch.no_grad():
+        torch.testing.assert_close(loaded(observation), model(observation), rtol=0, atol=0)
+    assert loaded_extra["epoch"] == 3 and loaded_extra["note"] == "hello"
+    torch.testing.assert_close(loaded_extra["torch_rng"], extra["torch_rng"])
+    resumed = torch.optim.Adam(loaded.parameters(), lr=1e-3)
+    resumed.load_state_dict(loaded_extra["optimizer"])
+
+
+def test_corrupt_and_foreign_files_are_value_errors(tmp_path: Path) -> None:
+    corrupt = tmp_path / "corrupt.pt"
+    corrupt.write_bytes(b"this is not a checkpoint")
+    with pytest.raises(ValueError, match="corrupt.pt.*corrupt"):
+        load_checkpoint(corrupt)
+
+    truncated = tmp_path / "truncated.pt"
+    config = small_config("mgpi")
+    save_checkpoint(truncated, build_model(config), config)
+    truncated.write_bytes(truncated.read_bytes()[:200])
+    with pytest.raises(ValueError, match="truncated.pt"):
+        load_checkpoint(truncated)
+
+    foreign = tmp_path / "foreign.pt"
+    torch.save({"weights": torch.zeros(3)}, foreign)
+    with pytest.raises(ValueError, match="foreign.pt is not an MGpi checkpoint"):
+        load_checkpoint(foreign)
+
+    with pytest.raises(FileNotFoundError):
+        load_checkpoint(tmp_path / "missing.pt")
+
+
+def test_other_format_version_is_a_value_error(tmp_path: Path) -> None:
+    path = tmp_path / "future.pt"
+    config = small_config("mgpi")
+    torch.save(
+        {
+            "format": CHECKPOINT_FORMAT,
+            "format_version": CHECKPOINT_FORMAT_VERSION + 1,
+            "config": config.to_dict(),
+            "state_dict": build_model(config).state_dict(),
+            "extra": {},
+        },
+        path,
+    )
+    with pytest.raises(ValueError, match="future.pt.*format version"):
+        load_checkpoint(path)
+
+
+def test_weights_not_matching_the_stated_architecture(tmp_path: Path) -> None:
+    path = tmp_path / "mislabelled.pt"
+    mgpi = small_config("mgpi")
+    torch.save(
+        {
+            "format": CHECKPOINT_FORMAT,
+            "format_version": CHECKPOINT_FORMAT_VERSION,
+            "config": small_config("socpool").to_dict(),
+            "state_dict": build_model(mgpi).state_dict(),
+            "extra": {},
+        },
+        path,
+    )
+    with pytest.raises(ValueError, match="mislabelled.pt.*'socpool'"):
+        load_checkpoint(path)
+
+
+def test_unloadable_extra_is_refused_and_old_file_kept(tmp_path: Path) -> None:
+    np = pytest.importorskip("numpy")
+    path = tmp_path / "model.pt"
+    config = small_config("mgpi")
+    model = build_model(config)
+    save_checkpoint(path, model, config, {"epoch": 1})
+    with pytest.raises(ValueError, match="weights_only"):
+        save_checkpoint(path, model, config, {"epoch": 2, "state": np.random.get_state()})
+    assert load_checkpoint(path)[2] == {"epoch": 1}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["model.pt"]
+
+
+# ----------------------------------------------------------------------------- learning
+
+
+def front_neighbour_task(
+    generator: torch.Generator, n_samples: int, n_actions: int, history: int
+) -> tuple[Observation, torch.Tensor]:
+    """Two real neighbours, one ahead (x > 0) and one behind, in random slot order, plus
+    a padded slot; the target is the last action of the neighbour ahead."""
+    observation = random_observation(
+        generator, (n_samples,), 3, history, n_actions, real_probability=1.0
+    )
+    rel_pos = observation.rel_pos.clone()
+    rel_pos[:, 0, :, 0] = rel_pos[:, 0, :, 0].abs() + 0.2  # neighbour 0 ahead ...
+    rel_pos[:, 1, :, 0] = -rel_pos[:, 1, :, 0].abs() - 0.2  # ... neighbour 1 behind
+    mask = torch.tensor([1.0, 1.0, 0.0]).expand(n_samples, 3)
+    swap = torch.rand(n_samples, generator=generator) < 0.5
+    order = torch.where(swap[:, None], torch.tensor([1, 0, 2]), torch.tensor([0, 1, 2]))
+    rows = torch.arange(n_samples)[:, None]
+    target = observation.neighbour_actions[:, 0, -1].argmax(-1)
+    shuffled = Observation(
+        observation.rel_gaze[rows, order] * mask[..., None, None],
+        rel_pos[rows, order] * mask[..., None, None],
+        observation.neighbour_actions[rows, order] * mask[..., None, None],
+        observation.own_actions,
+        mask,
+    )
+    return shuffled, target
+
+
+@pytest.mark.parametrize(("architecture", "generalises"), [("mgpi", True), ("eqpool", False)])
+def test_learns_a_target_given_by_the_neighbour_in_front(
+    architecture: str, generalises: bool
+) -> None:
+    """A few hundred Adam steps fit the task; with the KPM gate they also generalise.
+
+    (Measured: MGpi and NSO reach ~1e-4 held-out loss; EQPOOL and SOCPOOL fit the
+    training set but memorise it, held-out loss above log(A): without a gate the
+    "who is ahead" selection has to be learnt inside the messages.)
+    """
+    generator = torch.Generator().manual_seed(12)
+    torch.manual_seed(12)
+    n_actions = 6
+    train_observation, train_target = front_neighbour_task(generator, 512, n_actions, 3)
+    test_observation, test_target = front_neighbour_task(generator, 256, n_actions, 3)
+    model = build_model(ModelConfig(architecture=architecture, n_actions=n_actions, hidden_size=16))
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-2)
+    for _ in range(250):
+        loss = F.cross_entropy(model(train_observation), train_target)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    with torch.no_grad():
+        test_loss = F.cross_entropy(model(test_observation), test_target)
+    assert loss.item() < 0.25 * math.log(n_actions)
+    if generalises:
+        assert test_loss.item() < 0.5 * math.log(n_actions)
