@@ -335,11 +335,17 @@ def resolve_default_gate() -> GateFunction:
     return gate
 
 
+def _default_eps(gate: GateFunction | None) -> float:
+    """eps stored with a gate (chosen when it was trained), else the module default."""
+    metadata = getattr(gate, "metadata", None) or {}
+    return float(metadata.get("eps", DEFAULT_GATE_EPS))
+
+
 def detect_groups(
     positions: np.ndarray,
     orientations: np.ndarray,
     gate: GateFunction | None = None,
-    eps: float = DEFAULT_GATE_EPS,
+    eps: float | None = None,
     min_samples: int = 2,
     *,
     backend: Backend = "sklearn",
@@ -351,7 +357,10 @@ def detect_groups(
         orientations: ``(N,)`` radians (0 = +x, counter-clockwise).
         gate: a :class:`GateFunction`; ``None`` uses the package's default gate
             (:func:`resolve_default_gate`).
-        eps, min_samples, backend: see :func:`cluster`.
+        eps: DBSCAN radius on gate distances; ``None`` takes the eps stored with
+            the gate (the shipped default gate carries the eps chosen, without real
+            labels, on simulated episodes), else ``DEFAULT_GATE_EPS``.
+        min_samples, backend: see :func:`cluster`.
 
     Returns:
         ``(N,)`` int64 labels (see :func:`cluster`).
@@ -361,11 +370,13 @@ def detect_groups(
         NoDefaultGateError: ``gate`` is ``None`` and no default gate is installed.
     """
     pos, ori = validate_frame(positions, orientations)
-    _validate_eps(eps, min_samples)
     if pos.shape[0] <= 1:
+        _validate_eps(DEFAULT_GATE_EPS if eps is None else eps, min_samples)
         return np.zeros(pos.shape[0], dtype=np.int64)
     if gate is None:
         gate = resolve_default_gate()
+    eps = _default_eps(gate) if eps is None else eps
+    _validate_eps(eps, min_samples)
     return cluster(gate_distance_matrix(pos, ori, gate), eps, min_samples, backend=backend)
 
 
@@ -383,13 +394,12 @@ class GroupDetector:
     def __init__(
         self,
         gate: GateFunction | None = None,
-        eps: float = DEFAULT_GATE_EPS,
+        eps: float | None = None,
         min_samples: int = 2,
         *,
         backend: Backend = "sklearn",
         _pose_only: bool = False,
     ) -> None:
-        self.eps, self.min_samples = _validate_eps(eps, min_samples)
         if backend not in ("sklearn", "numpy"):
             raise ValueError(f"backend must be 'sklearn' or 'numpy', got {backend!r}")
         self.backend: Backend = backend
@@ -397,6 +407,9 @@ class GroupDetector:
         self.gate: GateFunction | None = (
             None if self.pose_only else (gate if gate is not None else resolve_default_gate())
         )
+        if eps is None:
+            eps = DEFAULT_POSE_EPS if self.pose_only else _default_eps(self.gate)
+        self.eps, self.min_samples = _validate_eps(eps, min_samples)
 
     @classmethod
     def from_pose_only(
