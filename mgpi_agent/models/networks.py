@@ -142,8 +142,16 @@ class ConversationPolicy(nn.Module):
             )
         return self.gate(torch.cat([rel_gaze, rel_pos], dim=-1)).squeeze(-1)
 
-    def forward(self, observation: Observation) -> torch.Tensor:
-        """Action logits ``(*batch, A)`` of observations with leading dims ``(*batch)``."""
+    def forward(self, observation: Observation, neighbour_index: torch.Tensor | None = None) -> torch.Tensor:
+        """Action logits ``(*batch, A)`` of observations with leading dims ``(*batch)``.
+
+        ``neighbour_index`` (optional, ``(W, N, J)``, -1 for padding) says that the
+        batch is ``W`` whole windows with every one of their ``N`` slots observing,
+        and which slot each neighbour is. The conversational encoder C depends only
+        on the neighbour's own action history, which is that slot's ``own_actions``,
+        so it then runs once per person instead of once per (observer, neighbour)
+        pair; the result is the same up to float rounding.
+        """
         own_actions = observation.own_actions
         batch_shape = own_actions.shape[:-2]
         history, n_actions = own_actions.shape[-2:]
@@ -154,7 +162,7 @@ class ConversationPolicy(nn.Module):
             )
         features: list[torch.Tensor] = []
         if self.pooling is not None:
-            features.append(self._pooled_neighbour_message(observation))
+            features.append(self._pooled_neighbour_message(observation, neighbour_index))
         if self.self_encoder is not None:
             features.append(
                 last_hidden_state(self.self_encoder, own_actions.reshape(-1, history, n_actions))
@@ -168,7 +176,9 @@ class ConversationPolicy(nn.Module):
 
     # ------------------------------------------------------------------ social signal gating
 
-    def _pooled_neighbour_message(self, observation: Observation) -> torch.Tensor:
+    def _pooled_neighbour_message(
+        self, observation: Observation, neighbour_index: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """``(B, P)`` pooled neighbour message, ``B`` the flattened batch."""
         rel_gaze, rel_pos = observation.rel_gaze, observation.rel_pos
         n_neighbours, history = rel_gaze.shape[-3:-1]
@@ -181,7 +191,10 @@ class ConversationPolicy(nn.Module):
         is_real = observation.mask.reshape(-1, n_neighbours) > 0.5  # (B, J)
 
         nonverbal = torch.cat([rel_gaze, rel_pos], dim=-1)  # (B, J, H, 4)
-        messages = self._neighbour_messages(nonverbal, neighbour_actions, is_real)  # (B, J, 2h)
+        shared = None
+        if neighbour_index is not None:
+            shared = self._shared_conversational_messages(observation.own_actions, neighbour_index)
+        messages = self._neighbour_messages(nonverbal, neighbour_actions, is_real, shared)  # (B, J, 2h)
 
         # current step only; padded slots are zeroed so that garbage (even NaN) in
         # them can reach neither the output nor the gradients
@@ -198,12 +211,36 @@ class ConversationPolicy(nn.Module):
         n_real = real_weight.sum(dim=1, keepdim=True).clamp(min=1.0)  # no neighbour -> zero message
         return torch.einsum("bj,bjd->bd", weights, messages) / n_real
 
+    def _shared_conversational_messages(
+        self, own_actions: torch.Tensor, neighbour_index: torch.Tensor
+    ) -> torch.Tensor:
+        """C of every neighbour ``(W*N*J, h)`` from one C pass over the ``W*N`` people."""
+        if own_actions.dim() != 4 or neighbour_index.shape[:2] != own_actions.shape[:2]:
+            raise ValueError(
+                "neighbour_index needs window batches: own_actions (W, N, H, A) and "
+                f"neighbour_index (W, N, J), got {tuple(own_actions.shape)} and "
+                f"{tuple(neighbour_index.shape)}"
+            )
+        assert self.conversational_encoder is not None
+        windows, slots, history, n_actions = own_actions.shape
+        per_person = last_hidden_state(
+            self.conversational_encoder, own_actions.reshape(windows * slots, history, n_actions)
+        ).reshape(windows, slots, -1)
+        window = torch.arange(windows, device=own_actions.device)[:, None, None]
+        gathered = per_person[window, neighbour_index.clamp(min=0)]  # (W, N, J, h)
+        return gathered.reshape(-1, gathered.shape[-1])
+
     def _neighbour_messages(
-        self, nonverbal: torch.Tensor, neighbour_actions: torch.Tensor, is_real: torch.Tensor
+        self,
+        nonverbal: torch.Tensor,
+        neighbour_actions: torch.Tensor,
+        is_real: torch.Tensor,
+        shared_conversational: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Social-STM messages ``[N, C]`` ``(B, J, 2h)``; zeros for padded slots.
 
-        Both GRUs run once over all real ``(sample, neighbour)`` rows together.
+        Both GRUs run once over all real ``(sample, neighbour)`` rows together; with
+        ``shared_conversational`` (``(B*J, h)``) C is taken from it instead.
         """
         assert self.nonverbal_encoder is not None and self.conversational_encoder is not None
         n_samples, n_neighbours, history, _ = nonverbal.shape
@@ -212,23 +249,21 @@ class ConversationPolicy(nn.Module):
         neighbour_actions = neighbour_actions.reshape(rows, history, -1)
         message_size = 2 * self.config.hidden_size
 
-        def encode(nonverbal_rows: torch.Tensor, action_rows: torch.Tensor) -> torch.Tensor:
-            return torch.cat(
-                [
-                    last_hidden_state(self.nonverbal_encoder, nonverbal_rows),
-                    last_hidden_state(self.conversational_encoder, action_rows),
-                ],
-                dim=-1,
-            )
+        def encode(nonverbal_rows: torch.Tensor, action_rows: torch.Tensor, row_index: torch.Tensor | None) -> torch.Tensor:
+            if shared_conversational is None:
+                conversational = last_hidden_state(self.conversational_encoder, action_rows)
+            else:
+                conversational = shared_conversational if row_index is None else shared_conversational[row_index]
+            return torch.cat([last_hidden_state(self.nonverbal_encoder, nonverbal_rows), conversational], dim=-1)
 
         is_real_row = is_real.reshape(rows)
         if bool(is_real_row.all()):
-            messages = encode(nonverbal, neighbour_actions)
+            messages = encode(nonverbal, neighbour_actions, None)
         else:
             real_rows = is_real_row.nonzero().squeeze(1)
             messages = nonverbal.new_zeros(rows, message_size)
             if real_rows.numel() > 0:
-                real_messages = encode(nonverbal[real_rows], neighbour_actions[real_rows])
+                real_messages = encode(nonverbal[real_rows], neighbour_actions[real_rows], real_rows)
                 messages = messages.index_copy(0, real_rows, real_messages)
         return messages.reshape(n_samples, n_neighbours, message_size)
 

@@ -101,7 +101,23 @@ def observe(
     n_actions: int,
     observers: Array | None = None,
 ) -> Observation:
-    """Observations of ``observers`` over history windows.
+    """Observations of ``observers`` over history windows (see :func:`observe_with_neighbours`)."""
+    return observe_with_neighbours(
+        positions, gazes, actions, present, n_neighbours=n_neighbours, n_actions=n_actions, observers=observers
+    )[0]
+
+
+def observe_with_neighbours(
+    positions: Array,
+    gazes: Array,
+    actions: Array,
+    present: Array,
+    *,
+    n_neighbours: int,
+    n_actions: int,
+    observers: Array | None = None,
+) -> tuple[Observation, Array]:
+    """Observations of ``observers`` over history windows, and who their neighbours are.
 
     Args:
         positions: ``(B, H, N, 2)`` positions over the window, oldest first, metres.
@@ -113,7 +129,9 @@ def observe(
         observers: ``(B, M)`` integer slots of the observers; default all ``N``.
 
     Returns:
-        An :class:`Observation` with leading dims ``(B, M)``, float32.
+        An :class:`Observation` with leading dims ``(B, M)``, float32, and the
+        ``(B, M, J)`` slot of each neighbour (-1 for padding): a learner can then
+        encode each person's own history once and share it among its observers.
     """
     xp = _namespace(positions, gazes, actions, present)
     device = array_api_compat.device(positions)
@@ -157,13 +175,14 @@ def observe(
     eye = xp.eye(n_actions, dtype=xp.float32, device=device)
     neighbour_actions = eye[actions_by_agent[b3, order]] * m5
     own_actions = eye[actions_by_agent[b2, observers]]
-    return Observation(
+    observation = Observation(
         xp.astype(rel_gaze, xp.float32),
         xp.astype(rel_pos, xp.float32),
         neighbour_actions,
         own_actions,
         mask,
     )
+    return observation, xp.where(valid, order, xp.asarray(-1, dtype=order.dtype, device=device))
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,231 @@
+"""Parameter-shared PPO (Stable-Baselines3) on ``social_party_v0`` through SuperSuit.
+
+Every guest is one "environment" of a SuperSuit vector env and all guests share one
+policy network, trained on the env's default expert reward (the probability the
+scripted expert gives to the action taken). The pipeline is::
+
+    social_party_v0.parallel_env(...)            # scenes of 5-14 people
+      -> social_party_env.wrappers.pad_agents_v0  # always 14 agents: absent slots get zero
+                                                  #   obs, reward 0, infos["present"] = 0
+      -> supersuit.pettingzoo_env_to_vec_env_v1   # one vector slot per possible agent
+      -> supersuit.concat_vec_envs_v1(..., base_class="stable_baselines3")
+
+(SuperSuit's own ``black_death_v3`` cannot be used instead of ``pad_agents_v0``: it
+copies ``agents`` at reset, so it does not cover people absent from the start, and it
+ends an episode only when all agents are terminated *and* truncated, which never
+happens with this truncating env.)
+
+The script prints and plots (``<out>/sb3_ppo_reward.png``) the mean expert reward per
+present agent-step of the training rollouts, next to the random policy's and the
+expert's own mean reward, and the trained (deterministic) policy's, all measured by
+:func:`evaluate` on the same layouts and seeds.
+
+Measured on the 2-core CPU development machine (torch 2.13 CPU, SB3 2.9.2, SuperSuit 3.11),
+static scenario, procedural layouts, ``history=15``, ``max_cycles=200``::
+
+    python examples/sb3_ppo.py --timesteps 200000 --out outputs/sb3_ppo
+
+took 4 min 45 s wall clock (259 s of training, the rest imports and evaluation) with the
+machine shared with other jobs (load average 5-7), and reached a mean expert reward per
+present agent-step of **0.644** for the trained greedy policy, against **0.170** for the
+random policy and **0.978** for the expert (8 evaluation episodes, seeds 10000-10007);
+the training rollouts' mean rose from 0.17 to about 0.65-0.70.
+
+``--tiny`` runs a few hundred steps on a reduced env (for the test suite only).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from social_party_env import social_party_v0
+from social_party_env.wrappers import pad_agents_v0
+
+#: A policy for :func:`evaluate`: ``(observations (n, D), infos of those n agents) -> actions (n,)``.
+Policy = Callable[[np.ndarray, Sequence[dict]], np.ndarray]
+
+
+def make_env(scenario: str, history: int, max_cycles: int, layouts: object = "procedural"):
+    """The raw parallel env with the settings this example uses."""
+    return social_party_v0.parallel_env(
+        scenario=scenario, layouts=layouts, history=history, max_cycles=max_cycles
+    )
+
+
+def make_vec_env(scenario: str, n_envs: int, history: int, max_cycles: int, seed: int):
+    """``n_envs`` padded copies of the env, concatenated into one SB3 ``VecEnv``."""
+    import supersuit as ss
+
+    env = pad_agents_v0(make_env(scenario, history, max_cycles))
+    vec = ss.pettingzoo_env_to_vec_env_v1(env)
+    vec = ss.concat_vec_envs_v1(vec, n_envs, num_cpus=0, base_class="stable_baselines3")
+    vec.venv.reset(seed=seed)  # seeds every copy (seed + i); SB3's later resets continue those streams
+    return vec
+
+
+def evaluate(
+    policy: Policy,
+    scenario: str,
+    seeds: Sequence[int],
+    history: int,
+    max_cycles: int,
+) -> float:
+    """Mean expert reward per present agent-step of ``policy``, one episode per seed.
+
+    The unpadded env is used, so only the people of each scene are counted.
+    """
+    env = make_env(scenario, history, max_cycles)
+    total, count = 0.0, 0
+    for seed in seeds:
+        observations, infos = env.reset(seed=int(seed))
+        while env.agents:
+            agents = list(env.agents)
+            obs = np.stack([observations[a] for a in agents])
+            actions = np.asarray(policy(obs, [infos[a] for a in agents])).reshape(-1)
+            observations, rewards, _, _, infos = env.step(
+                {a: int(x) for a, x in zip(agents, actions, strict=True)}
+            )
+            total += sum(rewards.values())
+            count += len(rewards)
+    env.close()
+    return total / max(count, 1)
+
+
+def random_policy(n_actions: int, seed: int) -> Policy:
+    rng = np.random.default_rng(seed)
+    return lambda obs, infos: rng.integers(n_actions, size=len(obs))
+
+
+def expert_policy(obs: np.ndarray, infos: Sequence[dict]) -> np.ndarray:
+    return np.array([info["expert_action"] for info in infos])
+
+
+def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--timesteps", type=int, default=200_000,
+                        help="agent-steps of training (padded slots included)")
+    parser.add_argument("--scenario", choices=("static", "dynamic"), default="static")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=Path("outputs/sb3_ppo"))
+    parser.add_argument("--n-envs", type=int, default=4, help="scenes simulated side by side")
+    parser.add_argument("--history", type=int, default=15, help="H, steps of history observed")
+    parser.add_argument("--max-cycles", type=int, default=200, help="steps per episode")
+    parser.add_argument("--eval-episodes", type=int, default=8)
+    parser.add_argument("--tiny", action="store_true", help="a handful of steps (tests)")
+    args = parser.parse_args(argv)
+    if args.tiny:
+        args.timesteps, args.n_envs, args.history = 448, 1, 3
+        args.max_cycles, args.eval_episodes = 20, 1
+    return args
+
+
+def main(argv: Sequence[str] | None = None) -> dict[str, float]:
+    """Train, evaluate, plot; returns the numbers it prints."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.utils import set_random_seed
+
+    args = parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    # not PPO(seed=...): that calls VecEnv.seed(), which SuperSuit's ConcatVecEnv lacks
+    set_random_seed(args.seed)
+    start = time.perf_counter()
+
+    vec = make_vec_env(args.scenario, args.n_envs, args.history, args.max_cycles, args.seed)
+    n_actions = int(vec.action_space.n)
+
+    class PresentReward(BaseCallback):
+        """Mean reward over present (non-padding) agent-steps of each rollout."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.curve: list[tuple[int, float]] = []
+            self._sum, self._count = 0.0, 0
+
+        def _on_step(self) -> bool:
+            present = np.array([info.get("present", 1) for info in self.locals["infos"]], dtype=bool)
+            self._sum += float(np.asarray(self.locals["rewards"])[present].sum())
+            self._count += int(present.sum())
+            return True
+
+        def _on_rollout_end(self) -> None:
+            if self._count:
+                self.curve.append((self.num_timesteps, self._sum / self._count))
+                print(f"agent-steps {self.num_timesteps:>9d}  training reward {self.curve[-1][1]:.3f}"
+                      f"  ({time.perf_counter() - start:.0f} s)", flush=True)
+            self._sum, self._count = 0.0, 0
+
+    n_steps = 16 if args.tiny else 128
+    model = PPO(
+        "MlpPolicy",
+        vec,
+        n_steps=n_steps,
+        batch_size=n_steps * vec.num_envs // 4,
+        n_epochs=1 if args.tiny else 4,
+        learning_rate=5e-4,
+        gamma=0.8,
+        gae_lambda=0.9,
+        ent_coef=0.0,
+        policy_kwargs={"net_arch": [128, 128]},
+        device="cpu",
+        verbose=0,
+    )
+    callback = PresentReward()
+    model.learn(total_timesteps=args.timesteps, callback=callback)
+    train_s = time.perf_counter() - start
+    vec.close()
+
+    seeds = [10_000 + args.seed * 1000 + k for k in range(args.eval_episodes)]
+
+    def ppo_policy(obs: np.ndarray, infos: Sequence[dict]) -> np.ndarray:
+        return model.predict(obs, deterministic=True)[0]
+
+    kwargs = {"scenario": args.scenario, "seeds": seeds, "history": args.history,
+              "max_cycles": args.max_cycles}
+    results = {
+        "random": evaluate(random_policy(n_actions, args.seed), **kwargs),
+        "expert": evaluate(expert_policy, **kwargs),
+        "ppo": evaluate(ppo_policy, **kwargs),
+        "train_last_rollout": callback.curve[-1][1] if callback.curve else float("nan"),
+        "train_seconds": train_s,
+        "total_seconds": time.perf_counter() - start,
+    }
+
+    steps, values = zip(*callback.curve, strict=True) if callback.curve else ((), ())
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.plot(steps, values, label="PPO (training rollouts)")
+    ax.axhline(results["expert"], color="tab:green", ls="--", label=f"expert {results['expert']:.3f}")
+    ax.axhline(results["random"], color="tab:red", ls="--", label=f"random {results['random']:.3f}")
+    ax.axhline(results["ppo"], color="tab:blue", ls=":", label=f"PPO final, greedy {results['ppo']:.3f}")
+    ax.set_xlabel("agent-steps (padded slots included)")
+    ax.set_ylabel("mean expert reward per agent-step")
+    ax.set_title(f"SB3 PPO, parameter-shared, {args.scenario} scenario")
+    ax.set_ylim(0, 1.05)
+    ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(args.out / "sb3_ppo_reward.png", dpi=100)
+    plt.close(fig)
+    (args.out / "sb3_ppo_results.json").write_text(
+        json.dumps({**results, "curve": callback.curve, "args": {k: str(v) for k, v in vars(args).items()}}, indent=1)
+    )
+
+    print(
+        f"mean expert reward per agent-step: random {results['random']:.3f}, "
+        f"PPO {results['ppo']:.3f}, expert {results['expert']:.3f} "
+        f"({len(seeds)} episodes; trained in {train_s:.0f} s)"
+    )
+    return results
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,53 @@
+"""The library examples run end to end with ``--tiny``, so that an API change shows up in CI."""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import sys
+from pathlib import Path
+from types import ModuleType
+
+import pytest
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def _load(name: str) -> ModuleType:
+    spec = importlib.util.spec_from_file_location(f"example_{name}", EXAMPLES / f"{name}.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def _check(results: dict[str, float], out: Path, png: str, key: str = "ppo") -> None:
+    assert (out / png).is_file() and (out / png).stat().st_size > 0
+    for name in ("random", "expert", key):
+        assert 0.0 <= results[name] <= 1.0 and math.isfinite(results[name])
+    assert results["expert"] > results["random"]
+
+
+def test_sb3_ppo_tiny(tmp_path: Path) -> None:
+    pytest.importorskip("supersuit", reason="SuperSuit is not installed (pip install -e '.[sb3]')")
+    pytest.importorskip("stable_baselines3", reason="Stable-Baselines3 is not installed (pip install -e '.[sb3]')")
+    results = _load("sb3_ppo").main(["--tiny", "--out", str(tmp_path)])
+    _check(results, tmp_path, "sb3_ppo_reward.png")
+
+
+def test_torchrl_ppo_tiny(tmp_path: Path) -> None:
+    pytest.importorskip("torchrl", reason="TorchRL is not installed (pip install -e '.[torchrl]')")
+    pytest.importorskip("tensordict", reason="tensordict is not installed (pip install -e '.[torchrl]')")
+    results = _load("torchrl_ppo").main(["--tiny", "--out", str(tmp_path)])
+    _check(results, tmp_path, "torchrl_ppo_reward.png")
+
+
+def test_evaluate_random_and_expert() -> None:
+    """The evaluation helper alone: the expert beats random on the same seeds."""
+    pytest.importorskip("supersuit", reason="SuperSuit is not installed (pip install -e '.[sb3]')")
+    module = _load("sb3_ppo")
+    kwargs = {"scenario": "dynamic", "seeds": [0, 1], "history": 2, "max_cycles": 30}
+    random = module.evaluate(module.random_policy(7, 0), **kwargs)
+    expert = module.evaluate(module.expert_policy, **kwargs)
+    assert expert > 0.8 > 0.4 > random

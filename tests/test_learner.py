@@ -1,0 +1,290 @@
+"""The learner: demonstrations, training windows, training, resume, evaluation, CLI."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from mgpi_agent.cli import main as cli_main
+from mgpi_agent.data import WindowDataset, two_fold_split
+from mgpi_agent.demonstrations import (
+    DemoConfig,
+    DemoSet,
+    Episode,
+    load_demonstrations,
+    run_episode,
+    simulate,
+)
+from mgpi_agent.evaluate import evaluate, evaluate_checkpoint
+from mgpi_agent.train import TrainConfig, final_weights, train
+from social_party_env import Layout, social_party_v0
+from social_party_env.core.observation import FIELDS
+
+TINY = DemoConfig(layouts=(("procedural", 4),), scenarios=("static", "dynamic"), steps=30, seed=3)
+
+
+@pytest.fixture(scope="module")
+def tiny_demos(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return simulate(TINY, tmp_path_factory.mktemp("tiny"), progress=False)
+
+
+def tiny_train_config(**changes: object) -> TrainConfig:
+    values: dict[str, object] = dict(
+        n_neighbours=2, history=4, hidden_size=8, batch_size=256, epochs=3,
+        samples_per_epoch=512, learning_rate=3e-3, progress=False,
+    )
+    values.update(changes)
+    return TrainConfig(**values)  # type: ignore[arg-type]
+
+
+# --------------------------------------------------------------------------- demonstrations
+
+
+def test_demonstrations_are_reproducible_and_resume(tiny_demos: Path, tmp_path: Path) -> None:
+    again = simulate(TINY, tmp_path / "again", progress=False)
+    files = sorted(p.name for p in tiny_demos.iterdir())
+    assert files == sorted(p.name for p in again.iterdir())
+    assert len(files) == 1 + 2 * 4
+    for name in files:  # bit for bit, metadata and zip headers included
+        assert (tiny_demos / name).read_bytes() == (again / name).read_bytes(), name
+
+    # resume: a missing episode is simulated again, finished ones are left alone
+    episodes = sorted(again.glob("*.npz"))
+    episodes[2].unlink()
+    kept = episodes[0].stat().st_mtime_ns
+    simulate(TINY, again, progress=False)
+    assert episodes[2].read_bytes() == (tiny_demos / episodes[2].name).read_bytes()
+    assert episodes[0].stat().st_mtime_ns == kept
+
+    with pytest.raises(ValueError, match="another config"):
+        simulate(DemoConfig(layouts=(("procedural", 4),), steps=31, seed=3), again, progress=False)
+
+    demo_set = load_demonstrations(tiny_demos)
+    assert demo_set.scenarios == ("dynamic", "static")
+    e = demo_set.select(scenario="static").episodes[0]
+    n = e.n_agents
+    assert e.positions.shape == (31, n, 2) and e.positions.dtype == np.float32
+    assert e.actions.shape == (31, n) and e.actions.dtype == np.int8
+    assert e.group_ids.dtype == np.int16 and e.expert_probs.shape == (30, n, 6)
+    np.testing.assert_allclose(e.expert_probs.sum(-1), 1.0, atol=1e-5)
+    # the demonstrated next action always has positive expert probability
+    taken = np.take_along_axis(e.expert_probs, e.actions[1:, :, None].astype(np.int64), -1)
+    assert (taken > 0).all()
+
+
+def test_load_demonstrations_errors(tiny_demos: Path, tmp_path: Path) -> None:
+    with pytest.raises(FileNotFoundError):
+        load_demonstrations(tmp_path / "missing")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ValueError, match="empty"):
+        load_demonstrations(tmp_path / "empty")
+    (tmp_path / "foreign").mkdir()
+    (tmp_path / "foreign" / "notes.txt").write_text("hello")
+    with pytest.raises(ValueError, match="not a demonstration folder"):
+        load_demonstrations(tmp_path / "foreign")
+    (tmp_path / "foreign" / "manifest.json").write_text(json.dumps({"format": "other"}))
+    with pytest.raises(ValueError, match="not a demonstration manifest"):
+        load_demonstrations(tmp_path / "foreign")
+    old = tmp_path / "old"
+    old.mkdir()
+    manifest = json.loads((tiny_demos / "manifest.json").read_text())
+    manifest["format_version"] = 0
+    (old / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(ValueError, match="format version"):
+        load_demonstrations(old)
+
+
+# --------------------------------------------------------------------------- windows
+
+
+def test_windows_equal_the_env_observations(tiny_demos: Path) -> None:
+    demo_set = load_demonstrations(tiny_demos, scenario="dynamic")
+    J, H = 5, 7
+    dataset = WindowDataset(demo_set, J, H)
+    k = 1
+    episode = demo_set.episodes[k]
+    env = social_party_v0.parallel_env(
+        scenario="dynamic", layouts=episode.layout_source, n_neighbours=J, history=H,
+        max_cycles=episode.steps,
+    )
+    observations, infos = env.reset(seed=episode.seed, options={"layout": episode.layout_index})
+    flat = []
+    for _ in range(episode.steps):
+        flat.append(np.stack([observations[a] for a in env.agents]))
+        observations, _, _, _, infos = env.step({a: infos[a]["expert_action"] for a in env.agents})
+    expected = env.observation_layout.split(np.stack(flat))  # (T, n, ...)
+
+    index = torch.nonzero(dataset.samples[:, 0] == k).squeeze(1)
+    batch = dataset.batch(index)
+    _, t, agent = dataset.samples[index].T.numpy()
+    for name in FIELDS:
+        got = getattr(batch.observation, name).numpy()
+        np.testing.assert_allclose(got, getattr(expected, name)[t, agent], atol=1e-5, err_msg=name)
+    np.testing.assert_array_equal(batch.target.numpy(), episode.actions[t + 1, agent])
+    np.testing.assert_array_equal(batch.expert_probs.numpy(), episode.expert_probs[t, agent])
+
+
+def test_two_fold_split_is_by_layout_and_balanced(tiny_demos: Path) -> None:
+    demo_set = load_demonstrations(tiny_demos)
+    a, b = two_fold_split(demo_set, seed=0)
+    layouts_a = {e.layout_key for e in a}
+    layouts_b = {e.layout_key for e in b}
+    assert not layouts_a & layouts_b
+    assert len(layouts_a) == len(layouts_b) == 2
+    assert len(a) + len(b) == len(demo_set)  # both scenarios of a layout stay together
+    assert two_fold_split(demo_set, seed=0)[0].episodes == a.episodes
+
+
+# --------------------------------------------------------------------------- learning
+
+
+def pair_layouts(n_layouts: int, n_pairs: int, rng: np.random.Generator) -> list[Layout]:
+    """Pairs facing each other, far apart: the nearest neighbour is the partner."""
+    layouts = []
+    for k in range(n_layouts):
+        positions, orientations, groups = [], [], []
+        for p in range(n_pairs):
+            centre = np.array([6.0 * p, 6.0 * rng.random()])
+            angle = rng.uniform(-np.pi, np.pi)
+            half = 0.4 * np.array([np.cos(angle), np.sin(angle)])
+            positions += [centre - half, centre + half]
+            orientations += [angle, angle + np.pi]
+            groups += [p, p]
+        layouts.append(Layout(np.array(positions), np.array(orientations), np.array(groups), "pairs", k))
+    return layouts
+
+
+@pytest.fixture(scope="module")
+def pairs() -> tuple[DemoSet, DemoSet]:
+    """In a pair, WHEN the listener responds is set by how long its partner has been
+    addressing it (the expert's response delay): visible to a model that observes the
+    neighbour, invisible in the listener's own history (all LISTENING for longer than H)."""
+    layouts = pair_layouts(8, 3, np.random.default_rng(0))
+    env = social_party_v0.parallel_env(scenario="static", layouts=layouts, max_cycles=120)
+    episodes = [
+        Episode(**run_episode(env, k, 100 + k, 120), scenario="static", layout_source="pairs",
+                layout_index=k, seed=100 + k, n_actions=6, episode=k)
+        for k in range(8)
+    ]
+    return DemoSet(tuple(episodes[:6])), DemoSet(tuple(episodes[6:]))
+
+
+@pytest.fixture(scope="module")
+def pair_runs(pairs: tuple[DemoSet, DemoSet]) -> dict[str, tuple[list[dict[str, float]], dict]]:
+    train_set, test_set = pairs
+    runs = {}
+    for arch in ("mgpi", "sso"):
+        config = TrainConfig(architecture=arch, n_neighbours=1, history=8, hidden_size=16,
+                             batch_size=512, epochs=5, learning_rate=1e-2, progress=False)
+        result = train(config, train_set)
+        runs[arch] = (result.history, evaluate(result.model, test_set, 1, 8))
+    return runs
+
+
+def test_training_lowers_the_loss_well_below_uniform(pair_runs: dict) -> None:
+    uniform = math.log(6)
+    for history, test in pair_runs.values():
+        assert history[-1]["loss"] < 0.5 * uniform
+        assert test["cross_entropy"] < 0.5 * uniform
+        assert history[-1]["loss"] < history[0]["loss"]
+
+
+def test_mgpi_beats_sso_when_neighbours_matter(pair_runs: dict) -> None:
+    mgpi, sso = pair_runs["mgpi"][1], pair_runs["sso"][1]
+    assert mgpi["cross_entropy"] < sso["cross_entropy"] - 0.03
+    assert mgpi["map"] > sso["map"]
+
+
+def test_expert_cross_entropy_is_the_floor(pair_runs: dict) -> None:
+    for _, test in pair_runs.values():
+        assert test["expert_cross_entropy"] <= test["cross_entropy"]
+        assert test["gap_to_expert"] >= 0
+        assert np.asarray(test["confusion"]).sum() == test["n_samples"]
+
+
+# --------------------------------------------------------------------------- resume
+
+
+class Killed(Exception):
+    pass
+
+
+def test_resume_after_interruption_ends_like_an_uninterrupted_run(tiny_demos: Path, tmp_path: Path) -> None:
+    whole = train(tiny_train_config(out_dir=str(tmp_path / "whole")), tiny_demos)
+
+    def kill_after_first_epoch(row: dict[str, float]) -> None:
+        if row["epoch"] == 1:
+            raise Killed
+
+    config = tiny_train_config(out_dir=str(tmp_path / "killed"))
+    with pytest.raises(Killed):
+        train(config, tiny_demos, on_epoch_end=kill_after_first_epoch)
+    assert len((tmp_path / "killed" / "log.jsonl").read_text().splitlines()) == 1
+    resumed = train(config, tiny_demos)
+    assert resumed.resumed_from_epoch == 1
+    a, b = final_weights(whole), final_weights(resumed)
+    assert a.keys() == b.keys()
+    for name in a:
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+    for row_a, row_b in zip(whole.history, resumed.history, strict=True):
+        assert row_a["loss"] == row_b["loss"] and row_a["map"] == row_b["map"]
+    assert len((tmp_path / "killed" / "log.jsonl").read_text().splitlines()) == 3
+    # a finished run started again does nothing more
+    assert train(config, tiny_demos).resumed_from_epoch == 3
+
+
+# --------------------------------------------------------------------------- bad input
+
+
+def test_bad_inputs(tiny_demos: Path, tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="unknown architecture"):
+        TrainConfig(architecture="transformer")
+    with pytest.raises(ValueError, match="history H=40 exceeds"):
+        train(tiny_train_config(history=40), tiny_demos)
+    with pytest.raises(ValueError, match="empty"):
+        (tmp_path / "empty").mkdir()
+        train(tiny_train_config(), tmp_path / "empty")
+
+    run = tmp_path / "run"
+    train(tiny_train_config(epochs=1, out_dir=str(run)), tiny_demos)
+    with pytest.raises(ValueError, match="n_neighbours"):  # resuming with another J
+        train(tiny_train_config(epochs=2, n_neighbours=3, out_dir=str(run)), tiny_demos)
+    with pytest.raises(ValueError, match="'mgpi' run"):
+        train(tiny_train_config(architecture="sso", out_dir=str(run)), tiny_demos)
+    # a static model on dynamic demonstrations: A mismatch
+    static_model = train(tiny_train_config(epochs=1), tiny_demos).model
+    with pytest.raises(ValueError, match="A=6"):
+        evaluate(static_model, load_demonstrations(tiny_demos, scenario="dynamic"), 2, 4)
+
+    (run / "checkpoint.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match="corrupt"):
+        train(tiny_train_config(epochs=2, out_dir=str(run)), tiny_demos)
+    with pytest.raises(ValueError, match="corrupt"):
+        evaluate_checkpoint(run / "checkpoint.pt", tiny_demos)
+
+
+# --------------------------------------------------------------------------- CLI
+
+
+def test_cli_train_and_evaluate_write_json(tiny_demos: Path, tmp_path: Path) -> None:
+    with pytest.raises(SystemExit) as exit_info:
+        cli_main(["train", "--help"])
+    assert exit_info.value.code == 0
+    run = tmp_path / "cli"
+    common = ["-J", "2", "-H", "4", "--hidden-size", "8", "--no-progress"]
+    assert cli_main(["train", "--demos", str(tiny_demos), "--out", str(run), "--epochs", "1",
+                     "--samples-per-epoch", "256", "--fold", "0", "--json", str(tmp_path / "t.json"),
+                     *common]) == 0
+    assert json.loads((tmp_path / "t.json").read_text())["test_metrics"]["n_samples"] > 0
+    assert cli_main(["evaluate", "--checkpoint", str(run / "checkpoint.pt"), "--demos", str(tiny_demos),
+                     "--fold", "0", "--confusion-png", str(tmp_path / "cm.png"),
+                     "--json", str(tmp_path / "e.json")]) == 0
+    metrics = json.loads((tmp_path / "e.json").read_text())
+    assert metrics["expert_cross_entropy"] <= metrics["cross_entropy"]
+    assert (tmp_path / "cm.png").read_bytes()[:4] == b"\x89PNG"
+    assert cli_main(["train", "--demos", str(tmp_path / "nowhere"), "--out", str(run)]) == 2
