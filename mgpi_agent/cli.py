@@ -7,6 +7,7 @@ options and sets ``func``; registering a new one is one entry in :data:`SUBCOMMA
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -229,12 +230,25 @@ def run_tables(args: argparse.Namespace) -> int:
     return 0
 
 
+def _elsewhere(module: str, builder: str) -> Callable[[argparse._SubParsersAction], None]:
+    """A builder that lives in another module (imported when the parser is built)."""
+
+    def add(subparsers: argparse._SubParsersAction) -> None:
+        getattr(importlib.import_module(module), builder)(subparsers)
+
+    return add
+
+
 #: Subcommand name -> builder. Adding a subcommand: write ``add_x`` (which sets ``func``), register it here.
 SUBCOMMANDS: dict[str, Callable[[argparse._SubParsersAction], None]] = {
     "simulate": add_simulate,
     "train": add_train,
     "evaluate": add_evaluate,
     "tables": add_tables,
+    "kpm-map": _elsewhere("mgpi_agent.kpm_map", "add_kpm_map"),
+    "groups": _elsewhere("mgpi_agent.groups.commands", "add_groups"),
+    "rollout": _elsewhere("mgpi_agent.rollout", "add_rollout"),
+    "run": _elsewhere("mgpi_agent.quickstart", "add_run"),
 }
 
 
