@@ -77,6 +77,9 @@ def add_simulate(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--seed", type=int, default=None, help="root seed (default: the preset's, 0)")
     parser.add_argument("--scenarios", type=_csv_strs, default=None,
                         help="comma-separated scenarios (default: the preset's, static,dynamic)")
+    parser.add_argument("--layouts-per-source", type=int, default=None,
+                        help="take this many layouts (evenly spaced) from each of the preset's layout "
+                        "sources instead of the preset's counts (a reduced 'paper' set)")
     parser.add_argument("--data-dir", default=None, help="folder of the data sets (default: $SOCIAL_PARTY_DATA)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_json(parser)
@@ -91,6 +94,8 @@ def run_simulate(args: argparse.Namespace) -> int:
     config = PRESETS[args.preset]
     changes = {k: v for k, v in (("steps", args.steps), ("seed", args.seed), ("scenarios", args.scenarios),
                                  ("data_dir", args.data_dir)) if v is not None}
+    if args.layouts_per_source is not None:
+        changes["layouts"] = tuple((source, args.layouts_per_source) for source, _ in config.layouts)
     config = dataclasses.replace(config, **changes)
     out = simulate(config, args.out, progress=not args.no_progress)
     demo_set = load_demonstrations(out)
