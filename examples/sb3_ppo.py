@@ -39,16 +39,14 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
 from social_party_env import social_party_v0
+from social_party_env.scoring import Policy, expert_policy, mean_expert_reward, random_policy
 from social_party_env.wrappers import pad_agents_v0
-
-#: A policy for :func:`evaluate`: ``(observations (n, D), infos of those n agents) -> actions (n,)``.
-Policy = Callable[[np.ndarray, Sequence[dict]], np.ndarray]
 
 
 def make_env(scenario: str, history: int, max_cycles: int, layouts: object = "procedural"):
@@ -69,41 +67,9 @@ def make_vec_env(scenario: str, n_envs: int, history: int, max_cycles: int, seed
     return vec
 
 
-def evaluate(
-    policy: Policy,
-    scenario: str,
-    seeds: Sequence[int],
-    history: int,
-    max_cycles: int,
-) -> float:
-    """Mean expert reward per present agent-step of ``policy``, one episode per seed.
-
-    The unpadded env is used, so only the people of each scene are counted.
-    """
-    env = make_env(scenario, history, max_cycles)
-    total, count = 0.0, 0
-    for seed in seeds:
-        observations, infos = env.reset(seed=int(seed))
-        while env.agents:
-            agents = list(env.agents)
-            obs = np.stack([observations[a] for a in agents])
-            actions = np.asarray(policy(obs, [infos[a] for a in agents])).reshape(-1)
-            observations, rewards, _, _, infos = env.step(
-                {a: int(x) for a, x in zip(agents, actions, strict=True)}
-            )
-            total += sum(rewards.values())
-            count += len(rewards)
-    env.close()
-    return total / max(count, 1)
-
-
-def random_policy(n_actions: int, seed: int) -> Policy:
-    rng = np.random.default_rng(seed)
-    return lambda obs, infos: rng.integers(n_actions, size=len(obs))
-
-
-def expert_policy(obs: np.ndarray, infos: Sequence[dict]) -> np.ndarray:
-    return np.array([info["expert_action"] for info in infos])
+def evaluate(policy: Policy, scenario: str, seeds: Sequence[int], history: int, max_cycles: int) -> float:
+    """Mean expert reward per present agent-step of ``policy``, one episode per seed."""
+    return mean_expert_reward(policy, seeds, scenario=scenario, history=history, max_cycles=max_cycles)
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:

@@ -1,0 +1,53 @@
+"""Score any policy by the expert's judgement: its mean expert reward per agent-step.
+
+The env's default reward is the probability the scripted expert gives to the
+action an agent took, so the mean reward over the people of a scene says how well
+a policy follows the social protocol: the expert itself scores highest, a uniform
+random policy about ``1 / n_actions`` or less.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from social_party_env import social_party_v0
+
+#: ``(observations (n, D) of the live agents, their infos) -> actions (n,)``.
+Policy = Callable[[np.ndarray, Sequence[dict]], np.ndarray]
+
+
+def mean_expert_reward(policy: Policy, seeds: Sequence[int], **env_kwargs: Any) -> float:
+    """Mean expert reward per present agent-step of ``policy``, one episode per seed.
+
+    ``env_kwargs`` go to :func:`social_party_v0.parallel_env` (``reward`` must stay
+    ``"expert"``). Only the people of each scene count (no padded slots).
+    """
+    if env_kwargs.get("reward", "expert") != "expert":
+        raise ValueError("mean_expert_reward needs reward='expert'")
+    env = social_party_v0.parallel_env(**env_kwargs)
+    total, count = 0.0, 0
+    for seed in seeds:
+        observations, infos = env.reset(seed=int(seed))
+        while env.agents:
+            agents = list(env.agents)
+            obs = np.stack([observations[a] for a in agents])
+            actions = np.asarray(policy(obs, [infos[a] for a in agents])).reshape(-1)
+            observations, rewards, _, _, infos = env.step(dict(zip(agents, actions.tolist(), strict=True)))
+            total += sum(rewards.values())
+            count += len(rewards)
+    env.close()
+    return total / max(count, 1)
+
+
+def random_policy(n_actions: int, seed: int) -> Policy:
+    """Uniformly random actions from a seeded generator."""
+    rng = np.random.default_rng(seed)
+    return lambda obs, infos: rng.integers(n_actions, size=len(obs))
+
+
+def expert_policy(obs: np.ndarray, infos: Sequence[dict]) -> np.ndarray:
+    """The scripted expert, read from ``infos[agent]["expert_action"]``."""
+    return np.array([info["expert_action"] for info in infos])
