@@ -1,9 +1,457 @@
-"""Placeholder: being written."""
+"""Closed-loop rollouts: the learned policy drives ``social_party_v0``, compared with the expert.
+
+:func:`rollout` runs a policy (an :class:`~mgpi_agent.policy.MGpiPolicy`, any callable
+``observations -> actions``, or the string ``"expert"``) for N episodes and returns
+statistics of the conversation it produces; :func:`compare` runs a checkpoint's policy
+and the scripted expert on the SAME layouts and env seeds (episode ``i``: layout
+``layouts[i]``, ``reset(seed=episode_seed(seed, i))``) and measures how far apart the
+two conversations are. ``mgpi rollout`` is its command.
+
+Statistics (over all episodes; step 0, the layout's initial actions, is excluded from
+the frequencies and included in runs):
+
+- ``action_frequencies``: share of (step, agent) samples taking each action;
+- ``one_talker_fraction``: among (step, group) pairs of groups with >= 2 participants
+  (agents not MOVING, by ground-truth group), the share with exactly one talker
+  (SPEAKING, STRONGLY/WEAKLY_ADDRESSING or RESPONDING); ``no_talker_fraction`` and
+  ``many_talkers_fraction`` are the other two cases;
+- ``mean_turn_length``: mean length (steps) of the SPEAKING runs that end in an
+  addressing action (a turn handed over);
+- ``mean_response_delay``: mean length (steps) of the addressing runs (consecutive
+  STRONGLY/WEAKLY_ADDRESSING steps, i.e. addressing until the addressee responds);
+- ``moves_per_episode`` / ``joins_per_episode``: runs of MOVING started, and changes of
+  ground-truth group (a mover arriving), per episode (dynamic scenario);
+- ``mean_expert_reward``: the env's ``reward="expert"``, the probability the expert gives
+  to the action taken;
+- ``transitions``: the ``(A, A)`` row-normalised matrix of ``action[t] -> action[t+1]``.
+
+Runs cut by the start or the end of an episode are left out. Distances of
+:func:`stats_distance`: total variation of the action frequencies, and the mean
+row-wise total variation of the transition matrices over the actions both visit.
+"""
 
 from __future__ import annotations
 
 import argparse
+import os
+import time
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from mgpi_agent.demonstrations import episode_seed, layout_indices, write_json_atomic
+from social_party_env.core.actions import SCENARIO_ACTIONS, TALKING_ACTIONS, Action
+
+__all__ = ["EXPERT", "add_rollout", "compare", "rollout", "stats_distance", "trajectory_stats"]
+
+EXPERT = "expert"
+_TALKING = np.array([a in TALKING_ACTIONS for a in Action])
+_ADDRESSING = np.isin(np.arange(len(Action)), (Action.STRONGLY_ADDRESSING, Action.WEAKLY_ADDRESSING))
+
+Policy = Callable[[Mapping[str, Any]], Mapping[str, int]]
 
 
-def add_rollout(subparsers: argparse._SubParsersAction) -> None:  # pragma: no cover - replaced
-    pass
+# --------------------------------------------------------------------------- statistics
+
+
+def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Runs of True along axis 0 of ``mask (T, n)``: (agent, start, end exclusive)."""
+    padded = np.zeros((mask.shape[0] + 2, mask.shape[1]), dtype=np.int8)
+    padded[1:-1] = mask
+    diff = np.diff(padded, axis=0)
+    starts_t, starts_a = np.nonzero(diff == 1)
+    ends_t, ends_a = np.nonzero(diff == -1)
+    order_s = np.lexsort((starts_t, starts_a))
+    order_e = np.lexsort((ends_t, ends_a))
+    return starts_a[order_s], starts_t[order_s], ends_t[order_e]
+
+
+def _episode_counts(actions: np.ndarray, group_ids: np.ndarray, n_actions: int) -> dict[str, Any]:
+    """Raw counts of one episode: ``actions``/``group_ids`` are ``(T+1, n)``."""
+    T1, n = actions.shape
+    taken = actions[1:]
+    freq = np.bincount(taken.reshape(-1), minlength=n_actions)[:n_actions].astype(np.int64)
+    transitions = np.zeros((n_actions, n_actions), dtype=np.int64)
+    np.add.at(transitions, (actions[:-1].reshape(-1), actions[1:].reshape(-1)), 1)
+
+    # talkers per (step, group) among participants
+    participant = taken != Action.MOVING
+    talking = _TALKING[taken] & participant
+    n_groups = int(group_ids.max()) + 1 if group_ids.size else 0
+    size = np.zeros((T1 - 1, n_groups), dtype=np.int64)
+    talkers = np.zeros((T1 - 1, n_groups), dtype=np.int64)
+    rows = np.broadcast_to(np.arange(T1 - 1)[:, None], taken.shape)
+    gids = group_ids[1:]
+    np.add.at(size, (rows[participant], gids[participant]), 1)
+    np.add.at(talkers, (rows[talking], gids[talking]), 1)
+    scored = size >= 2
+
+    def complete_runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        agent, start, end = _runs(mask)
+        keep = (start > 0) & (end < T1)
+        return agent[keep], start[keep], end[keep]
+
+    agent, start, end = complete_runs(actions == Action.SPEAKING)
+    handed = _ADDRESSING[actions[end, agent]] if agent.size else np.zeros(0, dtype=bool)
+    turns = (end - start)[handed]
+    _, a_start, a_end = complete_runs(_ADDRESSING[actions])
+    moving = actions == Action.MOVING
+    moves = int((moving[1:] & ~moving[:-1]).sum())
+    joins = int((group_ids[1:] != group_ids[:-1]).sum())
+    return {
+        "freq": freq,
+        "transitions": transitions,
+        "group_steps": int(scored.sum()),
+        "one_talker": int((scored & (talkers == 1)).sum()),
+        "no_talker": int((scored & (talkers == 0)).sum()),
+        "turns": turns.astype(np.int64),
+        "response_delays": (a_end - a_start).astype(np.int64),
+        "moves": moves,
+        "joins": joins,
+    }
+
+
+def _mean(values: np.ndarray) -> float | None:
+    return float(values.mean()) if values.size else None
+
+
+def trajectory_stats(
+    episodes: Sequence[Mapping[str, np.ndarray]], n_actions: int, rewards: Sequence[float] | None = None
+) -> dict[str, Any]:
+    """Statistics of recorded episodes, each with ``actions`` and ``group_ids`` of shape ``(T+1, n)``.
+
+    ``rewards``: per episode, the mean expert reward (optional).
+    """
+    if not episodes:
+        raise ValueError("trajectory_stats needs at least one episode")
+    counts = [_episode_counts(np.asarray(e["actions"], np.int64), np.asarray(e["group_ids"], np.int64), n_actions)
+              for e in episodes]
+    freq = np.sum([c["freq"] for c in counts], axis=0)
+    transitions = np.sum([c["transitions"] for c in counts], axis=0)
+    row_sums = transitions.sum(axis=1, keepdims=True)
+    group_steps = sum(c["group_steps"] for c in counts)
+    one = sum(c["one_talker"] for c in counts)
+    none = sum(c["no_talker"] for c in counts)
+    turns = np.concatenate([c["turns"] for c in counts])
+    delays = np.concatenate([c["response_delays"] for c in counts])
+    names = [a.name.lower() for a in SCENARIO_ACTIONS["dynamic"][:n_actions]]
+    stats: dict[str, Any] = {
+        "episodes": len(episodes),
+        "samples": int(freq.sum()),
+        "action_names": names,
+        "action_counts": freq.tolist(),
+        "action_frequencies": (freq / max(int(freq.sum()), 1)).tolist(),
+        "group_steps": group_steps,
+        "one_talker_fraction": one / group_steps if group_steps else None,
+        "no_talker_fraction": none / group_steps if group_steps else None,
+        "many_talkers_fraction": (group_steps - one - none) / group_steps if group_steps else None,
+        "turns": int(turns.size),
+        "mean_turn_length": _mean(turns),
+        "addressing_runs": int(delays.size),
+        "mean_response_delay": _mean(delays),
+        "moves_per_episode": float(np.mean([c["moves"] for c in counts])),
+        "joins_per_episode": float(np.mean([c["joins"] for c in counts])),
+        "transition_counts": transitions.tolist(),
+        "transitions": np.where(row_sums > 0, transitions / np.maximum(row_sums, 1), 0.0).tolist(),
+    }
+    if rewards is not None:
+        stats["mean_expert_reward"] = float(np.mean(rewards))
+    return stats
+
+
+def stats_distance(a: Mapping[str, Any], b: Mapping[str, Any]) -> dict[str, Any]:
+    """Total variation between two stats' action frequencies and mean row-wise TV of their
+    transition matrices (over the actions both ever leave)."""
+    p, q = np.asarray(a["action_frequencies"]), np.asarray(b["action_frequencies"])
+    if p.shape != q.shape:
+        raise ValueError(f"stats of different action sets: {p.size} vs {q.size} actions")
+    tv = 0.5 * float(np.abs(p - q).sum())
+    ta, tb = np.asarray(a["transitions"]), np.asarray(b["transitions"])
+    both = (np.asarray(a["transition_counts"]).sum(axis=1) > 0) & (np.asarray(b["transition_counts"]).sum(axis=1) > 0)
+    rows = 0.5 * np.abs(ta - tb).sum(axis=1)
+    return {
+        "action_tv": tv,
+        "transition_tv": float(rows[both].mean()) if both.any() else None,
+        "transition_tv_per_action": [float(r) if k else None for r, k in zip(rows, both)],
+        "transition_rows_compared": int(both.sum()),
+    }
+
+
+# --------------------------------------------------------------------------- rollouts
+
+
+def _make_env(env_kwargs: Mapping[str, Any]) -> Any:
+    from social_party_env import social_party_v0
+
+    kwargs = {"scenario": "static", "layouts": "procedural", "max_cycles": 600, **dict(env_kwargs)}
+    kwargs["reward"] = "expert"
+    kwargs["observation_format"] = "flat"
+    kwargs.pop("render_mode", None)
+    return social_party_v0.parallel_env(**kwargs)
+
+
+def episode_layouts(env: Any, episodes: int, layouts: Sequence[int] | None = None) -> list[int]:
+    """Layout index of each episode: ``layouts`` as given, else evenly spaced over the source."""
+    if layouts is not None:
+        chosen = [int(k) for k in layouts]
+        if len(chosen) != episodes:
+            raise ValueError(f"{episodes} episodes but {len(chosen)} layouts given")
+        return chosen
+    n = len(env.layout_source)
+    return [layout_indices(n, min(episodes, n))[i % min(episodes, n)] for i in range(episodes)]
+
+
+def rollout(
+    policy_or_expert: Policy | str,
+    env_kwargs: Mapping[str, Any] | None = None,
+    episodes: int = 2,
+    seed: int = 0,
+    *,
+    layouts: Sequence[int] | None = None,
+    video_episode: int | None = None,
+    video_steps: int = 150,
+    frame_size_px: int = 320,
+    progress: bool = False,
+    label: str = "",
+) -> dict[str, Any]:
+    """Run ``policy_or_expert`` for ``episodes`` episodes of ``max_cycles`` steps.
+
+    Args:
+        policy_or_expert: ``"expert"`` (act as ``infos[a]["expert_action"]``), or a callable
+            ``observations -> {agent: action}``; if it has ``reset(seed)`` it is called
+            at each episode with the episode's seed (reproducible sampling).
+        env_kwargs: ``social_party_v0.parallel_env`` arguments (``max_cycles`` = steps
+            per episode; reward and observation format are forced to expert / flat).
+        episodes: number of episodes.
+        seed: root seed; episode ``i`` resets with ``episode_seed(seed, i)``.
+        layouts: layout index per episode (default evenly spaced over the source).
+        video_episode: record frames of this episode (its first ``video_steps`` steps).
+        frame_size_px: side of a recorded frame.
+
+    Returns:
+        :func:`trajectory_stats` plus ``layouts``, ``seeds``, ``seconds``,
+        ``scenario`` and, with ``video_episode``, ``frames`` (a list of RGB arrays).
+    """
+    env = _make_env(env_kwargs or {})
+    is_expert = isinstance(policy_or_expert, str)
+    if is_expert and policy_or_expert != EXPERT:
+        raise ValueError(f"policy_or_expert must be a callable or {EXPERT!r}, got {policy_or_expert!r}")
+    if not is_expert and hasattr(policy_or_expert, "n_actions") and policy_or_expert.n_actions != env.n_actions:
+        from mgpi_agent.policy import check_policy_env
+
+        check_policy_env(int(policy_or_expert.n_actions), env)
+    chosen = episode_layouts(env, episodes, layouts)
+    seeds = [episode_seed(seed, i) for i in range(episodes)]
+    recorded, rewards, frames = [], [], []
+    renderer = None
+    started = time.perf_counter()
+    bar = tqdm(total=episodes * env.max_cycles, desc=f"rollout {label}".strip(), unit="step",
+               leave=False, disable=not progress)
+    for i, (layout, episode_seed_i) in enumerate(zip(chosen, seeds)):
+        observations, infos = env.reset(seed=episode_seed_i, options={"layout": layout})
+        if not is_expert and hasattr(policy_or_expert, "reset"):
+            policy_or_expert.reset(episode_seed_i % (2**63))
+        record_video = video_episode == i
+        if record_video:
+            from social_party_env import rendering
+
+            renderer = rendering.FrameRenderer(scenario=env.scenario, size_px=frame_size_px)
+            bounds = rendering.episode_bounds([env.layout.positions], margin_m=1.5)
+            frames.append(renderer.render(env.world, bounds=bounds))
+        actions_log = [env.world.actions.copy()]
+        groups_log = [env.world.group_ids.copy()]
+        reward_sum, reward_n = 0.0, 0
+        while env.agents:
+            if is_expert:
+                actions = {a: infos[a]["expert_action"] for a in env.agents}
+            else:
+                actions = policy_or_expert(observations)
+            observations, step_rewards, _, _, infos = env.step(actions)
+            reward_sum += float(sum(step_rewards.values()))
+            reward_n += len(step_rewards)
+            actions_log.append(env.world.actions.copy())
+            groups_log.append(env.world.group_ids.copy())
+            if record_video and env.world.t <= video_steps:
+                frames.append(renderer.render(env.world, bounds=bounds))
+            bar.update(1)
+        recorded.append({"actions": np.stack(actions_log), "group_ids": np.stack(groups_log)})
+        rewards.append(reward_sum / max(reward_n, 1))
+        if renderer is not None:
+            renderer.close()
+            renderer = None
+    bar.close()
+    stats = trajectory_stats(recorded, env.n_actions, rewards)
+    stats.update({
+        "scenario": env.scenario,
+        "steps_per_episode": env.max_cycles,
+        "layouts": chosen,
+        "seeds": [str(s) for s in seeds],
+        "seconds": time.perf_counter() - started,
+    })
+    if video_episode is not None:
+        stats["frames"] = frames
+    env.close()
+    return stats
+
+
+def compare(
+    checkpoint: str | os.PathLike[str] | Any,
+    env_kwargs: Mapping[str, Any] | None = None,
+    episodes: int = 2,
+    seed: int = 0,
+    *,
+    layouts: Sequence[int] | None = None,
+    sample: bool = True,
+    device: str = "cpu",
+    video: str | os.PathLike[str] | None = None,
+    video_steps: int = 150,
+    fps: int = 10,
+    progress: bool = False,
+) -> dict[str, Any]:
+    """The learned policy of ``checkpoint`` (a path, or an :class:`MGpiPolicy`) vs the expert.
+
+    Both run the same layouts and env seeds. ``env_kwargs`` default to the checkpoint's
+    training scenario, J and H. With ``video`` the first ``video_steps`` steps of episode
+    0 are written side by side (expert left, learned right) as a GIF.
+
+    Returns:
+        ``{"learned": stats, "expert": stats, "distance": stats_distance, "video": path}``.
+    """
+    from mgpi_agent.policy import MGpiPolicy
+
+    kwargs = dict(env_kwargs or {})
+    if isinstance(checkpoint, MGpiPolicy):
+        policy = checkpoint
+        kwargs.setdefault("n_neighbours", policy.layout.n_neighbours)
+        kwargs.setdefault("history", policy.layout.history)
+        kwargs.setdefault("scenario", "static" if policy.n_actions == 6 else "dynamic")
+        env = _make_env(kwargs)
+        from mgpi_agent.policy import check_policy_env
+
+        check_policy_env(policy.n_actions, env)
+        source = "policy"
+    else:
+        from mgpi_agent.models import load_checkpoint
+
+        _, config, extra = load_checkpoint(checkpoint)
+        saved = extra.get("train_config", {})
+        kwargs.setdefault("scenario", saved.get("scenario", "static" if config.n_actions == 6 else "dynamic"))
+        kwargs.setdefault("n_neighbours", int(saved.get("n_neighbours", 12)))
+        kwargs.setdefault("history", int(saved.get("history", 15)))
+        env = _make_env(kwargs)
+        policy = MGpiPolicy.from_checkpoint(checkpoint, env=env, device=device, sample=sample, seed=seed)
+        source = str(checkpoint)
+    env.close()
+    video_episode = 0 if video is not None else None
+    common = {"episodes": episodes, "seed": seed, "layouts": layouts, "video_episode": video_episode,
+              "video_steps": video_steps, "progress": progress}
+    expert = rollout(EXPERT, kwargs, label="expert", **common)
+    learned = rollout(policy, kwargs, label="learned", **common)
+    result: dict[str, Any] = {
+        "checkpoint": source,
+        "env_kwargs": {k: v for k, v in kwargs.items() if isinstance(v, (str, int, float, bool))},
+        "sample": sample,
+        "expert": expert,
+        "learned": learned,
+        "distance": stats_distance(expert, learned),
+        "video": None,
+    }
+    if video is not None:
+        from social_party_env.rendering import save_video, side_by_side
+
+        frames = side_by_side(expert.pop("frames"), learned.pop("frames"), labels=("expert", "learned (MGpi)"))
+        result["video"] = str(save_video(frames, video, fps=fps))
+    return result
+
+
+def summary_lines(result: Mapping[str, Any]) -> list[str]:
+    """A short plain-text table of :func:`compare`'s result."""
+    e, m, d = result["expert"], result["learned"], result["distance"]
+
+    def fmt(value: Any, spec: str = ".3f") -> str:
+        return "-" if value is None else format(value, spec)
+
+    rows = [
+        ("mean expert reward", "mean_expert_reward"),
+        ("one-talker fraction", "one_talker_fraction"),
+        ("no-talker fraction", "no_talker_fraction"),
+        ("mean turn length (steps)", "mean_turn_length"),
+        ("mean response delay (steps)", "mean_response_delay"),
+        ("moves per episode", "moves_per_episode"),
+        ("joins per episode", "joins_per_episode"),
+    ]
+    lines = [f"{'':30s} {'expert':>9s} {'learned':>9s}"]
+    lines += [f"{name:30s} {fmt(e.get(key)):>9s} {fmt(m.get(key)):>9s}" for name, key in rows]
+    for k, name in enumerate(e["action_names"]):
+        lines.append(f"{'freq ' + name:30s} {e['action_frequencies'][k]:9.3f} {m['action_frequencies'][k]:9.3f}")
+    lines.append(f"TV(action frequencies) {d['action_tv']:.4f}   mean row TV(transitions) {fmt(d['transition_tv'], '.4f')}")
+    return lines
+
+
+def json_ready(result: Mapping[str, Any]) -> dict[str, Any]:
+    """``result`` without frames (JSON-able)."""
+    out: dict[str, Any] = {}
+    for key, value in result.items():
+        if isinstance(value, Mapping):
+            out[key] = {k: v for k, v in value.items() if k != "frames"}
+        else:
+            out[key] = value
+    return out
+
+
+# --------------------------------------------------------------------------- command
+
+
+def add_rollout(subparsers: argparse._SubParsersAction) -> None:
+    from mgpi_agent.cli import Formatter, _add_json
+
+    parser = subparsers.add_parser(
+        "rollout", formatter_class=Formatter,
+        help="closed-loop rollouts of a checkpoint vs the expert (stats, side-by-side GIF)",
+        description="Run the checkpoint's policy decentrally in social_party_v0 for N episodes and the "
+        "scripted expert on the same layouts and seeds; print conversation statistics of both and "
+        "their distances (total variation of action frequencies, mean row-wise TV of transitions).",
+    )
+    parser.add_argument("--checkpoint", required=True, help="checkpoint.pt of a training run")
+    parser.add_argument("--episodes", type=int, default=2, help="episodes of each policy")
+    parser.add_argument("--steps", type=int, default=600, help="steps per episode (max_cycles)")
+    parser.add_argument("--scenario", choices=("static", "dynamic"), default=None,
+                        help="env scenario (default: the checkpoint's)")
+    parser.add_argument("--layouts", default="procedural", help="layout source of the env")
+    parser.add_argument("--data-dir", default=None, help="folder of the data sets (default: $SOCIAL_PARTY_DATA)")
+    parser.add_argument("-J", "--neighbours", type=int, default=None, help="J (default: the training J)")
+    parser.add_argument("-H", "--history", type=int, default=None, help="H (default: the training H)")
+    parser.add_argument("--seed", type=int, default=0, help="root seed of the episodes and of sampling")
+    parser.add_argument("--greedy", action="store_true", help="arg-max actions instead of sampling")
+    parser.add_argument("--device", default="cpu", help="torch device of the policy")
+    parser.add_argument("--video", default=None, help="write expert | learned side by side (episode 0) to this .gif")
+    parser.add_argument("--video-steps", type=int, default=150, help="steps of the video")
+    parser.add_argument("--fps", type=int, default=10, help="frames per second of the video")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    _add_json(parser)
+    parser.set_defaults(func=run_rollout)
+
+
+def run_rollout(args: argparse.Namespace) -> int:
+    if args.episodes < 1 or args.steps < 1:
+        raise ValueError("--episodes and --steps must be >= 1")
+    kwargs: dict[str, Any] = {"max_cycles": args.steps, "layouts": args.layouts}
+    if args.data_dir is not None:
+        kwargs["data_dir"] = args.data_dir
+    for key, value in (("scenario", args.scenario), ("n_neighbours", args.neighbours), ("history", args.history)):
+        if value is not None:
+            kwargs[key] = value
+    if not Path(args.checkpoint).is_file():
+        raise FileNotFoundError(f"no checkpoint file at {args.checkpoint}")
+    result = compare(args.checkpoint, kwargs, episodes=args.episodes, seed=args.seed, sample=not args.greedy,
+                     device=args.device, video=args.video, video_steps=args.video_steps, fps=args.fps,
+                     progress=not args.no_progress)
+    print("\n".join(summary_lines(result)))
+    if result["video"]:
+        print(f"video: {result['video']}")
+    if args.json:
+        write_json_atomic(args.json, json_ready(result))
+    return 0

@@ -1,0 +1,165 @@
+"""The closed-loop policy, rollouts and their statistics, the KPM map and the main job."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from mgpi_agent.cli import main
+from mgpi_agent.demonstrations import DemoConfig, simulate
+from mgpi_agent.models import ModelConfig, build_model, save_checkpoint
+from mgpi_agent.policy import MGpiPolicy
+from mgpi_agent.rollout import EXPERT, rollout, stats_distance, trajectory_stats
+from mgpi_agent.train import TrainConfig, train
+from social_party_env import Action, social_party_v0
+
+
+@pytest.fixture(scope="module")
+def tiny_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """An MGpi checkpoint trained for one short epoch on the static scenario."""
+    root = tmp_path_factory.mktemp("tiny")
+    demos = simulate(DemoConfig(layouts=(("procedural", 2),), scenarios=("static",), steps=30), root / "demos",
+                     progress=False)
+    config = TrainConfig(epochs=1, batch_size=256, hidden_size=16, samples_per_epoch=500, device="cpu",
+                         out_dir=str(root / "run"), progress=False)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # tiny batches: one thread is faster, and much faster on a busy machine
+    try:
+        result = train(config, demos)
+    finally:
+        torch.set_num_threads(threads)
+    return Path(result.checkpoint)
+
+
+def _observations(steps: int = 5, seed: int = 1) -> tuple[object, dict]:
+    env = social_party_v0.parallel_env(scenario="static", max_cycles=50)
+    observations, infos = env.reset(seed=seed, options={"layout": 3})
+    for _ in range(steps):
+        observations, _, _, _, infos = env.step({a: infos[a]["expert_action"] for a in env.agents})
+    return env, observations
+
+
+def _model_logits(policy: MGpiPolicy, env: object, observations: dict) -> torch.Tensor:
+    flat = torch.from_numpy(np.stack(list(observations.values())))
+    with torch.no_grad():
+        return policy.model(env.observation_layout.split(flat))
+
+
+def test_policy_matches_the_model_greedy_and_sampled(tiny_checkpoint: Path) -> None:
+    env, observations = _observations()
+    greedy = MGpiPolicy.from_checkpoint(tiny_checkpoint, env=env, sample=False)
+    logits = _model_logits(greedy, env, observations)
+    assert greedy(observations) == dict(zip(observations, logits.argmax(dim=-1).tolist()))
+
+    sampler = MGpiPolicy.from_checkpoint(tiny_checkpoint, env=env, sample=True, seed=7)
+    generator = torch.Generator().manual_seed(7)
+    for _ in range(3):  # successive calls keep drawing from the same generator
+        expected = torch.multinomial(torch.softmax(logits, dim=-1), 1, generator=generator)[:, 0]
+        assert sampler(observations) == dict(zip(observations, expected.tolist()))
+    sampler.reset()
+    first = sampler(observations)
+    sampler.reset(7)
+    assert sampler(observations) == first
+
+
+def test_policy_is_decentralised(tiny_checkpoint: Path) -> None:
+    env, observations = _observations()
+    policy = MGpiPolicy.from_checkpoint(tiny_checkpoint, env=env)
+    before = policy.action_probs(observations)
+    agents = list(observations)
+    changed = dict(observations)
+    target = agents[1]
+    own = env.observation_layout.slices["own_actions"]
+    obs = observations[target].copy()
+    history = obs[own].reshape(env.observation_layout.history, env.n_actions)
+    history[:] = 0.0
+    history[:, Action.RESPONDING] = 1.0
+    obs[own] = history.reshape(-1)
+    changed[target] = obs
+    after = policy.action_probs(changed)
+    assert not np.allclose(before[target], after[target])
+    for agent in agents:
+        if agent != target:
+            np.testing.assert_allclose(before[agent], after[agent], rtol=1e-5, atol=1e-6)
+
+
+def test_rollout_with_a_trained_checkpoint_runs_600_steps(tiny_checkpoint: Path) -> None:
+    env_kwargs = {"scenario": "static", "max_cycles": 600}
+    env = social_party_v0.parallel_env(**env_kwargs)
+    policy = MGpiPolicy.from_checkpoint(tiny_checkpoint, env=env, seed=0)
+    stats = rollout(policy, env_kwargs, episodes=1, seed=0)
+    assert stats["steps_per_episode"] == 600
+    assert stats["samples"] % 600 == 0 and stats["samples"] > 0
+    assert abs(sum(stats["action_frequencies"]) - 1.0) < 1e-9
+    assert 0.0 <= stats["mean_expert_reward"] <= 1.0
+
+
+def test_expert_vs_expert_is_distance_zero() -> None:
+    env_kwargs = {"scenario": "dynamic", "max_cycles": 120}
+    a = rollout(EXPERT, env_kwargs, episodes=2, seed=3)
+    b = rollout(EXPERT, env_kwargs, episodes=2, seed=3)
+    distance = stats_distance(a, b)
+    assert distance["action_tv"] == 0.0 and distance["transition_tv"] == 0.0
+    for key in ("action_counts", "one_talker_fraction", "mean_turn_length", "mean_response_delay",
+                "moves_per_episode", "joins_per_episode", "mean_expert_reward"):
+        assert a[key] == b[key]
+    parts = a["one_talker_fraction"] + a["no_talker_fraction"] + a["many_talkers_fraction"]
+    assert abs(parts - 1.0) < 1e-9
+    rows = np.asarray(a["transitions"]).sum(axis=1)
+    assert np.allclose(rows[rows > 0], 1.0)
+    assert a["mean_expert_reward"] > 0.5  # the expert's own actions are likely under itself
+    other = rollout(EXPERT, env_kwargs, episodes=2, seed=4)
+    assert other["layouts"] == a["layouts"] and other["seeds"] != a["seeds"]
+
+
+def test_trajectory_stats_on_a_hand_made_conversation() -> None:
+    # agent 0 speaks 3 steps, weakly addresses agent 1 for 2 steps, who responds then speaks
+    actions = np.array([[1, 0, 0, 0, 4, 4, 1, 1],
+                        [1, 1, 1, 1, 1, 1, 5, 0]]).T
+    groups = np.zeros_like(actions)
+    stats = trajectory_stats([{"actions": actions, "group_ids": groups}], n_actions=6)
+    assert stats["mean_turn_length"] == 3.0 and stats["turns"] == 1
+    assert stats["mean_response_delay"] == 2.0
+    assert stats["one_talker_fraction"] == 1.0
+    assert stats["action_counts"] == [4, 7, 0, 0, 2, 1]
+
+
+def test_kpm_map_command_writes_a_png(tiny_checkpoint: Path, tmp_path: Path) -> None:
+    out = tmp_path / "kpm.png"
+    assert main(["kpm-map", "--checkpoint", str(tiny_checkpoint), "--out", str(out), "--resolution", "0.1",
+                 "--json", str(tmp_path / "kpm.json")]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    summary = json.loads((tmp_path / "kpm.json").read_text())
+    assert 0.0 <= summary["k_min"] <= summary["k_max"] <= 1.0
+
+
+def test_wrong_scenario_checkpoint_is_a_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    path = save_checkpoint(tmp_path / "dynamic.pt", build_model(ModelConfig(n_actions=7, hidden_size=8)),
+                           ModelConfig(n_actions=7, hidden_size=8))
+    env = social_party_v0.parallel_env(scenario="static")
+    with pytest.raises(ValueError, match=r"A=7 actions.*static scenario with A=6"):
+        MGpiPolicy.from_checkpoint(path, env=env)
+    code = main(["rollout", "--checkpoint", str(path), "--scenario", "static", "--episodes", "1",
+                 "--steps", "5", "--no-progress"])
+    assert code == 2
+    assert "A=7" in capsys.readouterr().err
+
+
+def test_run_tiny_writes_the_report(tmp_path: Path) -> None:
+    out = tmp_path / "quick"
+    assert main(["run", "--tiny", "--out", str(out), "--no-progress"]) == 0
+    report = (out / "report.md").read_text()
+    payload = json.loads((out / "report.json").read_text())
+    assert "# MGpi quick start report" in report and "rollout.gif" in report
+    for name in ("kpm_map.png", "rollout.gif", "confusion.png"):
+        assert (out / name).is_file()
+    assert set(payload["baselines"]) >= {"sso", "eqpool"}
+    assert 0.0 <= payload["rollout"]["distance"]["action_tv"] <= 1.0
+    assert 0.0 <= payload["groups"]["kpm_gate"]["f1_t1"] <= 1.0
+    # a second run reuses every finished step
+    assert main(["run", "--tiny", "--out", str(out), "--no-progress"]) == 0
+    assert json.loads((out / "report.json").read_text())["mgpi"] == payload["mgpi"]
