@@ -120,8 +120,10 @@ class SocialPartyEnv(ParallelEnv):
         n = self.world.n_agents
         self.agents = self.possible_agents[:n]
         length = self.max_cycles + 1
-        self._positions = np.zeros((length, n, 2), dtype=np.float64)
-        self._gazes = np.zeros((length, n, 2), dtype=np.float64)
+        # float32, as demonstrations store them: the env's observations and windows cut from a
+        # recorded episode are then equal bit for bit
+        self._positions = np.zeros((length, n, 2), dtype=np.float32)
+        self._gazes = np.zeros((length, n, 2), dtype=np.float32)
         self._actions = np.zeros((length, n), dtype=np.int64)
         self._present = np.ones((1, n), dtype=bool)
         self._record(self.world)
@@ -203,7 +205,7 @@ class SocialPartyEnv(ParallelEnv):
         if self.world is None:
             raise RuntimeError("trajectory() called before reset()")
         end = self.world.t + 1
-        return {
+        return {  # float32, as recorded demonstrations
             "positions": self._positions[:end].copy(),
             "gazes": self._gazes[:end].copy(),
             "actions": self._actions[:end].copy(),

@@ -84,10 +84,8 @@ def pairwise_relative(positions: Array, gazes: Array) -> tuple[Array, Array]:
 
 def window_times(times: Array, history: int) -> Array:
     """``(B,)`` current steps -> ``(B, H)`` steps ``t-H+1 .. t``, clamped at 0."""
-    xp = array_api_compat.array_namespace(times)
-    offsets = xp.arange(history - 1, -1, -1)
-    if hasattr(times, "device") and not isinstance(times, np.ndarray):
-        offsets = xp.asarray(offsets, device=times.device)
+    xp = _namespace(times)
+    offsets = xp.arange(history - 1, -1, -1, device=array_api_compat.device(times))
     return xp.clip(times[:, None] - offsets[None, :], 0, None)
 
 
@@ -224,7 +222,7 @@ class ObservationLayout:
 
     def flatten(self, observation: Observation) -> Array:
         """``Observation`` with leading dims ``(*batch)`` -> ``(*batch, size)``."""
-        xp = array_api_compat.array_namespace(*observation)
+        xp = _namespace(*observation)
         batch = observation.mask.shape[:-1]
         parts = [
             xp.reshape(getattr(observation, name), (*batch, int(np.prod(shape))))
@@ -239,7 +237,7 @@ class ObservationLayout:
                 f"flat observation has {flat.shape[-1]} features, expected {self.size} "
                 f"for J={self.n_neighbours}, H={self.history}, A={self.n_actions}"
             )
-        xp = array_api_compat.array_namespace(flat)
+        xp = _namespace(flat)
         batch = flat.shape[:-1]
         slices = self.slices
         return Observation(
