@@ -18,13 +18,11 @@ again with the same ``DIR`` and options, so an interrupted run resumes):
    ``$SOCIAL_PARTY_DATA`` (or ``--data-dir``) also on the real data sets;
 7. ``report``: ``DIR/report.md`` and ``DIR/report.json``.
 
-Wall time measured on this project's 2-core CPU (torch CPU, 1 thread), while other jobs
-shared the machine (load average about 5): ``mgpi run --out outputs/quickstart`` took
-457 s end to end (demonstrations 3 s, MGpi 334 s, baselines 93 s, rollout 10 s, KPM map
-0.2 s, groups 17 s); training ran at 260-530 samples/s then, against about 1,400
-samples/s on the quiet machine, so an idle 2-core CPU should take about 3 minutes.
-Rerunning it with ``SOCIAL_PARTY_DATA`` set reused steps 1-5 and took 22 s;
-``mgpi run --tiny`` takes about 10 s.
+Wall time measured on this project's 2-core CPU (torch CPU, ``OMP_NUM_THREADS=1``), while
+other jobs shared the machine (load average about 4): ``mgpi run --out outputs/quickstart``
+took 197 s end to end (demonstrations 3 s, MGpi 98 s, baselines 67 s, rollout 9 s, KPM map
+0.2 s, groups 17 s). Rerunning it reuses the finished steps; ``mgpi run --tiny`` takes
+about 10 s.
 """
 
 from __future__ import annotations
@@ -62,7 +60,10 @@ class QuickstartConfig:
     baseline_epochs: int = 2
     """Epochs of each baseline (MGpi is also tested after this many)."""
     baselines: tuple[str, ...] = ("sso", "eqpool")
-    batch_size: int = 1024
+    batch_size: int = 512
+    learning_rate: float = 5e-3
+    """Adam step size: higher than the paper's default because the main job takes only a few
+    hundred steps; at 1e-3 the KPM gate barely leaves 0.5 in that budget."""
     samples_per_epoch: int | None = None
     hidden_size: int = 64
     n_neighbours: int = 12
@@ -227,7 +228,7 @@ def run_quickstart(
             architecture=architecture, scenario=config.scenario, n_neighbours=config.n_neighbours,
             history=config.history, batch_size=config.batch_size, epochs=epochs,
             hidden_size=config.hidden_size, seed=config.seed, split_seed=config.seed,
-            samples_per_epoch=config.samples_per_epoch, device="cpu",
+            samples_per_epoch=config.samples_per_epoch, device="cpu", learning_rate=config.learning_rate,
             out_dir=str(out / "runs" / architecture), progress=progress,
         )
 
