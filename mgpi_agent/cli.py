@@ -213,6 +213,7 @@ def add_tables(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--epochs", type=int, default=30, help="epochs per run")
     parser.add_argument("--batch-size", type=int, default=4096, help="samples per mini-batch")
     parser.add_argument("--samples-per-epoch", type=int, default=None, help="samples per epoch (default: all)")
+    parser.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate of every run")
     parser.add_argument("--device", default="auto", help="torch device; auto = cuda if available, else cpu")
     parser.add_argument("--progress", action="store_true", help="per-run progress bars and epoch lines")
     _add_json(parser)
@@ -228,6 +229,7 @@ def run_tables(args: argparse.Namespace) -> int:
         appendix_layout_source=None if args.appendix_source == "all" else args.appendix_source,
         seeds=args.seeds, epochs=args.epochs, batch_size=args.batch_size,
         samples_per_epoch=args.samples_per_epoch, device=args.device, progress=args.progress,
+        learning_rate=args.lr,
     )
     payload = tables(args.demos, config, args.out)
     print(payload["markdown"])

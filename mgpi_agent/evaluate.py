@@ -272,6 +272,9 @@ class TablesConfig:
     device: str = "auto"
     """Torch device of every run."""
 
+    learning_rate: float = 1e-3
+    """Adam step size of every run."""
+
     progress: bool = False
     """Per-run progress bars and epoch lines."""
 
@@ -323,6 +326,7 @@ def tables(
     sections: list[str] = [
         "# Action prediction (two-fold cross-validation by layout)",
         f"Seeds {list(config.seeds)}; {config.epochs} epochs, batch {config.batch_size}, "
+        f"Adam step {config.learning_rate:g}, "
         f"samples/epoch {config.samples_per_epoch or 'all'}; {len(demo_set)} episodes from "
         f"{', '.join(demo_set.layout_sources)}. Cells: mean ± std over seeds.",
     ]
@@ -339,7 +343,7 @@ def tables(
                     architecture=arch, scenario=scenario, n_neighbours=J, history=history,
                     batch_size=config.batch_size, epochs=config.epochs, seed=seed,
                     samples_per_epoch=config.samples_per_epoch, device=config.device,
-                    out_dir=str(run_dir), progress=config.progress,
+                    learning_rate=config.learning_rate, out_dir=str(run_dir), progress=config.progress,
                 )
                 result = two_fold_evaluate(arch, train_config, subset)
                 summary = {key: result[key] for key in SCALARS}
