@@ -12,9 +12,12 @@ frames of 6, 12 and 50 people standing in small facing groups:
 - references measured in the same run: a bare ``DBSCAN(metric="precomputed").fit``
   on the same matrices, and the pose-only baseline end to end, with ratios.
 
-``--gate module:attr`` plugs in any :class:`~mgpi_agent.groups.detector.GateFunction`
-(e.g. a wrapped KPM gate); by default a NumPy stand-in gate is used, and the
-output says so.
+By default the gate is the SHIPPED default KPM gate
+(``mgpi_agent/weights/kpm_gate_default.json``, a :class:`~mgpi_agent.groups.gate.NumpyKPMGate`
+trained by ``mgpi groups train-default``) with the eps stored in its metadata.
+``--gate module:attr`` plugs in any other :class:`~mgpi_agent.groups.detector.GateFunction`
+(or a factory of one), ``--gate PATH.json`` a gate file, ``--gate standin`` the
+NumPy stand-in gate below.
 """
 
 from __future__ import annotations
@@ -51,9 +54,18 @@ def standin_gate(rel_gaze: np.ndarray, rel_pos: np.ndarray) -> np.ndarray:
 
 
 def load_gate(spec: str | None) -> tuple[GateFunction, str]:
-    """``module:attr`` -> the gate (called with no arguments if it is a factory)."""
+    """The gate to time: shipped default (``None``), ``standin``, a ``.json`` file or ``module:attr``."""
     if spec is None:
+        from mgpi_agent.groups.detector import resolve_default_gate
+        from mgpi_agent.groups.gate import DEFAULT_GATE_PATH
+
+        return resolve_default_gate(), f"shipped default KPM gate ({DEFAULT_GATE_PATH.name}, NumpyKPMGate)"
+    if spec == "standin":
         return standin_gate, "NumPy stand-in gate (benchmarks.bench_detect_groups.standin_gate)"
+    if spec.endswith(".json"):
+        from mgpi_agent.groups.gate import NumpyKPMGate
+
+        return NumpyKPMGate.load(spec), f"KPM gate file {spec}"
     module_name, _, attr = spec.partition(":")
     if not attr:
         raise SystemExit(f"--gate must look like module:attr, got {spec!r}")
@@ -137,15 +149,20 @@ def bench_size(
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--gate", default=None, help="module:attr of a GateFunction (or factory)")
+    parser.add_argument("--gate", default=None,
+                        help="gate to time: default = the shipped KPM gate; 'standin', a gate .json "
+                        "file, or module:attr of a GateFunction (or factory)")
     parser.add_argument("--sizes", type=int, nargs="+", default=[6, 12, 50])
     parser.add_argument("--frames", type=int, default=200, help="distinct frames per size")
     parser.add_argument("--batches", type=int, default=7)
-    parser.add_argument("--eps", type=float, default=DEFAULT_GATE_EPS)
+    parser.add_argument("--eps", type=float, default=None,
+                        help="DBSCAN radius (default: the gate's stored eps, else 0.5)")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
 
     gate, gate_name = load_gate(args.gate)
+    if args.eps is None:
+        args.eps = float((getattr(gate, "metadata", None) or {}).get("eps", DEFAULT_GATE_EPS))
     rng = np.random.default_rng(args.seed)
 
     print(f"Gate: {gate_name}")

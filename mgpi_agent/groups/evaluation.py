@@ -1,0 +1,482 @@
+"""Scoring group detectors on the real data sets and in the simulator.
+
+What this module measures:
+
+* **Real data** (:func:`load_real_frames`, :func:`score_real`): the annotated frames
+  of Synthetic (100), Coffee Break (45 + 74 pooled, 119) and Cocktail Party (320),
+  precision / recall / F1 per data set and their plain mean, at ``T = 1`` and
+  ``T = 2/3`` (:mod:`mgpi_agent.groups.metric`). Detected groups are lists of the data
+  set's person ids; the truth is the annotation **verbatim**
+  (:meth:`~social_party_env.layouts.DatasetLayouts.annotation`, ids with no position
+  included), exactly the convention under which GCFF's published detections score
+  0.909 / 0.625 / 0.640 (T = 1), see ``tests/test_group_metric.py``.
+* **Simulated frames** (:func:`simulate_group_frames`): procedural episodes run by the
+  scripted expert, static and/or dynamic, with the simulator's ground truth
+  ``env.world.group_ids`` at every step; frames are sampled every ``stride`` steps.
+  No real annotation is read.
+* **DBSCAN radius** ``eps``, three ways, always on precomputed distance matrices so
+  that a sweep clusters but never recomputes distances:
+
+  - :func:`eps_on_simulated` -- the **label-free** choice: best F1 on simulated frames;
+  - :func:`eps_cross_validated` -- per real data set, the best mean F1 on the *other
+    two* real data sets;
+  - :func:`eps_best_on_scored` -- best mean F1 on the scored frames themselves: an
+    **upper bound** (it looks at the test labels), never a result.
+
+* **Over time** (:func:`f1_over_time`): in dynamic episodes, F1 at each step over the
+  episodes (people leave and join groups, the truth changes); :func:`plot_over_time`
+  draws it.
+
+Detectors are given as a *distance function* ``(positions, orientations) -> (N, N)``:
+:func:`gate_distances` for a gate, :func:`pose_distances` for the pose-only baseline.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mgpi_agent.groups.detector import (
+    GateFunction,
+    cluster,
+    gate_distance_matrix,
+    labels_to_groups,
+    pose_distance_matrix,
+)
+from mgpi_agent.groups.metric import (
+    TOLERANCE_ALL,
+    TOLERANCE_TWO_THIRDS,
+    GroupScores,
+    score_frames,
+)
+
+__all__ = [
+    "DATASET_LABELS",
+    "GATE_EPS_GRID",
+    "POSE_EPS_GRID",
+    "TOLERANCES",
+    "DistanceFn",
+    "Frame",
+    "OverTime",
+    "RealScores",
+    "eps_best_on_scored",
+    "eps_cross_validated",
+    "eps_on_simulated",
+    "f1_over_time",
+    "gate_distances",
+    "load_real_frames",
+    "plot_over_time",
+    "pose_distances",
+    "score_real",
+    "simulate_group_episodes",
+    "simulate_group_frames",
+    "sweep",
+]
+
+DATASET_LABELS: dict[str, str] = {
+    "synthetic": "Synthetic",
+    "coffee_break": "Coffee Break",
+    "cocktail_party": "Cocktail Party",
+}
+"""Data set key -> name in tables."""
+
+TOLERANCES: dict[str, float] = {"T=1": TOLERANCE_ALL, "T=2/3": TOLERANCE_TWO_THIRDS}
+"""The two tolerances reported."""
+
+GATE_EPS_GRID: np.ndarray = np.round(np.arange(0.02, 0.99, 0.02), 4)
+"""Candidate DBSCAN radii on gate distances (unitless, in (0, 1))."""
+
+POSE_EPS_GRID: np.ndarray = np.round(np.arange(0.01, 0.61, 0.01), 4)
+"""Candidate DBSCAN radii on pose distances (fraction of the frame's largest distance)."""
+
+DistanceFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One scene to detect groups in, with its true groups.
+
+    Attributes:
+        positions: ``(N, 2)`` metres.
+        orientations: ``(N,)`` radians.
+        person_ids: ``(N,)`` ids the groups are written with.
+        truth: true groups, lists of person ids (singletons may be listed or not).
+    """
+
+    positions: np.ndarray
+    orientations: np.ndarray
+    person_ids: np.ndarray
+    truth: list[list[int]]
+
+
+def gate_distances(gate: GateFunction) -> DistanceFn:
+    """The distance function of a gate (:func:`~mgpi_agent.groups.detector.gate_distance_matrix`)."""
+
+    def distances(positions: np.ndarray, orientations: np.ndarray) -> np.ndarray:
+        return gate_distance_matrix(positions, orientations, gate)
+
+    return distances
+
+
+def pose_distances(positions: np.ndarray, orientations: np.ndarray) -> np.ndarray:
+    """The pose-only baseline's distances (orientations ignored)."""
+    del orientations
+    return pose_distance_matrix(positions)
+
+
+# --------------------------------------------------------------------------- frames
+
+
+def load_real_frames(
+    data_dir: str | os.PathLike[str] | None = None,
+    datasets: Sequence[str] = tuple(DATASET_LABELS),
+) -> dict[str, list[Frame]]:
+    """The annotated frames of the public data sets (positions in metres).
+
+    Args:
+        data_dir: folder of the data sets; default ``$SOCIAL_PARTY_DATA``.
+        datasets: which data sets (keys of :data:`DATASET_LABELS`).
+
+    Returns:
+        data set -> frames in pooled order; ``truth`` is the verbatim annotation
+        (the GCFF fixture's convention).
+    """
+    from social_party_env.layouts import DatasetLayouts
+
+    out: dict[str, list[Frame]] = {}
+    for name in datasets:
+        if name not in DATASET_LABELS:
+            raise ValueError(f"unknown data set {name!r}: expected one of {sorted(DATASET_LABELS)}")
+        source = DatasetLayouts(name, data_dir)
+        frames = []
+        for k in range(len(source)):
+            layout = source[k]
+            frames.append(
+                Frame(
+                    np.asarray(layout.positions),
+                    np.asarray(layout.orientations),
+                    np.asarray(layout.person_ids),
+                    [list(g) for g in source.annotation(k)],
+                )
+            )
+        out[name] = frames
+    return out
+
+
+def simulate_group_episodes(
+    scenario: str,
+    n_episodes: int,
+    steps: int,
+    layout_seed: int = 1,
+    seed: int = 0,
+    first_layout: int = 0,
+    params: Any = None,
+) -> list[dict[str, np.ndarray]]:
+    """Run the expert on procedural scenes; per episode ``positions (T+1, N, 2)``,
+    ``orientations (T+1, N)`` and ``group_ids (T+1, N)`` (the simulator's truth).
+
+    Args:
+        scenario: ``static`` or ``dynamic``.
+        n_episodes: episodes, on procedural layouts ``first_layout ..``.
+        steps: steps per episode.
+        layout_seed: seed of :class:`~social_party_env.layouts.ProceduralLayouts`
+            (default 1, so the layouts differ from the demonstrations', drawn with 0).
+        seed: root seed of the episodes (episode ``i`` resets with ``[seed, i]``).
+        params: :class:`~social_party_env.layouts.ProceduralParams` or ``None``.
+    """
+    from mgpi_agent.demonstrations import episode_seed
+    from social_party_env import social_party_v0
+    from social_party_env.layouts import ProceduralLayouts
+
+    layouts = ProceduralLayouts(n_layouts=first_layout + n_episodes, seed=layout_seed, params=params)
+    env = social_party_v0.parallel_env(
+        scenario=scenario, layouts=layouts, n_neighbours=1, history=1,
+        max_cycles=steps, reward="none",
+    )
+    episodes = []
+    try:
+        for i in range(n_episodes):
+            _, infos = env.reset(seed=episode_seed(seed, i), options={"layout": first_layout + i})
+            n = env.world.n_agents
+            pos = np.empty((steps + 1, n, 2))
+            ori = np.empty((steps + 1, n))
+            gid = np.empty((steps + 1, n), dtype=np.int64)
+
+            for t in range(steps + 1):
+                if t > 0:
+                    _, _, _, _, infos = env.step({a: infos[a]["expert_action"] for a in env.agents})
+                pos[t] = env.world.positions
+                gaze = np.asarray(env.world.gazes)
+                ori[t] = np.arctan2(gaze[:, 1], gaze[:, 0])
+                gid[t] = env.world.group_ids
+            episodes.append({"positions": pos, "orientations": ori, "group_ids": gid})
+    finally:
+        env.close()
+    return episodes
+
+
+def _truth_from_ids(group_ids: np.ndarray) -> list[list[int]]:
+    return [np.flatnonzero(group_ids == g).tolist() for g in np.unique(group_ids)]
+
+
+def episode_frames(episode: dict[str, np.ndarray], stride: int, start: int = 0) -> list[Frame]:
+    """Frames ``start, start + stride, ...`` of an episode (row indices as person ids)."""
+    n_steps = episode["positions"].shape[0]
+    n = episode["positions"].shape[1]
+    ids = np.arange(n)
+    return [
+        Frame(episode["positions"][t], episode["orientations"][t], ids,
+              _truth_from_ids(episode["group_ids"][t]))
+        for t in range(start, n_steps, stride)
+    ]
+
+
+def simulate_group_frames(
+    scenarios: Sequence[str] = ("static",),
+    n_episodes: int = 12,
+    steps: int = 300,
+    stride: int = 25,
+    layout_seed: int = 1,
+    seed: int = 0,
+    params: Any = None,
+) -> list[Frame]:
+    """Frames sampled every ``stride`` steps from simulated procedural episodes.
+
+    The label-free protocol chooses eps on these: the truth is the simulator's own
+    ``group_ids``; nothing from the real data sets is read.
+    """
+    frames: list[Frame] = []
+    for scenario in scenarios:
+        for episode in simulate_group_episodes(scenario, n_episodes, steps, layout_seed, seed, params=params):
+            frames.extend(episode_frames(episode, stride))
+    return frames
+
+
+# --------------------------------------------------------------------------- scoring
+
+
+def _matrices(distance_fn: DistanceFn, frames: Iterable[Frame]) -> list[np.ndarray]:
+    return [distance_fn(f.positions, f.orientations) for f in frames]
+
+
+def _detected(matrices: Sequence[np.ndarray], frames: Sequence[Frame], eps: float) -> list[list[list]]:
+    return [
+        labels_to_groups(cluster(d, eps, backend="numpy"), f.person_ids)
+        for d, f in zip(matrices, frames, strict=True)
+    ]
+
+
+def sweep(
+    matrices: Sequence[np.ndarray],
+    frames: Sequence[Frame],
+    candidates: Sequence[float],
+    tolerance: float = TOLERANCE_ALL,
+) -> np.ndarray:
+    """F1 of each candidate eps on the frames (precomputed matrices)."""
+    truth = [f.truth for f in frames]
+    return np.array(
+        [score_frames(_detected(matrices, frames, e), truth, tolerance).f1 for e in candidates]
+    )
+
+
+def _pick(candidates: np.ndarray, f1: np.ndarray) -> float:
+    """Best F1; among ties the (lower) median candidate, away from plateau edges."""
+    best = np.flatnonzero(np.isclose(f1, f1.max(), rtol=0.0, atol=1e-12))
+    return float(candidates[best[(best.shape[0] - 1) // 2]])
+
+
+def eps_on_simulated(
+    distance_fn: DistanceFn,
+    frames: Sequence[Frame],
+    candidates: Sequence[float] = GATE_EPS_GRID,
+    tolerance: float = TOLERANCE_ALL,
+) -> tuple[float, np.ndarray]:
+    """Label-free eps: best F1 (at ``tolerance``) on simulated frames.
+
+    Returns ``(eps, f1 per candidate)``.
+    """
+    cands = np.asarray(candidates, dtype=np.float64)
+    f1 = sweep(_matrices(distance_fn, frames), list(frames), cands, tolerance)
+    return _pick(cands, f1), f1
+
+
+def _mean_f1_curve(
+    matrices: dict[str, list[np.ndarray]],
+    frames: dict[str, list[Frame]],
+    names: Sequence[str],
+    candidates: np.ndarray,
+    tolerance: float,
+) -> np.ndarray:
+    return np.mean([sweep(matrices[n], frames[n], candidates, tolerance) for n in names], axis=0)
+
+
+def eps_cross_validated(
+    distance_fn: DistanceFn,
+    real: dict[str, list[Frame]],
+    candidates: Sequence[float] = GATE_EPS_GRID,
+    tolerance: float = TOLERANCE_ALL,
+    matrices: dict[str, list[np.ndarray]] | None = None,
+) -> dict[str, float]:
+    """Per data set, the eps with the best mean F1 on the other data sets."""
+    cands = np.asarray(candidates, dtype=np.float64)
+    if matrices is None:
+        matrices = {n: _matrices(distance_fn, fr) for n, fr in real.items()}
+    curves = {n: sweep(matrices[n], real[n], cands, tolerance) for n in real}
+    out = {}
+    for held in real:
+        others = [n for n in real if n != held]
+        if not others:
+            raise ValueError("cross-validated eps needs at least two data sets")
+        out[held] = _pick(cands, np.mean([curves[n] for n in others], axis=0))
+    return out
+
+
+def eps_best_on_scored(
+    distance_fn: DistanceFn,
+    real: dict[str, list[Frame]],
+    candidates: Sequence[float] = GATE_EPS_GRID,
+    tolerance: float = TOLERANCE_ALL,
+    matrices: dict[str, list[np.ndarray]] | None = None,
+) -> float:
+    """UPPER BOUND ONLY: the eps with the best mean F1 on the scored frames themselves."""
+    cands = np.asarray(candidates, dtype=np.float64)
+    if matrices is None:
+        matrices = {n: _matrices(distance_fn, fr) for n, fr in real.items()}
+    return _pick(cands, _mean_f1_curve(matrices, real, list(real), cands, tolerance))
+
+
+@dataclass
+class RealScores:
+    """Scores on the real data sets at both tolerances.
+
+    ``scores[tolerance_key][data set or "mean"]`` is a :class:`GroupScores`;
+    ``eps`` the radius used per data set.
+    """
+
+    scores: dict[str, dict[str, GroupScores]]
+    eps: dict[str, float]
+    seconds_per_frame: float = 0.0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def f1(self, dataset: str, tolerance: str = "T=1") -> float:
+        return self.scores[tolerance][dataset].f1
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "eps": self.eps,
+            "seconds_per_frame": self.seconds_per_frame,
+            "scores": {
+                t: {n: {"precision": s.precision, "recall": s.recall, "f1": s.f1, "n_frames": s.n_frames}
+                    for n, s in per.items()}
+                for t, per in self.scores.items()
+            },
+            **self.extra,
+        }
+
+
+def score_real(
+    distance_fn: DistanceFn,
+    real: dict[str, list[Frame]],
+    eps: float | dict[str, float],
+    matrices: dict[str, list[np.ndarray]] | None = None,
+) -> RealScores:
+    """P/R/F1 per data set and mean of data sets, at T=1 and T=2/3.
+
+    Args:
+        distance_fn: the detector's distances.
+        real: data set -> frames (:func:`load_real_frames`).
+        eps: one radius, or one per data set.
+        matrices: precomputed distance matrices (else computed and timed here).
+    """
+    eps_per = {n: float(eps[n] if isinstance(eps, dict) else eps) for n in real}
+    seconds = 0.0
+    if matrices is None:
+        started = time.perf_counter()
+        matrices = {n: _matrices(distance_fn, fr) for n, fr in real.items()}
+        seconds = (time.perf_counter() - started) / max(1, sum(len(f) for f in real.values()))
+    detected = {n: _detected(matrices[n], real[n], eps_per[n]) for n in real}
+    scores: dict[str, dict[str, GroupScores]] = {}
+    for key, tol in TOLERANCES.items():
+        per = {n: score_frames(detected[n], [f.truth for f in real[n]], tol) for n in real}
+        values = np.array([[s.precision, s.recall, s.f1] for s in per.values()])
+        p, r, f = (float(v) for v in values.mean(axis=0))
+        per["mean"] = GroupScores(p, r, f, sum(s.n_frames for s in per.values()))
+        scores[key] = per
+    return RealScores(scores, eps_per, seconds)
+
+
+# --------------------------------------------------------------------------- over time
+
+
+@dataclass
+class OverTime:
+    """F1 per step over dynamic episodes, per detector.
+
+    ``f1[name]`` is ``(T+1,)``: at step ``t``, P and R averaged over the episodes'
+    frames ``t`` and F1 from them (the metric's convention, per step).
+    """
+
+    steps: np.ndarray
+    f1: dict[str, np.ndarray]
+    eps: dict[str, float]
+    n_episodes: int
+
+    def summary(self) -> dict[str, dict[str, float]]:
+        return {n: {"mean": float(v.mean()), "first": float(v[0]), "last_100": float(v[-100:].mean())}
+                for n, v in self.f1.items()}
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"steps": self.steps.tolist(), "eps": self.eps, "n_episodes": self.n_episodes,
+                "f1": {n: v.round(4).tolist() for n, v in self.f1.items()}, "summary": self.summary()}
+
+
+def f1_over_time(
+    episodes: Sequence[dict[str, np.ndarray]],
+    detectors: dict[str, tuple[DistanceFn, float]],
+    tolerance: float = TOLERANCE_ALL,
+    stride: int = 1,
+) -> OverTime:
+    """F1 at every ``stride``-th step of the episodes, for each ``name -> (distances, eps)``."""
+    if not episodes:
+        raise ValueError("f1_over_time needs at least one episode")
+    n_steps = min(e["positions"].shape[0] for e in episodes)
+    steps = np.arange(0, n_steps, stride)
+    f1 = {}
+    for name, (distance_fn, eps) in detectors.items():
+        values = np.empty(steps.shape[0])
+        for k, t in enumerate(steps):
+            frames = [episode_frames(e, n_steps, start=int(t))[0] for e in episodes]
+            det = _detected(_matrices(distance_fn, frames), frames, eps)
+            values[k] = score_frames(det, [f.truth for f in frames], tolerance).f1
+        f1[name] = values
+    return OverTime(steps, f1, {n: float(e) for n, (_, e) in detectors.items()}, len(episodes))
+
+
+def plot_over_time(over_time: OverTime, path: str | os.PathLike[str], title: str = "") -> Path:
+    """Save F1 vs step as a PNG (matplotlib, Agg backend)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 3.5), dpi=120)
+    for name, values in over_time.f1.items():
+        ax.plot(over_time.steps, values, label=f"{name} (eps={over_time.eps[name]:g}, mean {values.mean():.3f})")
+    ax.set_xlabel("step")
+    ax.set_ylabel("F1 (T=1)")
+    ax.set_ylim(0, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right", fontsize=8)
+    ax.set_title(title or f"Group identification over time, {over_time.n_episodes} dynamic episodes")
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
