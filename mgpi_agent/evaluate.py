@@ -290,11 +290,19 @@ def _cell(values: list[float]) -> str:
 def _markdown_table(
     title: str, metric: str, runs: dict[tuple[str, int, int], list[dict[str, Any]]],
     architectures: Sequence[str], neighbours: Sequence[int], history: int, floor_row: bool,
+    scenario: str | None = None,
 ) -> str:
+    """One table; with ``scenario``, cells the paper reports show it in parentheses."""
+    from mgpi_agent.paper import paper_value
+
     header = f"| {title} | " + " | ".join(f"J={j}" for j in neighbours) + " |"
     lines = [header, "|" + "---|" * (len(neighbours) + 1)]
     for arch in architectures:
-        cells = [_cell([r[metric] for r in runs.get((arch, j, history), [])]) for j in neighbours]
+        cells = []
+        for j in neighbours:
+            cell = _cell([r[metric] for r in runs.get((arch, j, history), [])])
+            paper = None if scenario is None else paper_value(scenario, metric, arch, j, history)
+            cells.append(cell if paper is None else f"{cell} ({paper:.2f})")
         lines.append(f"| {TABLE_NAMES.get(arch, arch)} | " + " | ".join(cells) + " |")
     if floor_row:
         cells = []
@@ -353,10 +361,13 @@ def tables(
             label = f"Table {number}" if kind == "main" else f"Table A{number}"
             where = "" if source is None else f", {source} layouts"
             sections.append(f"## {label}: {scenario} scenario, H={history}{where}")
+            if kind == "main":
+                sections.append("Cells: ours (the paper's in parentheses).")
             sections.append(_markdown_table("Model (mAP)", "map", runs, config.architectures,
-                                            config.neighbours, history, False))
+                                            config.neighbours, history, False, scenario))
             sections.append(_markdown_table("Model (cross-entropy)", "cross_entropy", runs,
-                                            config.architectures, config.neighbours, history, True))
+                                            config.architectures, config.neighbours, history, True,
+                                            scenario))
             sections.append(_markdown_table("Model (gap to expert CE)", "gap_to_expert", runs,
                                             config.architectures, config.neighbours, history, False))
     markdown = "\n\n".join(sections) + "\n"
