@@ -288,3 +288,21 @@ def test_cli_train_and_evaluate_write_json(tiny_demos: Path, tmp_path: Path) -> 
     assert metrics["expert_cross_entropy"] <= metrics["cross_entropy"]
     assert (tmp_path / "cm.png").read_bytes()[:4] == b"\x89PNG"
     assert cli_main(["train", "--demos", str(tmp_path / "nowhere"), "--out", str(run)]) == 2
+
+
+def test_tables_write_markdown_with_the_papers_numbers(tiny_demos: Path, tmp_path: Path) -> None:
+    from mgpi_agent.evaluate import TablesConfig, tables
+
+    config = TablesConfig(
+        scenarios=("static",), architectures=("sso", "mgpi"), neighbours=(2,), appendix_histories=(),
+        epochs=1, batch_size=256, samples_per_epoch=256, device="cpu",
+    )
+    payload = tables(tiny_demos, config, tmp_path)
+    markdown = (tmp_path / "tables.md").read_text()
+    assert markdown == payload["markdown"]
+    assert "## Table 1: static scenario, H=15" in markdown
+    assert "(0.88)" in markdown and "(0.76)" in markdown  # paper's MGpi / SSO mAP at J=2
+    assert "Expert (floor)" in markdown
+    assert {(r["architecture"], r["n_neighbours"]) for r in payload["runs"]} == {("sso", 2), ("mgpi", 2)}
+    again = tables(tiny_demos, config, tmp_path)  # every run is reused
+    assert again["runs"] == payload["runs"]
