@@ -47,12 +47,9 @@ class Layout:
             )
         if not (np.isfinite(positions).all() and np.isfinite(orientations).all()):
             raise ValueError(f"{where}: positions and orientations must be finite (no NaN/inf)")
-        _, relabelled = np.unique(group_ids, return_inverse=True)
-        # relabel in order of first appearance so that ids are stable and small
-        first = {}
-        for g in relabelled:
-            first.setdefault(int(g), len(first))
-        relabelled = np.array([first[int(g)] for g in relabelled], dtype=np.int64)
+        # relabel to 0..k-1 in order of first appearance, so that ids are stable and small
+        _, first_index, inverse = np.unique(group_ids, return_index=True, return_inverse=True)
+        relabelled = np.argsort(np.argsort(first_index))[inverse.reshape(-1)].astype(np.int64)
         person_ids = (
             np.arange(n, dtype=np.int64)
             if self.person_ids is None
