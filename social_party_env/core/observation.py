@@ -140,7 +140,7 @@ def observe_with_neighbours(
         return xp.arange(n, device=device)
 
     if observers is None:
-        observers = xp.broadcast_to(arange(N)[None, :], (B, N))
+        observers = arange(N)[None, :]  # broadcasts against the batch
     M = observers.shape[1]
     batch = arange(B)
 
@@ -149,13 +149,12 @@ def observe_with_neighbours(
     sq_dist = xp.sum((current[:, None, :, :] - observer_now[:, :, None, :]) ** 2, axis=-1)
     invalid = xp.logical_not(present)[:, None, :] | (arange(N)[None, None, :] == observers[..., None])
     sq_dist = xp.where(invalid, xp.asarray(float("inf"), dtype=sq_dist.dtype, device=device), sq_dist)
-    k = min(J, N)
-    order = xp.argsort(sq_dist, axis=-1, stable=True)[..., :k]  # (B, M, k)
-    valid = xp.take_along_axis(sq_dist, order, axis=-1) < float("inf")
-    if k < J:  # fewer people than neighbour slots: pad
-        order = xp.concat([order, xp.zeros((B, M, J - k), dtype=order.dtype, device=device)], axis=-1)
-        valid = xp.concat([valid, xp.zeros((B, M, J - k), dtype=xp.bool, device=device)], axis=-1)
-    mask = xp.astype(valid, xp.float32)
+    k = max(0, min(J, N - 1))  # nobody is their own neighbour
+    order = xp.argsort(sq_dist, axis=-1, stable=True)[..., :k]  # (B, M, k), nearest first
+    # the candidates sort before the excluded (inf): the first `count` of each row are real
+    count = xp.sum(xp.astype(xp.logical_not(invalid), xp.int64), axis=-1)
+    valid = arange(k)[None, None, :] < count[..., None]
+    every_slot_real = bool(xp.all(valid))
 
     # agent-major copies, so that gathering a neighbour copies its whole history at once
     positions_by_agent = xp.permute_dims(positions, (0, 2, 1, 3))  # (B, N, H, 2)
@@ -166,20 +165,26 @@ def observe_with_neighbours(
 
     own_pos = positions_by_agent[b2, observers][:, :, None]  # (B, M, 1, H, 2)
     own_gaze = gazes_by_agent[b2, observers][:, :, None]
-    m5 = mask[..., None, None]
-    rel_pos = rotate_into_frame(positions_by_agent[b3, order] - own_pos, own_gaze) * m5
-    rel_gaze = rotate_into_frame(gazes_by_agent[b3, order], own_gaze) * m5
-
     eye = xp.eye(n_actions, dtype=xp.float32, device=device)
-    neighbour_actions = eye[actions_by_agent[b3, order]] * m5
+    rel_pos = rotate_into_frame(positions_by_agent[b3, order] - own_pos, own_gaze)
+    rel_gaze = rotate_into_frame(gazes_by_agent[b3, order], own_gaze)
+    neighbour_actions = eye[actions_by_agent[b3, order]]
     own_actions = eye[actions_by_agent[b2, observers]]
-    observation = Observation(
-        xp.astype(rel_gaze, xp.float32),
-        xp.astype(rel_pos, xp.float32),
-        neighbour_actions,
-        own_actions,
-        mask,
-    )
+    if not every_slot_real:  # some candidate slots hold absent people: zero them
+        m5 = xp.astype(valid, rel_pos.dtype)[..., None, None]
+        rel_pos, rel_gaze = rel_pos * m5, rel_gaze * m5
+        neighbour_actions = neighbour_actions * xp.astype(valid, xp.float32)[..., None, None]
+    rel_pos, rel_gaze = xp.astype(rel_pos, xp.float32), xp.astype(rel_gaze, xp.float32)
+    if k < J:  # fewer people than neighbour slots: zero padding
+        def pad(field: Array) -> Array:
+            shape = (*field.shape[:2], J - k, *field.shape[3:])
+            return xp.concat([field, xp.zeros(shape, dtype=field.dtype, device=device)], axis=2)
+
+        rel_pos, rel_gaze, neighbour_actions = pad(rel_pos), pad(rel_gaze), pad(neighbour_actions)
+        order = xp.concat([order, xp.zeros((B, M, J - k), dtype=order.dtype, device=device)], axis=-1)
+        valid = xp.concat([valid, xp.zeros((B, M, J - k), dtype=xp.bool, device=device)], axis=-1)
+    mask = xp.astype(valid, xp.float32)
+    observation = Observation(rel_gaze, rel_pos, neighbour_actions, own_actions, mask)
     return observation, xp.where(valid, order, xp.asarray(-1, dtype=order.dtype, device=device))
 
 
