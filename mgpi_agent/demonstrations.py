@@ -273,8 +273,7 @@ def plan_episodes(config: DemoConfig) -> list[dict[str, Any]]:
 def run_episode(env: Any, layout_index: int, seed: int, steps: int) -> dict[str, np.ndarray]:
     """Run the expert in ``env`` for ``steps`` steps and return the raw arrays."""
     _, infos = env.reset(seed=seed, options={"layout": layout_index})
-    world = env.world
-    n = world.n_agents
+    n = env.people.n_agents
     positions = np.empty((steps + 1, n, 2), dtype=np.float32)
     gazes = np.empty((steps + 1, n, 2), dtype=np.float32)
     actions = np.empty((steps + 1, n), dtype=np.int8)
@@ -282,8 +281,8 @@ def run_episode(env: Any, layout_index: int, seed: int, steps: int) -> dict[str,
     expert_probs = np.empty((steps, n, env.n_actions), dtype=np.float32)
 
     def record(t: int) -> None:
-        positions[t], gazes[t] = env.world.positions, env.world.gazes
-        actions[t], group_ids[t] = env.world.actions, env.world.group_ids
+        positions[t], gazes[t] = env.people.positions, env.people.gazes
+        actions[t], group_ids[t] = env.people.actions, env.people.group_ids
 
     record(0)
     for t in range(steps):

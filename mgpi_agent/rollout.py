@@ -260,9 +260,9 @@ def rollout(
 
             renderer = rendering.FrameRenderer(scenario=env.scenario, size_px=frame_size_px)
             bounds = rendering.episode_bounds([env.layout.positions], margin_m=1.5)
-            frames.append(renderer.render(env.world, bounds=bounds))
-        actions_log = [env.world.actions.copy()]
-        groups_log = [env.world.group_ids.copy()]
+            frames.append(renderer.render(env.people, bounds=bounds))
+        actions_log = [env.people.actions.copy()]
+        groups_log = [env.people.group_ids.copy()]
         reward_sum, reward_n = 0.0, 0
         while env.agents:
             if is_expert:
@@ -272,10 +272,10 @@ def rollout(
             observations, step_rewards, _, _, infos = env.step(actions)
             reward_sum += float(sum(step_rewards.values()))
             reward_n += len(step_rewards)
-            actions_log.append(env.world.actions.copy())
-            groups_log.append(env.world.group_ids.copy())
+            actions_log.append(env.people.actions.copy())
+            groups_log.append(env.people.group_ids.copy())
             if record_video and env.world.t <= video_steps:
-                frames.append(renderer.render(env.world, bounds=bounds))
+                frames.append(renderer.render(env.people, bounds=bounds))
             bar.update(1)
         recorded.append({"actions": np.stack(actions_log), "group_ids": np.stack(groups_log)})
         rewards.append(reward_sum / max(reward_n, 1))

@@ -45,14 +45,17 @@ class SocialPartyEnv(ParallelEnv):
         observation_format: str = "flat",
         params: WorldParams | None = None,
         render_mode: str | None = None,
+        rules: str | None = None,
     ) -> None:
         from social_party_env.layouts import make_layout_source
 
         scenario_n_actions(scenario)  # clear error for an unknown scenario
         if params is None:
-            params = WorldParams(scenario=scenario)
+            params = WorldParams(scenario=scenario, rules="paper" if rules is None else rules)
         elif params.scenario != scenario:
             raise ValueError(f"params.scenario={params.scenario!r} but scenario={scenario!r}")
+        elif rules is not None and params.rules != rules:
+            raise ValueError(f"params.rules={params.rules!r} but rules={rules!r}: give one of them")
         _check_int("n_neighbours", n_neighbours, 1, MAX_NEIGHBOURS)
         _check_int("history", history, 1, MAX_HISTORY)
         _check_int("max_cycles", max_cycles, 1, 10**7)
@@ -67,6 +70,7 @@ class SocialPartyEnv(ParallelEnv):
                 f"unknown render_mode {render_mode!r}: expected None or one of {self.metadata['render_modes']}"
             )
         self.scenario = scenario
+        self.rules = params.rules
         self.params = params
         self.layout_source = make_layout_source(layouts, data_dir=data_dir)
         self.n_neighbours = int(n_neighbours)
@@ -117,7 +121,7 @@ class SocialPartyEnv(ParallelEnv):
         self.layout_index = index
         self.layout = self.layout_source[index]
         self.world = world_rules.initial(self.layout, self.params, self._world_rng)
-        n = self.world.n_agents
+        n = self.world.n_people
         self.agents = self.possible_agents[:n]
         length = self.max_cycles + 1
         # float32, as demonstrations store them: the env's observations and windows cut from a
@@ -136,6 +140,8 @@ class SocialPartyEnv(ParallelEnv):
             raise RuntimeError("step() called on an env whose episode is over (or never began): call reset() first")
         joint = self._validate_actions(actions)
         probs_taken = self._expert_probs[np.arange(joint.size), joint]
+        # invisible partners (people alone, under the paper's rules) act as the expert says
+        joint = world_rules.complete_actions(self.world, joint, self._expert_actions)
         self.world = world_rules.transition(self.world, joint, self.params, self._world_rng)
         self._record(self.world)
         self._expert_probs = expert_rules.action_probs(self.world, self.params)
@@ -159,11 +165,11 @@ class SocialPartyEnv(ParallelEnv):
         """Global state for centralised critics: per possible agent ``[x, y, gx, gy, one-hot action, present]``."""
         if self.world is None:
             raise RuntimeError("state() called before reset()")
-        n_max, n = len(self.possible_agents), self.world.n_agents
+        n_max, n = len(self.possible_agents), self.world.n_people
         rows = np.zeros((n_max, 5 + self.n_actions), dtype=np.float32)
-        rows[:n, 0:2] = self.world.positions
-        rows[:n, 2:4] = self.world.gazes
-        rows[np.arange(n), 4 + self.world.actions] = 1.0
+        rows[:n, 0:2] = self.world.positions[:n]
+        rows[:n, 2:4] = self.world.gazes[:n]
+        rows[np.arange(n), 4 + self.world.actions[:n]] = 1.0
         rows[:n, -1] = 1.0
         return rows.reshape(-1)
 
@@ -180,11 +186,11 @@ class SocialPartyEnv(ParallelEnv):
         if self.render_mode == "human":
             if getattr(self, "_window", None) is None:
                 self._window = rendering.HumanRenderer(self.scenario, fps=self.metadata["render_fps"])
-            self._window.show(self.world, bounds=self._bounds())
+            self._window.show(self.people, bounds=self._bounds())
             return None
         if self._renderer is None:
             self._renderer = rendering.FrameRenderer(scenario=self.scenario)
-        return self._renderer.render(self.world, bounds=self._bounds())
+        return self._renderer.render(self.people, bounds=self._bounds())
 
     def close(self) -> None:
         if getattr(self, "_window", None) is not None:
@@ -198,7 +204,16 @@ class SocialPartyEnv(ParallelEnv):
         """``(n_agents, n_actions)`` the expert's distribution for the coming step."""
         if self.world is None:
             raise RuntimeError("expert_action_probs() called before reset()")
-        return self._expert_probs.copy()
+        return self._expert_probs[: self.world.n_people].copy()
+
+    @property
+    def people(self) -> World:
+        """The current world restricted to the layout's people, the env's agents (slot ``i``
+        is ``possible_agents[i]``); invisible partners, which the paper's rules give people
+        alone, are left out. Read this, not ``world``, to record or draw an episode."""
+        if self.world is None:
+            raise RuntimeError("people read before reset()")
+        return world_rules.visible_world(self.world)
 
     def trajectory(self) -> dict[str, np.ndarray]:
         """The episode so far: positions, gazes, actions for steps ``0 .. t``."""
@@ -219,10 +234,10 @@ class SocialPartyEnv(ParallelEnv):
         self._expert_rng = np.random.default_rng(expert_seq)
 
     def _record(self, world: World) -> None:
-        t = world.t
-        self._positions[t] = world.positions
-        self._gazes[t] = world.gazes
-        self._actions[t] = world.actions
+        t, n = world.t, world.n_people
+        self._positions[t] = world.positions[:n]
+        self._gazes[t] = world.gazes[:n]
+        self._actions[t] = world.actions[:n]
 
     def _observations(self) -> dict[str, Any]:
         t = self.world.t
@@ -245,7 +260,7 @@ class SocialPartyEnv(ParallelEnv):
 
     def _infos(self) -> dict[str, dict[str, int]]:
         groups = self.world.group_ids
-        expert = self._expert_actions
+        expert = self._expert_actions  # people first: zip() below stops at the last agent
         return {
             a: {"group_id": int(groups[i]), "expert_action": int(expert[i])}
             for i, a in enumerate(self.agents)

@@ -65,7 +65,7 @@ def _one_of_each_action() -> World:
     n = len(Action)
     positions = np.stack([np.arange(n) * 1.5, np.zeros(n)], axis=1)
     layout = Layout(positions, np.full(n, np.pi / 2), np.arange(n))
-    world = initial(layout, WorldParams(scenario="dynamic"), np.random.default_rng(0))
+    world = initial(layout, WorldParams(scenario="dynamic", rules="attentive"), np.random.default_rng(0))
     return replace(world, actions=np.arange(n, dtype=np.int64))
 
 

@@ -1,4 +1,6 @@
-"""The world's rules and the expert's turn-taking, measured on simulated episodes."""
+"""The ``"attentive"`` rule set (the alternative to the paper's), measured on simulated episodes.
+
+The paper's rules (the default) are tested in ``test_rules_paper.py``."""
 
 from __future__ import annotations
 
@@ -13,9 +15,12 @@ from social_party_env.core.actions import TALKING_ACTIONS
 TALKING = np.array([a in TALKING_ACTIONS for a in Action])
 
 
+RULES = "attentive"
+
+
 def expert_episodes(scenario: str, episodes: int = 6, steps: int = 600, seed: int = 0):
     """Yield (world before, world after) pairs from the env driven by the expert."""
-    env = social_party_v0.parallel_env(scenario=scenario, max_cycles=steps)
+    env = social_party_v0.parallel_env(scenario=scenario, max_cycles=steps, rules=RULES)
     for e in range(episodes):
         _, infos = env.reset(seed=seed + e)
         while env.agents:
@@ -48,7 +53,7 @@ def test_one_talker_per_group(scenario: str, minimum: float) -> None:
 
 
 def test_turn_lengths_response_delays_and_distraction_rate() -> None:
-    params = WorldParams(scenario="static")
+    params = WorldParams(scenario="static", rules=RULES)
     actions_by_episode: dict[int, list[np.ndarray]] = {}
     eligible = distracted = 0
     for e, before, after in expert_episodes("static", episodes=8):
@@ -120,7 +125,7 @@ def test_any_joint_action_is_well_defined_no_nan() -> None:
         [0, 0, 0, 0, 1, 2],
     )
     for scenario in ("static", "dynamic"):
-        params = WorldParams(scenario=scenario)
+        params = WorldParams(scenario=scenario, rules=RULES)
         rng = np.random.default_rng(0)
         world = world_rules.initial(layout, params, rng)
         for _ in range(400):
@@ -133,14 +138,18 @@ def test_any_joint_action_is_well_defined_no_nan() -> None:
 
 def test_lone_person_is_distracted_and_listeners_look_at_the_speaker() -> None:
     layout = Layout([[0, 0], [1.2, 0], [0.6, 1.0], [8, 8]], [0.0, np.pi, -np.pi / 2, 0.0], [0, 0, 0, 1])
-    params = WorldParams(scenario="static", p_distract=0.0)
+    params = WorldParams(scenario="static", rules=RULES, p_distract=0.0)
     rng = np.random.default_rng(1)
     world = world_rules.initial(layout, params, rng)
     for _ in range(30):
         world = world_rules.transition(world, expert.Expert().act(world, params, rng), params, rng)
     # then wait until the current speaker has held the floor for a few steps
-    while not ((world.actions[:3] == Action.SPEAKING) & (world.steps_in_action[:3] >= 4)).any():
+    for _ in range(100):  # bounded: a broken rule fails here instead of hanging
+        if ((world.actions[:3] == Action.SPEAKING) & (world.steps_in_action[:3] >= 4)).any():
+            break
         world = world_rules.transition(world, expert.Expert().act(world, params, rng), params, rng)
+    else:
+        pytest.fail("no speaker held the floor for 4 steps within 100 steps")
     assert world.actions[3] == Action.DISTRACTED
     speaker = int(np.flatnonzero(world.actions[:3] == Action.SPEAKING)[0])
     for listener in np.flatnonzero(world.actions[:3] == Action.LISTENING):
@@ -150,7 +159,7 @@ def test_lone_person_is_distracted_and_listeners_look_at_the_speaker() -> None:
 
 
 def test_expert_reward_is_probability_of_taken_action() -> None:
-    env = social_party_v0.parallel_env(max_cycles=20)
+    env = social_party_v0.parallel_env(max_cycles=20, rules=RULES)
     _, infos = env.reset(seed=0)
     probs = env.expert_action_probs()
     actions = {a: infos[a]["expert_action"] for a in env.agents}

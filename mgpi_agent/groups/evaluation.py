@@ -203,7 +203,7 @@ def simulate_group_episodes(
     try:
         for i in range(n_episodes):
             _, infos = env.reset(seed=episode_seed(seed, i), options={"layout": first_layout + i})
-            n = env.world.n_agents
+            n = env.people.n_agents
             pos = np.empty((steps + 1, n, 2))
             ori = np.empty((steps + 1, n))
             gid = np.empty((steps + 1, n), dtype=np.int64)
@@ -211,10 +211,10 @@ def simulate_group_episodes(
             for t in range(steps + 1):
                 if t > 0:
                     _, _, _, _, infos = env.step({a: infos[a]["expert_action"] for a in env.agents})
-                pos[t] = env.world.positions
-                gaze = np.asarray(env.world.gazes)
+                pos[t] = env.people.positions
+                gaze = np.asarray(env.people.gazes)
                 ori[t] = np.arctan2(gaze[:, 1], gaze[:, 0])
-                gid[t] = env.world.group_ids
+                gid[t] = env.people.group_ids
             episodes.append({"positions": pos, "orientations": ori, "group_ids": gid})
     finally:
         env.close()

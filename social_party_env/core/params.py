@@ -9,29 +9,50 @@ from social_party_env.core.actions import SCENARIO_ACTIONS, n_actions
 #: Gaze shift per step by scenario, from the authors' public simulator.
 DEFAULT_GAZE_SHIFT = {"static": 0.5, "dynamic": 0.2}
 
+#: The expert's rule sets: ``"paper"`` (the authors' public simulator, rule for rule; the
+#: default) and ``"attentive"`` (this project's alternative). See ``docs/fidelity.md``.
+RULE_SETS = ("paper", "attentive")
+
+#: Rule-set defaults of the fields that default to ``None``. The authors simulate in the
+#: data sets' units; their distances are converted at 100 units per metre (the Cocktail
+#: Party's centimetres, ``docs/fidelity.md``): a 5-unit step is 0.05 m, a 20-unit repulsion
+#: radius 0.2 m.
+_RULE_DEFAULTS = {
+    "paper": {"walk_speed_m": 0.05, "personal_space_m": 0.2},
+    "attentive": {"walk_speed_m": 0.15, "personal_space_m": 0.5},
+}
+
 
 @dataclass(frozen=True)
 class WorldParams:
     """Everything that parameterises the world and the expert; immutable.
 
     Durations are in simulation steps; distances in metres; probabilities per step.
-    The defaults are the calibration facts of the authors' public simulator
-    (speak 10, respond 4, onset 5, p(distract) 0.05, p(move) 0.1, noise 0.1,
-    gaze shift 0.5 static / 0.2 dynamic).
+    The defaults are the constants of the authors' public simulator (speaking turn 10,
+    response delay 4, distraction onset 5, p(distract) 0.05, p(move) 0.1, duration
+    noise 0.1, gaze shift 0.5 static / 0.2 dynamic); ``rules`` picks the rule set that
+    uses them. Fields marked *attentive* or *paper* are read by that rule set only.
     """
 
     scenario: str = "static"
     """``"static"`` (6 actions, nobody walks) or ``"dynamic"`` (adds ``MOVING``)."""
+    rules: str = "paper"
+    """The expert's rule set: ``"paper"`` (the authors' simulator) or ``"attentive"``."""
     speak_steps: float = 10.0
     """Mean length of a speaking turn before the speaker addresses someone (steps)."""
     response_delay_steps: float = 4.0
-    """Mean time an addresser addresses before the addressee responds (steps)."""
+    """Mean time an addressee waits after being addressed before it responds (steps;
+    *attentive*: the time the addresser keeps addressing)."""
     respond_steps: float = 2.0
-    """Mean time the addressee spends RESPONDING before it takes the turn (steps)."""
+    """*attentive*: mean time the addressee spends RESPONDING before it takes the turn
+    (steps; under *paper* responding lasts one step)."""
     duration_noise: float = 0.1
-    """Relative standard deviation of every drawn duration: ``round(mean * (1 + noise * N(0, 1)))``, at least 1."""
+    """Noise of every drawn duration. *paper*: the standard deviation in steps,
+    ``max(ceil(N(mean, noise)), 1)``; *attentive*: relative, ``round(mean * (1 + noise * N(0, 1)))``, at least 1."""
     distraction_onset_steps: int = 5
-    """A listener can become distracted only after listening this many steps."""
+    """A listener can become distracted only after this many steps: *paper* static, of
+    the speaker's current stretch of speaking; *paper* dynamic, since its group's last
+    change of speaker; *attentive*, of its own listening."""
     p_distract: float = 0.05
     """Per-step probability that an eligible listener becomes DISTRACTED."""
     p_move: float = 0.1
@@ -42,12 +63,25 @@ class WorldParams:
     gaze_shift: float | None = None
     """Fraction of the way the gaze turns toward its target each step, in (0, 1]; ``None`` picks
     0.5 (static) or 0.2 (dynamic)."""
-    walk_speed_m: float = 0.15
-    """Distance a MOVING agent covers per step (metres)."""
+    walk_speed_m: float | None = None
+    """Distance a MOVING agent covers per step (metres); ``None``: 0.05 *paper*, 0.15 *attentive*."""
     arrive_distance_m: float = 0.2
-    """A mover joins its target group when this close to its joining spot (metres)."""
-    personal_space_m: float = 0.5
-    """Movers are pushed away from anyone closer than this (metres)."""
+    """*attentive*: a mover joins its target group when this close to its joining spot (metres)."""
+    join_distance_m: float = 0.5
+    """*paper*: a mover joins its target group when this close to the group's centre (metres)."""
+    personal_space_m: float | None = None
+    """Movers are pushed away from anyone closer than this (metres); ``None``: 0.2 *paper*, 0.5 *attentive*."""
+    p_keep_home_gaze: float = 0.5
+    """*paper*, static: at a change of speaker the group looks back along the layout's gazes
+    with this probability, else along one shared random direction."""
+    p_look_offset: float = 0.9
+    """*paper*, dynamic: at a change of speaker the group's look-at points move by one shared
+    random offset with this probability."""
+    look_offset_m: float = 0.5
+    """*paper*, dynamic: that offset is uniform in ``[-look_offset_m, look_offset_m]^2`` (metres)."""
+    look_ahead_m: float = 0.01
+    """*paper*: at reset everyone looks at a point this far along its layout gaze, and an
+    invisible partner stands within this distance of its person (metres; 1 unit)."""
     lone_join_distance_m: float = 0.8
     """Distance at which a mover stands from a lone person it joins (metres)."""
     min_join_radius_m: float = 0.4
@@ -57,10 +91,12 @@ class WorldParams:
 
     def __post_init__(self) -> None:
         n_actions(self.scenario)  # validates the scenario name
-        for name in ("speak_steps", "response_delay_steps", "respond_steps", "walk_speed_m"):
-            if not getattr(self, name) > 0:
+        if self.rules not in RULE_SETS:
+            raise ValueError(f"unknown rules {self.rules!r}: expected one of {RULE_SETS}")
+        for name in ("speak_steps", "response_delay_steps", "respond_steps", "walk_speed_m", "personal_space_m"):
+            if getattr(self, name) is not None and not getattr(self, name) > 0:
                 raise ValueError(f"WorldParams.{name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("p_distract", "p_move", "duration_noise"):
+        for name in ("p_distract", "p_move", "duration_noise", "p_keep_home_gaze", "p_look_offset"):
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"WorldParams.{name} must be in [0, 1], got {value!r}")
@@ -75,3 +111,13 @@ class WorldParams:
     def shift(self) -> float:
         """The gaze shift in force."""
         return DEFAULT_GAZE_SHIFT[self.scenario] if self.gaze_shift is None else self.gaze_shift
+
+    @property
+    def walk_speed(self) -> float:
+        """The walking speed in force (metres per step)."""
+        return _RULE_DEFAULTS[self.rules]["walk_speed_m"] if self.walk_speed_m is None else self.walk_speed_m
+
+    @property
+    def personal_space(self) -> float:
+        """The movers' personal-space radius in force (metres)."""
+        return _RULE_DEFAULTS[self.rules]["personal_space_m"] if self.personal_space_m is None else self.personal_space_m

@@ -1,0 +1,333 @@
+"""The ``"attentive"`` rule set: this project's alternative to the paper's rules.
+
+Its world dynamics (:func:`initial`, :func:`transition`) and its expert
+(:func:`action_probs`). Differences from the paper's rules (``docs/fidelity.md``):
+addressing lasts the whole response delay, responding two steps, durations carry
+relative noise, a distracted member is preferred as the next speaker and comes back
+when strongly addressed, listeners look at the floor holder, people alone stay
+DISTRACTED, and movers walk to a spot on the group's ring. Expert rules, for each
+agent, first match wins:
+
+1. **Mover** (MOVING): keeps MOVING while walking; once arrived (or if its target
+   group is gone) it LISTENS, or is DISTRACTED if nobody else is in its group.
+2. **Alone** (no other participant in its group): DISTRACTED. A lone person does
+   not start walking (only distracted members of groups of at least
+   ``min_group_to_leave`` do), and no invisible partner is invented.
+3. **Floor holder** (the group's talker; see ``group_view``):
+   SPEAKING until its drawn turn length, then STRONGLY_ADDRESSING if a group member
+   is DISTRACTED, else WEAKLY_ADDRESSING (the world picks the addressee, a newcomer
+   first); addressing lasts its drawn response delay, then the holder LISTENS while
+   the addressee RESPONDS; a holder whose addressee has left resumes SPEAKING; a
+   responder RESPONDS for its drawn time, then SPEAKS (a new turn).
+4. **Other talkers** (more than one talker in a group, possible under other
+   policies): LISTENING.
+5. **Addressee at hand-over** (the holder addresses it and its delay is over):
+   RESPONDING.
+6. **Nobody talks** in the group: its lowest slot takes the floor (SPEAKING).
+7. **Distracted member**: LISTENS again when the holder STRONGLY_ADDRESSES;
+   otherwise stays DISTRACTED, except in the dynamic scenario, where a member of a
+   group of at least ``min_group_to_leave`` participants, with another group in the
+   room, starts MOVING with probability ``p_move``.
+8. **Listener**: after ``distraction_onset_steps`` of listening becomes DISTRACTED
+   with probability ``p_distract``; the current addressee stays attentive.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from social_party_env.core.params import WorldParams
+from social_party_env.core.state import (
+    DISTRACTED,
+    IS_ADDRESSING,
+    IS_TALKING,
+    IS_TALKING_TO_PARTNER,
+    LISTENING,
+    MOVING,
+    RESPONDING,
+    SPEAKING,
+    STRONGLY_ADDRESSING,
+    WEAKLY_ADDRESSING,
+    World,
+    advance_steps,
+    choose_among,
+    draw_duration,
+    pick_target_groups,
+    turn_gazes,
+    unit,
+)
+from social_party_env.layouts.layout import Layout
+
+
+def initial(layout: Layout, params: WorldParams, rng: np.random.Generator) -> World:
+    """World at step 0: the layout's people, one speaker in every group of two or more.
+
+    Each group's speaker is drawn uniformly and starts part-way into its turn (so that
+    groups do not all hand over at the same step); listeners start part-way into
+    listening; lone people start DISTRACTED.
+    """
+    n = layout.n_agents
+    groups = layout.group_ids
+    sizes = np.bincount(groups)[groups]
+    # one speaker per multi-person group: the member with the smallest random key
+    key = rng.random(n)
+    order = np.lexsort((key, groups))
+    first = np.ones(n, dtype=bool)
+    first[1:] = groups[order][1:] != groups[order][:-1]
+    speaker = np.zeros(n, dtype=bool)
+    speaker[order[first]] = True
+    speaker &= sizes > 1
+    actions = np.where(sizes > 1, np.where(speaker, SPEAKING, LISTENING), DISTRACTED)
+    turn_length = draw_duration(params.speak_steps, params.duration_noise, rng, n)
+    steps = np.where(
+        speaker,
+        rng.integers(1, turn_length + 1),
+        rng.integers(1, params.distraction_onset_steps + 1, size=n),
+    ).astype(np.int64)
+    gazes = layout.gazes
+    world = World(
+        positions=layout.positions.copy(),
+        gazes=gazes,
+        actions=actions.astype(np.int64),
+        group_ids=groups.astype(np.int64).copy(),
+        steps_in_action=steps,
+        turn_length=turn_length,
+        response_delay=draw_duration(params.response_delay_steps, params.duration_noise, rng, n),
+        respond_length=draw_duration(params.respond_steps, params.duration_noise, rng, n),
+        partner=np.full(n, -1, dtype=np.int64),
+        distraction_targets=layout.positions + params.distraction_distance_m * gazes,
+        move_targets=np.full(n, -1, dtype=np.int64),
+        newcomer=np.zeros(n, dtype=bool),
+        t=0,
+    )
+    return world
+
+
+def transition(world: World, actions: np.ndarray, params: WorldParams, rng: np.random.Generator) -> World:
+    """Apply a joint action (one valid action index per agent) and advance one step."""
+    n = world.n_agents
+    new = np.asarray(actions, dtype=np.int64)
+    old = world.actions
+    started, steps = advance_steps(world, new)
+    view_before = world.view
+    index = np.arange(n)
+
+    turn_length = world.turn_length.copy()
+    start_speaking = started & (new == SPEAKING)
+    if start_speaking.any():
+        turn_length[start_speaking] = draw_duration(params.speak_steps, params.duration_noise, rng, int(start_speaking.sum()))
+
+    response_delay = world.response_delay.copy()
+    respond_length = world.respond_length.copy()
+    partner = world.partner.copy()
+    newcomer = world.newcomer & ~start_speaking
+
+    addressing = (new == STRONGLY_ADDRESSING) | (new == WEAKLY_ADDRESSING)
+    start_addressing = addressing & ~IS_ADDRESSING[old]
+    if start_addressing.any():
+        rows = np.flatnonzero(start_addressing)
+        candidates = view_before.others[rows]
+        # whom to address: a newcomer first (it is welcomed as the next speaker), else for strong
+        # addressing a distracted member (to draw them back), else anyone in the group
+        distracted = candidates & (old == DISTRACTED)[None, :]
+        strong = (new[rows] == STRONGLY_ADDRESSING)[:, None]
+        preferred = np.where(strong & distracted.any(axis=1, keepdims=True), distracted, candidates)
+        fresh = candidates & newcomer[None, :]
+        preferred = np.where(fresh.any(axis=1, keepdims=True), fresh, preferred)
+        partner[rows] = choose_among(preferred, rng)
+        response_delay[rows] = draw_duration(params.response_delay_steps, params.duration_noise, rng, rows.size)
+        addressed = partner[rows][partner[rows] >= 0]
+        newcomer[addressed] = False
+
+    start_responding = started & (new == RESPONDING)
+    if start_responding.any():
+        rows = np.flatnonzero(start_responding)
+        # the responder answers whoever in its group is addressing it
+        addresser = view_before.others[rows] & IS_ADDRESSING[old][None, :] & (world.partner[None, :] == rows[:, None])
+        partner[rows] = np.where(addresser.any(axis=1), addresser.argmax(axis=1), -1)
+        respond_length[rows] = draw_duration(params.respond_steps, params.duration_noise, rng, rows.size)
+    partner[~(addressing | (new == RESPONDING))] = -1
+
+    distraction_targets = world.distraction_targets.copy()
+    start_distracted = started & (new == DISTRACTED)
+    if start_distracted.any():
+        rows = np.flatnonzero(start_distracted)
+        away = unit(world.positions[rows] - view_before.centre_of_others[rows], world.gazes[rows])
+        angle = np.arctan2(away[:, 1], away[:, 0]) + rng.uniform(-np.pi / 2, np.pi / 2, rows.size)
+        distraction_targets[rows] = world.positions[rows] + params.distraction_distance_m * np.stack([np.cos(angle), np.sin(angle)], axis=1)
+
+    move_targets = np.where(new == MOVING, world.move_targets, -1)
+    start_moving = started & (new == MOVING)
+    if start_moving.any():
+        move_targets[start_moving] = pick_target_groups(world, np.flatnonzero(start_moving), rng)
+
+    positions = world.positions.copy()
+    group_ids = world.group_ids.copy()
+    walking = move_targets >= 0
+    join_points = positions.copy()
+    if walking.any():
+        participant_after = new != MOVING
+        rows = np.flatnonzero(walking)
+        members = (group_ids[None, :] == move_targets[rows][:, None]) & participant_after[None, :]
+        count = members.sum(axis=1)
+        gone = count == 0  # the target group walked away entirely: stop walking
+        move_targets[rows[gone]] = -1
+        keep = ~gone
+        rows, members, count = rows[keep], members[keep], count[keep]
+        if rows.size:
+            centre = (members.astype(float) @ positions) / count[:, None]
+            spread = np.sqrt((members * ((positions[None, :, 0] - centre[:, :1]) ** 2 + (positions[None, :, 1] - centre[:, 1:]) ** 2)).sum(axis=1) / count)
+            radius = np.where(count == 1, params.lone_join_distance_m, np.maximum(spread, params.min_join_radius_m))
+            outward = unit(positions[rows] - centre, world.gazes[rows])
+            target = centre + radius[:, None] * outward
+            to_target = target - positions[rows]
+            distance = np.linalg.norm(to_target, axis=1)
+            step = unit(to_target, np.zeros_like(to_target)) * np.minimum(distance, params.walk_speed)[:, None]
+            # keep personal space: push away from anyone too close (the target's members included)
+            offsets = positions[rows][:, None, :] - positions[None, :, :]
+            gaps = np.linalg.norm(offsets, axis=2)
+            near = (gaps < params.personal_space) & (index[None, :] != rows[:, None])
+            push = (near * (params.personal_space - gaps))[:, :, None] * unit(offsets, np.zeros_like(offsets))
+            step = step + 0.5 * push.sum(axis=1)
+            positions[rows] = positions[rows] + step
+            join_points[rows] = target
+            arrived = np.linalg.norm(target - positions[rows], axis=1) < params.arrive_distance_m
+            joined = rows[arrived]
+            group_ids[joined] = move_targets[joined]
+            move_targets[joined] = -1
+            newcomer[joined] = True
+
+    after = World(
+        positions=positions,
+        gazes=world.gazes,
+        actions=new,
+        group_ids=group_ids,
+        steps_in_action=steps,
+        turn_length=turn_length,
+        response_delay=response_delay,
+        respond_length=respond_length,
+        partner=partner,
+        distraction_targets=distraction_targets,
+        move_targets=move_targets,
+        newcomer=newcomer,
+        t=world.t + 1,
+    )
+    turned = replace(after, gazes=_turn_gazes(after, join_points, params))
+    turned.__dict__["view"] = after.view  # the view does not depend on gazes: keep it
+    return turned
+
+
+def gaze_targets(world: World, join_points: np.ndarray | None = None) -> np.ndarray:
+    """The point each agent looks toward under its current action (metres).
+
+    Listener: its group's floor holder (the group's centre when nobody talks).
+    Speaker: the centre of the other members. Addresser / responder: its partner.
+    Distracted: its distraction point. Mover: its joining spot. Alone: straight ahead.
+    """
+    view = world.view
+    ahead = world.positions + world.gazes
+    actions = world.actions
+    has_others = view.n_others > 0
+    centre = np.where(has_others[:, None], view.centre_of_others, ahead)
+    holder_pos = np.where((view.holder >= 0)[:, None], world.positions[np.maximum(view.holder, 0)], centre)
+    partner_ok = world.partner >= 0
+    partner_pos = np.where(partner_ok[:, None], world.positions[np.maximum(world.partner, 0)], centre)
+    targets = centre.copy()
+    targets = np.where((actions == LISTENING)[:, None], holder_pos, targets)
+    listening_self = (actions == LISTENING) & (view.holder == np.arange(world.n_agents))
+    targets = np.where(listening_self[:, None], centre, targets)
+    talking_to = IS_TALKING_TO_PARTNER[actions]
+    targets = np.where(talking_to[:, None], partner_pos, targets)
+    targets = np.where((actions == DISTRACTED)[:, None], world.distraction_targets, targets)
+    moving = actions == MOVING
+    if join_points is not None:
+        walking = moving & (world.move_targets >= 0)
+        targets = np.where(walking[:, None], join_points, targets)
+    return targets
+
+
+def _turn_gazes(world: World, join_points: np.ndarray, params: WorldParams) -> np.ndarray:
+    return turn_gazes(world.gazes, world.positions, gaze_targets(world, join_points), params.shift)
+
+
+
+
+def action_probs(world: World, params: WorldParams) -> np.ndarray:
+    """``(n_agents, n_actions)`` probability of each next action under the attentive rules."""
+    n, n_actions = world.n_agents, params.n_actions
+    view = world.view
+    actions, steps, index = world.actions, world.steps_in_action, np.arange(n)
+    # primary (deterministic) choice; stochastic rules set an alternative and its probability
+    choice = np.full(n, LISTENING)
+    alternative = np.full(n, LISTENING)
+    p_alternative = np.zeros(n)
+    decided = np.zeros(n, dtype=bool)
+
+    def rule(where: np.ndarray, action: np.ndarray | int) -> None:
+        nonlocal decided
+        where = where & ~decided
+        choice[where] = action if np.isscalar(action) else np.asarray(action)[where]
+        decided |= where
+
+    moving = actions == MOVING
+    alone = view.n_others == 0
+    rule(moving & (world.move_targets >= 0), MOVING)
+    rule(moving, np.where(alone, DISTRACTED, LISTENING))
+    rule(alone, DISTRACTED)
+
+    holder = view.holder
+    is_holder = holder == index
+    holder_action = np.where(holder >= 0, actions[np.maximum(holder, 0)], -1)
+    others_distracted = (view.others & (actions == DISTRACTED)[None, :]).any(axis=1)
+    address = np.where(others_distracted, STRONGLY_ADDRESSING, WEAKLY_ADDRESSING)
+    speaking = actions == SPEAKING
+    rule(is_holder & speaking & (steps < world.turn_length), SPEAKING)
+    rule(is_holder & speaking, address)
+    addressing = IS_ADDRESSING[actions]
+    partner = world.partner
+    partner_ok = (partner >= 0) & view.others[index, np.maximum(partner, 0)]
+    rule(is_holder & addressing & ~partner_ok, SPEAKING)
+    rule(is_holder & addressing & (steps < world.response_delay), actions)
+    rule(is_holder & addressing, LISTENING)
+    responding = actions == RESPONDING
+    rule(is_holder & responding & (steps < world.respond_length), RESPONDING)
+    rule(is_holder & responding, SPEAKING)
+    rule(IS_TALKING[actions], LISTENING)  # talkers that do not hold the floor
+
+    holder_safe = np.maximum(holder, 0)
+    handing_over = (
+        (holder >= 0)
+        & IS_ADDRESSING[np.maximum(holder_action, 0)] & (holder_action >= 0)
+        & (partner[holder_safe] == index)
+        & (steps[holder_safe] >= world.response_delay[holder_safe])
+        & partner_ok[holder_safe]
+    )
+    rule(handing_over, RESPONDING)
+    # nobody talks: the lowest slot of the group takes the floor
+    lowest = np.where(view.same_group, index[None, :], n).min(axis=1)
+    rule((holder < 0) & (lowest == index), SPEAKING)
+
+    distracted = actions == DISTRACTED
+    rule(distracted & (holder_action == STRONGLY_ADDRESSING), LISTENING)
+    can_leave = np.zeros(n, dtype=bool)
+    if params.scenario == "dynamic":
+        other_group_exists = (
+            (world.group_ids[None, :] != world.group_ids[:, None]) & view.participant[None, :]
+        ).any(axis=1)
+        can_leave = distracted & (view.n_others + 1 >= params.min_group_to_leave) & other_group_exists & ~decided
+        alternative[can_leave] = MOVING
+        p_alternative[can_leave] = params.p_move
+    rule(distracted, DISTRACTED)
+
+    addressee = (holder >= 0) & IS_ADDRESSING[np.maximum(holder_action, 0)] & (holder_action >= 0) & (partner[holder_safe] == index)
+    may_drift = ~decided & (actions == LISTENING) & (steps >= params.distraction_onset_steps) & ~addressee
+    alternative[may_drift] = DISTRACTED
+    p_alternative[may_drift] = params.p_distract
+    rule(np.ones(n, dtype=bool), LISTENING)
+
+    probs = np.zeros((n, n_actions))
+    probs[index, choice] += 1.0 - p_alternative
+    probs[index, alternative] += p_alternative
+    return probs

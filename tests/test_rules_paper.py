@@ -1,0 +1,345 @@
+"""The ``"paper"`` rule set (the default): each rule on a hand-built world, then the
+statistics of whole episodes against the authors' simulator."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from social_party_env import Action, Layout, WorldParams, social_party_v0
+from social_party_env.core import expert
+from social_party_env.core import world as world_rules
+from social_party_env.core.state import World
+
+SP, LI, DI, SA, WA, RE, MO = (int(a) for a in Action)
+STATIC = WorldParams(scenario="static", rules="paper")
+DYNAMIC = WorldParams(scenario="dynamic", rules="paper")
+
+
+def hand_world(actions, groups=None, positions=None, t=10, **fields) -> World:
+    """A world built by hand: people on a circle of radius 1 m facing its centre (or at
+    ``positions``), every counter neutral unless given."""
+    actions = np.asarray(actions, dtype=np.int64)
+    n = actions.size
+    angle = 2 * np.pi * np.arange(n) / n
+    if positions is None:
+        positions = np.stack([np.cos(angle), np.sin(angle)], axis=1)
+    positions = np.asarray(positions, dtype=np.float64)
+    gazes = -positions / np.maximum(np.linalg.norm(positions, axis=1, keepdims=True), 1e-9)
+    base = dict(
+        positions=positions,
+        gazes=gazes,
+        actions=actions,
+        group_ids=np.zeros(n, dtype=np.int64) if groups is None else np.asarray(groups, dtype=np.int64),
+        steps_in_action=np.full(n, 3, dtype=np.int64),
+        turn_length=np.full(n, 10, dtype=np.int64),
+        response_delay=np.full(n, 4, dtype=np.int64),
+        respond_length=np.ones(n, dtype=np.int64),
+        partner=np.full(n, -1, dtype=np.int64),
+        distraction_targets=positions + 0.01 * gazes,
+        move_targets=np.full(n, -1, dtype=np.int64),
+        newcomer=np.zeros(n, dtype=bool),
+        t=t,
+    )
+    for name, value in fields.items():
+        base[name] = np.asarray(value) if not np.isscalar(value) else value
+    return World(**base)
+
+
+def probs(world: World, params: WorldParams = STATIC) -> np.ndarray:
+    result = expert.action_probs(world, params)
+    np.testing.assert_allclose(result.sum(axis=1), 1.0)
+    return result
+
+
+# --- the expert, rule by rule ---------------------------------------------------------------
+
+
+def test_speaker_speaks_its_drawn_turn_then_addresses_weakly_or_strongly() -> None:
+    speaking = hand_world([SP, LI, LI], steps_in_action=[9, 3, 3])
+    assert probs(speaking)[0, SP] == 1.0
+    done = hand_world([SP, LI, LI], steps_in_action=[10, 3, 3])
+    assert probs(done)[0, WA] == 1.0  # nobody distracted: weakly
+    someone_away = hand_world([SP, LI, DI], steps_in_action=[10, 3, 3])
+    assert probs(someone_away)[0, SA] == 1.0  # a distracted member: strongly
+
+
+def test_addressing_lasts_one_step_then_the_speaker_speaks_again() -> None:
+    for address in (SA, WA):
+        world = hand_world([address, LI, LI], steps_in_action=[1, 3, 3], partner=[1, 0, -1], waiting_since=[-1, 10, -1])
+        p = probs(world)
+        assert p[0, SP] == 1.0
+        assert p[1, LI] == 1.0  # the addressee waits (0 of 4 steps)
+
+
+@pytest.mark.parametrize("waiting_action", [LI, DI])
+def test_addressee_responds_when_its_delay_is_over(waiting_action: int) -> None:
+    # addressed at step 7 with a delay of 4: waits steps 8..10, responds at step 11
+    waiting = dict(partner=[1, 0, -1], waiting_since=[-1, 7, -1], response_delay=[4, 4, 4])
+    not_yet = hand_world([SP, waiting_action, LI], t=9, **waiting)
+    assert probs(not_yet)[1, RE] == 0.0
+    due = hand_world([SP, waiting_action, LI], t=10, **waiting)
+    assert probs(due)[1, RE] == 1.0
+    assert probs(due)[0, SP] == 1.0  # the speaker keeps speaking through the wait
+
+
+def test_responding_lasts_one_step_and_the_old_speaker_listens() -> None:
+    world = hand_world([SP, RE, LI], steps_in_action=[4, 1, 3])
+    p = probs(world)
+    assert p[1, SP] == 1.0
+    assert p[0, LI] == 1.0
+
+
+def test_other_talkers_listen_and_the_longest_talker_keeps_the_floor() -> None:
+    world = hand_world([SP, SP, LI], steps_in_action=[5, 2, 3])
+    p = probs(world)
+    assert p[0, SP] == 1.0 and p[1, LI] == 1.0
+
+
+def test_static_distraction_onset_counts_the_speakers_current_stretch() -> None:
+    early = hand_world([SP, LI, LI], steps_in_action=[5, 40, 40])
+    assert probs(early)[1, DI] == 0.0  # however long the listener has listened
+    late = hand_world([SP, LI, LI], steps_in_action=[6, 1, 1])
+    np.testing.assert_allclose(probs(late)[1:, DI], STATIC.p_distract)
+    # the speaker addressing (or nobody speaking): no onset
+    addressing = hand_world([WA, LI, LI], steps_in_action=[8, 1, 1], partner=[1, 0, -1], waiting_since=[-1, 10, -1])
+    assert probs(addressing)[2, DI] == 0.0
+
+
+def test_dynamic_distraction_onset_counts_from_the_last_change_of_speaker() -> None:
+    # change of speaker at step 6; onset 5: eligible from step 11 on, i.e. when t + 1 - 6 >= 5
+    before = hand_world([SP, LI, LI], t=9, floor_changed_at=[6, 6, 6], steps_in_action=[9, 30, 30])
+    assert probs(before, DYNAMIC)[1, DI] == 0.0
+    after = hand_world([SP, LI, LI], t=10, floor_changed_at=[6, 6, 6])
+    np.testing.assert_allclose(probs(after, DYNAMIC)[1:, DI], DYNAMIC.p_distract)
+    # a waiting addressee stays attentive in the dynamic scenario
+    waiting = hand_world([SP, LI, LI], t=10, floor_changed_at=[6, 6, 6], partner=[1, 0, -1], waiting_since=[-1, 9, -1])
+    assert probs(waiting, DYNAMIC)[1, DI] == 0.0
+
+
+def test_a_distracted_member_stays_distracted_until_addressed() -> None:
+    strongly = hand_world([SA, DI, LI], steps_in_action=[1, 6, 3], partner=[2, -1, 0], waiting_since=[-1, -1, 10])
+    assert probs(strongly)[1, DI] == 1.0  # not drawn back by strong addressing (that is "attentive")
+    addressed = hand_world([SP, DI, LI], t=10, partner=[1, 0, -1], waiting_since=[-1, 6, -1])
+    assert probs(addressed)[1, RE] == 1.0
+
+
+def test_nobody_talks_the_longest_in_its_action_takes_the_floor_ties_at_random() -> None:
+    world = hand_world([LI, LI, DI], steps_in_action=[3, 7, 7])
+    p = probs(world)
+    np.testing.assert_allclose(p[:, SP], [0.0, 0.5, 0.5])
+    assert p[0, LI] == 1.0 and p[2, DI] == 0.5
+    alone_longest = hand_world([LI, LI, LI], steps_in_action=[3, 9, 7])
+    np.testing.assert_allclose(probs(alone_longest)[:, SP], [0.0, 1.0, 0.0])
+
+
+def test_dynamic_who_may_walk_away() -> None:
+    # group 0 of three (a speaker, a listener, a distracted member) and group 1 of two
+    positions = [[0, 0], [1, 0], [0.5, 1], [6, 0], [7, 0]]
+    groups = [0, 0, 0, 1, 1]
+    world = hand_world([SP, LI, DI, SP, LI], groups=groups, positions=positions)
+    np.testing.assert_allclose(probs(world, DYNAMIC)[2, MO], DYNAMIC.p_move)
+    assert probs(world, WorldParams(scenario="static"))[2].max() == 1.0  # static: nobody walks
+    pair = hand_world([SP, DI, SP, LI], groups=[0, 0, 1, 1], positions=positions[:2] + positions[3:])
+    assert probs(pair, DYNAMIC)[1, MO] == 0.0  # a group of two cannot lose a member
+    leaving = hand_world([SP, LI, DI, MO, SP, LI], groups=[0, 0, 0, 0, 1, 1], positions=positions[:3] + [[3, 0]] + positions[3:],
+                         move_targets=[-1, -1, -1, 1, -1, -1])
+    assert probs(leaving, DYNAMIC)[2, MO] == 0.0  # one member leaves a group at a time
+    waiting = hand_world([SP, LI, DI, SP, LI], groups=groups, positions=positions, partner=[2, -1, 0, -1, -1],
+                         waiting_since=[-1, -1, 9, -1, -1])
+    assert probs(waiting, DYNAMIC)[2, MO] == 0.0
+
+
+def test_movers_walk_and_listen_once_joined() -> None:
+    walking = hand_world([MO, SP, LI], groups=[1, 0, 0], move_targets=[0, -1, -1])
+    assert probs(walking, DYNAMIC)[0, MO] == 1.0
+    joined = hand_world([MO, SP, LI], groups=[0, 0, 0], move_targets=[-1, -1, -1])
+    assert probs(joined, DYNAMIC)[0, LI] == 1.0
+
+
+# --- the world, rule by rule ----------------------------------------------------------------
+
+
+def test_addressing_picks_a_member_uniformly_and_starts_its_wait() -> None:
+    world = hand_world([SP, LI, LI, LI], steps_in_action=[10, 3, 3, 3])
+    chosen = []
+    for seed in range(400):
+        after = world_rules.transition(world, np.array([WA, LI, LI, LI]), STATIC, np.random.default_rng(seed))
+        addressee = int(after.partner[0])
+        chosen.append(addressee)
+        assert after.partner[addressee] == 0 and after.waiting_since[addressee] == 11
+        assert after.response_delay[addressee] in (4, 5)  # max(ceil(N(4, 0.1)), 1)
+        np.testing.assert_allclose(after.distraction_targets[0], world.positions[addressee])
+        np.testing.assert_allclose(after.distraction_targets[addressee], world.positions[0])
+    counts = np.bincount(chosen, minlength=4)
+    assert counts[0] == 0 and counts[1:].min() > 100  # uniform among the three others
+
+
+def test_the_authors_duration_draws() -> None:
+    rng = np.random.default_rng(0)
+    from social_party_env.core.state import draw_whole_steps
+
+    turns = draw_whole_steps(10.0, 0.1, rng, 20_000)
+    assert set(np.unique(turns)) == {10, 11}  # ceil(N(10, 0.1)): an absolute sd of 0.1 step
+    assert 0.45 < (turns == 10).mean() < 0.55
+
+
+def test_hand_over_resets_where_the_group_looks_static() -> None:
+    handing = hand_world([SP, RE, LI], steps_in_action=[4, 1, 3], partner=[1, 0, -1], waiting_since=[-1, 6, -1])
+    keep = WorldParams(scenario="static", p_keep_home_gaze=1.0)
+    after = world_rules.transition(handing, np.array([LI, SP, LI]), keep, np.random.default_rng(0))
+    np.testing.assert_allclose(after.distraction_targets, handing.positions + keep.look_ahead_m * handing.home_gazes)
+    assert (after.partner == -1).all() and (after.waiting_since == -1).all()
+    assert (after.floor_changed_at == 11).all()
+    shared = WorldParams(scenario="static", p_keep_home_gaze=0.0)
+    after = world_rules.transition(handing, np.array([LI, SP, LI]), shared, np.random.default_rng(0))
+    directions = after.distraction_targets - handing.positions
+    np.testing.assert_allclose(directions, np.broadcast_to(directions[0], directions.shape))  # one direction
+
+
+def test_hand_over_moves_the_groups_look_points_by_one_offset_dynamic() -> None:
+    handing = hand_world([SP, RE, LI], steps_in_action=[4, 1, 3])
+    params = WorldParams(scenario="dynamic", p_look_offset=1.0)
+    after = world_rules.transition(handing, np.array([LI, SP, LI]), params, np.random.default_rng(3))
+    offset = after.distraction_targets - handing.distraction_targets
+    np.testing.assert_allclose(offset, np.broadcast_to(offset[0], offset.shape))
+    assert 0 < np.abs(offset[0]).max() <= params.look_offset_m
+
+
+@pytest.mark.parametrize("params", [STATIC, DYNAMIC])
+def test_gaze_turns_toward_the_look_point_by_the_scenarios_shift(params: WorldParams) -> None:
+    world = hand_world([SP, LI, LI], steps_in_action=[2, 3, 3])
+    target = world.positions + np.array([[0.0, 1.0]] * 3)  # everyone looks toward +y
+    world = replace(world, distraction_targets=target)
+    after = world_rules.transition(world, np.array([SP, LI, LI]), params, np.random.default_rng(0))
+    blend = params.shift * np.array([0.0, 1.0]) + (1 - params.shift) * world.gazes
+    np.testing.assert_allclose(after.gazes, blend / np.linalg.norm(blend, axis=1, keepdims=True), atol=1e-12)
+
+
+def test_a_mover_walks_toward_the_centre_and_is_welcomed_on_arrival() -> None:
+    params = DYNAMIC
+    positions = [[3.0, 0.0], [0.0, 0.3], [0.0, -0.3]]
+    world = hand_world([MO, SP, LI], groups=[1, 0, 0], positions=positions, move_targets=[0, -1, -1], t=20)
+    after = world_rules.transition(world, np.array([MO, SP, LI]), params, np.random.default_rng(0))
+    np.testing.assert_allclose(after.positions[0], [3.0 - params.walk_speed, 0.0])  # straight to the centre (0, 0)
+    assert after.group_ids[0] == 1
+    close = hand_world([MO, SP, LI], groups=[1, 0, 0], positions=[[0.45, 0.0]] + positions[1:], move_targets=[0, -1, -1], t=20)
+    joined = world_rules.transition(close, np.array([MO, SP, LI]), params, np.random.default_rng(0))
+    assert joined.group_ids[0] == 0 and joined.move_targets[0] == -1
+    assert joined.waiting_since[0] == 22  # counts its delay from the step after arriving
+    np.testing.assert_allclose(joined.positions[0], [0.45, 0.0])  # no step on the joining step
+    # then: listens, waits its delay, responds, whatever the speaker does
+    rng = np.random.default_rng(1)
+    w, seen = joined, []
+    for _ in range(12):
+        p = expert.action_probs(w, params)
+        act = expert.sample_actions(p, rng)
+        act[1:] = [SP, LI]
+        seen.append(int(act[0]))
+        w = world_rules.transition(w, act, params, rng)
+    assert seen[0] == LI
+    first_response = seen.index(RE)
+    assert first_response == joined.response_delay[0]
+
+
+def test_movers_are_pushed_away_from_people_in_their_way() -> None:
+    params = DYNAMIC
+    positions = [[3.0, 0.0], [2.9, 0.05], [0.0, 0.3], [0.0, -0.3]]
+    world = hand_world([MO, LI, SP, LI], groups=[1, 1, 0, 0], positions=positions, move_targets=[0, -1, -1, -1])
+    after = world_rules.transition(world, np.array([MO, LI, SP, LI]), params, np.random.default_rng(0))
+    step = after.positions[0] - world.positions[0]
+    assert np.linalg.norm(step) == pytest.approx(params.walk_speed)
+    assert step[1] < 0  # deflected away from the person just ahead and above
+
+
+def test_a_person_alone_talks_with_an_invisible_partner() -> None:
+    layout = Layout([[0, 0], [1.2, 0], [0.6, 1.0], [8, 8]], [0.0, np.pi, -np.pi / 2, 0.0], [0, 0, 0, 1])
+    world = world_rules.initial(layout, STATIC, np.random.default_rng(0))
+    assert world.n_agents == 5 and world.n_people == 4
+    assert world.group_ids[4] == world.group_ids[3] and not world.visible[4]
+    assert np.linalg.norm(world.positions[4] - world.positions[3]) <= STATIC.look_ahead_m * np.sqrt(2)
+    env = social_party_v0.parallel_env(layouts=[layout], max_cycles=300)
+    _, infos = env.reset(seed=0)
+    assert env.agents == ["guest_0", "guest_1", "guest_2", "guest_3"]
+    seen = set()
+    while env.agents:
+        observations, _, _, _, infos = env.step({a: infos[a]["expert_action"] for a in env.agents})
+        if env.agents:
+            seen.add(int(env.people.actions[3]))
+            assert len(infos) == 4 and env.state().shape[0] == 4 * (5 + 6)
+    assert {SP, LI, WA, RE} <= seen  # speaks, listens, addresses and is addressed
+
+
+def test_any_joint_action_is_well_defined_no_nan() -> None:
+    layout = Layout([[0, 0], [0, 0], [0, 0], [1, 0], [5, 5], [5, 5]], [0.0, 0.0, np.pi, np.pi / 2, 0.0, np.pi], [0, 0, 0, 0, 1, 2])
+    for params in (STATIC, DYNAMIC):
+        rng = np.random.default_rng(0)
+        world = world_rules.initial(layout, params, rng)
+        for _ in range(400):
+            p = expert.action_probs(world, params)
+            assert np.all(p >= 0) and np.allclose(p.sum(axis=1), 1.0)
+            world = world_rules.transition(world, rng.integers(0, params.n_actions, world.n_agents), params, rng)
+            assert np.isfinite(world.positions).all() and np.isfinite(world.gazes).all()
+            np.testing.assert_allclose(np.linalg.norm(world.gazes, axis=1), 1.0, atol=1e-9)
+
+
+def test_transition_names_the_invisible_partners_when_given_people_actions_only() -> None:
+    layout = Layout([[0, 0], [1, 0], [8, 8]], [0.0, np.pi, 0.0], [0, 0, 1])
+    world = world_rules.initial(layout, STATIC, np.random.default_rng(0))
+    with pytest.raises(ValueError, match="complete_actions"):
+        world_rules.transition(world, np.array([SP, LI, LI]), STATIC, np.random.default_rng(0))
+
+
+# --- whole episodes against the authors' simulator --------------------------------------------
+
+# Measured with the authors' code (github navysanghvi/MGpi) on procedural layouts 0..39,
+# 600 steps: `python benchmarks/compare_rules.py --authors PATH --scenario S --layouts 40`.
+AUTHORS = {
+    "static": ([0.385, 0.434, 0.130, 0.009, 0.017, 0.025], [7.4, 16.4, 19.0, 1.0, 1.0, 1.0]),
+    "dynamic": ([0.382, 0.386, 0.104, 0.009, 0.016, 0.025, 0.078], [7.7, 13.9, 10.8, 1.0, 1.0, 1.0, 41.1]),
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", ["static", "dynamic"])
+def test_action_shares_and_run_lengths_match_the_authors_simulator(scenario: str) -> None:
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location("compare_rules", Path(__file__).parents[1] / "benchmarks" / "compare_rules.py")
+    compare = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(compare)
+    params = WorldParams(scenario=scenario, rules="paper")
+    source = social_party_v0.parallel_env().layout_source
+    episodes = [compare.env_actions(source[k], params, 600, k) for k in range(16)]
+    shares, runs = compare.shares_and_runs(episodes, params.n_actions)
+    authors_shares, authors_runs = map(np.array, AUTHORS[scenario])
+    assert 0.5 * np.abs(shares - authors_shares).sum() < 0.05
+    assert np.all(np.abs(runs - authors_runs) <= np.maximum(1.0, 0.25 * authors_runs)), runs
+
+
+def test_paper_is_the_default_and_episodes_are_bit_identical_per_seed() -> None:
+    env = social_party_v0.parallel_env(scenario="dynamic", max_cycles=80)
+    assert env.params.rules == "paper"
+    trajectories = []
+    for _ in range(2):
+        _, infos = env.reset(seed=5)
+        while env.agents:
+            _, _, _, _, infos = env.step({a: infos[a]["expert_action"] for a in env.agents})
+        trajectories.append(env.trajectory())
+    for key in trajectories[0]:
+        np.testing.assert_array_equal(trajectories[0][key], trajectories[1][key])
+    other = social_party_v0.parallel_env(scenario="dynamic", max_cycles=80)
+    _, infos = other.reset(seed=6)
+    while other.agents:
+        _, _, _, _, infos = other.step({a: infos[a]["expert_action"] for a in other.agents})
+    assert not np.array_equal(other.trajectory()["actions"], trajectories[0]["actions"])
+
+
+def test_rules_argument_is_checked() -> None:
+    with pytest.raises(ValueError, match="unknown rules"):
+        social_party_v0.parallel_env(rules="authors")
+    with pytest.raises(ValueError, match="params.rules"):
+        social_party_v0.parallel_env(params=WorldParams(rules="attentive"), rules="paper")
