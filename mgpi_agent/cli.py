@@ -209,6 +209,10 @@ def add_tables(subparsers: argparse._SubParsersAction) -> None:
                         help="H values of the appendix tables, comma-separated ('' for none)")
     parser.add_argument("--appendix-source", default="synthetic",
                         help="layout source of the appendix runs; 'all' for every layout")
+    parser.add_argument("--layout-source", default=None,
+                        help="layout source of the main tables (the paper's: synthetic; default: every layout)")
+    parser.add_argument("--paper-training", action="store_true",
+                        help="train as the authors did: class-balanced loss, mirrored scenes, input noise")
     parser.add_argument("--seeds", type=_csv_ints, default="0", help="training seeds, comma-separated")
     parser.add_argument("--epochs", type=int, default=30, help="epochs per run")
     parser.add_argument("--batch-size", type=int, default=4096, help="samples per mini-batch")
@@ -229,7 +233,7 @@ def run_tables(args: argparse.Namespace) -> int:
         appendix_layout_source=None if args.appendix_source == "all" else args.appendix_source,
         seeds=args.seeds, epochs=args.epochs, batch_size=args.batch_size,
         samples_per_epoch=args.samples_per_epoch, device=args.device, progress=args.progress,
-        learning_rate=args.lr,
+        learning_rate=args.lr, layout_source=args.layout_source, paper_training=args.paper_training,
     )
     payload = tables(args.demos, config, args.out)
     print(payload["markdown"])

@@ -37,7 +37,7 @@ if TYPE_CHECKING:
     from mgpi_agent.train import TrainConfig
 
 _EPS = 1e-12
-SCALARS = ("map", "cross_entropy", "accuracy", "expert_cross_entropy", "gap_to_expert")
+SCALARS = ("map", "mean_recall", "cross_entropy", "accuracy", "expert_cross_entropy", "gap_to_expert")
 
 
 def classification_metrics(
@@ -56,8 +56,13 @@ def classification_metrics(
     rows = np.arange(targets.size)
     confusion = np.zeros((n_actions, n_actions), dtype=np.int64)
     np.add.at(confusion, (targets, probs.argmax(axis=1)), 1)
+    row_totals = confusion.sum(axis=1)
+    recalls = np.diag(confusion)[row_totals > 0] / row_totals[row_totals > 0]
     metrics: dict[str, Any] = {
         "map": float(np.mean(present)) if present else float("nan"),
+        # what the authors' test.py prints as "Mean Average Precision": the mean per-class
+        # recall of the arg-max prediction (a different metric; both are reported)
+        "mean_recall": float(recalls.mean()) if recalls.size else float("nan"),
         "cross_entropy": float(-np.log(np.maximum(probs[rows, targets], _EPS)).mean()),
         "accuracy": float((probs.argmax(axis=1) == targets).mean()),
         "average_precision": per_action,
@@ -257,6 +262,14 @@ class TablesConfig:
     appendix_layout_source: str | None = "synthetic"
     """Layout source of the appendix runs (paper: Synthetic); ``None``: every layout."""
 
+    layout_source: str | None = None
+    """Layout source of the main tables (the paper's: ``synthetic``); ``None``: every layout
+    of the demonstrations (a labelled mix, not the paper's tables)."""
+
+    paper_training: bool = False
+    """Train as the authors did: class-balanced loss, mirrored scenes, input noise
+    (positions 0.01 m, gazes 0.1); see :mod:`mgpi_agent.augment`."""
+
     seeds: tuple[int, ...] = (0,)
     """Training seeds; each cell reports mean ± std over them."""
 
@@ -277,6 +290,10 @@ class TablesConfig:
 
     progress: bool = False
     """Per-run progress bars and epoch lines."""
+
+
+#: TrainConfig options of :attr:`TablesConfig.paper_training` (the authors' training).
+PAPER_TRAINING = {"class_balanced": True, "mirror": True, "position_noise_m": 0.01, "gaze_noise": 0.1}
 
 
 def _cell(values: list[float]) -> str:
@@ -338,7 +355,7 @@ def tables(
         f"samples/epoch {config.samples_per_epoch or 'all'}; {len(demo_set)} episodes from "
         f"{', '.join(demo_set.layout_sources)}. Cells: mean ± std over seeds.",
     ]
-    grids = [("main", config.history, None)]
+    grids = [("main", config.history, config.layout_source)]
     grids += [("appendix", h, config.appendix_layout_source) for h in config.appendix_histories]
     for number, scenario in enumerate(config.scenarios, start=1):
         scenario_set = demo_set.select(scenario=scenario)
@@ -352,6 +369,7 @@ def tables(
                     batch_size=config.batch_size, epochs=config.epochs, seed=seed,
                     samples_per_epoch=config.samples_per_epoch, device=config.device,
                     learning_rate=config.learning_rate, out_dir=str(run_dir), progress=config.progress,
+                    **(PAPER_TRAINING if config.paper_training else {}),
                 )
                 result = two_fold_evaluate(arch, train_config, subset)
                 summary = {key: result[key] for key in SCALARS}
@@ -365,6 +383,8 @@ def tables(
                 sections.append("Cells: ours (the paper's in parentheses).")
             sections.append(_markdown_table("Model (mAP)", "map", runs, config.architectures,
                                             config.neighbours, history, False, scenario))
+            sections.append(_markdown_table("Model (authors' \"mAP\": mean per-class recall)", "mean_recall", runs,
+                                            config.architectures, config.neighbours, history, False))
             sections.append(_markdown_table("Model (cross-entropy)", "cross_entropy", runs,
                                             config.architectures, config.neighbours, history, True,
                                             scenario))

@@ -27,6 +27,7 @@ import torch.nn.functional as F
 from torch import nn
 from tqdm.auto import tqdm
 
+from mgpi_agent import augment
 from mgpi_agent.data import WindowDataset, two_fold_split
 from mgpi_agent.demonstrations import DemoSet, load_demonstrations, write_json_atomic
 from mgpi_agent.evaluate import classification_metrics, evaluate
@@ -78,6 +79,22 @@ class TrainConfig:
     seed: int = 0
     """Seeds the weight initialisation and the shuffling generator."""
 
+    class_balanced: bool = False
+    """Weight the loss by the training targets' balanced class weights (the authors'
+    ``compute_class_weight("balanced")``; on in the paper preset)."""
+
+    mirror: bool = False
+    """Train on every window a second time, the scene mirrored (the authors' reflection
+    augmentation; on in the paper preset)."""
+
+    position_noise_m: float = 0.0
+    """Standard deviation of the noise added once to every training position (metres; the
+    authors: 1 data-set unit, 0.01 m at 100 units per metre)."""
+
+    gaze_noise: float = 0.0
+    """Standard deviation of the noise added once to every training gaze vector, which is
+    then renormalised (the authors: 0.1)."""
+
     split_seed: int = 0
     """Seed of the two-fold split by layout, used when :func:`train` gets a ``fold``."""
 
@@ -114,6 +131,8 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.n_neighbours must be <= {MAX_NEIGHBOURS}, got {self.n_neighbours}")
         if not self.learning_rate > 0:
             raise ValueError(f"TrainConfig.learning_rate must be > 0, got {self.learning_rate}")
+        if not (self.position_noise_m >= 0 and self.gaze_noise >= 0):
+            raise ValueError(f"TrainConfig noise must be >= 0, got position_noise_m={self.position_noise_m}, gaze_noise={self.gaze_noise}")
         if self.samples_per_epoch is not None and self.samples_per_epoch < 1:
             raise ValueError(f"TrainConfig.samples_per_epoch must be None or >= 1, got {self.samples_per_epoch}")
 
@@ -241,7 +260,12 @@ def train(
         demo_set, test_set = folds[fold], folds[1 - fold]
     check_windows(config, demo_set)
     device = resolve_device(config.device)
+    demo_set = augment.with_input_noise(demo_set, config.position_noise_m, config.gaze_noise, config.seed)
     dataset = WindowDataset(demo_set, config.n_neighbours, config.history, device)
+    class_weights = None
+    if config.class_balanced:
+        weights = augment.balanced_class_weights(augment.training_targets(demo_set), dataset.n_actions)
+        class_weights = torch.from_numpy(weights).to(device)
 
     model_config = ModelConfig(
         architecture=config.architecture, n_actions=dataset.n_actions, hidden_size=config.hidden_size
@@ -277,7 +301,10 @@ def train(
         for batch in dataset.window_batches(config.batch_size, windows=order):
             logits = batch.logits(model)
             target = batch.real_target
-            loss = F.cross_entropy(logits, target)
+            loss = F.cross_entropy(logits, target, weight=class_weights)
+            if config.mirror:  # the mirrored copy of every sample, in the same step
+                mirror_logits = dataclasses.replace(batch, observation=augment.mirrored(batch.observation)).logits(model)
+                loss = 0.5 * (loss + F.cross_entropy(mirror_logits, target, weight=class_weights))
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
