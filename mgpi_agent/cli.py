@@ -7,57 +7,17 @@ options and sets ``func``; registering a new one is one entry in :data:`SUBCOMMA
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
 from collections.abc import Callable, Sequence
-from typing import Any
 
-from mgpi_agent.demonstrations import PRESETS, write_json_atomic
+from mgpi_agent import _cli
+from mgpi_agent._cli import Formatter, add_json_option, add_options, from_args, report_json
+from mgpi_agent.config import PAPER, TRAIN_PRESETS, TrainConfig
+from mgpi_agent.demonstrations import PRESETS, DemoConfig
 
-
-class Formatter(argparse.ArgumentDefaultsHelpFormatter):
-    """Shows every option's default, except for required options and unset (``None``) ones."""
-
-    def _get_help_string(self, action: argparse.Action) -> str:
-        if action.required or action.default is None:
-            return action.help or ""
-        return super()._get_help_string(action)
-
-
-def _csv_ints(text: str) -> tuple[int, ...]:
-    try:
-        return tuple(int(part) for part in text.split(",") if part.strip())
-    except ValueError as error:
-        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from error
-
-
-def _csv_strs(text: str) -> tuple[str, ...]:
-    return tuple(part.strip() for part in text.split(",") if part.strip())
-
-
-def _add_json(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--json", metavar="PATH", default=None,
-                        help="also write the reported numbers to this JSON file (atomically)")
-
-
-def _report(args: argparse.Namespace, payload: dict[str, Any]) -> None:
-    if args.json:
-        write_json_atomic(args.json, payload)
-
-
-def _add_train_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--scenario", choices=("static", "dynamic"), default="static",
-                        help="which demonstrations to learn from")
-    parser.add_argument("-J", "--neighbours", type=int, default=12, help="J, neighbour slots per observation")
-    parser.add_argument("-H", "--history", type=int, default=15, help="H, history window (steps)")
-    parser.add_argument("--batch-size", type=int, default=4096, help="samples per mini-batch")
-    parser.add_argument("--epochs", type=int, default=30, help="passes over the training samples")
-    parser.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate")
-    parser.add_argument("--hidden-size", type=int, default=64, help="units of every GRU")
-    parser.add_argument("--samples-per-epoch", type=int, default=None,
-                        help="samples drawn per epoch (default: all of them)")
-    parser.add_argument("--device", default="auto", help="torch device; auto = cuda if available, else cpu")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bars or epoch lines")
+# the old private names, still imported by mgpi_agent/groups/commands.py (which should import
+# mgpi_agent._cli instead: then nothing imports this module back)
+_add_json, _report, _csv_ints, _csv_strs = add_json_option, report_json, _cli.csv_ints, _cli.csv_strs
 
 
 # --------------------------------------------------------------------------- simulate
@@ -68,21 +28,17 @@ def add_simulate(subparsers: argparse._SubParsersAction) -> None:
         "simulate", formatter_class=Formatter,
         help="record expert demonstrations (one .npz per episode; resumable)",
         description="Run the scripted expert and record raw trajectories. Rerunning with the "
-        "same options resumes an interrupted simulation.",
+        "same options resumes an interrupted simulation. Option defaults shown are the small preset's.",
     )
     parser.add_argument("--preset", choices=sorted(PRESETS), default="small",
                         help="named config: paper (needs SOCIAL_PARTY_DATA), small, procedural")
     parser.add_argument("--out", required=True, help="output folder of the demonstrations")
-    parser.add_argument("--steps", type=int, default=None, help="T, steps per episode (default: the preset's)")
-    parser.add_argument("--seed", type=int, default=None, help="root seed (default: the preset's, 0)")
-    parser.add_argument("--scenarios", type=_csv_strs, default=None,
-                        help="comma-separated scenarios (default: the preset's, static,dynamic)")
+    add_options(parser, DemoConfig, PRESETS["small"], exclude=("layouts",))
     parser.add_argument("--layouts-per-source", type=int, default=None,
                         help="take this many layouts (evenly spaced) from each of the preset's layout "
                         "sources instead of the preset's counts (a reduced 'paper' set)")
-    parser.add_argument("--data-dir", default=None, help="folder of the data sets (default: $SOCIAL_PARTY_DATA)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    _add_json(parser)
+    add_json_option(parser)
     parser.set_defaults(func=run_simulate)
 
 
@@ -91,18 +47,15 @@ def run_simulate(args: argparse.Namespace) -> int:
 
     from mgpi_agent.demonstrations import load_demonstrations, simulate
 
-    config = PRESETS[args.preset]
-    changes = {k: v for k, v in (("steps", args.steps), ("seed", args.seed), ("scenarios", args.scenarios),
-                                 ("data_dir", args.data_dir)) if v is not None}
+    config = from_args(args, PRESETS[args.preset])
     if args.layouts_per_source is not None:
-        changes["layouts"] = tuple((source, args.layouts_per_source) for source, _ in config.layouts)
-    config = dataclasses.replace(config, **changes)
+        config = dataclasses.replace(
+            config, layouts=tuple((source, args.layouts_per_source) for source, _ in config.layouts))
     out = simulate(config, args.out, progress=not args.no_progress)
     demo_set = load_demonstrations(out)
-    payload = {"out": str(out), "episodes": len(demo_set), "samples": demo_set.n_samples,
-               "config": config.to_manifest()}
     print(f"{len(demo_set)} episodes, {demo_set.n_samples:,} samples in {out}")
-    _report(args, payload)
+    report_json(args, {"out": str(out), "episodes": len(demo_set), "samples": demo_set.n_samples,
+                       "config": config.to_manifest()})
     return 0
 
 
@@ -110,43 +63,31 @@ def run_simulate(args: argparse.Namespace) -> int:
 
 
 def add_train(subparsers: argparse._SubParsersAction) -> None:
-    from mgpi_agent.models import ARCHITECTURES
-
     parser = subparsers.add_parser(
         "train", formatter_class=Formatter, help="behaviour-clone the expert (resumable)",
-        description="Train one network on demonstrations; rerunning with the same --out resumes.",
+        description="Train one network on demonstrations; rerunning with the same --out resumes. "
+        "Option defaults shown are the paper preset's.",
     )
     parser.add_argument("--demos", required=True, help="demonstration folder (from `mgpi simulate`)")
-    parser.add_argument("--out", required=True, help="run folder: checkpoint.pt, log.jsonl, result.json")
-    parser.add_argument("--architecture", choices=sorted(ARCHITECTURES), default="mgpi", help="network")
-    parser.add_argument("--seed", type=int, default=0, help="seed of initialisation and shuffling")
+    parser.add_argument("--preset", choices=sorted(TRAIN_PRESETS), default="paper",
+                        help="named option values (paper, small, tiny); options given replace them")
     parser.add_argument("--fold", type=int, choices=(0, 1), default=None,
                         help="train on this fold of the two-fold split by layout and test on the other "
                         "(default: train on everything)")
-    parser.add_argument("--split-seed", type=int, default=0, help="seed of the two-fold split")
-    parser.add_argument("--checkpoint-every", type=int, default=1, help="epochs between checkpoints")
-    _add_train_options(parser)
-    _add_json(parser)
+    add_options(parser, TrainConfig, PAPER, required=("out_dir",))
+    add_json_option(parser)
     parser.set_defaults(func=run_train)
 
 
 def run_train(args: argparse.Namespace) -> int:
-    from mgpi_agent.train import TrainConfig, result_summary, train
+    from mgpi_agent.train import result_summary, train
 
-    config = TrainConfig(
-        architecture=args.architecture, scenario=args.scenario, n_neighbours=args.neighbours,
-        history=args.history, batch_size=args.batch_size, epochs=args.epochs, learning_rate=args.lr,
-        hidden_size=args.hidden_size, seed=args.seed, split_seed=args.split_seed,
-        samples_per_epoch=args.samples_per_epoch, device=args.device, out_dir=args.out,
-        checkpoint_every=args.checkpoint_every, progress=not args.no_progress,
-    )
-    result = train(config, args.demos, fold=args.fold)
-    summary = result_summary(result)
+    result = train(from_args(args, TRAIN_PRESETS[args.preset]), args.demos, fold=args.fold)
     if result.test_metrics is not None:
         m = result.test_metrics
         print(f"test: mAP {m['map']:.4f}  CE {m['cross_entropy']:.4f}  acc {m['accuracy']:.4f}  "
               f"expert CE {m['expert_cross_entropy']:.4f} (gap {m['gap_to_expert']:.4f})")
-    _report(args, summary)
+    report_json(args, result_summary(result))
     return 0
 
 
@@ -169,12 +110,12 @@ def add_evaluate(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--batch-size", type=int, default=4096, help="samples per evaluation batch")
     parser.add_argument("--device", default="auto", help="torch device; auto = cuda if available, else cpu")
     parser.add_argument("--confusion-png", default=None, help="save the confusion matrix as this PNG")
-    _add_json(parser)
+    add_json_option(parser)
     parser.set_defaults(func=run_evaluate)
 
 
 def run_evaluate(args: argparse.Namespace) -> int:
-    from mgpi_agent.evaluate import evaluate_checkpoint
+    from mgpi_agent.experiments import evaluate_checkpoint
 
     metrics = evaluate_checkpoint(
         args.checkpoint, args.demos, fold=args.fold, n_neighbours=args.neighbours,
@@ -184,7 +125,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
     print(f"{metrics['architecture']} on {metrics['n_samples']:,} {metrics['scenario']} samples: "
           f"mAP {metrics['map']:.4f}  CE {metrics['cross_entropy']:.4f}  acc {metrics['accuracy']:.4f}  "
           f"expert CE {metrics['expert_cross_entropy']:.4f} (gap {metrics['gap_to_expert']:.4f})")
-    _report(args, metrics)
+    report_json(args, metrics)
     return 0
 
 
@@ -192,7 +133,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
 
 
 def add_tables(subparsers: argparse._SubParsersAction) -> None:
-    from mgpi_agent.evaluate import TABLE_ARCHITECTURES
+    from mgpi_agent.experiments import PER_CELL, TablesConfig
 
     parser = subparsers.add_parser(
         "tables", formatter_class=Formatter, help="regenerate the paper's Tables 1, 2 and A1, A2",
@@ -201,49 +142,42 @@ def add_tables(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--demos", required=True, help="demonstration folder (both scenarios)")
     parser.add_argument("--out", required=True, help="folder of the runs, tables.md and tables.json")
-    parser.add_argument("--scenarios", type=_csv_strs, default="static,dynamic", help="comma-separated")
-    parser.add_argument("--architectures", type=_csv_strs, default=",".join(TABLE_ARCHITECTURES), help="comma-separated")
-    parser.add_argument("--neighbours", type=_csv_ints, default="2,4,8,12", help="J values, comma-separated")
-    parser.add_argument("--history", type=int, default=15, help="H of the main tables (steps)")
-    parser.add_argument("--appendix-histories", type=_csv_ints, default="10,5,1",
-                        help="H values of the appendix tables, comma-separated ('' for none)")
-    parser.add_argument("--appendix-source", default="synthetic",
-                        help="layout source of the appendix runs; 'all' for every layout")
-    parser.add_argument("--seeds", type=_csv_ints, default="0", help="training seeds, comma-separated")
-    parser.add_argument("--epochs", type=int, default=30, help="epochs per run")
-    parser.add_argument("--batch-size", type=int, default=4096, help="samples per mini-batch")
-    parser.add_argument("--samples-per-epoch", type=int, default=None, help="samples per epoch (default: all)")
-    parser.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate of every run")
-    parser.add_argument("--device", default="auto", help="torch device; auto = cuda if available, else cpu")
-    parser.add_argument("--progress", action="store_true", help="per-run progress bars and epoch lines")
-    _add_json(parser)
+    add_options(parser, TablesConfig, TablesConfig(), exclude=PER_CELL)
+    add_json_option(parser)
     parser.set_defaults(func=run_tables)
 
 
 def run_tables(args: argparse.Namespace) -> int:
-    from mgpi_agent.evaluate import TablesConfig, tables
+    from mgpi_agent.experiments import TablesConfig, tables
 
-    config = TablesConfig(
-        scenarios=args.scenarios, architectures=args.architectures, neighbours=args.neighbours,
-        history=args.history, appendix_histories=args.appendix_histories,
-        appendix_layout_source=None if args.appendix_source == "all" else args.appendix_source,
-        seeds=args.seeds, epochs=args.epochs, batch_size=args.batch_size,
-        samples_per_epoch=args.samples_per_epoch, device=args.device, progress=args.progress,
-        learning_rate=args.lr,
-    )
-    payload = tables(args.demos, config, args.out)
+    payload = tables(args.demos, from_args(args, TablesConfig()), args.out)
     print(payload["markdown"])
-    _report(args, payload)
+    report_json(args, payload)
     return 0
 
 
-def _elsewhere(module: str, builder: str) -> Callable[[argparse._SubParsersAction], None]:
-    """A builder that lives in another module (imported when the parser is built)."""
+def add_kpm_map(subparsers: argparse._SubParsersAction) -> None:
+    from mgpi_agent.kpm_map import add_kpm_map as add
 
-    def add(subparsers: argparse._SubParsersAction) -> None:
-        getattr(importlib.import_module(module), builder)(subparsers)
+    add(subparsers)
 
-    return add
+
+def add_rollout(subparsers: argparse._SubParsersAction) -> None:
+    from mgpi_agent.rollout import add_rollout as add
+
+    add(subparsers)
+
+
+def add_run(subparsers: argparse._SubParsersAction) -> None:
+    from mgpi_agent.quickstart import add_run as add
+
+    add(subparsers)
+
+
+def add_groups(subparsers: argparse._SubParsersAction) -> None:
+    from mgpi_agent.groups.commands import add_groups as add
+
+    add(subparsers)
 
 
 #: Subcommand name -> builder. Adding a subcommand: write ``add_x`` (which sets ``func``), register it here.
@@ -252,10 +186,10 @@ SUBCOMMANDS: dict[str, Callable[[argparse._SubParsersAction], None]] = {
     "train": add_train,
     "evaluate": add_evaluate,
     "tables": add_tables,
-    "kpm-map": _elsewhere("mgpi_agent.kpm_map", "add_kpm_map"),
-    "groups": _elsewhere("mgpi_agent.groups.commands", "add_groups"),
-    "rollout": _elsewhere("mgpi_agent.rollout", "add_rollout"),
-    "run": _elsewhere("mgpi_agent.quickstart", "add_run"),
+    "kpm-map": add_kpm_map,
+    "groups": add_groups,
+    "rollout": add_rollout,
+    "run": add_run,
 }
 
 

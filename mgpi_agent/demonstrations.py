@@ -16,7 +16,13 @@ key                shape, dtype         meaning
 =================  ===================  =============================================
 
 plus 0-d metadata arrays: ``scenario``, ``layout_source``, ``layout_index``, ``seed``,
-``n_actions``, ``format_version``, ``episode``.
+``n_actions``, ``format_version``, ``episode`` and, for a rule set other than the
+default ``attentive`` one, ``rules`` (so the default's files keep their bytes).
+Loading and resuming check each file's own metadata (and its number of steps) against
+the manifest's plan; resuming simulates again any file that is missing, unreadable
+(truncated, empty) or not the planned episode. :func:`simulate` holds a lock on the
+folder while it writes: a second one into the same folder stops with a clear error.
+Episodes are recorded by :func:`mgpi_agent.recorder.record_episode`.
 
 A demonstration folder holds those files and a ``manifest.json`` (the
 :class:`DemoConfig` and the planned episodes). Files are written atomically, so a
@@ -28,22 +34,31 @@ gives the same files byte for byte.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import os
-import tempfile
 import zipfile
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import filelock
 import numpy as np
 from tqdm.auto import tqdm
+
+from mgpi_agent.recorder import Recording, record_episode, rule_set
+from social_party_env._io import atomic_write, write_json
+from social_party_env.core.params import WorldParams
 
 FORMAT = "mgpi-demonstrations"
 FORMAT_VERSION = 1
 MANIFEST = "manifest.json"
+LOCK = ".simulate.lock"
+DEFAULT_RULES = "attentive"
+#: The old name, still imported by ``mgpi_agent.groups.protocols``; new code uses ``write_json``.
+write_json_atomic = write_json
 ARRAY_KEYS = ("positions", "gazes", "actions", "group_ids", "expert_probs")
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)  # fixed timestamp: identical runs give identical bytes
 
@@ -129,6 +144,7 @@ class Episode:
     seed: int
     n_actions: int
     episode: int = 0
+    rules: str = "attentive"
 
     @property
     def steps(self) -> int:
@@ -261,6 +277,7 @@ def plan_episodes(config: DemoConfig) -> list[dict[str, Any]]:
                         "layout_source": source,
                         "layout_index": index,
                         "seed": episode_seed(config.seed, episode),
+                        "rules": rule_set(scenario),
                         "file": _episode_file(episode, scenario, source, index),
                     }
                 )
@@ -270,69 +287,80 @@ def plan_episodes(config: DemoConfig) -> list[dict[str, Any]]:
 # --------------------------------------------------------------------------- simulation
 
 
-def run_episode(env: Any, layout_index: int, seed: int, steps: int) -> dict[str, np.ndarray]:
-    """Run the expert in ``env`` for ``steps`` steps and return the raw arrays."""
-    _, infos = env.reset(seed=seed, options={"layout": layout_index})
-    world = env.world
-    n = world.n_agents
-    positions = np.empty((steps + 1, n, 2), dtype=np.float32)
-    gazes = np.empty((steps + 1, n, 2), dtype=np.float32)
-    actions = np.empty((steps + 1, n), dtype=np.int8)
-    group_ids = np.empty((steps + 1, n), dtype=np.int16)
-    expert_probs = np.empty((steps, n, env.n_actions), dtype=np.float32)
-
-    def record(t: int) -> None:
-        positions[t], gazes[t] = env.world.positions, env.world.gazes
-        actions[t], group_ids[t] = env.world.actions, env.world.group_ids
-
-    record(0)
-    for t in range(steps):
-        expert_probs[t] = env.expert_action_probs()
-        _, _, _, _, infos = env.step({a: infos[a]["expert_action"] for a in env.agents})
-        record(t + 1)
+def episode_arrays(recording: Recording) -> dict[str, np.ndarray]:
+    """A :class:`~mgpi_agent.recorder.Recording` in the dtypes of an episode file."""
     return {
-        "positions": positions,
-        "gazes": gazes,
-        "actions": actions,
-        "group_ids": group_ids,
-        "expert_probs": expert_probs,
+        "positions": recording.positions.astype(np.float32),
+        "gazes": recording.gazes.astype(np.float32),
+        "actions": recording.actions.astype(np.int8),
+        "group_ids": recording.group_ids.astype(np.int16),
+        "expert_probs": recording.expert_probs.astype(np.float32),
     }
+
+
+def _episode_metadata(item: Mapping[str, Any], n_actions: int) -> dict[str, np.ndarray]:
+    metadata = {
+        "scenario": np.array(item["scenario"]),
+        "layout_source": np.array(item["layout_source"]),
+        "layout_index": np.array(item["layout_index"], dtype=np.int64),
+        "seed": np.array(item["seed"], dtype=np.uint64),
+        "n_actions": np.array(n_actions, dtype=np.int64),
+        "format_version": np.array(FORMAT_VERSION, dtype=np.int64),
+        "episode": np.array(item["episode"], dtype=np.int64),
+    }
+    if item["rules"] != DEFAULT_RULES:  # files of the default rule set keep their bytes
+        metadata["rules"] = np.array(item["rules"])
+    return metadata
 
 
 def _write_npz(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
     """Atomic, byte-reproducible ``.npz`` (fixed zip timestamps, no compression)."""
-    descriptor, temporary_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    temporary = Path(temporary_name)
-    try:
-        with os.fdopen(descriptor, "wb") as handle:
-            with zipfile.ZipFile(handle, "w", compression=zipfile.ZIP_STORED) as archive:
-                for key, value in arrays.items():
-                    info = zipfile.ZipInfo(f"{key}.npy", date_time=_ZIP_DATE)
-                    with archive.open(info, "w", force_zip64=True) as member:
-                        np.lib.format.write_array(member, np.asarray(value), allow_pickle=False)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(temporary, path)
-    finally:
-        temporary.unlink(missing_ok=True)
+    with atomic_write(path) as handle, zipfile.ZipFile(handle, "w", compression=zipfile.ZIP_STORED) as archive:
+        for key, value in arrays.items():
+            info = zipfile.ZipInfo(f"{key}.npy", date_time=_ZIP_DATE)
+            with archive.open(info, "w", force_zip64=True) as member:
+                np.lib.format.write_array(member, np.asarray(value), allow_pickle=False)
 
 
-def write_json_atomic(path: str | os.PathLike[str], payload: Any) -> Path:
-    """Write ``payload`` as JSON to ``path`` via a temporary file and ``os.replace``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    descriptor, temporary_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    temporary = Path(temporary_name)
+@contextlib.contextmanager
+def folder_lock(folder: Path) -> Iterator[None]:
+    """Hold ``folder``'s write lock, or fail at once if another process holds it."""
+    lock = filelock.FileLock(folder / LOCK, timeout=0)
     try:
-        with os.fdopen(descriptor, "w") as handle:
-            json.dump(payload, handle, indent=2, sort_keys=True)
-            handle.write("\n")
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(temporary, path)
+        lock.acquire()
+    except filelock.Timeout:
+        raise ValueError(
+            f"another `mgpi simulate` is writing into {folder} (it holds {folder / LOCK}): "
+            "wait for it to finish, or use another folder"
+        ) from None
+    try:
+        yield
     finally:
-        temporary.unlink(missing_ok=True)
-    return path
+        lock.release()
+
+
+def _check_manifest(out: Path, config: DemoConfig) -> None:
+    if not (out / MANIFEST).exists():
+        return
+    existing = _read_manifest(out)
+    if existing["config"] != config.to_manifest():
+        raise ValueError(
+            f"{out} already holds demonstrations of another config:\n"
+            f"  on disk:   {json.dumps(existing['config'], sort_keys=True)}\n"
+            f"  requested: {json.dumps(config.to_manifest(), sort_keys=True)}\n"
+            "use another folder, or delete this one to start over"
+        )
+
+
+def _finished(path: Path, item: Mapping[str, Any], steps: int) -> bool:
+    """The episode file exists, reads, and is the planned episode (else it is simulated again)."""
+    if not path.is_file():
+        return False
+    try:
+        check_episode(load_episode(path), item, steps, path)
+    except ValueError:
+        return False
+    return True
 
 
 def simulate(
@@ -342,65 +370,43 @@ def simulate(
 ) -> Path:
     """Simulate (or finish simulating) the demonstrations of a preset or config.
 
+    Episodes already on disk are kept only if they read back and their own metadata
+    (seed, steps, scenario, rule set, layout) is the plan's; others (truncated, empty, of
+    another run) are simulated again. The folder is locked while it is written.
+
     Returns:
         ``out_dir`` as a :class:`~pathlib.Path`.
 
     Raises:
         ValueError: ``out_dir`` already holds demonstrations of another config, or
-            something that is not a demonstration manifest.
+            something that is not a demonstration manifest, or another simulation is
+            writing into it.
     """
-    from social_party_env import social_party_v0
+    from social_party_env.layouts import make_layout_source
 
     config = resolve_config(preset_or_config)
     out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} is a file, not a folder")
     out.mkdir(parents=True, exist_ok=True)
-    manifest_path = out / MANIFEST
-    if manifest_path.exists():
-        existing = _read_manifest(out)
-        if existing["config"] != config.to_manifest():
-            raise ValueError(
-                f"{out} already holds demonstrations of another config:\n"
-                f"  on disk:   {json.dumps(existing['config'], sort_keys=True)}\n"
-                f"  requested: {json.dumps(config.to_manifest(), sort_keys=True)}\n"
-                "use another folder, or delete this one to start over"
-            )
-    plan = plan_episodes(config)
-    write_json_atomic(
-        manifest_path,
-        {"format": FORMAT, "format_version": FORMAT_VERSION, "config": config.to_manifest(), "episodes": plan},
-    )
-    todo = [item for item in plan if not (out / item["file"]).exists()]
-    envs: dict[tuple[str, str], Any] = {}
-    bar = tqdm(total=len(plan), initial=len(plan) - len(todo), desc="simulate", unit="episode", disable=not progress)
-    for item in todo:
-        key = (item["scenario"], item["layout_source"])
-        if key not in envs:
-            # J=1, H=1: the env's observations are not recorded, so keep them cheap
-            envs[key] = social_party_v0.parallel_env(
-                scenario=item["scenario"],
-                layouts=item["layout_source"],
-                data_dir=config.data_dir,
-                n_neighbours=1,
-                history=1,
-                max_cycles=config.steps,
-                reward="none",
-            )
-        env = envs[key]
-        arrays = run_episode(env, item["layout_index"], item["seed"], config.steps)
-        metadata = {
-            "scenario": np.array(item["scenario"]),
-            "layout_source": np.array(item["layout_source"]),
-            "layout_index": np.array(item["layout_index"], dtype=np.int64),
-            "seed": np.array(item["seed"], dtype=np.uint64),
-            "n_actions": np.array(env.n_actions, dtype=np.int64),
-            "format_version": np.array(FORMAT_VERSION, dtype=np.int64),
-            "episode": np.array(item["episode"], dtype=np.int64),
-        }
-        _write_npz(out / item["file"], {**arrays, **metadata})
-        bar.update(1)
-    bar.close()
-    for env in envs.values():
-        env.close()
+    with folder_lock(out):
+        _check_manifest(out, config)
+        plan = plan_episodes(config)
+        write_json(out / MANIFEST, {"format": FORMAT, "format_version": FORMAT_VERSION,
+                                    "config": config.to_manifest(), "episodes": plan})
+        todo = [item for item in plan if not _finished(out / item["file"], item, config.steps)]
+        sources: dict[str, Any] = {}
+        bar = tqdm(total=len(plan), initial=len(plan) - len(todo), desc="simulate", unit="episode",
+                   disable=not progress)
+        for item in todo:
+            name = item["layout_source"]
+            if name not in sources:
+                sources[name] = make_layout_source(name, data_dir=config.data_dir)
+            params = WorldParams(scenario=item["scenario"])
+            recording = record_episode(sources[name][item["layout_index"]], params, item["seed"], config.steps)
+            _write_npz(out / item["file"], {**episode_arrays(recording), **_episode_metadata(item, params.n_actions)})
+            bar.update(1)
+        bar.close()
     return out
 
 
@@ -420,6 +426,9 @@ def _read_manifest(folder: Path) -> dict[str, Any]:
             f"{folder} holds demonstrations of format version {manifest.get('format_version')!r}; "
             f"this code reads version {FORMAT_VERSION}: simulate them again"
         )
+    if not isinstance(manifest.get("config"), dict) or not isinstance(manifest.get("episodes"), list):
+        raise ValueError(f"{path} is not a complete demonstration manifest (no config or episodes): "
+                         "simulate the folder again")
     return manifest
 
 
@@ -429,7 +438,7 @@ def load_episode(path: str | os.PathLike[str]) -> Episode:
     try:
         with np.load(path, allow_pickle=False) as data:
             values = {key: data[key] for key in data.files}
-    except (OSError, ValueError, zipfile.BadZipFile) as error:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as error:
         raise ValueError(f"{path} is not a readable demonstration episode: {error}") from error
     missing = [k for k in (*ARRAY_KEYS, "format_version", "scenario") if k not in values]
     if missing:
@@ -451,13 +460,31 @@ def load_episode(path: str | os.PathLike[str]) -> Episode:
         seed=int(values["seed"]),
         n_actions=int(values["n_actions"]),
         episode=int(values["episode"]),
+        rules=str(values["rules"]) if "rules" in values else DEFAULT_RULES,
     )
+
+
+def check_episode(episode: Episode, item: Mapping[str, Any], steps: int, path: Path) -> None:
+    """``ValueError`` unless ``episode`` (read from ``path``) is the planned ``item`` of ``steps`` steps."""
+    found = {"episode": episode.episode, "scenario": episode.scenario, "layout_source": episode.layout_source,
+             "layout_index": episode.layout_index, "seed": episode.seed, "rules": episode.rules,
+             "steps": episode.steps}
+    planned = {**{k: item[k] for k in found if k in item}, "rules": item.get("rules", DEFAULT_RULES),
+               "steps": steps}
+    wrong = [f"{k} {found[k]!r} (planned {planned[k]!r})" for k in found if found[k] != planned[k]]
+    if wrong:
+        raise ValueError(
+            f"{path} is not the episode the manifest plans: it holds {', '.join(wrong)}; the folder mixes "
+            "two simulations: run `mgpi simulate` with the folder's options again to re-simulate it"
+        )
 
 
 def load_demonstrations(
     folder: str | os.PathLike[str], scenario: str | None = None, allow_partial: bool = False
 ) -> DemoSet:
     """Load a demonstration folder written by :func:`simulate`.
+
+    Every episode file's own metadata is checked against the manifest's plan.
 
     Args:
         folder: the folder.
@@ -468,7 +495,8 @@ def load_demonstrations(
     Raises:
         FileNotFoundError: no such folder.
         ValueError: the folder is empty, is not a demonstration folder, has another
-            format version, or (unless ``allow_partial``) misses episodes.
+            format version, holds episodes that are not the planned ones, or (unless
+            ``allow_partial``) misses episodes.
     """
     path = Path(folder)
     if not path.is_dir():
@@ -481,7 +509,7 @@ def load_demonstrations(
             f"{sorted(p.name for p in path.iterdir())[:5]}"
         )
     manifest = _read_manifest(path)
-    plan = manifest.get("episodes", [])
+    plan = manifest["episodes"]
     present = [item for item in plan if (path / item["file"]).is_file()]
     if len(present) < len(plan) and not allow_partial:
         raise ValueError(
@@ -490,9 +518,13 @@ def load_demonstrations(
         )
     if scenario is not None:
         present = [item for item in present if item["scenario"] == scenario]
-    episodes = tuple(load_episode(path / item["file"]) for item in present)
+    episodes = []
+    for item in present:
+        episode = load_episode(path / item["file"])
+        check_episode(episode, item, int(manifest["config"]["steps"]), path / item["file"])
+        episodes.append(episode)
     if not episodes:
         raise ValueError(
             f"{path} holds no episodes" + (f" of scenario {scenario!r}" if scenario else "")
         )
-    return DemoSet(episodes, manifest["config"], str(path))
+    return DemoSet(tuple(episodes), manifest["config"], str(path))

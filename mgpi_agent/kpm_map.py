@@ -25,7 +25,9 @@ from typing import Any
 
 import numpy as np
 
-from mgpi_agent.demonstrations import write_json_atomic
+from mgpi_agent import _cli
+from mgpi_agent.run import load_run
+from social_party_env._io import atomic_write
 
 __all__ = ["add_kpm_map", "gate_grid", "load_gate", "save_kpm_map"]
 
@@ -43,11 +45,10 @@ def load_gate(checkpoint: str | os.PathLike[str] | None = None, gate: str | os.P
         raise ValueError("give exactly one of a checkpoint (--checkpoint) or a gate JSON file (--gate)")
     if gate is not None:
         return NumpyKPMGate.load(gate)
-    from mgpi_agent.models import load_checkpoint
-
-    model, config, _ = load_checkpoint(checkpoint)
+    run = load_run(checkpoint)
     try:
-        return NumpyKPMGate.from_model(model, {"checkpoint": str(checkpoint), "architecture": config.architecture})
+        return NumpyKPMGate.from_model(run.model, {"checkpoint": str(checkpoint),
+                                                   "architecture": run.model_config.architecture})
     except ValueError as error:
         raise ValueError(f"{checkpoint}: {error} (only mgpi and nso have one)") from None
 
@@ -131,11 +132,9 @@ def save_kpm_map(
     axes.set_ylabel("neighbour y (m)")
     figure.tight_layout()
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    temporary = path.with_name(f".{path.stem}.tmp.png")
-    figure.savefig(temporary, dpi=dpi)
+    with atomic_write(path) as handle:
+        figure.savefig(handle, format="png", dpi=dpi)
     plt.close(figure)
-    os.replace(temporary, path)
     ahead = float(values[np.argmin(np.abs(ys)), np.argmin(np.abs(xs - sign * 1.0))])
     behind = float(values[np.argmin(np.abs(ys)), np.argmin(np.abs(xs + sign * 1.0))])
     far = float(values[np.argmin(np.abs(ys)), np.argmin(np.abs(xs - sign * (extent_m * 0.95)))])
@@ -159,10 +158,8 @@ def save_kpm_map(
 
 
 def add_kpm_map(subparsers: argparse._SubParsersAction) -> None:
-    from mgpi_agent.cli import Formatter, _add_json
-
     parser = subparsers.add_parser(
-        "kpm-map", formatter_class=Formatter, help="draw the learned KPM gate around an agent (paper Fig. 7)",
+        "kpm-map", formatter_class=_cli.Formatter, help="draw the learned KPM gate around an agent (paper Fig. 7)",
         description="Gate output for a neighbour at every point of a grid around the agent (at the origin), "
         "both gazes fixed, as a PNG with a colour bar.",
     )
@@ -180,7 +177,7 @@ def add_kpm_map(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--agent-looks", choices=("+x", "-x"), default="+x",
                         help="drawing frame: the agent looks along +x (env frame) or -x (the paper's figure)")
     parser.add_argument("--dpi", type=int, default=90, help="resolution of the PNG")
-    _add_json(parser)
+    _cli.add_json_option(parser)
     parser.set_defaults(func=run_kpm_map)
 
 
@@ -190,6 +187,5 @@ def run_kpm_map(args: argparse.Namespace) -> int:
                            args.agent_looks, dpi=args.dpi)
     print(f"wrote {summary['png']}: K in [{summary['k_min']:.3f}, {summary['k_max']:.3f}], "
           f"1 m ahead {summary['k_1m_ahead']:.3f}, 1 m behind {summary['k_1m_behind']:.3f}")
-    if args.json:
-        write_json_atomic(args.json, summary)
+    _cli.report_json(args, summary)
     return 0

@@ -29,10 +29,11 @@ import numpy as np
 import torch
 from torch import nn
 
+from mgpi_agent.run import load_run
 from social_party_env.core.actions import SCENARIO_ACTIONS
 from social_party_env.core.observation import Observation, ObservationLayout
 
-__all__ = ["MGpiPolicy", "check_policy_env"]
+__all__ = ["MGpiPolicy", "check_policy_actions", "check_policy_env"]
 
 
 def _scenario_of(n_actions: int) -> str:
@@ -46,14 +47,18 @@ def check_policy_env(n_actions: int, env: Any) -> None:
     """``ValueError`` unless a model predicting ``n_actions`` actions fits ``env``'s action space."""
     env_actions = int(getattr(env, "n_actions", -1))
     if env_actions < 0:
-        space = env.action_space(env.possible_agents[0])
-        env_actions = int(space.n)
+        env_actions = int(env.action_space(env.possible_agents[0]).n)
+    check_policy_actions(n_actions, env_actions, getattr(env, "scenario", "?"))
+
+
+def check_policy_actions(n_actions: int, env_actions: int, scenario: str) -> None:
+    """``ValueError`` unless a model predicting ``n_actions`` actions fits a ``scenario`` of ``env_actions``."""
     if env_actions != n_actions:
         raise ValueError(
             f"the policy was trained on the {_scenario_of(n_actions)} scenario (A={n_actions} actions) "
-            f"but the env is the {getattr(env, 'scenario', '?')} scenario with A={env_actions} actions: "
-            f"use a checkpoint trained on the {getattr(env, 'scenario', '?')} scenario "
-            f"(mgpi train --scenario {getattr(env, 'scenario', '?')}) or an env of scenario "
+            f"but the env is the {scenario} scenario with A={env_actions} actions: "
+            f"use a checkpoint trained on the {scenario} scenario "
+            f"(mgpi train --scenario {scenario}) or an env of scenario "
             f"{_scenario_of(n_actions)!r}"
         )
 
@@ -69,6 +74,7 @@ class MGpiPolicy:
         sample: draw from the softmax (``True``) or take the arg-max (``False``).
         seed: seed of the sampling generator (see :meth:`reset`).
         num_threads: torch CPU threads of the forward pass (``None``: torch's setting).
+        scenario: the scenario it was trained on, when known (a run's spec, an env's).
 
     Raises:
         ValueError: the layout's number of actions is not the model's.
@@ -82,6 +88,7 @@ class MGpiPolicy:
         sample: bool = True,
         seed: int = 0,
         num_threads: int | None = 1,
+        scenario: str | None = None,
     ) -> None:
         self.n_actions = int(model.config.n_actions)
         if layout.n_actions != self.n_actions:
@@ -96,6 +103,7 @@ class MGpiPolicy:
         self.sample = bool(sample)
         self.seed = int(seed)
         self.num_threads = num_threads
+        self.scenario = scenario
         self.generator = torch.Generator(device=self.device)
         self.reset(seed)
 
@@ -107,28 +115,6 @@ class MGpiPolicy:
         model: nn.Module,
         env: Any = None,
         *,
-        n_neighbours: int = 12,
-        history: int = 15,
-        device: str | torch.device = "cpu",
-        sample: bool = True,
-        seed: int = 0,
-        num_threads: int | None = 1,
-    ) -> MGpiPolicy:
-        """A policy of ``model`` for ``env`` (its J, H and action space), or for J/H given."""
-        n_actions = int(model.config.n_actions)
-        if env is not None:
-            check_policy_env(n_actions, env)
-            layout = env.observation_layout
-        else:
-            layout = ObservationLayout(int(n_neighbours), int(history), n_actions)
-        return cls(model, layout, device=device, sample=sample, seed=seed, num_threads=num_threads)
-
-    @classmethod
-    def from_checkpoint(
-        cls,
-        path: str | os.PathLike[str],
-        env: Any = None,
-        *,
         n_neighbours: int | None = None,
         history: int | None = None,
         device: str | torch.device = "cpu",
@@ -136,29 +122,50 @@ class MGpiPolicy:
         seed: int = 0,
         num_threads: int | None = 1,
     ) -> MGpiPolicy:
-        """Load ``checkpoint.pt`` (of ``mgpi train``) as a policy.
+        """A policy of ``model`` for ``env`` (its J, H and action space), or for the J and H given."""
+        n_actions = int(model.config.n_actions)
+        scenario = None
+        if env is not None:
+            check_policy_env(n_actions, env)
+            layout, scenario = env.observation_layout, getattr(env, "scenario", None)
+        elif n_neighbours is None or history is None:
+            raise ValueError("MGpiPolicy.from_model needs an env, or both n_neighbours (J) and history (H)")
+        else:
+            layout = ObservationLayout(int(n_neighbours), int(history), n_actions)
+        return cls(model, layout, device=device, sample=sample, seed=seed, num_threads=num_threads,
+                   scenario=scenario)
+
+    @classmethod
+    def from_checkpoint(
+        cls,
+        path: str | os.PathLike[str],
+        env: Any = None,
+        *,
+        device: str | torch.device = "cpu",
+        sample: bool = True,
+        seed: int = 0,
+        num_threads: int | None = 1,
+    ) -> MGpiPolicy:
+        """Load ``checkpoint.pt`` (of ``mgpi train``) as a policy, through :func:`~mgpi_agent.run.load_run`.
 
         With ``env`` the observation layout is the env's (any J, H: the networks accept
         both) and the env's action space is checked against the checkpoint's; without
-        it, J and H default to the checkpoint's training values.
+        it, J and H are the run's.
 
         Raises:
             FileNotFoundError: no checkpoint at ``path``.
-            ValueError: not a checkpoint, or trained on another scenario than ``env``'s.
+            ValueError: not a training checkpoint, or trained on another scenario than ``env``'s.
         """
-        from mgpi_agent.models import load_checkpoint
-
-        model, config, extra = load_checkpoint(path, map_location=device)
-        saved = extra.get("train_config", {}) if isinstance(extra, dict) else {}
+        run = load_run(path, map_location=device)
         if env is not None:
             try:
-                check_policy_env(config.n_actions, env)
+                check_policy_env(run.model_config.n_actions, env)
             except ValueError as error:
                 raise ValueError(f"checkpoint {path}: {error}") from None
-        J = int(n_neighbours if n_neighbours is not None else saved.get("n_neighbours", 12))
-        H = int(history if history is not None else saved.get("history", 15))
-        return cls.from_model(model, env, n_neighbours=J, history=H, device=device, sample=sample, seed=seed,
-                              num_threads=num_threads)
+        policy = cls.from_model(run.model, env, n_neighbours=run.n_neighbours, history=run.history,
+                                device=device, sample=sample, seed=seed, num_threads=num_threads)
+        policy.scenario = run.spec.scenario
+        return policy
 
     # ------------------------------------------------------------------ acting
 

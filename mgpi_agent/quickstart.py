@@ -33,15 +33,26 @@ import json
 import os
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from mgpi_agent.demonstrations import write_json_atomic
+from mgpi_agent import _cli
+from mgpi_agent.config import SMALL, TrainConfig
+from mgpi_agent.config import TINY as TINY_TRAINING
+from mgpi_agent.data import two_fold_split
+from mgpi_agent.demonstrations import DemoConfig, DemoSet, load_demonstrations, simulate
+from mgpi_agent.kpm_map import load_gate, save_kpm_map
+from mgpi_agent.metrics import save_confusion_png
+from mgpi_agent.quickstart_report import render_report
+from mgpi_agent.rollout import compare, json_ready, summary_lines
+from mgpi_agent.run import load_run
+from mgpi_agent.train import train
+from social_party_env._io import write_json, write_text
 
-__all__ = ["QuickstartConfig", "TINY", "add_run", "run_quickstart"]
+__all__ = ["PRESETS", "QuickstartConfig", "TINY", "add_run", "run_quickstart"]
 
 STEPS = ("demos", "train", "baselines", "rollout", "kpm_map", "groups", "report")
 
@@ -50,30 +61,36 @@ STEPS = ("demos", "train", "baselines", "rollout", "kpm_map", "groups", "report"
 class QuickstartConfig:
     """Sizes of the main job (defaults: a few minutes on a 2-core CPU)."""
 
-    scenario: str = "static"
-    n_layouts: int = 16
-    """Procedural layouts simulated (half train, half held out)."""
+    train: TrainConfig = SMALL
+    """Training options of MGpi and the baselines (their model, folder and CPU device are the job's)."""
+
+    n_layouts: int = field(default=16, metadata=_cli.cli("--layouts"))
+    """Procedural layouts simulated (half train, half held out; at least 2)."""
+
     steps: int = 300
     """Steps per demonstration episode."""
-    epochs: int = 4
-    """MGpi training epochs."""
+
     baseline_epochs: int = 2
     """Epochs of each baseline (MGpi is also tested after this many)."""
+
     baselines: tuple[str, ...] = ("sso", "eqpool")
-    batch_size: int = 512
-    learning_rate: float = 5e-3
-    """Adam step size: higher than the paper's default because the main job takes only a few
-    hundred steps; at 1e-3 the KPM gate barely leaves 0.5 in that budget."""
-    samples_per_epoch: int | None = None
-    hidden_size: int = 64
-    n_neighbours: int = 12
-    history: int = 15
+    """Baseline architectures."""
+
     rollout_episodes: int = 2
+    """Closed-loop episodes of the learned policy and of the expert."""
+
     rollout_steps: int = 300
+    """Steps per rollout episode."""
+
     video_steps: int = 120
+    """Steps of the side-by-side rollout GIF."""
+
     group_frame_every: int = 10
     """Every this many steps of a simulated episode is one group-identification frame."""
-    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.n_layouts < 2:
+            raise ValueError("--layouts must be >= 2 (half are held out)")
 
     def to_dict(self) -> dict[str, Any]:
         values = dataclasses.asdict(self)
@@ -81,11 +98,15 @@ class QuickstartConfig:
         return values
 
 
-#: ``--tiny``: seconds, for tests.
+#: ``--preset tiny`` (``--tiny``): seconds, for tests.
 TINY = QuickstartConfig(
-    n_layouts=4, steps=40, epochs=1, baseline_epochs=1, batch_size=512, samples_per_epoch=1000,
-    hidden_size=16, rollout_episodes=1, rollout_steps=30, video_steps=8, group_frame_every=5,
+    train=TINY_TRAINING, n_layouts=4, steps=40, baseline_epochs=1, rollout_episodes=1, rollout_steps=30,
+    video_steps=8, group_frame_every=5,
 )
+PRESETS = {"small": QuickstartConfig(), "tiny": TINY}
+#: Training options the job sets itself.
+JOB_SET = ("train.architecture", "train.out_dir", "train.checkpoint_every", "train.device", "train.progress",
+           "train.split_seed")
 
 
 class _Steps:
@@ -117,7 +138,7 @@ class _Steps:
         result = work()
         seconds = time.perf_counter() - started
         self.timings[name] = seconds
-        write_json_atomic(path, {"key": key, "seconds": seconds, "result": result})
+        write_json(path, {"key": key, "seconds": seconds, "result": result})
         print(f"{label}: {seconds:.1f} s", flush=True)
         return result
 
@@ -186,6 +207,142 @@ def _real_scores(gate_detector: Any, pose_detector: Any, data_dir: str) -> dict[
     return out
 
 
+def _identify_groups(checkpoint: str, train_fold: Any, test_fold: Any, config: QuickstartConfig, out: Path,
+                     data_dir: str | None) -> dict[str, Any]:
+    """Step 6: group identification on simulated frames (and the real data sets with ``data_dir``)."""
+    from mgpi_agent.groups.detector import (
+        GroupDetector,
+        choose_eps,
+        gate_distance_matrix,
+        pose_distance_matrix,
+    )
+    from mgpi_agent.groups.gate import NumpyKPMGate
+
+    gate = NumpyKPMGate.from_model(load_run(checkpoint).model, {"checkpoint": str(checkpoint)})
+    pos_tr, ori_tr, truth_tr = _frames(train_fold, config.group_frame_every)
+    pos_te, ori_te, truth_te = _frames(test_fold, config.group_frame_every)
+    gate_candidates = np.round(np.linspace(0.02, 0.98, 49), 3)
+    pose_candidates = np.round(np.linspace(0.02, 0.6, 30), 3)
+    gate_eps, gate_f1 = choose_eps([gate_distance_matrix(p, o, gate) for p, o in zip(pos_tr, ori_tr)],
+                                   truth_tr, gate_candidates)
+    pose_eps, pose_f1 = choose_eps([pose_distance_matrix(p) for p in pos_tr], truth_tr, pose_candidates)
+    gate_detector = GroupDetector(gate.with_metadata(eps=gate_eps), eps=gate_eps)
+    pose_detector = GroupDetector.from_pose_only(pose_eps)
+    gate.with_metadata(eps=gate_eps, protocol="eps chosen on simulated training-fold frames").save(
+        out / "kpm_gate.json")
+    result: dict[str, Any] = {
+        "gate_json": "kpm_gate.json",
+        "kpm_gate": {"eps": gate_eps, "train_f1_t1": float(gate_f1.max()),
+                     **_score_detector(gate_detector, pos_te, ori_te, truth_te)},
+        "pose_only": {"eps": pose_eps, "train_f1_t1": float(pose_f1.max()),
+                      **_score_detector(pose_detector, pos_te, ori_te, truth_te)},
+        "frames_for_eps": len(truth_tr),
+        "real": None,
+    }
+    # one scene: the first held-out frame, detected by both
+    scene = {"true": truth_te[0], "kpm_gate": [g for g in gate_detector.groups(pos_te[0], ori_te[0]) if len(g) > 1],
+             "pose_only": [g for g in pose_detector.groups(pos_te[0], ori_te[0]) if len(g) > 1]}
+    result["scene"] = scene
+    if data_dir is not None:
+        result["real"] = _real_scores(gate_detector, pose_detector, data_dir)
+    return result
+
+
+
+@dataclass
+class _Job:
+    """The main job's folder, options and data; one method per step."""
+
+    out: Path
+    config: QuickstartConfig
+    data_dir: str | None
+    progress: bool
+
+    @property
+    def demos_dir(self) -> Path:
+        return self.out / "demos"
+
+    def train_config(self, architecture: str, epochs: int) -> TrainConfig:
+        return dataclasses.replace(
+            self.config.train, architecture=architecture, epochs=epochs, split_seed=self.config.train.seed,
+            device="cpu", out_dir=str(self.out / "runs" / architecture), progress=self.progress,
+        )
+
+    def demos(self) -> dict[str, Any]:
+        """Step 1: the demonstrations."""
+        train_options = self.config.train
+        demo_config = DemoConfig(layouts=(("procedural", self.config.n_layouts),), scenarios=(train_options.scenario,),
+                                 steps=self.config.steps, seed=train_options.seed)
+        simulate(demo_config, self.demos_dir, progress=self.progress)
+        demo_set = load_demonstrations(self.demos_dir)
+        return {"folder": str(self.demos_dir), "episodes": len(demo_set), "samples": demo_set.n_samples,
+                "config": demo_config.to_manifest()}
+
+    def folds(self) -> tuple[DemoSet, DemoSet, DemoSet]:
+        """(every episode, training fold 0, held-out fold 1)."""
+        demo_set = load_demonstrations(self.demos_dir, scenario=self.config.train.scenario)
+        train_fold, test_fold = two_fold_split(demo_set, self.config.train.seed)
+        return demo_set, train_fold, test_fold
+
+    def train_early(self, demo_set: DemoSet) -> dict[str, Any]:
+        """Step 2a: MGpi after ``baseline_epochs`` (the same run folder, continued by step 2b)."""
+        epochs = min(self.config.baseline_epochs, self.config.train.epochs)
+        return _scalar_metrics(train(self.train_config("mgpi", epochs), demo_set, fold=0).test_metrics)
+
+    def train_mgpi(self, demo_set: DemoSet, train_fold: DemoSet, test_fold: DemoSet,
+                   early: dict[str, Any]) -> dict[str, Any]:
+        """Step 2b: MGpi to ``epochs``, tested on the held-out fold."""
+        final = train(self.train_config("mgpi", self.config.train.epochs), demo_set, fold=0)
+        return {
+            "checkpoint": final.checkpoint,
+            "epochs": self.config.train.epochs,
+            "epoch_log": final.epoch_log,
+            "test_at_baseline_epochs": early,
+            "test": _scalar_metrics(final.test_metrics),
+            "confusion": final.test_metrics["confusion"],
+            "train_layouts": sorted({e.layout_index for e in train_fold.episodes}),
+            "test_layouts": sorted({e.layout_index for e in test_fold.episodes}),
+        }
+
+    def baselines(self, demo_set: DemoSet, confusion: list) -> dict[str, Any]:
+        """Step 3: the baselines on the same fold, and MGpi's confusion matrix."""
+        result: dict[str, Any] = {}
+        for architecture in self.config.baselines:
+            run = train(self.train_config(architecture, self.config.baseline_epochs), demo_set, fold=0)
+            result[architecture] = _scalar_metrics(run.test_metrics)
+        save_confusion_png(confusion, self.out / "confusion.png",
+                           f"MGpi on held-out layouts ({self.config.train.scenario})")
+        result["confusion_png"] = "confusion.png"
+        return result
+
+    def rollouts(self, checkpoint: str, held_out: list[int]) -> dict[str, Any]:
+        """Step 4: the learned policy vs the expert in closed loop, on held-out layouts."""
+        config = self.config
+        layouts = [held_out[i % len(held_out)] for i in range(config.rollout_episodes)]
+        env_kwargs = {"scenario": config.train.scenario, "layouts": "procedural", "max_cycles": config.rollout_steps,
+                      "n_neighbours": config.train.n_neighbours, "history": config.train.history}
+        result = compare(checkpoint, env_kwargs, episodes=config.rollout_episodes, seed=config.train.seed,
+                         layouts=layouts, video=self.out / "rollout.gif", video_steps=config.video_steps,
+                         progress=self.progress)
+        print("\n".join(summary_lines(result)), flush=True)
+        result = json_ready(result)
+        result["video"] = "rollout.gif"
+        return result
+
+    def kpm_map(self, checkpoint: str) -> dict[str, Any]:
+        """Step 5: the learned gate around an agent."""
+        summary = save_kpm_map(load_gate(checkpoint=checkpoint), self.out / "kpm_map.png")
+        summary["png"] = "kpm_map.png"
+        return summary
+
+
+def _real_data_dir(data_dir: str | None) -> str | None:
+    if data_dir is not None:
+        return data_dir
+    env_dir = os.environ.get("SOCIAL_PARTY_DATA", "").strip()
+    return env_dir if env_dir and Path(env_dir).is_dir() else None
+
+
 def run_quickstart(
     out_dir: str | os.PathLike[str],
     config: QuickstartConfig = QuickstartConfig(),
@@ -197,294 +354,58 @@ def run_quickstart(
     ``data_dir``: folder of the real data sets (default ``$SOCIAL_PARTY_DATA``; without
     either the real-data scoring is skipped).
     """
-    from mgpi_agent.data import two_fold_split
-    from mgpi_agent.demonstrations import DemoConfig, load_demonstrations, simulate
-    from mgpi_agent.evaluate import save_confusion_png
-    from mgpi_agent.train import TrainConfig, train
-
     started = time.perf_counter()
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    if data_dir is None:
-        env_dir = os.environ.get("SOCIAL_PARTY_DATA", "").strip()
-        data_dir = env_dir if env_dir and Path(env_dir).is_dir() else None
-    steps = _Steps(out, config)
-    demos_dir = out / "demos"
-    demo_config = DemoConfig(layouts=(("procedural", config.n_layouts),), scenarios=(config.scenario,),
-                             steps=config.steps, seed=config.seed)
-
-    def demos() -> dict[str, Any]:
-        simulate(demo_config, demos_dir, progress=progress)
-        demo_set = load_demonstrations(demos_dir)
-        return {"folder": str(demos_dir), "episodes": len(demo_set), "samples": demo_set.n_samples,
-                "config": demo_config.to_manifest()}
-
-    demo_info = steps.run(1, "demos", demos)
-    demo_set = load_demonstrations(demos_dir, scenario=config.scenario)
-    train_fold, test_fold = two_fold_split(demo_set, config.seed)
-
-    def train_config(architecture: str, epochs: int) -> TrainConfig:
-        return TrainConfig(
-            architecture=architecture, scenario=config.scenario, n_neighbours=config.n_neighbours,
-            history=config.history, batch_size=config.batch_size, epochs=epochs,
-            hidden_size=config.hidden_size, seed=config.seed, split_seed=config.seed,
-            samples_per_epoch=config.samples_per_epoch, device="cpu", learning_rate=config.learning_rate,
-            out_dir=str(out / "runs" / architecture), progress=progress,
-        )
-
-    def train_mgpi() -> dict[str, Any]:
-        early = train(train_config("mgpi", min(config.baseline_epochs, config.epochs)), demo_set, fold=0)
-        final = train(train_config("mgpi", config.epochs), demo_set, fold=0)
-        return {
-            "checkpoint": final.checkpoint,
-            "epochs": config.epochs,
-            "history": final.history,
-            "test_at_baseline_epochs": _scalar_metrics(early.test_metrics),
-            "test": _scalar_metrics(final.test_metrics),
-            "confusion": final.test_metrics["confusion"],
-            "train_layouts": sorted({e.layout_index for e in train_fold.episodes}),
-            "test_layouts": sorted({e.layout_index for e in test_fold.episodes}),
-        }
-
-    mgpi = steps.run(2, "train", train_mgpi)
+    job = _Job(Path(out_dir), config, _real_data_dir(data_dir), progress)
+    job.out.mkdir(parents=True, exist_ok=True)
+    steps = _Steps(job.out, config)
+    demo_info = steps.run(1, "demos", job.demos)
+    demo_set, train_fold, test_fold = job.folds()
+    early = steps.run(2, "train_early", lambda: job.train_early(demo_set))
+    mgpi = steps.run(2, "train", lambda: job.train_mgpi(demo_set, train_fold, test_fold, early))
     checkpoint = mgpi["checkpoint"]
-
-    def baselines() -> dict[str, Any]:
-        result: dict[str, Any] = {}
-        for architecture in config.baselines:
-            run = train(train_config(architecture, config.baseline_epochs), demo_set, fold=0)
-            result[architecture] = _scalar_metrics(run.test_metrics)
-        save_confusion_png(mgpi["confusion"], out / "confusion.png",
-                           f"MGpi on held-out layouts ({config.scenario})")
-        result["confusion_png"] = "confusion.png"
-        return result
-
-    baseline_metrics = steps.run(3, "baselines", baselines)
-
-    def rollouts() -> dict[str, Any]:
-        from mgpi_agent.rollout import compare, json_ready, summary_lines
-
-        held_out = mgpi["test_layouts"]
-        layouts = [held_out[i % len(held_out)] for i in range(config.rollout_episodes)]
-        env_kwargs = {"scenario": config.scenario, "layouts": "procedural", "max_cycles": config.rollout_steps,
-                      "n_neighbours": config.n_neighbours, "history": config.history}
-        result = compare(checkpoint, env_kwargs, episodes=config.rollout_episodes, seed=config.seed,
-                         layouts=layouts, video=out / "rollout.gif", video_steps=config.video_steps,
-                         progress=progress)
-        print("\n".join(summary_lines(result)), flush=True)
-        result = json_ready(result)
-        result["video"] = "rollout.gif"
-        return result
-
-    rollout_result = steps.run(4, "rollout", rollouts)
-
-    def kpm_map() -> dict[str, Any]:
-        from mgpi_agent.kpm_map import load_gate, save_kpm_map
-
-        summary = save_kpm_map(load_gate(checkpoint=checkpoint), out / "kpm_map.png")
-        summary["png"] = "kpm_map.png"
-        return summary
-
-    kpm = steps.run(5, "kpm_map", kpm_map)
-
-    def groups() -> dict[str, Any]:
-        from mgpi_agent.groups.detector import (
-            GroupDetector,
-            choose_eps,
-            gate_distance_matrix,
-            pose_distance_matrix,
-        )
-        from mgpi_agent.groups.gate import NumpyKPMGate
-        from mgpi_agent.models import load_checkpoint
-
-        model, _, _ = load_checkpoint(checkpoint)
-        gate = NumpyKPMGate.from_model(model, {"checkpoint": str(checkpoint)})
-        pos_tr, ori_tr, truth_tr = _frames(train_fold, config.group_frame_every)
-        pos_te, ori_te, truth_te = _frames(test_fold, config.group_frame_every)
-        gate_candidates = np.round(np.linspace(0.02, 0.98, 49), 3)
-        pose_candidates = np.round(np.linspace(0.02, 0.6, 30), 3)
-        gate_eps, gate_f1 = choose_eps([gate_distance_matrix(p, o, gate) for p, o in zip(pos_tr, ori_tr)],
-                                       truth_tr, gate_candidates)
-        pose_eps, pose_f1 = choose_eps([pose_distance_matrix(p) for p in pos_tr], truth_tr, pose_candidates)
-        gate_detector = GroupDetector(gate.with_metadata(eps=gate_eps), eps=gate_eps)
-        pose_detector = GroupDetector.from_pose_only(pose_eps)
-        gate.with_metadata(eps=gate_eps, protocol="eps chosen on simulated training-fold frames").save(
-            out / "kpm_gate.json")
-        result: dict[str, Any] = {
-            "gate_json": "kpm_gate.json",
-            "kpm_gate": {"eps": gate_eps, "train_f1_t1": float(gate_f1.max()),
-                         **_score_detector(gate_detector, pos_te, ori_te, truth_te)},
-            "pose_only": {"eps": pose_eps, "train_f1_t1": float(pose_f1.max()),
-                          **_score_detector(pose_detector, pos_te, ori_te, truth_te)},
-            "frames_for_eps": len(truth_tr),
-            "real": None,
-        }
-        # one scene: the first held-out frame, detected by both
-        scene = {"true": truth_te[0], "kpm_gate": [g for g in gate_detector.groups(pos_te[0], ori_te[0]) if len(g) > 1],
-                 "pose_only": [g for g in pose_detector.groups(pos_te[0], ori_te[0]) if len(g) > 1]}
-        result["scene"] = scene
-        if data_dir is not None:
-            result["real"] = _real_scores(gate_detector, pose_detector, data_dir)
-        return result
-
-    group_result = steps.run(6, "groups", groups, extra_key={"data_dir": data_dir})
-
     payload: dict[str, Any] = {
         "config": config.to_dict(),
-        "data_dir": data_dir,
+        "data_dir": job.data_dir,
         "demos": demo_info,
         "mgpi": {k: v for k, v in mgpi.items() if k != "confusion"},
-        "baselines": baseline_metrics,
-        "rollout": rollout_result,
-        "kpm_map": kpm,
-        "groups": group_result,
-        "timings_s": dict(steps.timings),
+        "baselines": steps.run(3, "baselines", lambda: job.baselines(demo_set, mgpi["confusion"])),
+        "rollout": steps.run(4, "rollout", lambda: job.rollouts(checkpoint, mgpi["test_layouts"])),
+        "kpm_map": steps.run(5, "kpm_map", lambda: job.kpm_map(checkpoint)),
+        "groups": steps.run(6, "groups", lambda: _identify_groups(checkpoint, train_fold, test_fold, config,
+                                                                  job.out, job.data_dir),
+                            extra_key={"data_dir": job.data_dir}),
     }
-
-    def report() -> dict[str, Any]:
-        payload["timings_s"]["total (this invocation)"] = time.perf_counter() - started
-        write_json_atomic(out / "report.json", payload)
-        markdown = render_report(payload)
-        temporary = out / ".report.md.tmp"
-        temporary.write_text(markdown)
-        os.replace(temporary, out / "report.md")
-        return {"report_md": str(out / "report.md"), "report_json": str(out / "report.json")}
-
     # the report is always rewritten (cheap), so its wall time covers this invocation
     print(f"[{len(STEPS)}/{len(STEPS)}] report ...", flush=True)
-    report()
-    print(f"report: {out / 'report.md'} (numbers in {out / 'report.json'}); "
+    payload["timings_s"] = {**steps.timings, "total (this invocation)": time.perf_counter() - started}
+    write_json(job.out / "report.json", payload)
+    write_text(job.out / "report.md", render_report(payload))
+    print(f"report: {job.out / 'report.md'} (numbers in {job.out / 'report.json'}); "
           f"{payload['timings_s']['total (this invocation)']:.0f} s", flush=True)
     return payload
-
-
-def _f(value: Any, spec: str = ".3f") -> str:
-    return "–" if value is None else format(value, spec)
-
-
-def render_report(p: dict[str, Any]) -> str:
-    """``report.md`` from the payload of :func:`run_quickstart`."""
-    c, m, b, r, k, g = p["config"], p["mgpi"], p["baselines"], p["rollout"], p["kpm_map"], p["groups"]
-    lines = [
-        "# MGpi quick start report",
-        "",
-        f"Scenario **{c['scenario']}**; {p['demos']['episodes']} procedural demonstration episodes of "
-        f"{c['steps']} steps ({p['demos']['samples']:,} samples), two-fold split by layout (train on fold 0: "
-        f"layouts {m['train_layouts']}; test on fold 1: {m['test_layouts']}). J={c['n_neighbours']}, "
-        f"H={c['history']}, hidden {c['hidden_size']}, batch {c['batch_size']}.",
-        "",
-        "## Action prediction on held-out layouts",
-        "",
-        "| model | epochs | mAP | CE (nats) | accuracy | gap to expert CE |",
-        "|---|---|---|---|---|---|",
-    ]
-    t0, t1 = m["test_at_baseline_epochs"], m["test"]
-    lines.append(f"| MGpi | {c['baseline_epochs']} | {_f(t0['map'])} | {_f(t0['cross_entropy'])} | "
-                 f"{_f(t0['accuracy'])} | {_f(t0['gap_to_expert'])} |")
-    for name in c["baselines"]:
-        s = b[name]
-        lines.append(f"| {name.upper()} | {c['baseline_epochs']} | {_f(s['map'])} | {_f(s['cross_entropy'])} | "
-                     f"{_f(s['accuracy'])} | {_f(s['gap_to_expert'])} |")
-    lines.append(f"| MGpi | {c['epochs']} | {_f(t1['map'])} | {_f(t1['cross_entropy'])} | {_f(t1['accuracy'])} | "
-                 f"{_f(t1['gap_to_expert'])} |")
-    lines += [
-        "",
-        f"The expert's own cross-entropy on these samples (the floor) is {_f(t1['expert_cross_entropy'], '.4f')} "
-        "nats.",
-        "",
-        "![Confusion matrix of MGpi on held-out layouts](confusion.png)",
-        "",
-        "## Closed-loop rollout: learned policy vs expert",
-        "",
-        f"{c['rollout_episodes']} episode(s) of {c['rollout_steps']} steps on held-out layouts "
-        f"{r['expert']['layouts']}, same env seeds for both; the learned policy samples from its softmax, "
-        "each agent from its own observation.",
-        "",
-        "| statistic | expert | learned |",
-        "|---|---|---|",
-    ]
-    rows = [("mean expert reward", "mean_expert_reward"), ("one-talker fraction of group-steps", "one_talker_fraction"),
-            ("no-talker fraction", "no_talker_fraction"), ("several-talkers fraction", "many_talkers_fraction"),
-            ("mean turn length (steps)", "mean_turn_length"), ("mean response delay (steps)", "mean_response_delay"),
-            ("moves per episode", "moves_per_episode"), ("joins per episode", "joins_per_episode")]
-    e, learned = r["expert"], r["learned"]
-    for name, key in rows:
-        lines.append(f"| {name} | {_f(e.get(key))} | {_f(learned.get(key))} |")
-    for i, name in enumerate(e["action_names"]):
-        lines.append(f"| frequency of {name} | {_f(e['action_frequencies'][i])} | "
-                     f"{_f(learned['action_frequencies'][i])} |")
-    d = r["distance"]
-    lines += [
-        "",
-        f"Total variation between the action frequencies: **{_f(d['action_tv'], '.4f')}**; mean row-wise total "
-        f"variation between the transition matrices: **{_f(d['transition_tv'], '.4f')}**.",
-        "",
-        "![Expert (left) and learned policy (right), same layout and seed](rollout.gif)",
-        "",
-        "## Learned social attention (KPM gate)",
-        "",
-        f"Agent at the origin looking {k['agent_looks']}, neighbour facing back toward it. "
-        f"K ranges over [{_f(k['k_min'])}, {_f(k['k_max'])}]; 1 m ahead {_f(k['k_1m_ahead'])}, "
-        f"1 m behind {_f(k['k_1m_behind'])}.",
-        "",
-        "![KPM gate map](kpm_map.png)",
-        "",
-        "## Group identification",
-        "",
-        f"DBSCAN eps chosen on {g['frames_for_eps']} simulated frames of the training layouts (no real labels); "
-        "scored on simulated frames of the held-out layouts.",
-        "",
-        "| detector | eps | P (T=1) | R (T=1) | F1 (T=1) | F1 (T=2/3) |",
-        "|---|---|---|---|---|---|",
-    ]
-    for key, name in (("kpm_gate", "KPM gate (learned)"), ("pose_only", "pose only")):
-        s = g[key]
-        lines.append(f"| {name} | {s['eps']:g} | {_f(s['precision_t1'])} | {_f(s['recall_t1'])} | "
-                     f"{_f(s['f1_t1'])} | {_f(s['f1_t23'])} |")
-    scene = g["scene"]
-    lines += ["", f"One held-out scene: true groups {scene['true']}; KPM gate {scene['kpm_gate']}; "
-              f"pose only {scene['pose_only']} (row indices, groups of two or more)."]
-    if g.get("real"):
-        lines += ["", "### Real data sets", "", "| detector | T | " + " | ".join(
-            n for n in g["real"]["kpm_gate"]["t1"]) + " |", "|---|---|" + "---|" * len(g["real"]["kpm_gate"]["t1"])]
-        for key, name in (("kpm_gate", "KPM gate (learned)"), ("pose_only", "pose only")):
-            for tname, tlabel in (("t1", "1"), ("t23", "2/3")):
-                cells = " | ".join(_f(v["f1"]) for v in g["real"][key][tname].values())
-                lines.append(f"| {name} | {tlabel} | {cells} |")
-        lines += ["", "(F1 per data set; same eps as above, chosen on simulated frames.)"]
-    else:
-        lines += ["", "Real data sets: not scored (set `SOCIAL_PARTY_DATA` to the data sets folder)."]
-    tm = p["timings_s"]
-    lines += ["", "## Run time", "", "| step | seconds |", "|---|---|"]
-    lines += [f"| {name} | {tm[name]:.1f} |" for name in tm]
-    lines.append("")
-    return "\n".join(lines)
 
 
 # --------------------------------------------------------------------------- command
 
 
 def add_run(subparsers: argparse._SubParsersAction) -> None:
-    from mgpi_agent.cli import Formatter, _add_json
-
     parser = subparsers.add_parser(
-        "run", formatter_class=Formatter,
+        "run", formatter_class=_cli.Formatter,
         help="the main job: demonstrations, training, baselines, rollout, groups, report (resumable)",
         description="Simulate procedural demonstrations, train MGpi, compare it with baselines on held-out "
         "layouts, roll it out in closed loop against the expert, draw its KPM gate, identify groups, and "
-        "write DIR/report.md and DIR/report.json. Rerunning with the same DIR reuses finished steps.",
+        "write DIR/report.md and DIR/report.json. Rerunning with the same DIR reuses finished steps. "
+        "Option defaults shown are the small preset's.",
     )
     parser.add_argument("--out", required=True, help="output folder (report.md, report.json, figures, runs)")
-    parser.add_argument("--scenario", choices=("static", "dynamic"), default="static", help="scenario")
-    parser.add_argument("--layouts", type=int, default=None, help="procedural layouts to simulate (default 16)")
-    parser.add_argument("--epochs", type=int, default=None, help="MGpi epochs (default 4)")
-    parser.add_argument("--seed", type=int, default=0, help="root seed")
+    parser.add_argument("--preset", choices=sorted(PRESETS), default="small", help="named sizes of the job")
+    parser.add_argument("--tiny", action="store_true", help="the same as --preset tiny (seconds; tests)")
+    _cli.add_options(parser, QuickstartConfig, PRESETS["small"], exclude=JOB_SET)
     parser.add_argument("--data-dir", default=None,
                         help="real data sets to score the gate on (default: $SOCIAL_PARTY_DATA if set)")
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
-    parser.add_argument("--tiny", action="store_true", help="a seconds-long run (tests, smoke checks)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
-    _add_json(parser)
+    _cli.add_json_option(parser)
     parser.set_defaults(func=run_run)
 
 
@@ -493,16 +414,7 @@ def run_run(args: argparse.Namespace) -> int:
 
     if args.threads >= 1:
         torch.set_num_threads(args.threads)
-    config = TINY if args.tiny else QuickstartConfig()
-    changes: dict[str, Any] = {"scenario": args.scenario, "seed": args.seed}
-    if args.layouts is not None:
-        changes["n_layouts"] = args.layouts
-    if args.epochs is not None:
-        changes["epochs"] = args.epochs
-    config = dataclasses.replace(config, **changes)
-    if config.n_layouts < 2:
-        raise ValueError("--layouts must be >= 2 (half are held out)")
+    config = _cli.from_args(args, PRESETS["tiny" if args.tiny else args.preset])
     payload = run_quickstart(args.out, config, data_dir=args.data_dir, progress=not args.no_progress)
-    if args.json:
-        write_json_atomic(args.json, payload)
+    _cli.report_json(args, payload)
     return 0

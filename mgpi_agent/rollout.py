@@ -36,14 +36,22 @@ import argparse
 import os
 import time
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from tqdm.auto import tqdm
 
-from mgpi_agent.demonstrations import episode_seed, layout_indices, write_json_atomic
+from mgpi_agent import _cli
+from mgpi_agent.config import check_window
+from mgpi_agent.demonstrations import episode_seed, layout_indices
+from mgpi_agent.policy import MGpiPolicy, check_policy_actions
+from mgpi_agent.recorder import record_episode
+from mgpi_agent.run import load_run
 from social_party_env.core.actions import SCENARIO_ACTIONS, TALKING_ACTIONS, Action
+from social_party_env.core.observation import ObservationLayout
+from social_party_env.core.params import WorldParams
 
 __all__ = ["EXPERT", "add_rollout", "compare", "rollout", "stats_distance", "trajectory_stats"]
 
@@ -183,25 +191,77 @@ def stats_distance(a: Mapping[str, Any], b: Mapping[str, Any]) -> dict[str, Any]
 # --------------------------------------------------------------------------- rollouts
 
 
-def _make_env(env_kwargs: Mapping[str, Any]) -> Any:
-    from social_party_env import social_party_v0
-
-    kwargs = {"scenario": "static", "layouts": "procedural", "max_cycles": 600, **dict(env_kwargs)}
-    kwargs["reward"] = "expert"
-    kwargs["observation_format"] = "flat"
-    kwargs.pop("render_mode", None)
-    return social_party_v0.parallel_env(**kwargs)
+#: ``env_kwargs`` a rollout reads (those of ``social_party_v0.parallel_env`` that shape an episode).
+ROLLOUT_KWARGS = ("scenario", "layouts", "data_dir", "max_cycles", "n_neighbours", "history", "params")
 
 
-def episode_layouts(env: Any, episodes: int, layouts: Sequence[int] | None = None) -> list[int]:
-    """Layout index of each episode: ``layouts`` as given, else evenly spaced over the source."""
+@dataclass(frozen=True)
+class _Setup:
+    """What every episode of a rollout shares."""
+
+    params: WorldParams
+    layout_source: Any
+    steps: int
+    observation: ObservationLayout | None
+
+
+def _setup(env_kwargs: Mapping[str, Any], policy: Any) -> _Setup:
+    """The scenario, layouts and steps of ``env_kwargs`` (the env's names and defaults); J and H
+    are the policy's unless ``env_kwargs`` gives them."""
+    from social_party_env.layouts import make_layout_source
+
+    kwargs = {k: v for k, v in env_kwargs.items() if k not in ("reward", "observation_format", "render_mode")}
+    unknown = sorted(set(kwargs) - set(ROLLOUT_KWARGS))
+    if unknown:
+        raise ValueError(f"unknown env_kwargs {unknown} for a rollout; known: {list(ROLLOUT_KWARGS)}")
+    scenario = kwargs.get("scenario", "static")
+    params = kwargs.get("params") or WorldParams(scenario=scenario)
+    steps = kwargs.get("max_cycles", 600)
+    if isinstance(steps, bool) or not isinstance(steps, int) or not 1 <= steps <= 10**7:
+        raise ValueError(f"max_cycles must be an integer in [1, 10000000], got {steps!r}")
+    observation = None
+    if policy is not None:
+        layout = getattr(policy, "layout", None)
+        J = kwargs.get("n_neighbours", getattr(layout, "n_neighbours", None))
+        H = kwargs.get("history", getattr(layout, "history", None))
+        if J is None or H is None:
+            raise ValueError("a policy without a .layout needs n_neighbours (J) and history (H) in env_kwargs")
+        check_window(J, H)
+        observation = ObservationLayout(J, H, params.n_actions)
+        if hasattr(policy, "n_actions"):
+            check_policy_actions(int(policy.n_actions), params.n_actions, params.scenario)
+    source = make_layout_source(kwargs.get("layouts", "procedural"), data_dir=kwargs.get("data_dir"))
+    return _Setup(params, source, steps, observation)
+
+
+def episode_layouts(n_layouts: int, episodes: int, layouts: Sequence[int] | None = None) -> list[int]:
+    """Layout index of each episode: ``layouts`` as given, else evenly spaced over the ``n_layouts``."""
     if layouts is not None:
         chosen = [int(k) for k in layouts]
         if len(chosen) != episodes:
             raise ValueError(f"{episodes} episodes but {len(chosen)} layouts given")
+        bad = [k for k in chosen if not 0 <= k < n_layouts]
+        if bad:
+            raise ValueError(f"layout indices {bad} out of range 0 .. {n_layouts - 1}")
         return chosen
-    n = len(env.layout_source)
-    return [layout_indices(n, min(episodes, n))[i % min(episodes, n)] for i in range(episodes)]
+    count = min(episodes, n_layouts)
+    return [layout_indices(n_layouts, count)[i % count] for i in range(episodes)]
+
+
+class _Video:
+    """Frames of one episode's first ``steps`` steps."""
+
+    def __init__(self, scenario: str, layout: Any, size_px: int, steps: int) -> None:
+        from social_party_env import rendering
+
+        self.renderer = rendering.FrameRenderer(scenario=scenario, size_px=size_px)
+        self.bounds = rendering.episode_bounds([layout.positions], margin_m=1.5)
+        self.steps = steps
+        self.frames: list[np.ndarray] = []
+
+    def __call__(self, world: Any) -> None:
+        if world.t <= self.steps:
+            self.frames.append(self.renderer.render(world, bounds=self.bounds))
 
 
 def rollout(
@@ -219,12 +279,15 @@ def rollout(
 ) -> dict[str, Any]:
     """Run ``policy_or_expert`` for ``episodes`` episodes of ``max_cycles`` steps.
 
+    Episodes are recorded by :func:`mgpi_agent.recorder.record_episode`, which runs what
+    ``social_party_v0`` runs (same seeds, same observations, same expert reward).
+
     Args:
         policy_or_expert: ``"expert"`` (act as ``infos[a]["expert_action"]``), or a callable
-            ``observations -> {agent: action}``; if it has ``reset(seed)`` it is called
-            at each episode with the episode's seed (reproducible sampling).
-        env_kwargs: ``social_party_v0.parallel_env`` arguments (``max_cycles`` = steps
-            per episode; reward and observation format are forced to expert / flat).
+            ``observations -> {agent: action}`` on the env's flat observations; if it has
+            ``reset(seed)`` it is called at each episode with the episode's seed.
+        env_kwargs: ``social_party_v0.parallel_env`` arguments (:data:`ROLLOUT_KWARGS`;
+            ``max_cycles`` = steps per episode; J and H default to the policy's).
         episodes: number of episodes.
         seed: root seed; episode ``i`` resets with ``episode_seed(seed, i)``.
         layouts: layout index per episode (default evenly spaced over the source).
@@ -235,65 +298,41 @@ def rollout(
         :func:`trajectory_stats` plus ``layouts``, ``seeds``, ``seconds``,
         ``scenario`` and, with ``video_episode``, ``frames`` (a list of RGB arrays).
     """
-    env = _make_env(env_kwargs or {})
     is_expert = isinstance(policy_or_expert, str)
     if is_expert and policy_or_expert != EXPERT:
         raise ValueError(f"policy_or_expert must be a callable or {EXPERT!r}, got {policy_or_expert!r}")
-    if not is_expert and hasattr(policy_or_expert, "n_actions") and policy_or_expert.n_actions != env.n_actions:
-        from mgpi_agent.policy import check_policy_env
-
-        check_policy_env(int(policy_or_expert.n_actions), env)
-    chosen = episode_layouts(env, episodes, layouts)
+    policy = None if is_expert else policy_or_expert
+    setup = _setup(env_kwargs or {}, policy)
+    chosen = episode_layouts(len(setup.layout_source), episodes, layouts)
     seeds = [episode_seed(seed, i) for i in range(episodes)]
     recorded, rewards, frames = [], [], []
-    renderer = None
     started = time.perf_counter()
-    bar = tqdm(total=episodes * env.max_cycles, desc=f"rollout {label}".strip(), unit="step",
+    bar = tqdm(total=episodes * setup.steps, desc=f"rollout {label}".strip(), unit="step",
                leave=False, disable=not progress)
-    for i, (layout, episode_seed_i) in enumerate(zip(chosen, seeds)):
-        observations, infos = env.reset(seed=episode_seed_i, options={"layout": layout})
-        if not is_expert and hasattr(policy_or_expert, "reset"):
-            policy_or_expert.reset(episode_seed_i % (2**63))
-        record_video = video_episode == i
-        if record_video:
-            from social_party_env import rendering
-
-            renderer = rendering.FrameRenderer(scenario=env.scenario, size_px=frame_size_px)
-            bounds = rendering.episode_bounds([env.layout.positions], margin_m=1.5)
-            frames.append(renderer.render(env.world, bounds=bounds))
-        actions_log = [env.world.actions.copy()]
-        groups_log = [env.world.group_ids.copy()]
-        reward_sum, reward_n = 0.0, 0
-        while env.agents:
-            if is_expert:
-                actions = {a: infos[a]["expert_action"] for a in env.agents}
-            else:
-                actions = policy_or_expert(observations)
-            observations, step_rewards, _, _, infos = env.step(actions)
-            reward_sum += float(sum(step_rewards.values()))
-            reward_n += len(step_rewards)
-            actions_log.append(env.world.actions.copy())
-            groups_log.append(env.world.group_ids.copy())
-            if record_video and env.world.t <= video_steps:
-                frames.append(renderer.render(env.world, bounds=bounds))
-            bar.update(1)
-        recorded.append({"actions": np.stack(actions_log), "group_ids": np.stack(groups_log)})
-        rewards.append(reward_sum / max(reward_n, 1))
-        if renderer is not None:
-            renderer.close()
-            renderer = None
+    for i, (index, episode_seed_i) in enumerate(zip(chosen, seeds)):
+        if policy is not None and hasattr(policy, "reset"):
+            policy.reset(episode_seed_i % (2**63))
+        layout = setup.layout_source[index]
+        video = _Video(setup.params.scenario, layout, frame_size_px, video_steps) if video_episode == i else None
+        recording = record_episode(layout, setup.params, episode_seed_i, setup.steps, policy,
+                                   setup.observation, on_step=video)
+        recorded.append({"actions": recording.actions, "group_ids": recording.group_ids})
+        # summed step by step as the env's rewards would be
+        reward_sum = sum(float(sum(row.tolist())) for row in recording.rewards)
+        rewards.append(reward_sum / max(recording.rewards.size, 1))
+        frames += video.frames if video is not None else []
+        bar.update(setup.steps)
     bar.close()
-    stats = trajectory_stats(recorded, env.n_actions, rewards)
+    stats = trajectory_stats(recorded, setup.params.n_actions, rewards)
     stats.update({
-        "scenario": env.scenario,
-        "steps_per_episode": env.max_cycles,
+        "scenario": setup.params.scenario,
+        "steps_per_episode": setup.steps,
         "layouts": chosen,
         "seeds": [str(s) for s in seeds],
         "seconds": time.perf_counter() - started,
     })
     if video_episode is not None:
         stats["frames"] = frames
-    env.close()
     return stats
 
 
@@ -313,38 +352,30 @@ def compare(
 ) -> dict[str, Any]:
     """The learned policy of ``checkpoint`` (a path, or an :class:`MGpiPolicy`) vs the expert.
 
-    Both run the same layouts and env seeds. ``env_kwargs`` default to the checkpoint's
-    training scenario, J and H. With ``video`` the first ``video_steps`` steps of episode
-    0 are written side by side (expert left, learned right) as a GIF.
+    Both run the same layouts and env seeds. ``env_kwargs`` default to the run's
+    scenario, J and H (:func:`~mgpi_agent.run.load_run`). With ``video`` the first
+    ``video_steps`` steps of episode 0 are written side by side (expert left, learned
+    right) as a GIF.
 
     Returns:
         ``{"learned": stats, "expert": stats, "distance": stats_distance, "video": path}``.
     """
-    from mgpi_agent.policy import MGpiPolicy
-
     kwargs = dict(env_kwargs or {})
     if isinstance(checkpoint, MGpiPolicy):
-        policy = checkpoint
-        kwargs.setdefault("n_neighbours", policy.layout.n_neighbours)
-        kwargs.setdefault("history", policy.layout.history)
-        kwargs.setdefault("scenario", "static" if policy.n_actions == 6 else "dynamic")
-        env = _make_env(kwargs)
-        from mgpi_agent.policy import check_policy_env
-
-        check_policy_env(policy.n_actions, env)
-        source = "policy"
+        policy, source = checkpoint, "policy"
+        if policy.scenario is None and "scenario" not in kwargs:
+            raise ValueError("this MGpiPolicy carries no scenario (built from a bare model): "
+                             "give env_kwargs['scenario']")
+        kwargs.setdefault("scenario", policy.scenario)
     else:
-        from mgpi_agent.models import load_checkpoint
-
-        _, config, extra = load_checkpoint(checkpoint)
-        saved = extra.get("train_config", {})
-        kwargs.setdefault("scenario", saved.get("scenario", "static" if config.n_actions == 6 else "dynamic"))
-        kwargs.setdefault("n_neighbours", int(saved.get("n_neighbours", 12)))
-        kwargs.setdefault("history", int(saved.get("history", 15)))
-        env = _make_env(kwargs)
-        policy = MGpiPolicy.from_checkpoint(checkpoint, env=env, device=device, sample=sample, seed=seed)
+        run = load_run(checkpoint, map_location=device)
+        kwargs.setdefault("scenario", run.spec.scenario)
+        layout = ObservationLayout(kwargs.get("n_neighbours", run.n_neighbours), kwargs.get("history", run.history),
+                                   run.model_config.n_actions)
+        policy = MGpiPolicy(run.model, layout, device=device, sample=sample, seed=seed, scenario=run.spec.scenario)
         source = str(checkpoint)
-    env.close()
+    kwargs.setdefault("n_neighbours", policy.layout.n_neighbours)
+    kwargs.setdefault("history", policy.layout.history)
     video_episode = 0 if video is not None else None
     common = {"episodes": episodes, "seed": seed, "layouts": layouts, "video_episode": video_episode,
               "video_steps": video_steps, "progress": progress}
@@ -406,10 +437,8 @@ def json_ready(result: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def add_rollout(subparsers: argparse._SubParsersAction) -> None:
-    from mgpi_agent.cli import Formatter, _add_json
-
     parser = subparsers.add_parser(
-        "rollout", formatter_class=Formatter,
+        "rollout", formatter_class=_cli.Formatter,
         help="closed-loop rollouts of a checkpoint vs the expert (stats, side-by-side GIF)",
         description="Run the checkpoint's policy decentrally in social_party_v0 for N episodes and the "
         "scripted expert on the same layouts and seeds; print conversation statistics of both and "
@@ -431,7 +460,7 @@ def add_rollout(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--video-steps", type=int, default=150, help="steps of the video")
     parser.add_argument("--fps", type=int, default=10, help="frames per second of the video")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
-    _add_json(parser)
+    _cli.add_json_option(parser)
     parser.set_defaults(func=run_rollout)
 
 
@@ -452,6 +481,5 @@ def run_rollout(args: argparse.Namespace) -> int:
     print("\n".join(summary_lines(result)))
     if result["video"]:
         print(f"video: {result['video']}")
-    if args.json:
-        write_json_atomic(args.json, json_ready(result))
+    _cli.report_json(args, json_ready(result))
     return 0

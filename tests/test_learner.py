@@ -16,14 +16,17 @@ from mgpi_agent.demonstrations import (
     DemoConfig,
     DemoSet,
     Episode,
+    episode_arrays,
     load_demonstrations,
-    run_episode,
     simulate,
 )
-from mgpi_agent.evaluate import evaluate, evaluate_checkpoint
+from mgpi_agent.experiments import evaluate_checkpoint
+from mgpi_agent.metrics import evaluate
+from mgpi_agent.recorder import record_episode
 from mgpi_agent.train import TrainConfig, final_weights, train
 from social_party_env import Layout, social_party_v0
 from social_party_env.core.observation import FIELDS
+from social_party_env.core.params import WorldParams
 
 TINY = DemoConfig(layouts=(("procedural", 4),), scenarios=("static", "dynamic"), steps=30, seed=3)
 
@@ -47,8 +50,8 @@ def tiny_train_config(**changes: object) -> TrainConfig:
 
 def test_demonstrations_are_reproducible_and_resume(tiny_demos: Path, tmp_path: Path) -> None:
     again = simulate(TINY, tmp_path / "again", progress=False)
-    files = sorted(p.name for p in tiny_demos.iterdir())
-    assert files == sorted(p.name for p in again.iterdir())
+    files = sorted(p.name for p in tiny_demos.iterdir() if p.name != ".simulate.lock")
+    assert files == sorted(p.name for p in again.iterdir() if p.name != ".simulate.lock")
     assert len(files) == 1 + 2 * 4
     for name in files:  # bit for bit, metadata and zip headers included
         assert (tiny_demos / name).read_bytes() == (again / name).read_bytes(), name
@@ -165,9 +168,9 @@ def pairs() -> tuple[DemoSet, DemoSet]:
     addressing it (the expert's response delay): visible to a model that observes the
     neighbour, invisible in the listener's own history (all LISTENING for longer than H)."""
     layouts = pair_layouts(8, 3, np.random.default_rng(0))
-    env = social_party_v0.parallel_env(scenario="static", layouts=layouts, max_cycles=120)
     episodes = [
-        Episode(**run_episode(env, k, 100 + k, 120), scenario="static", layout_source="pairs",
+        Episode(**episode_arrays(record_episode(layouts[k], WorldParams("static"), 100 + k, 120)),
+                scenario="static", layout_source="pairs",
                 layout_index=k, seed=100 + k, n_actions=6, episode=k)
         for k in range(8)
     ]
@@ -182,7 +185,7 @@ def pair_runs(pairs: tuple[DemoSet, DemoSet]) -> dict[str, tuple[list[dict[str, 
         config = TrainConfig(architecture=arch, n_neighbours=1, history=8, hidden_size=16,
                              batch_size=512, epochs=5, learning_rate=1e-2, progress=False)
         result = train(config, train_set)
-        runs[arch] = (result.history, evaluate(result.model, test_set, 1, 8))
+        runs[arch] = (result.epoch_log, evaluate(result.model, test_set, 1, 8))
     return runs
 
 
@@ -231,7 +234,7 @@ def test_resume_after_interruption_ends_like_an_uninterrupted_run(tiny_demos: Pa
     assert a.keys() == b.keys()
     for name in a:
         np.testing.assert_array_equal(a[name], b[name], err_msg=name)
-    for row_a, row_b in zip(whole.history, resumed.history, strict=True):
+    for row_a, row_b in zip(whole.epoch_log, resumed.epoch_log, strict=True):
         assert row_a["loss"] == row_b["loss"] and row_a["map"] == row_b["map"]
     assert len((tmp_path / "killed" / "log.jsonl").read_text().splitlines()) == 3
     # a finished run started again does nothing more
@@ -254,7 +257,7 @@ def test_bad_inputs(tiny_demos: Path, tmp_path: Path) -> None:
     train(tiny_train_config(epochs=1, out_dir=str(run)), tiny_demos)
     with pytest.raises(ValueError, match="n_neighbours"):  # resuming with another J
         train(tiny_train_config(epochs=2, n_neighbours=3, out_dir=str(run)), tiny_demos)
-    with pytest.raises(ValueError, match="'mgpi' run"):
+    with pytest.raises(ValueError, match=r"architecture \(--architecture\): 'mgpi' there, 'sso' now"):
         train(tiny_train_config(architecture="sso", out_dir=str(run)), tiny_demos)
     # a static model on dynamic demonstrations: A mismatch
     static_model = train(tiny_train_config(epochs=1), tiny_demos).model
@@ -291,11 +294,11 @@ def test_cli_train_and_evaluate_write_json(tiny_demos: Path, tmp_path: Path) -> 
 
 
 def test_tables_write_markdown_with_the_papers_numbers(tiny_demos: Path, tmp_path: Path) -> None:
-    from mgpi_agent.evaluate import TablesConfig, tables
+    from mgpi_agent.experiments import TablesConfig, tables
 
     config = TablesConfig(
-        scenarios=("static",), architectures=("sso", "mgpi"), neighbours=(2,), appendix_histories=(),
-        epochs=1, batch_size=256, samples_per_epoch=256, device="cpu",
+        train=TrainConfig(epochs=1, batch_size=256, samples_per_epoch=256, device="cpu", progress=False),
+        scenarios=("static",), architectures=("sso", "mgpi"), n_neighbours=(2,), appendix_histories=(),
     )
     payload = tables(tiny_demos, config, tmp_path)
     markdown = (tmp_path / "tables.md").read_text()

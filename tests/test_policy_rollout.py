@@ -14,8 +14,10 @@ from mgpi_agent.demonstrations import DemoConfig, simulate
 from mgpi_agent.models import ModelConfig, build_model, save_checkpoint
 from mgpi_agent.policy import MGpiPolicy
 from mgpi_agent.rollout import EXPERT, rollout, stats_distance, trajectory_stats
+from mgpi_agent.run import RunSpec
 from mgpi_agent.train import TrainConfig, train
 from social_party_env import Action, social_party_v0
+from social_party_env.core.observation import ObservationLayout
 
 
 @pytest.fixture(scope="module")
@@ -138,8 +140,10 @@ def test_kpm_map_command_writes_a_png(tiny_checkpoint: Path, tmp_path: Path) -> 
 
 
 def test_wrong_scenario_checkpoint_is_a_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    spec = RunSpec(ObservationLayout(12, 15, 7), "dynamic", "attentive")
+    extra = {"spec": spec.to_dict(), "train_config": TrainConfig(scenario="dynamic", hidden_size=8).to_dict()}
     path = save_checkpoint(tmp_path / "dynamic.pt", build_model(ModelConfig(n_actions=7, hidden_size=8)),
-                           ModelConfig(n_actions=7, hidden_size=8))
+                           ModelConfig(n_actions=7, hidden_size=8), extra)
     env = social_party_v0.parallel_env(scenario="static")
     with pytest.raises(ValueError, match=r"A=7 actions.*static scenario with A=6"):
         MGpiPolicy.from_checkpoint(path, env=env)

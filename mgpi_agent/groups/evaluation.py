@@ -191,33 +191,18 @@ def simulate_group_episodes(
         params: :class:`~social_party_env.layouts.ProceduralParams` or ``None``.
     """
     from mgpi_agent.demonstrations import episode_seed
-    from social_party_env import social_party_v0
+    from mgpi_agent.recorder import record_episode
+    from social_party_env.core.params import WorldParams
     from social_party_env.layouts import ProceduralLayouts
 
     layouts = ProceduralLayouts(n_layouts=first_layout + n_episodes, seed=layout_seed, params=params)
-    env = social_party_v0.parallel_env(
-        scenario=scenario, layouts=layouts, n_neighbours=1, history=1,
-        max_cycles=steps, reward="none",
-    )
+    world_params = WorldParams(scenario=scenario)
     episodes = []
-    try:
-        for i in range(n_episodes):
-            _, infos = env.reset(seed=episode_seed(seed, i), options={"layout": first_layout + i})
-            n = env.world.n_agents
-            pos = np.empty((steps + 1, n, 2))
-            ori = np.empty((steps + 1, n))
-            gid = np.empty((steps + 1, n), dtype=np.int64)
-
-            for t in range(steps + 1):
-                if t > 0:
-                    _, _, _, _, infos = env.step({a: infos[a]["expert_action"] for a in env.agents})
-                pos[t] = env.world.positions
-                gaze = np.asarray(env.world.gazes)
-                ori[t] = np.arctan2(gaze[:, 1], gaze[:, 0])
-                gid[t] = env.world.group_ids
-            episodes.append({"positions": pos, "orientations": ori, "group_ids": gid})
-    finally:
-        env.close()
+    for i in range(n_episodes):
+        recording = record_episode(layouts[first_layout + i], world_params, episode_seed(seed, i), steps)
+        orientations = np.arctan2(recording.gazes[..., 1], recording.gazes[..., 0])
+        episodes.append({"positions": recording.positions, "orientations": orientations,
+                         "group_ids": recording.group_ids})
     return episodes
 
 

@@ -1,0 +1,132 @@
+"""The training options, declared once: :class:`TrainConfig` and its presets.
+
+Every other config that trains (``mgpi tables``' :class:`~mgpi_agent.experiments.TablesConfig`,
+the main job's :class:`~mgpi_agent.quickstart.QuickstartConfig`) embeds a ``TrainConfig``;
+the command line of ``mgpi train`` / ``tables`` / ``run`` is made from these fields and
+their docstrings by :mod:`mgpi_agent._cli`. ``J`` and ``H`` are checked against the env's
+own limits (:data:`social_party_env.env.MAX_NEIGHBOURS`, ``MAX_HISTORY``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+import torch
+
+from mgpi_agent._cli import cli
+from mgpi_agent.models import ARCHITECTURES
+from social_party_env.env import MAX_HISTORY, MAX_NEIGHBOURS
+
+__all__ = ["PAPER", "SMALL", "TINY", "TRAIN_PRESETS", "TrainConfig", "check_window", "resolve_device"]
+
+SCENARIOS = ("static", "dynamic")
+
+#: Fields that may differ between a run and the run it resumes (they do not change the model).
+RESUMABLE_CHANGES = ("epochs", "device", "out_dir", "checkpoint_every", "progress")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Hyper-parameters of one training run (defaults: the paper's Sec. 5 values, preset ``paper``)."""
+
+    architecture: str = field(default="mgpi", metadata=cli(choices=sorted(ARCHITECTURES)))
+    """Network: mgpi, nso, sso, eqpool or socpool (see ``mgpi_agent.models``)."""
+
+    scenario: str = field(default="static", metadata=cli(choices=SCENARIOS))
+    """Which demonstrations to learn from: static (A=6 actions) or dynamic (A=7)."""
+
+    n_neighbours: int = field(default=12, metadata=cli("-J", "--neighbours"))
+    """J, neighbour slots per observation (paper: 2, 4, 8, 12; 12 for group identification)."""
+
+    history: int = field(default=15, metadata=cli("-H", "--history"))
+    """H, steps of history per observation (paper: 15; appendix 10, 5, 1)."""
+
+    batch_size: int = 4096
+    """Samples per mini-batch (paper: 4096)."""
+
+    epochs: int = 30
+    """Passes over the training samples (paper: 30; 20 for group identification)."""
+
+    learning_rate: float = field(default=1e-3, metadata=cli("--lr"))
+    """Adam step size (the paper does not state it; Adam's usual default)."""
+
+    hidden_size: int = 64
+    """Units of every GRU (paper: 64)."""
+
+    seed: int = 0
+    """Seed of the weight initialisation and of the shuffling generator."""
+
+    split_seed: int = 0
+    """Seed of the two-fold split by layout (used with a fold)."""
+
+    samples_per_epoch: int | None = None
+    """Samples drawn (without replacement) per epoch; unset: every training sample once (paper)."""
+
+    device: str = "auto"
+    """Torch device; auto is cuda when available, else cpu."""
+
+    out_dir: str | None = field(default=None, metadata=cli("--out", metavar="DIR"))
+    """Run folder: checkpoint.pt, log.jsonl, result.json (unset: keep nothing, no resume)."""
+
+    checkpoint_every: int = 1
+    """Write the checkpoint every this many epochs (and always after the last)."""
+
+    progress: bool = True
+    """Show progress bars and one line per epoch."""
+
+    def __post_init__(self) -> None:
+        if self.architecture not in ARCHITECTURES:
+            raise ValueError(
+                f"unknown architecture {self.architecture!r}: expected one of {sorted(ARCHITECTURES)}"
+            )
+        if self.scenario not in SCENARIOS:
+            raise ValueError(f"unknown scenario {self.scenario!r}: expected 'static' or 'dynamic'")
+        check_window(self.n_neighbours, self.history)
+        for name in ("batch_size", "epochs", "hidden_size", "checkpoint_every"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"TrainConfig.{name} must be a positive int, got {value!r}")
+        if not self.learning_rate > 0:
+            raise ValueError(f"TrainConfig.learning_rate must be > 0, got {self.learning_rate}")
+        if self.samples_per_epoch is not None and self.samples_per_epoch < 1:
+            raise ValueError(f"TrainConfig.samples_per_epoch must be unset or >= 1, got {self.samples_per_epoch}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def check_window(n_neighbours: Any, history: Any) -> None:
+    """``ValueError`` unless J and H are integers within the env's limits (one set of limits)."""
+    for name, value, high in (("n_neighbours", n_neighbours, MAX_NEIGHBOURS), ("history", history, MAX_HISTORY)):
+        if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= high:
+            raise ValueError(f"{name} ({'J' if name == 'n_neighbours' else 'H'}) must be an integer in "
+                             f"[1, {high}] (the env's limits), got {value!r}")
+
+
+#: The paper's Sec. 5 values (30 epochs of batch 4096 over every sample).
+PAPER = TrainConfig()
+#: A few minutes on a 2-core CPU (the main job): a higher step size, because a few hundred
+#: steps at 1e-3 barely move the KPM gate from 0.5.
+SMALL = dataclasses.replace(PAPER, epochs=4, batch_size=512, learning_rate=5e-3)
+#: Seconds, for tests and smoke runs.
+TINY = dataclasses.replace(SMALL, epochs=1, samples_per_epoch=1000, hidden_size=16)
+TRAIN_PRESETS: dict[str, TrainConfig] = {"paper": PAPER, "small": SMALL, "tiny": TINY}
+
+
+def resolve_device(device: str) -> torch.device:
+    """``auto`` -> ``cuda`` if available else ``cpu``; anything else as given (checked).
+
+    Raises:
+        ValueError: a device torch does not know, or ``cuda`` on a machine without CUDA.
+    """
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        resolved = torch.device(device)
+    except (RuntimeError, TypeError) as error:
+        raise ValueError(f"unknown torch device {device!r} (expected auto, cpu, cuda, cuda:N, ...)") from error
+    if resolved.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device {device!r} asked for, but CUDA is not available here: use --device cpu")
+    return resolved

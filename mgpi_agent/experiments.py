@@ -1,0 +1,234 @@
+"""Experiments that train: the paper's two-fold scheme, its Tables 1, 2, A1, A2, and checkpoint evaluation.
+
+:func:`two_fold_evaluate` trains on each fold of the split by layout and tests on the
+other; :func:`tables` runs it over the grid of models x J (x H) and writes Markdown.
+:func:`evaluate_checkpoint` scores a saved run (through :func:`mgpi_agent.run.load_run`).
+The metrics themselves are :mod:`mgpi_agent.metrics`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mgpi_agent._cli import cli
+from mgpi_agent.config import PAPER, TrainConfig, check_window, resolve_device
+from mgpi_agent.data import two_fold_split
+from mgpi_agent.demonstrations import DemoSet, load_demonstrations
+from mgpi_agent.metrics import SCALARS, evaluate, save_confusion_png
+from mgpi_agent.paper import paper_value
+from mgpi_agent.run import load_run
+from mgpi_agent.train import finished_result, train
+from social_party_env._io import write_json, write_text
+
+__all__ = ["TABLE_ARCHITECTURES", "TablesConfig", "evaluate_checkpoint", "tables", "two_fold_evaluate"]
+
+
+def evaluate_checkpoint(
+    checkpoint: str | os.PathLike[str],
+    demos: DemoSet | str | os.PathLike[str],
+    fold: int | None = None,
+    n_neighbours: int | None = None,
+    history: int | None = None,
+    batch_size: int = 4096,
+    device: str = "auto",
+    confusion_png: str | os.PathLike[str] | None = None,
+) -> dict[str, Any]:
+    """Evaluate a training checkpoint on demonstrations of its scenario.
+
+    J and H are the run's unless given (the networks accept any; within the env's limits).
+    With a ``fold`` the test set is the OTHER fold of the run's split (the one the run
+    did not see when it was trained with ``fold``).
+    """
+    target = resolve_device(device)
+    run = load_run(checkpoint, map_location=target)
+    J = run.n_neighbours if n_neighbours is None else n_neighbours
+    H = run.history if history is None else history
+    check_window(J, H)
+    scenario = run.spec.scenario
+    demo_set = demos.select(scenario=scenario) if isinstance(demos, DemoSet) else load_demonstrations(demos, scenario=scenario)
+    if fold is not None:
+        demo_set = two_fold_split(demo_set, run.train_config.split_seed)[1 - fold]
+    metrics = evaluate(run.model, demo_set, J, H, batch_size=batch_size, device=target)
+    metrics["architecture"] = run.model_config.architecture
+    if confusion_png is not None:
+        save_confusion_png(metrics["confusion"], confusion_png, f"{run.model_config.architecture} ({scenario})")
+        metrics["confusion_png"] = str(confusion_png)
+    return metrics
+
+
+def _mean_metrics(per_fold: list[dict[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {key: float(np.mean([m[key] for m in per_fold])) for key in SCALARS}
+    out["confusion"] = np.sum([np.asarray(m["confusion"]) for m in per_fold], axis=0).tolist()
+    out["n_samples"] = int(sum(m["n_samples"] for m in per_fold))
+    return out
+
+
+def two_fold_evaluate(config: TrainConfig, demos: DemoSet | str | os.PathLike[str]) -> dict[str, Any]:
+    """Train ``config`` on each fold, test on the other, average the metrics (the paper's scheme).
+
+    With ``config.out_dir`` the folds live in ``out_dir/fold0`` and ``out_dir/fold1``
+    (each resumable); a fold finished with the same identity and epochs is not retrained.
+    """
+    demo_set = demos if isinstance(demos, DemoSet) else load_demonstrations(demos)
+    per_fold = []
+    for fold in (0, 1):
+        out_dir = None if config.out_dir is None else str(Path(config.out_dir) / f"fold{fold}")
+        run = dataclasses.replace(config, out_dir=out_dir)
+        cached = finished_result(run, demo_set, fold)
+        per_fold.append(cached["test_metrics"] if cached else train(run, demo_set, fold=fold).test_metrics)
+    result = _mean_metrics(per_fold)
+    result["folds"] = per_fold
+    result["architecture"] = config.architecture
+    return result
+
+
+# --------------------------------------------------------------------------- tables
+
+TABLE_ARCHITECTURES = ("nso", "sso", "eqpool", "socpool", "mgpi")
+TABLE_NAMES = {
+    "nso": "Neighbor States Only (`NSO`)",
+    "sso": "Self State Only (`SSO`)",
+    "eqpool": "Equal Pooling (`EQPOOL`)",
+    "socpool": "Social Pooling (`SOCPOOL`)",
+    "mgpi": "**MGpi Network**",
+}
+#: Options of a table run that each cell sets itself.
+PER_CELL = ("train.architecture", "train.scenario", "train.n_neighbours", "train.seed", "train.out_dir",
+            "train.checkpoint_every")
+
+
+@dataclass(frozen=True)
+class TablesConfig:
+    """The grid of :func:`tables` (defaults: the paper's full grid; reduce it on a CPU)."""
+
+    train: TrainConfig = dataclasses.replace(PAPER, progress=False)
+    """Options of every run; its H is the main tables' (each cell sets the model, scenario, J and seed)."""
+
+    scenarios: tuple[str, ...] = ("static", "dynamic")
+    """Table 1 is static, Table 2 dynamic."""
+
+    architectures: tuple[str, ...] = TABLE_ARCHITECTURES
+    """Rows of every table."""
+
+    n_neighbours: tuple[int, ...] = field(default=(2, 4, 8, 12), metadata=cli("--neighbours"))
+    """J values, the columns."""
+
+    appendix_histories: tuple[int, ...] = (10, 5, 1)
+    """H values of the appendix tables A1/A2 ('' for none)."""
+
+    appendix_source: str = "synthetic"
+    """Layout source of the appendix runs (paper: synthetic); all: every layout."""
+
+    seeds: tuple[int, ...] = (0,)
+    """Training seeds; each cell reports mean +- std over them."""
+
+
+def _grid_runs(config: TablesConfig, subset: DemoSet, scenario: str, kind: str, history: int,
+               out: Path) -> tuple[dict[tuple[str, int, int], list[dict[str, Any]]], list[dict[str, Any]]]:
+    """Every (architecture, J, seed) run of one table: (cells, records)."""
+    runs: dict[tuple[str, int, int], list[dict[str, Any]]] = {}
+    records = []
+    for arch, J, seed in itertools.product(config.architectures, config.n_neighbours, config.seeds):
+        run_dir = out / "runs" / f"{scenario}_{kind}_{arch}_J{J}_H{history}_seed{seed}"
+        run = dataclasses.replace(config.train, architecture=arch, scenario=scenario, n_neighbours=J,
+                                  history=history, seed=seed, out_dir=str(run_dir))
+        summary = {key: two_fold_evaluate(run, subset)[key] for key in SCALARS}
+        runs.setdefault((arch, J, history), []).append(summary)
+        records.append({"scenario": scenario, "table": kind, "architecture": arch,
+                        "n_neighbours": J, "history": history, "seed": seed, **summary})
+    return runs, records
+
+
+def _cell(values: list[float]) -> str:
+    if not values:
+        return "–"
+    if len(values) == 1:
+        return f"{values[0]:.2f}"
+    return f"{np.mean(values):.2f} ± {np.std(values, ddof=1):.2f}"
+
+
+def _markdown_table(
+    title: str, metric: str, runs: dict[tuple[str, int, int], list[dict[str, Any]]],
+    architectures: Sequence[str], neighbours: Sequence[int], history: int, floor_row: bool,
+    scenario: str | None = None,
+) -> str:
+    """One table; with ``scenario``, cells the paper reports show it in parentheses."""
+    header = f"| {title} | " + " | ".join(f"J={j}" for j in neighbours) + " |"
+    lines = [header, "|" + "---|" * (len(neighbours) + 1)]
+    for arch in architectures:
+        cells = []
+        for j in neighbours:
+            cell = _cell([r[metric] for r in runs.get((arch, j, history), [])])
+            paper = None if scenario is None else paper_value(scenario, metric, arch, j, history)
+            cells.append(cell if paper is None else f"{cell} ({paper:.2f})")
+        lines.append(f"| {TABLE_NAMES.get(arch, arch)} | " + " | ".join(cells) + " |")
+    if floor_row:
+        cells = []
+        for j in neighbours:
+            floors = [r["expert_cross_entropy"] for a in architectures for r in runs.get((a, j, history), [])]
+            cells.append(f"{np.mean(floors):.2f}" if floors else "–")
+        lines.append("| Expert (floor) | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _table_sections(config: TablesConfig, runs: dict, scenario: str, label: str, history: int,
+                    source: str | None) -> list[str]:
+    where = "" if source is None else f", {source} layouts"
+    sections = [f"## {label}: {scenario} scenario, H={history}{where}"]
+    if not label.startswith("Table A"):
+        sections.append("Cells: ours (the paper's in parentheses).")
+    grid = (runs, config.architectures, config.n_neighbours, history)
+    sections.append(_markdown_table("Model (mAP)", "map", *grid, False, scenario))
+    sections.append(_markdown_table("Model (cross-entropy)", "cross_entropy", *grid, True, scenario))
+    sections.append(_markdown_table("Model (gap to expert CE)", "gap_to_expert", *grid, False))
+    return sections
+
+
+def tables(
+    demos: DemoSet | str | os.PathLike[str], config: TablesConfig, out_dir: str | os.PathLike[str]
+) -> dict[str, Any]:
+    """Regenerate Tables 1 and 2 (and the appendix tables) as Markdown.
+
+    Every (scenario, architecture, J, H, seed) cell is a :func:`two_fold_evaluate` run
+    stored under ``out_dir/runs/...``: killed runs resume and finished ones are reused,
+    so a large grid can be run (and extended) in pieces.
+
+    Returns:
+        ``{"markdown": str, "runs": [...]}``; the Markdown is also written to
+        ``out_dir/tables.md`` and the numbers to ``out_dir/tables.json``.
+    """
+    demo_set = demos if isinstance(demos, DemoSet) else load_demonstrations(demos)
+    out = Path(out_dir)
+    base = config.train
+    records: list[dict[str, Any]] = []
+    sections: list[str] = [
+        "# Action prediction (two-fold cross-validation by layout)",
+        f"Seeds {list(config.seeds)}; {base.epochs} epochs, batch {base.batch_size}, "
+        f"Adam step {base.learning_rate:g}, "
+        f"samples/epoch {base.samples_per_epoch or 'all'}; {len(demo_set)} episodes from "
+        f"{', '.join(demo_set.layout_sources)}. Cells: mean ± std over seeds.",
+    ]
+    appendix_source = None if config.appendix_source == "all" else config.appendix_source
+    grids = [("main", base.history, None)]
+    grids += [("appendix", h, appendix_source) for h in config.appendix_histories]
+    for number, scenario in enumerate(config.scenarios, start=1):
+        scenario_set = demo_set.select(scenario=scenario)
+        for kind, history, source in grids:
+            subset = scenario_set if source is None else scenario_set.select(layout_sources=[source])
+            runs, cell_records = _grid_runs(config, subset, scenario, kind, history, out)
+            records += cell_records
+            label = f"Table {number}" if kind == "main" else f"Table A{number}"
+            sections += _table_sections(config, runs, scenario, label, history, source)
+    markdown = "\n\n".join(sections) + "\n"
+    write_text(out / "tables.md", markdown)
+    payload = {"markdown": markdown, "runs": records, "config": dataclasses.asdict(config)}
+    write_json(out / "tables.json", payload)
+    return payload

@@ -1,0 +1,156 @@
+"""The one episode recorder: :func:`record_episode`, on the env's functional core.
+
+Demonstrations (:mod:`mgpi_agent.demonstrations`), closed-loop rollouts
+(:mod:`mgpi_agent.rollout`) and the simulated group-identification frames
+(:mod:`mgpi_agent.groups.evaluation`) all record episodes here. It runs exactly what
+``social_party_v0`` runs -- ``initial`` / ``transition`` of
+:mod:`social_party_env.core.world`, the expert's ``action_probs`` / ``sample_actions``,
+the env's seed split (``SeedSequence(seed).spawn(3)`` -> layout, world, expert
+generators) and, for a learned policy, the env's observation function on float32
+history -- so an episode recorded here equals ``env.reset(seed=seed,
+options={"layout": k})`` followed by ``env.step`` bit for bit, without building an env
+(and its observations) only to record.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from social_party_env.core import expert as expert_rules
+from social_party_env.core import world as world_rules
+from social_party_env.core.observation import ObservationLayout, observe, window_times
+from social_party_env.core.params import WorldParams
+from social_party_env.core.world import World
+from social_party_env.layouts.layout import Layout
+
+__all__ = ["Recording", "agent_names", "episode_generators", "record_episode", "rule_set"]
+
+#: ``{agent: observation} -> {agent: action}``, as ``env.step`` takes them.
+Policy = Callable[[Mapping[str, Any]], Mapping[str, int]]
+
+
+def rule_set(scenario: str) -> str:
+    """Name of the expert's rule set in force for ``scenario`` (``attentive`` until the core has others)."""
+    rules = getattr(WorldParams(scenario=scenario), "rules", "attentive")
+    return str(getattr(rules, "name", rules))
+
+
+def episode_generators(seed: int) -> tuple[np.random.Generator, np.random.Generator, np.random.Generator]:
+    """The env's seed split: (layout, world, expert) generators of ``reset(seed=seed)``."""
+    layout_seq, world_seq, expert_seq = np.random.SeedSequence(seed).spawn(3)
+    return tuple(np.random.default_rng(s) for s in (layout_seq, world_seq, expert_seq))
+
+
+def agent_names(n: int) -> list[str]:
+    """The env's agent names of an ``n``-person episode."""
+    return [f"guest_{i}" for i in range(n)]
+
+
+@dataclass
+class Recording:
+    """One episode, step 0 (the layout) .. T; arrays as the world holds them."""
+
+    positions: np.ndarray
+    """``(T+1, n, 2)`` float64 metres."""
+    gazes: np.ndarray
+    """``(T+1, n, 2)`` float64 unit vectors."""
+    actions: np.ndarray
+    """``(T+1, n)`` int64, the action taken at the last step (row 0: the layout's)."""
+    group_ids: np.ndarray
+    """``(T+1, n)`` int64 ground-truth groups."""
+    expert_probs: np.ndarray
+    """``(T, n, A)`` float64, the expert's distribution of ``actions[t+1]`` at step ``t``."""
+    rewards: np.ndarray
+    """``(T, n)`` float64, the env's ``reward="expert"``: the expert's probability of the action taken."""
+
+
+class _Buffers:
+    """The episode so far, and the float32 history the env's observations are cut from."""
+
+    def __init__(self, steps: int, n: int, n_actions: int) -> None:
+        self.positions = np.empty((steps + 1, n, 2))
+        self.gazes = np.empty((steps + 1, n, 2))
+        self.actions = np.empty((steps + 1, n), dtype=np.int64)
+        self.group_ids = np.empty((steps + 1, n), dtype=np.int64)
+        self.expert_probs = np.empty((steps, n, n_actions))
+        self.rewards = np.empty((steps, n))
+        # float32, as the env stores its history (observations equal bit for bit)
+        self.positions32 = np.zeros((steps + 1, n, 2), dtype=np.float32)
+        self.gazes32 = np.zeros((steps + 1, n, 2), dtype=np.float32)
+
+    def record(self, world: World) -> None:
+        t = world.t
+        self.positions[t], self.gazes[t] = world.positions, world.gazes
+        self.positions32[t], self.gazes32[t] = world.positions, world.gazes
+        self.actions[t], self.group_ids[t] = world.actions, world.group_ids
+
+    def observations(self, t: int, layout: ObservationLayout) -> dict[str, np.ndarray]:
+        """The env's flat observations at step ``t`` (``observation_format="flat"``)."""
+        times = window_times(np.array([t]), layout.history)[0]
+        n = self.actions.shape[1]
+        observation = observe(self.positions32[times][None], self.gazes32[times][None], self.actions[times][None],
+                              np.ones((1, n), dtype=bool), n_neighbours=layout.n_neighbours,
+                              n_actions=layout.n_actions)
+        return dict(zip(agent_names(n), layout.flatten(observation)[0]))
+
+
+def _joint(chosen: Mapping[str, Any], n: int, n_actions: int) -> np.ndarray:
+    names = agent_names(n)
+    missing = [a for a in names if a not in chosen]
+    if missing:
+        raise ValueError(f"the policy gave no action for {missing}")
+    joint = np.array([int(chosen[a]) for a in names], dtype=np.int64)
+    bad = [(a, int(v)) for a, v in zip(names, joint) if not 0 <= v < n_actions]
+    if bad:
+        raise ValueError(f"the policy chose actions out of range 0 .. {n_actions - 1}: {bad}")
+    return joint
+
+
+def record_episode(
+    layout: Layout,
+    params: WorldParams,
+    seed: int,
+    steps: int,
+    policy: Policy | None = None,
+    observation_layout: ObservationLayout | None = None,
+    on_step: Callable[[World], None] | None = None,
+) -> Recording:
+    """Run one episode of ``steps`` steps from ``layout`` and record it.
+
+    Args:
+        layout: the initial layout (``layout_source[k]``).
+        params: the world's and the expert's parameters (scenario included).
+        seed: the env's ``reset(seed=...)``.
+        steps: ``T``, transitions (the env's ``max_cycles``).
+        policy: who acts: ``None`` the expert (its sampled action, as
+            ``infos[a]["expert_action"]``), else a callable on the env's flat observations.
+        observation_layout: J/H/A of the observations given to ``policy``.
+        on_step: called with the world at step 0 and after every step (e.g. to draw frames).
+    """
+    if policy is not None and observation_layout is None:
+        raise ValueError("a policy needs the observation_layout (J, H, A) of its observations")
+    _, world_rng, expert_rng = episode_generators(seed)
+    world = world_rules.initial(layout, params, world_rng)
+    buffers = _Buffers(steps, world.n_agents, params.n_actions)
+    buffers.record(world)
+    if on_step is not None:
+        on_step(world)
+    for t in range(steps):
+        probs = expert_rules.action_probs(world, params)
+        expert_actions = expert_rules.sample_actions(probs, expert_rng)
+        if policy is None:
+            joint = expert_actions
+        else:
+            joint = _joint(policy(buffers.observations(t, observation_layout)), world.n_agents, params.n_actions)
+        buffers.expert_probs[t] = probs
+        buffers.rewards[t] = probs[np.arange(joint.size), joint]
+        world = world_rules.transition(world, joint, params, world_rng)
+        buffers.record(world)
+        if on_step is not None:
+            on_step(world)
+    return Recording(buffers.positions, buffers.gazes, buffers.actions, buffers.group_ids,
+                     buffers.expert_probs, buffers.rewards)

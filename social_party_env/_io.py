@@ -1,0 +1,97 @@
+"""One way to write a file: :func:`atomic_write`.
+
+Every result file of the project (episodes, manifests, checkpoints, logs, reports,
+figures) goes through it, so that each one
+
+- appears whole or not at all (written to a temporary file in the same folder, flushed,
+  ``fsync``-ed, then moved over the target with :func:`os.replace`);
+- gets the same permissions, ``0644`` (``tempfile.mkstemp`` alone gives ``0600``);
+- leaves no temporary file behind when the writing fails;
+- and cleans the temporary files a killed run left next to the same target: a
+  temporary file's name carries the id of the process that made it
+  (``.NAME.PID.RANDOM.tmp``), and one whose process is gone is removed on the next write.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+from typing import IO, Any
+
+__all__ = ["FILE_MODE", "atomic_write", "remove_stale_temporaries", "write_json", "write_text"]
+
+#: Permissions of every file written (owner read/write, everyone read).
+FILE_MODE = 0o644
+_SUFFIX = ".tmp"
+
+
+def _process_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # alive, another user's
+        return True
+    return True
+
+
+def remove_stale_temporaries(path: str | os.PathLike[str]) -> list[Path]:
+    """Remove the temporary files of ``path`` left by processes that no longer run."""
+    path = Path(path)
+    removed = []
+    if not path.parent.is_dir():
+        return removed
+    for candidate in path.parent.glob(f".{path.name}.*{_SUFFIX}"):
+        parts = candidate.name[len(path.name) + 2 : -len(_SUFFIX)].split(".")
+        if len(parts) != 2 or not parts[0].isdigit():
+            continue
+        pid = int(parts[0])
+        if pid != os.getpid() and not _process_alive(pid):
+            candidate.unlink(missing_ok=True)
+            removed.append(candidate)
+    return removed
+
+
+@contextlib.contextmanager
+def atomic_write(path: str | os.PathLike[str], mode: str = "wb", encoding: str | None = None) -> Iterator[IO[Any]]:
+    """Open a temporary file for ``path``; on a clean exit it replaces ``path`` (mode 0644).
+
+    ``mode`` is ``"wb"`` (bytes) or ``"w"`` (text, ``encoding`` default UTF-8). The
+    parent folder is created. On an exception the temporary file is removed and
+    ``path`` is left as it was.
+    """
+    if mode not in ("wb", "w"):
+        raise ValueError(f"atomic_write mode must be 'wb' or 'w', got {mode!r}")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    remove_stale_temporaries(path)
+    descriptor, temporary_name = tempfile.mkstemp(
+        prefix=f".{path.name}.{os.getpid()}.", suffix=_SUFFIX, dir=path.parent
+    )
+    temporary = Path(temporary_name)
+    try:
+        text = {"encoding": encoding or "utf-8"} if mode == "w" else {}
+        with os.fdopen(descriptor, mode, **text) as handle:
+            os.fchmod(handle.fileno(), FILE_MODE)
+            yield handle
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(temporary, path)
+    finally:
+        temporary.unlink(missing_ok=True)
+
+
+def write_text(path: str | os.PathLike[str], text: str) -> Path:
+    """``text`` to ``path`` (UTF-8) through :func:`atomic_write`."""
+    with atomic_write(path, "w") as handle:
+        handle.write(text)
+    return Path(path)
+
+
+def write_json(path: str | os.PathLike[str], payload: Any) -> Path:
+    """``payload`` as indented, key-sorted JSON to ``path`` through :func:`atomic_write`."""
+    return write_text(path, json.dumps(payload, indent=2, sort_keys=True) + "\n")
