@@ -18,6 +18,7 @@ nav:
   - Integrations: integrations.md
   - Performance: performance.md
   - Results: results.md
+  - Architecture: architecture.md
   - API reference: api.md
 
 exclude_docs: |

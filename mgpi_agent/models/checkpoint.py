@@ -20,8 +20,8 @@ this before it replaces anything.
 
 from __future__ import annotations
 
+import io
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +30,7 @@ from torch import nn
 
 from mgpi_agent.models.config import ModelConfig
 from mgpi_agent.models.networks import build_model
+from social_party_env._io import atomic_write
 
 CHECKPOINT_FORMAT = "mgpi-checkpoint"
 CHECKPOINT_FORMAT_VERSION = 1
@@ -43,10 +44,10 @@ def save_checkpoint(
 ) -> Path:
     """Write ``model``'s weights, ``config`` and ``extra`` to ``path`` atomically.
 
-    The file is written to a temporary file in the same folder, read back with
-    ``weights_only=True`` (so a checkpoint that could not be loaded is never
-    written), flushed to disk, then moved over ``path`` with ``os.replace``: a
-    crash leaves either the old checkpoint or the new one, never half a file.
+    The payload is serialised in memory and read back with ``weights_only=True`` (so
+    a checkpoint that could not be loaded is never written), then written with
+    :func:`social_party_env._io.atomic_write`: a crash leaves either the old
+    checkpoint or the new one, never half a file.
 
     Raises:
         ValueError: ``extra`` holds something ``torch.load(weights_only=True)``
@@ -61,26 +62,19 @@ def save_checkpoint(
         "state_dict": model.state_dict(),
         "extra": {} if extra is None else dict(extra),
     }
-    descriptor, temporary_name = tempfile.mkstemp(
-        prefix=f".{path.name}.", suffix=".tmp", dir=path.parent
-    )
-    temporary = Path(temporary_name)
+    buffer = io.BytesIO()
+    torch.save(payload, buffer)
     try:
-        with os.fdopen(descriptor, "wb") as handle:
-            torch.save(payload, handle)
-            handle.flush()
-            os.fsync(handle.fileno())
-        try:
-            torch.load(temporary, map_location="cpu", weights_only=True)
-        except Exception as error:
-            raise ValueError(
-                f"cannot save checkpoint {path}: its contents would not load with "
-                f"weights_only=True; keep `extra` to tensors and plain Python types "
-                f"(numpy arrays -> torch.from_numpy or .tolist()): {error}"
-            ) from error
-        os.replace(temporary, path)
-    finally:
-        temporary.unlink(missing_ok=True)
+        buffer.seek(0)
+        torch.load(buffer, map_location="cpu", weights_only=True)
+    except Exception as error:
+        raise ValueError(
+            f"cannot save checkpoint {path}: its contents would not load with "
+            f"weights_only=True; keep `extra` to tensors and plain Python types "
+            f"(numpy arrays -> torch.from_numpy or .tolist()): {error}"
+        ) from error
+    with atomic_write(path) as handle:
+        handle.write(buffer.getbuffer())
     return path
 
 
