@@ -187,7 +187,7 @@ def add_options(parser: argparse.ArgumentParser, cls: type, defaults: Any,
         convert, _ = _converter(option.kind)
         parser.add_argument(*option.flags, type=convert, choices=option.setting("choices"),
                             required=must,
-                            metavar=option.setting("metavar"), **common)
+                            metavar=option.setting("metavar") or option.path[-1].upper(), **common)
 
 
 def from_args(args: argparse.Namespace, base: Any) -> Any:
