@@ -12,6 +12,7 @@ theme:
 nav:
   - Home: index.md
   - The environment: env.md
+  - Fidelity to the paper: fidelity.md
   - Layouts: layouts.md
   - The learner: learner.md
   - Group identification: groups.md
