@@ -190,8 +190,9 @@ def _table_sections(config: TablesConfig, runs: dict, scenario: str, label: str,
     if not label.startswith("Table A"):
         sections.append("Cells: ours (the paper's in parentheses).")
     grid = (runs, config.architectures, config.n_neighbours, history)
-    sections.append(_markdown_table("Model (mAP)", "map", *grid, False, scenario))
-    sections.append(_markdown_table("Model (authors' \"mAP\": mean per-class recall)", "mean_recall", *grid, False))
+    sections.append(_markdown_table("Model (mAP: mean average precision)", "map", *grid, False))
+    sections.append(_markdown_table("Model (mean per-class recall: the paper's \"mAP\")", "mean_recall", *grid,
+                                    False, scenario))
     sections.append(_markdown_table("Model (cross-entropy)", "cross_entropy", *grid, True, scenario))
     sections.append(_markdown_table("Model (gap to expert CE)", "gap_to_expert", *grid, False))
     return sections

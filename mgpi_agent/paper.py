@@ -1,7 +1,10 @@
 """The numbers the MGpi paper reports (Sanghvi et al., AAMAS 2020), for side-by-side tables.
 
 Tables 1 and 2: two-fold cross-validated action prediction, H = 15, 30 epochs, batch
-4096, 100 layouts from each of Synthetic, Coffee Break and Cocktail Party, T = 600.
+4096, on Synthetic layouts (the appendix's Synthetic tables at H = 15 equal them), T = 600.
+The column the paper calls "mAP" is what the authors' ``test.py`` prints under that name:
+the mean per-class recall of the arg-max prediction, this project's ``mean_recall``
+(:func:`paper_value` answers for that metric, not for the true mean average precision).
 """
 
 from __future__ import annotations
@@ -44,7 +47,11 @@ PAPER_ACTION_PREDICTION: dict[str, dict[str, dict[str, dict[int, float]]]] = {
 
 
 def paper_value(scenario: str, metric: str, architecture: str, n_neighbours: int, history: int) -> float | None:
-    """The paper's number for a cell of Tables 1/2, or ``None`` (other H, metric or J)."""
+    """The paper's number for a cell of Tables 1/2, or ``None`` (other H, metric or J).
+
+    ``metric`` is this project's name: ``mean_recall`` (the paper's "mAP") or ``cross_entropy``.
+    """
     if history != 15:
         return None
+    metric = {"mean_recall": "map", "map": None}.get(metric, metric)
     return PAPER_ACTION_PREDICTION.get(scenario, {}).get(metric, {}).get(architecture, {}).get(n_neighbours)
