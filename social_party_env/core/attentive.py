@@ -107,116 +107,109 @@ def initial(layout: Layout, params: WorldParams, rng: np.random.Generator) -> Wo
 
 def transition(world: World, actions: np.ndarray, params: WorldParams, rng: np.random.Generator) -> World:
     """Apply a joint action (one valid action index per agent) and advance one step."""
-    n = world.n_agents
     new = np.asarray(actions, dtype=np.int64)
-    old = world.actions
     started, steps = advance_steps(world, new)
-    view_before = world.view
-    index = np.arange(n)
-
-    turn_length = world.turn_length.copy()
     start_speaking = started & (new == SPEAKING)
+    memory = {
+        "turn_length": world.turn_length.copy(),
+        "response_delay": world.response_delay.copy(),
+        "respond_length": world.respond_length.copy(),
+        "partner": world.partner.copy(),
+        "newcomer": world.newcomer & ~start_speaking,
+        "distraction_targets": world.distraction_targets.copy(),
+    }
+    # the generator is drawn from in this order: turns, addressees, responses, distraction, moves
     if start_speaking.any():
-        turn_length[start_speaking] = draw_duration(params.speak_steps, params.duration_noise, rng, int(start_speaking.sum()))
-
-    response_delay = world.response_delay.copy()
-    respond_length = world.respond_length.copy()
-    partner = world.partner.copy()
-    newcomer = world.newcomer & ~start_speaking
-
-    addressing = (new == STRONGLY_ADDRESSING) | (new == WEAKLY_ADDRESSING)
-    start_addressing = addressing & ~IS_ADDRESSING[old]
-    if start_addressing.any():
-        rows = np.flatnonzero(start_addressing)
-        candidates = view_before.others[rows]
-        # whom to address: a newcomer first (it is welcomed as the next speaker), else for strong
-        # addressing a distracted member (to draw them back), else anyone in the group
-        distracted = candidates & (old == DISTRACTED)[None, :]
-        strong = (new[rows] == STRONGLY_ADDRESSING)[:, None]
-        preferred = np.where(strong & distracted.any(axis=1, keepdims=True), distracted, candidates)
-        fresh = candidates & newcomer[None, :]
-        preferred = np.where(fresh.any(axis=1, keepdims=True), fresh, preferred)
-        partner[rows] = choose_among(preferred, rng)
-        response_delay[rows] = draw_duration(params.response_delay_steps, params.duration_noise, rng, rows.size)
-        addressed = partner[rows][partner[rows] >= 0]
-        newcomer[addressed] = False
-
-    start_responding = started & (new == RESPONDING)
-    if start_responding.any():
-        rows = np.flatnonzero(start_responding)
-        # the responder answers whoever in its group is addressing it
-        addresser = view_before.others[rows] & IS_ADDRESSING[old][None, :] & (world.partner[None, :] == rows[:, None])
-        partner[rows] = np.where(addresser.any(axis=1), addresser.argmax(axis=1), -1)
-        respond_length[rows] = draw_duration(params.respond_steps, params.duration_noise, rng, rows.size)
-    partner[~(addressing | (new == RESPONDING))] = -1
-
-    distraction_targets = world.distraction_targets.copy()
-    start_distracted = started & (new == DISTRACTED)
-    if start_distracted.any():
-        rows = np.flatnonzero(start_distracted)
-        away = unit(world.positions[rows] - view_before.centre_of_others[rows], world.gazes[rows])
-        angle = np.arctan2(away[:, 1], away[:, 0]) + rng.uniform(-np.pi / 2, np.pi / 2, rows.size)
-        distraction_targets[rows] = world.positions[rows] + params.distraction_distance_m * np.stack([np.cos(angle), np.sin(angle)], axis=1)
-
+        memory["turn_length"][start_speaking] = draw_duration(
+            params.speak_steps, params.duration_noise, rng, int(start_speaking.sum()))
+    _address(world, new, params, rng, memory)
+    _respond(world, new, started, params, rng, memory)
+    _distract(world, new, started, params, rng, memory)
     move_targets = np.where(new == MOVING, world.move_targets, -1)
     start_moving = started & (new == MOVING)
     if start_moving.any():
         move_targets[start_moving] = pick_target_groups(world, np.flatnonzero(start_moving), rng)
-
-    positions = world.positions.copy()
-    group_ids = world.group_ids.copy()
-    walking = move_targets >= 0
-    join_points = positions.copy()
-    if walking.any():
-        participant_after = new != MOVING
-        rows = np.flatnonzero(walking)
-        members = (group_ids[None, :] == move_targets[rows][:, None]) & participant_after[None, :]
-        count = members.sum(axis=1)
-        gone = count == 0  # the target group walked away entirely: stop walking
-        move_targets[rows[gone]] = -1
-        keep = ~gone
-        rows, members, count = rows[keep], members[keep], count[keep]
-        if rows.size:
-            centre = (members.astype(float) @ positions) / count[:, None]
-            spread = np.sqrt((members * ((positions[None, :, 0] - centre[:, :1]) ** 2 + (positions[None, :, 1] - centre[:, 1:]) ** 2)).sum(axis=1) / count)
-            radius = np.where(count == 1, params.lone_join_distance_m, np.maximum(spread, params.min_join_radius_m))
-            outward = unit(positions[rows] - centre, world.gazes[rows])
-            target = centre + radius[:, None] * outward
-            to_target = target - positions[rows]
-            distance = np.linalg.norm(to_target, axis=1)
-            step = unit(to_target, np.zeros_like(to_target)) * np.minimum(distance, params.walk_speed)[:, None]
-            # keep personal space: push away from anyone too close (the target's members included)
-            offsets = positions[rows][:, None, :] - positions[None, :, :]
-            gaps = np.linalg.norm(offsets, axis=2)
-            near = (gaps < params.personal_space) & (index[None, :] != rows[:, None])
-            push = (near * (params.personal_space - gaps))[:, :, None] * unit(offsets, np.zeros_like(offsets))
-            step = step + 0.5 * push.sum(axis=1)
-            positions[rows] = positions[rows] + step
-            join_points[rows] = target
-            arrived = np.linalg.norm(target - positions[rows], axis=1) < params.arrive_distance_m
-            joined = rows[arrived]
-            group_ids[joined] = move_targets[joined]
-            move_targets[joined] = -1
-            newcomer[joined] = True
-
-    after = World(
-        positions=positions,
-        gazes=world.gazes,
-        actions=new,
-        group_ids=group_ids,
-        steps_in_action=steps,
-        turn_length=turn_length,
-        response_delay=response_delay,
-        respond_length=respond_length,
-        partner=partner,
-        distraction_targets=distraction_targets,
-        move_targets=move_targets,
-        newcomer=newcomer,
-        t=world.t + 1,
-    )
+    positions, group_ids, join_points = _walk(world, new, move_targets, params, memory["newcomer"])
+    after = World(positions=positions, gazes=world.gazes, actions=new, group_ids=group_ids, steps_in_action=steps,
+                  move_targets=move_targets, t=world.t + 1, **memory)
     turned = replace(after, gazes=_turn_gazes(after, join_points, params))
     turned.__dict__["view"] = after.view  # the view does not depend on gazes: keep it
     return turned
+
+
+def _address(world: World, new: np.ndarray, params: WorldParams, rng: np.random.Generator, memory: dict) -> None:
+    rows = np.flatnonzero(IS_ADDRESSING[new] & ~IS_ADDRESSING[world.actions])
+    if rows.size == 0:
+        return
+    candidates = world.view.others[rows]
+    # whom to address: a newcomer first (it is welcomed as the next speaker), else for strong
+    # addressing a distracted member (to draw them back), else anyone in the group
+    distracted = candidates & (world.actions == DISTRACTED)[None, :]
+    strong = (new[rows] == STRONGLY_ADDRESSING)[:, None]
+    preferred = np.where(strong & distracted.any(axis=1, keepdims=True), distracted, candidates)
+    fresh = candidates & memory["newcomer"][None, :]
+    preferred = np.where(fresh.any(axis=1, keepdims=True), fresh, preferred)
+    partner = memory["partner"]
+    partner[rows] = choose_among(preferred, rng)
+    memory["response_delay"][rows] = draw_duration(params.response_delay_steps, params.duration_noise, rng, rows.size)
+    memory["newcomer"][partner[rows][partner[rows] >= 0]] = False
+
+
+def _respond(world: World, new: np.ndarray, started: np.ndarray, params: WorldParams, rng: np.random.Generator,
+             memory: dict) -> None:
+    partner = memory["partner"]
+    rows = np.flatnonzero(started & (new == RESPONDING))
+    if rows.size:
+        # the responder answers whoever in its group is addressing it
+        addresser = world.view.others[rows] & IS_ADDRESSING[world.actions][None, :] & (world.partner[None, :] == rows[:, None])
+        partner[rows] = np.where(addresser.any(axis=1), addresser.argmax(axis=1), -1)
+        memory["respond_length"][rows] = draw_duration(params.respond_steps, params.duration_noise, rng, rows.size)
+    partner[~(IS_ADDRESSING[new] | (new == RESPONDING))] = -1
+
+
+def _distract(world: World, new: np.ndarray, started: np.ndarray, params: WorldParams, rng: np.random.Generator,
+              memory: dict) -> None:
+    rows = np.flatnonzero(started & (new == DISTRACTED))
+    if rows.size == 0:
+        return
+    away = unit(world.positions[rows] - world.view.centre_of_others[rows], world.gazes[rows])
+    angle = np.arctan2(away[:, 1], away[:, 0]) + rng.uniform(-np.pi / 2, np.pi / 2, rows.size)
+    memory["distraction_targets"][rows] = world.positions[rows] + params.distraction_distance_m * np.stack(
+        [np.cos(angle), np.sin(angle)], axis=1)
+
+
+def _walk(world: World, new: np.ndarray, move_targets: np.ndarray, params: WorldParams, newcomer: np.ndarray):
+    """Movers step toward their joining spots and join on arrival; ``(positions, group_ids, join_points)``."""
+    positions, group_ids = world.positions.copy(), world.group_ids.copy()
+    join_points = positions.copy()
+    rows = np.flatnonzero(move_targets >= 0)
+    if rows.size == 0:
+        return positions, group_ids, join_points
+    members = (group_ids[None, :] == move_targets[rows][:, None]) & (new != MOVING)[None, :]
+    count = members.sum(axis=1)
+    move_targets[rows[count == 0]] = -1  # the target group walked away entirely: stop walking
+    rows, members, count = rows[count > 0], members[count > 0], count[count > 0]
+    if rows.size == 0:
+        return positions, group_ids, join_points
+    centre = (members.astype(float) @ positions) / count[:, None]
+    spread = np.sqrt((members * ((positions[None, :, 0] - centre[:, :1]) ** 2 + (positions[None, :, 1] - centre[:, 1:]) ** 2)).sum(axis=1) / count)
+    radius = np.where(count == 1, params.lone_join_distance_m, np.maximum(spread, params.min_join_radius_m))
+    target = centre + radius[:, None] * unit(positions[rows] - centre, world.gazes[rows])
+    to_target = target - positions[rows]
+    distance = np.linalg.norm(to_target, axis=1)
+    step = unit(to_target, np.zeros_like(to_target)) * np.minimum(distance, params.walk_speed)[:, None]
+    # keep personal space: push away from anyone too close (the target's members included)
+    offsets = positions[rows][:, None, :] - positions[None, :, :]
+    gaps = np.linalg.norm(offsets, axis=2)
+    near = (gaps < params.personal_space) & (np.arange(world.n_agents)[None, :] != rows[:, None])
+    push = (near * (params.personal_space - gaps))[:, :, None] * unit(offsets, np.zeros_like(offsets))
+    positions[rows] = positions[rows] + step + 0.5 * push.sum(axis=1)
+    join_points[rows] = target
+    joined = rows[np.linalg.norm(target - positions[rows], axis=1) < params.arrive_distance_m]
+    group_ids[joined] = move_targets[joined]
+    move_targets[joined] = -1
+    newcomer[joined] = True
+    return positions, group_ids, join_points
 
 
 def gaze_targets(world: World, join_points: np.ndarray | None = None) -> np.ndarray:
