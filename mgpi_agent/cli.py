@@ -13,6 +13,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from mgpi_agent.demonstrations import PRESETS, write_json_atomic
+from mgpi_agent.launch import add_launch_options, launch_config
 
 
 class Formatter(argparse.ArgumentDefaultsHelpFormatter):
@@ -82,6 +83,7 @@ def add_simulate(subparsers: argparse._SubParsersAction) -> None:
                         "sources instead of the preset's counts (a reduced 'paper' set)")
     parser.add_argument("--data-dir", default=None, help="folder of the data sets (default: $SOCIAL_PARTY_DATA)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_launch_options(parser)  # issue 12: episodes spread over the launcher
     _add_json(parser)
     parser.set_defaults(func=run_simulate)
 
@@ -89,7 +91,8 @@ def add_simulate(subparsers: argparse._SubParsersAction) -> None:
 def run_simulate(args: argparse.Namespace) -> int:
     import dataclasses
 
-    from mgpi_agent.demonstrations import load_demonstrations, simulate
+    from mgpi_agent.demonstrations import load_demonstrations
+    from mgpi_agent.grids import simulate_spread
 
     config = PRESETS[args.preset]
     changes = {k: v for k, v in (("steps", args.steps), ("seed", args.seed), ("scenarios", args.scenarios),
@@ -97,7 +100,7 @@ def run_simulate(args: argparse.Namespace) -> int:
     if args.layouts_per_source is not None:
         changes["layouts"] = tuple((source, args.layouts_per_source) for source, _ in config.layouts)
     config = dataclasses.replace(config, **changes)
-    out = simulate(config, args.out, progress=not args.no_progress)
+    out = simulate_spread(config, args.out, launch_config(args), progress=not args.no_progress)
     demo_set = load_demonstrations(out)
     payload = {"out": str(out), "episodes": len(demo_set), "samples": demo_set.n_samples,
                "config": config.to_manifest()}
@@ -125,12 +128,17 @@ def add_train(subparsers: argparse._SubParsersAction) -> None:
                         "(default: train on everything)")
     parser.add_argument("--split-seed", type=int, default=0, help="seed of the two-fold split")
     parser.add_argument("--checkpoint-every", type=int, default=1, help="epochs between checkpoints")
+    parser.add_argument("--distributed", action="store_true",
+                        help="one run over the processes torchrun starts (DistributedDataParallel; "
+                        "gloo on cpu, nccl on cuda); --batch-size is the global batch")
     _add_train_options(parser)
     _add_json(parser)
     parser.set_defaults(func=run_train)
 
 
 def run_train(args: argparse.Namespace) -> int:
+    import dataclasses
+
     from mgpi_agent.train import TrainConfig, result_summary, train
 
     config = TrainConfig(
@@ -140,7 +148,16 @@ def run_train(args: argparse.Namespace) -> int:
         samples_per_epoch=args.samples_per_epoch, device=args.device, out_dir=args.out,
         checkpoint_every=args.checkpoint_every, progress=not args.no_progress,
     )
-    result = train(config, args.demos, fold=args.fold)
+    if args.distributed:  # issue 12 hook: one run over the processes torchrun started
+        from mgpi_agent.distributed import session
+
+        with session(args.device) as (device, main):
+            local = dataclasses.replace(config, device=str(device), progress=config.progress and main)
+            result = train(local, args.demos, fold=args.fold)
+        if not main:
+            return 0
+    else:
+        result = train(config, args.demos, fold=args.fold)
     summary = result_summary(result)
     if result.test_metrics is not None:
         m = result.test_metrics
@@ -216,12 +233,14 @@ def add_tables(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate of every run")
     parser.add_argument("--device", default="auto", help="torch device; auto = cuda if available, else cpu")
     parser.add_argument("--progress", action="store_true", help="per-run progress bars and epoch lines")
+    add_launch_options(parser)  # issue 12: cells run through the launcher
     _add_json(parser)
     parser.set_defaults(func=run_tables)
 
 
 def run_tables(args: argparse.Namespace) -> int:
-    from mgpi_agent.evaluate import TablesConfig, tables
+    from mgpi_agent.evaluate import TablesConfig
+    from mgpi_agent.grids import run_tables as run_table_cells
 
     config = TablesConfig(
         scenarios=args.scenarios, architectures=args.architectures, neighbours=args.neighbours,
@@ -231,7 +250,7 @@ def run_tables(args: argparse.Namespace) -> int:
         samples_per_epoch=args.samples_per_epoch, device=args.device, progress=args.progress,
         learning_rate=args.lr,
     )
-    payload = tables(args.demos, config, args.out)
+    payload = run_table_cells(args.demos, config, args.out, launch_config(args))
     print(payload["markdown"])
     _report(args, payload)
     return 0

@@ -33,7 +33,7 @@ import json
 import os
 import tempfile
 import zipfile
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Collection, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -339,8 +339,12 @@ def simulate(
     preset_or_config: str | DemoConfig | Mapping[str, Any],
     out_dir: str | os.PathLike[str],
     progress: bool = True,
+    episodes: Collection[int] | None = None,
 ) -> Path:
     """Simulate (or finish simulating) the demonstrations of a preset or config.
+
+    ``episodes`` records only those episode numbers (``None``: all); the launcher of
+    :func:`mgpi_agent.grids.simulate_spread` gives each task its share.
 
     Returns:
         ``out_dir`` as a :class:`~pathlib.Path`.
@@ -370,6 +374,8 @@ def simulate(
         {"format": FORMAT, "format_version": FORMAT_VERSION, "config": config.to_manifest(), "episodes": plan},
     )
     todo = [item for item in plan if not (out / item["file"]).exists()]
+    if episodes is not None:  # issue 12 hook: this task's share of a spread recording
+        todo = [item for item in todo if item["episode"] in episodes]
     envs: dict[tuple[str, str], Any] = {}
     bar = tqdm(total=len(plan), initial=len(plan) - len(todo), desc="simulate", unit="episode", disable=not progress)
     for item in todo:

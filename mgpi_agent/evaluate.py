@@ -19,7 +19,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import os
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -314,13 +314,15 @@ def _markdown_table(
 
 
 def tables(
-    demos: DemoSet | str | os.PathLike[str], config: TablesConfig, out_dir: str | os.PathLike[str]
+    demos: DemoSet | str | os.PathLike[str], config: TablesConfig, out_dir: str | os.PathLike[str],
+    skip_cells: Collection[str] = frozenset(),
 ) -> dict[str, Any]:
     """Regenerate Tables 1 and 2 (and the appendix tables) as Markdown.
 
     Every (scenario, architecture, J, H, seed) cell is a :func:`two_fold_evaluate` run
     stored under ``out_dir/runs/...``: killed runs resume and finished ones are reused,
-    so a large grid can be run (and extended) in pieces.
+    so a large grid can be run (and extended) in pieces. Cells named (by run folder) in
+    ``skip_cells`` are left out (``mgpi_agent.grids.run_tables``: the cells that failed).
 
     Returns:
         ``{"markdown": str, "runs": [...]}``; the Markdown is also written to
@@ -347,6 +349,8 @@ def tables(
             runs: dict[tuple[str, int, int], list[dict[str, Any]]] = {}
             for arch, J, seed in itertools.product(config.architectures, config.neighbours, config.seeds):
                 run_dir = out / "runs" / f"{scenario}_{kind}_{arch}_J{J}_H{history}_seed{seed}"
+                if run_dir.name in skip_cells:  # issue 12 hook: a failed cell of a launched grid
+                    continue
                 train_config = TrainConfig(
                     architecture=arch, scenario=scenario, n_neighbours=J, history=history,
                     batch_size=config.batch_size, epochs=config.epochs, seed=seed,

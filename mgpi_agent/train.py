@@ -27,6 +27,7 @@ import torch.nn.functional as F
 from torch import nn
 from tqdm.auto import tqdm
 
+from mgpi_agent import distributed
 from mgpi_agent.data import WindowDataset, two_fold_split
 from mgpi_agent.demonstrations import DemoSet, load_demonstrations, write_json_atomic
 from mgpi_agent.evaluate import classification_metrics, evaluate
@@ -259,6 +260,7 @@ def train(
             start_epoch, history = _resume(checkpoint, config, model, optimizer, generator)
             if config.progress and start_epoch < config.epochs:
                 tqdm.write(f"resuming {checkpoint} after epoch {start_epoch}")
+    trained = distributed.wrap_model(model, device)  # issue 12 hook: DDP under `torchrun ... --distributed`
 
     n_windows = dataset.windows.shape[0]
     if config.samples_per_epoch is None:
@@ -274,7 +276,12 @@ def train(
         bar = tqdm(total=n_per_epoch, desc=f"epoch {epoch + 1}/{config.epochs}", unit="sample",
                    unit_scale=True, leave=False, disable=not config.progress)
         started = time.perf_counter()
-        for batch in dataset.window_batches(config.batch_size, windows=order):
+        batches = dataset.window_batches(config.batch_size, windows=order)
+        if distributed.is_active():  # issue 12 hook: this rank's share of each global batch, reduced
+            total_loss, correct, seen, all_probs, all_targets = distributed.train_epoch(
+                trained, optimizer, dataset, order, config.batch_size)
+            batches = iter(())
+        for batch in batches:
             logits = batch.logits(model)
             target = batch.real_target
             loss = F.cross_entropy(logits, target)
@@ -306,7 +313,8 @@ def train(
             "samples_per_s": seen / seconds,
         }
         history.append(row)
-        if out is not None and ((epoch + 1) % config.checkpoint_every == 0 or epoch + 1 == config.epochs):
+        last = (epoch + 1) % config.checkpoint_every == 0 or epoch + 1 == config.epochs
+        if out is not None and last and distributed.is_main():  # issue 12 hook: rank 0 writes
             extra = {
                 "train_config": config.to_dict(),
                 "optimizer": optimizer.state_dict(),
@@ -334,7 +342,7 @@ def train(
         checkpoint=str(checkpoint) if checkpoint is not None else None,
         resumed_from_epoch=start_epoch,
     )
-    if out is not None:
+    if out is not None and distributed.is_main():
         write_json_atomic(out / RESULT_NAME, result_summary(result))
     return result
 

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from mgpi_agent.cli import Formatter, _add_json, _csv_ints, _csv_strs, _report
+from mgpi_agent.launch import add_launch_options, launch_config
 
 __all__ = ["add_groups", "read_scene"]
 
@@ -177,9 +178,11 @@ def _protocol_config(args: argparse.Namespace) -> Any:
 
 
 def run_table(args: argparse.Namespace) -> int:
+    from mgpi_agent.grids import train_gates
     from mgpi_agent.groups.protocols import run_protocols
 
     config = _protocol_config(args)
+    train_gates(config, args.work, launch_config(args))  # issue 12 hook: every gate through the launcher
     results = run_protocols(config, args.work, figure=args.figure,
                             log=lambda m: print(m, file=sys.stderr, flush=True))
     results["command"] = "mgpi " + shlex.join(sys.argv[1:]) if sys.argv else ""
@@ -332,6 +335,7 @@ def add_groups(subparsers: argparse._SubParsersAction) -> None:
     table.add_argument("--figure", default=None,
                        help="PNG of F1 vs step over dynamic episodes (default: WORK/over_time.png)")
     _add_protocol_options(table, 5)
+    add_launch_options(table)  # issue 12: gates and demonstrations through the launcher
     _add_json(table)
     table.set_defaults(func=run_table)
 

@@ -1,0 +1,268 @@
+"""Run independent tasks (grid cells, chunks of demonstration episodes) in parallel.
+
+One interface, two engines:
+
+- ``local`` (the default): ``--workers 1`` runs the tasks one after another in this
+  process (the behaviour of the grids before this module existed); ``--workers N``
+  runs them on a pool of ``N`` spawned processes
+  (:class:`concurrent.futures.ProcessPoolExecutor`).
+- ``ray``: every task is a Ray task (``--ray-address auto`` or ``HOST:PORT`` joins a
+  running cluster; without an address a local Ray instance is started and stopped
+  again), each asking for ``--cpus-per-task`` CPUs and ``--gpus-per-task`` GPUs. Ray
+  is the optional extra ``pip install -e ".[ray]"``.
+
+A task that raises is reported with its error (:class:`Outcome.error`, the
+traceback's last lines) while the other tasks finish; callers turn the failures into
+one :class:`GridError` once everything that could finish has.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+import traceback
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+LAUNCHERS = ("local", "ray")
+RAY_EXTRA_HINT = 'pip install -e ".[ray]"'  # the extra that brings Ray
+
+
+@dataclass(frozen=True)
+class LaunchConfig:
+    """Where and how wide the tasks of a grid run."""
+
+    launcher: str = "local"
+    """``local`` (process pool) or ``ray``."""
+
+    workers: int = 1
+    """``local``: processes at once; 1 runs the tasks in this process, in order."""
+
+    ray_address: str | None = None
+    """``ray``: ``auto``, ``HOST:PORT`` or ``ray://HOST:PORT``; ``None`` starts a local instance."""
+
+    cpus_per_task: float | None = None
+    """CPUs reserved for each task; torch gets that many threads. ``None``: 1 on Ray and
+    ``cores // workers`` on a local pool; torch's default in-process (``--workers 1``)."""
+
+    gpus_per_task: float = 0.0
+    """``ray``: GPUs reserved for each task (fractions share a GPU)."""
+
+    def __post_init__(self) -> None:
+        if self.launcher not in LAUNCHERS:
+            raise ValueError(f"unknown launcher {self.launcher!r}: expected one of {LAUNCHERS}")
+        if isinstance(self.workers, bool) or not isinstance(self.workers, int) or self.workers < 1:
+            raise ValueError(f"--workers must be a positive int, got {self.workers!r}")
+        if self.cpus_per_task is not None and not self.cpus_per_task > 0:
+            raise ValueError(f"--cpus-per-task must be > 0, got {self.cpus_per_task!r}")
+        if not self.gpus_per_task >= 0:
+            raise ValueError(f"--gpus-per-task must be >= 0, got {self.gpus_per_task!r}")
+        if self.gpus_per_task and self.launcher != "ray":
+            raise ValueError("--gpus-per-task needs --launcher ray (a local pool shares this "
+                             "machine's devices; pick one with --device)")
+        if self.ray_address is not None and self.launcher != "ray":
+            raise ValueError("--ray-address needs --launcher ray")
+
+    @property
+    def in_process(self) -> bool:
+        """Tasks run here, one after another (no pool, no Ray)."""
+        return self.launcher == "local" and self.workers == 1
+
+    @property
+    def threads_per_task(self) -> int | None:
+        """Torch threads of each task (``None``: leave torch's default)."""
+        if self.cpus_per_task is not None:
+            return max(1, int(self.cpus_per_task))
+        if self.launcher == "ray":
+            return 1
+        if self.workers > 1:
+            return max(1, (os.cpu_count() or 1) // self.workers)
+        return None
+
+    def describe(self) -> str:
+        if self.launcher == "ray":
+            return (f"ray ({self.ray_address or 'local instance'}, {self.cpus_per_task or 1} CPU "
+                    f"and {self.gpus_per_task:g} GPU per task)")
+        return "in this process, one task at a time" if self.in_process else f"local pool of {self.workers}"
+
+
+@dataclass(frozen=True)
+class Task:
+    """One independent unit of work: ``fn(*args)``, both picklable (``fn`` at module level)."""
+
+    key: str
+    fn: Callable[..., Any]
+    args: tuple[Any, ...] = ()
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What a task gave: its return value, or its error."""
+
+    key: str
+    value: Any = None
+    error: str | None = None
+    seconds: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        return self.error is None
+
+
+class GridError(ValueError):
+    """Some tasks of a grid failed; the others finished (and are cached where the grid caches)."""
+
+    def __init__(self, what: str, failures: Mapping[str, str]) -> None:
+        self.failures = dict(failures)
+        lines = [f"{len(self.failures)} {what} failed (the others finished; rerun to retry these):"]
+        lines += [f"  {key}: {error.strip().splitlines()[-1] if error.strip() else error}"
+                  for key, error in self.failures.items()]
+        super().__init__("\n".join(lines))
+
+
+def _error_text(error: BaseException) -> str:
+    return "".join(traceback.format_exception(type(error), error, error.__traceback__)[-3:])
+
+
+def execute(key: str, fn: Callable[..., Any], args: tuple[Any, ...], threads: int | None) -> Outcome:
+    """Run one task, catching its error (runs in the worker: a pool process or a Ray task)."""
+    started = time.perf_counter()
+    previous = None
+    try:
+        if threads is not None:
+            import torch
+
+            previous = torch.get_num_threads()
+            torch.set_num_threads(threads)
+        value = fn(*args)
+    except Exception as error:  # a failing cell is reported, not fatal to the grid
+        return Outcome(key, error=_error_text(error), seconds=time.perf_counter() - started)
+    finally:
+        if previous is not None:  # in-process runs leave the caller's setting as it was
+            torch.set_num_threads(previous)
+    return Outcome(key, value=value, seconds=time.perf_counter() - started)
+
+
+def run_tasks(
+    tasks: Sequence[Task], launch: LaunchConfig, log: Callable[[str], None] | None = None
+) -> dict[str, Outcome]:
+    """Run every task with ``launch``; ``{key: Outcome}`` in the order of ``tasks``."""
+    keys = [task.key for task in tasks]
+    if len(set(keys)) != len(keys):
+        raise ValueError("task keys must be unique")
+    if not tasks:
+        return {}
+    report = log or (lambda _message: None)
+    if launch.in_process:
+        done = {}
+        for task in tasks:
+            done[task.key] = execute(task.key, task.fn, task.args, launch.threads_per_task)
+            _report(report, done[task.key], len(done), len(tasks))
+    elif launch.launcher == "local":
+        done = _run_pool(tasks, launch, report)
+    else:
+        done = _run_ray(tasks, launch, report)
+    return {key: done[key] for key in keys}
+
+
+def _report(log: Callable[[str], None], outcome: Outcome, finished: int, total: int) -> None:
+    status = "done" if outcome.ok else f"FAILED: {outcome.error.strip().splitlines()[-1]}"
+    log(f"[{finished}/{total}] {outcome.key}: {status} ({outcome.seconds:.1f} s)")
+
+
+def _run_pool(tasks: Sequence[Task], launch: LaunchConfig, log: Callable[[str], None]) -> dict[str, Outcome]:
+    # spawn, not fork: forking a process that holds torch's thread pools can deadlock
+    done: dict[str, Outcome] = {}
+    with ProcessPoolExecutor(max_workers=launch.workers, mp_context=get_context("spawn")) as pool:
+        futures = {pool.submit(execute, t.key, t.fn, t.args, launch.threads_per_task): t.key for t in tasks}
+        pending = set(futures)
+        while pending:
+            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for future in finished:
+                key = futures[future]
+                try:
+                    done[key] = future.result()
+                except Exception as error:  # the worker died (killed, out of memory)
+                    done[key] = Outcome(key, error=f"worker process failed: {error!r}")
+                _report(log, done[key], len(done), len(tasks))
+    return done
+
+
+def import_ray() -> Any:
+    """The ``ray`` module, or a clear error naming the extra that installs it."""
+    try:
+        import ray
+    except ImportError as error:
+        raise ValueError(f"--launcher ray needs Ray, which is not installed: {RAY_EXTRA_HINT}") from error
+    return ray
+
+
+def _package_path() -> str:
+    """PYTHONPATH for the workers of a local Ray instance: this checkout first, so they
+    run the driver's code even where another copy of the package is installed."""
+    here = str(Path(__file__).resolve().parents[1])
+    rest = os.environ.get("PYTHONPATH")
+    return here if not rest else os.pathsep.join([here, rest])
+
+
+def _run_ray(tasks: Sequence[Task], launch: LaunchConfig, log: Callable[[str], None]) -> dict[str, Outcome]:
+    ray = import_ray()
+    started_here = not ray.is_initialized()
+    if started_here:
+        options: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
+        if launch.ray_address is None:  # a local instance: its workers see this checkout
+            options["runtime_env"] = {"env_vars": {"PYTHONPATH": _package_path()}}
+        try:
+            ray.init(address=launch.ray_address, **options)
+        except ConnectionError as error:
+            raise ValueError(f"cannot reach the Ray cluster at {launch.ray_address!r}: {error}") from error
+    try:
+        remote = ray.remote(execute).options(
+            num_cpus=launch.cpus_per_task or 1, num_gpus=launch.gpus_per_task, max_retries=0)
+        refs = {remote.remote(t.key, t.fn, t.args, launch.threads_per_task): t.key for t in tasks}
+        done: dict[str, Outcome] = {}
+        pending = list(refs)
+        while pending:
+            finished, pending = ray.wait(pending, num_returns=1)
+            key = refs[finished[0]]
+            try:
+                done[key] = ray.get(finished[0])
+            except ray.exceptions.RayError as error:  # the worker or its node died
+                done[key] = Outcome(key, error=f"Ray task failed: {error}")
+            _report(log, done[key], len(done), len(tasks))
+        return done
+    finally:
+        if started_here:
+            ray.shutdown()
+
+
+# --------------------------------------------------------------------------- command line
+
+
+def add_launch_options(parser: argparse.ArgumentParser) -> None:
+    """``--launcher``, ``--workers``, ``--ray-address``, ``--cpus-per-task``, ``--gpus-per-task``."""
+    group = parser.add_argument_group("launcher (every cell is an independent task)")
+    group.add_argument("--launcher", choices=LAUNCHERS, default="local",
+                       help="local: a process pool of --workers; ray: Ray tasks (pip install -e \".[ray]\")")
+    group.add_argument("--workers", type=int, default=1,
+                       help="local: processes at once (1: one task at a time, in this process)")
+    group.add_argument("--ray-address", default=None,
+                       help="ray: 'auto' or HOST:PORT of a running cluster (default: start a local instance)")
+    group.add_argument("--cpus-per-task", type=float, default=None,
+                       help="CPUs (and torch threads) per task (default: 1 on Ray, cores/workers locally)")
+    group.add_argument("--gpus-per-task", type=float, default=0.0, help="ray: GPUs per task")
+
+
+def launch_config(args: argparse.Namespace) -> LaunchConfig:
+    return LaunchConfig(launcher=args.launcher, workers=args.workers, ray_address=args.ray_address,
+                        cpus_per_task=args.cpus_per_task, gpus_per_task=args.gpus_per_task)
+
+
+def stderr_log(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
