@@ -1,0 +1,224 @@
+"""The launcher (local pool, Ray) of the grids, spread demonstrations, and DDP training."""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mgpi_agent.cli import main as cli_main
+from mgpi_agent.demonstrations import DemoConfig, simulate
+from mgpi_agent.evaluate import TablesConfig, tables
+from mgpi_agent.grids import run_tables, simulate_spread, table_cells
+from mgpi_agent.launch import GridError, LaunchConfig, Task, import_ray, run_tasks
+
+REPO = Path(__file__).resolve().parents[1]
+DEMOS = DemoConfig(layouts=(("procedural", 4),), scenarios=("static",), steps=40, seed=5)
+HAS_RAY = importlib.util.find_spec("ray") is not None
+
+#: the tiny grid of the Ray test and the benchmark: 2 models x 1 J x 1 epoch
+GRID = ["--scenarios", "static", "--architectures", "sso,mgpi", "--neighbours", "2", "--history", "4",
+        "--appendix-histories", "", "--epochs", "1", "--batch-size", "256", "--samples-per-epoch", "512",
+        "--device", "cpu", "--cpus-per-task", "1"]
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return simulate(DEMOS, tmp_path_factory.mktemp("demos"), progress=False)
+
+
+def tiny_tables(**changes: object) -> TablesConfig:
+    values: dict[str, object] = dict(
+        scenarios=("static",), architectures=("sso", "mgpi"), neighbours=(2,), history=4,
+        appendix_histories=(), epochs=1, batch_size=256, samples_per_epoch=512, device="cpu",
+    )
+    values.update(changes)
+    return TablesConfig(**values)  # type: ignore[arg-type]
+
+
+def _fail_if(value: int) -> int:
+    if value == 2:
+        raise RuntimeError("cell two is broken")
+    return value * 10
+
+
+# --------------------------------------------------------------------------- the launcher
+
+
+def test_failed_tasks_are_reported_and_the_others_finish() -> None:
+    tasks = [Task(f"cell{i}", _fail_if, (i,)) for i in range(4)]
+    outcomes = run_tasks(tasks, LaunchConfig())  # the pool's failures: the grid test below
+    assert list(outcomes) == ["cell0", "cell1", "cell2", "cell3"]
+    assert [o.value for o in outcomes.values() if o.ok] == [0, 10, 30]
+    assert "cell two is broken" in outcomes["cell2"].error
+    with pytest.raises(ValueError, match="unique"):
+        run_tasks([tasks[0], tasks[0]], LaunchConfig())
+
+
+def test_launch_options_are_checked(monkeypatch: pytest.MonkeyPatch) -> None:
+    with pytest.raises(ValueError, match="workers"):
+        LaunchConfig(workers=0)
+    with pytest.raises(ValueError, match="unknown launcher"):
+        LaunchConfig(launcher="slurm")
+    with pytest.raises(ValueError, match="--gpus-per-task needs --launcher ray"):
+        LaunchConfig(gpus_per_task=1)
+    monkeypatch.setitem(sys.modules, "ray", None)  # as if Ray were not installed
+    with pytest.raises(ValueError, match=r'pip install -e "\.\[ray\]"'):
+        import_ray()
+
+
+# --------------------------------------------------------------------------- demonstrations
+
+
+def test_spread_recording_gives_the_sequential_files(demos: Path, tmp_path: Path) -> None:
+    spread = simulate_spread(DEMOS, tmp_path / "spread", LaunchConfig(workers=2), progress=False)
+    names = sorted(p.name for p in demos.iterdir())
+    assert names == sorted(p.name for p in spread.iterdir()) and len(names) == 5
+    for name in names:  # byte for byte, manifest included
+        assert (demos / name).read_bytes() == (spread / name).read_bytes(), name
+
+
+# --------------------------------------------------------------------------- mgpi tables
+
+
+def test_grid_resumes_only_unfinished_cells_and_reports_failures(
+    demos: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    config = tiny_tables(appendix_histories=(500,), appendix_layout_source=None)  # H=500 > T=40: fails
+    with pytest.raises(GridError, match=r"(?s)2 cells of the grid failed.*H=500 exceeds") as failed:
+        run_tables(str(demos), config, tmp_path, LaunchConfig(workers=2), log=lambda _: None)
+    assert set(failed.value.failures) == {"static_appendix_sso_J2_H500_seed0", "static_appendix_mgpi_J2_H500_seed0"}
+    first = json.loads((tmp_path / "tables.json").read_text())["runs"]
+    assert {(r["table"], r["architecture"]) for r in first} == {("main", "sso"), ("main", "mgpi")}
+
+    config = tiny_tables()
+    # a cell killed after its first fold: only that cell runs again, and ends as before
+    (tmp_path / "runs" / "static_main_mgpi_J2_H4_seed0" / "fold1" / "result.json").unlink()
+    again = run_tables(str(demos), config, tmp_path, LaunchConfig(), log=lambda _: None)
+    assert again["launch"]["submitted"] == ["static_main_mgpi_J2_H4_seed0"]
+    assert again["runs"] == first
+
+    # the cell list mirrors evaluate.tables: its own pass finds every cell cached
+    import mgpi_agent.train
+
+    def refuse(*_: object, **__: object) -> None:
+        raise AssertionError("tables() trained a cell the launcher had run")
+
+    monkeypatch.setattr(mgpi_agent.train, "train", refuse)
+    assert tables(str(demos), config, tmp_path)["runs"] == first
+    assert [c.key for c in table_cells(config, tmp_path)] == ["static_main_sso_J2_H4_seed0",
+                                                             "static_main_mgpi_J2_H4_seed0"]
+
+
+def test_cli_reports_failed_cells_without_a_traceback(
+    demos: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    grid = [a if a != "4" else "400" for a in GRID]  # H=400 > T=40 in every cell
+    assert cli_main(["tables", "--demos", str(demos), "--out", str(tmp_path), *grid]) == 2
+    error = capsys.readouterr().err
+    assert "2 cells of the grid failed" in error and "static_main_sso_J2_H400_seed0" in error
+    assert "Traceback" not in error
+
+
+@pytest.fixture(scope="module")
+def local_ray() -> object:
+    ray = pytest.importorskip("ray", reason='Ray is not installed (pip install -e ".[ray]")')
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, object_store_memory=100 * 2**20,
+             runtime_env={"env_vars": {"PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}})
+    yield ray
+    ray.shutdown()
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not HAS_RAY, reason='Ray is not installed (pip install -e ".[ray]")')
+def test_ray_grid_equals_the_local_one_cell_by_cell(demos: Path, tmp_path: Path, local_ray: object) -> None:
+    payloads = {}
+    for name, launcher in (("local", ["--launcher", "local"]), ("ray", ["--launcher", "ray"])):
+        out = tmp_path / name
+        assert cli_main(["tables", "--demos", str(demos), "--out", str(out), *GRID, *launcher,
+                         "--json", str(tmp_path / f"{name}.json")]) == 0
+        payloads[name] = json.loads((tmp_path / f"{name}.json").read_text())
+    assert len(payloads["ray"]["runs"]) == 2
+    assert payloads["ray"]["runs"] == payloads["local"]["runs"]  # every metric of every cell, exactly
+    assert payloads["ray"]["launch"]["submitted"] == payloads["local"]["launch"]["submitted"]
+    assert payloads["ray"]["markdown"] == payloads["local"]["markdown"]
+
+
+# --------------------------------------------------------------------------- DDP
+
+
+TRAIN = ["--scenario", "static", "--fold", "0", "-J", "2", "-H", "4", "--hidden-size", "8",
+         "--batch-size", "256", "--epochs", "2", "--samples-per-epoch", "1024", "--lr", "3e-3",
+         "--device", "cpu", "--no-progress"]
+
+
+@pytest.mark.slow
+def test_two_gloo_processes_train_like_one(demos: Path, tmp_path: Path) -> None:
+    import torch
+
+    from mgpi_agent.models import load_checkpoint
+
+    assert cli_main(["train", "--demos", str(demos), "--out", str(tmp_path / "one"), *TRAIN]) == 0
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]),
+           "OMP_NUM_THREADS": "1"}
+    command = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", "2",
+               "-m", "mgpi_agent.cli", "train", "--distributed", "--demos", str(demos),
+               "--out", str(tmp_path / "two"), *TRAIN]
+    done = subprocess.run(command, env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    one, two = (json.loads((tmp_path / run / "result.json").read_text()) for run in ("one", "two"))
+    for a, b in zip(one["history"], two["history"], strict=True):
+        assert a["samples"] == b["samples"]
+        assert a["loss"] == pytest.approx(b["loss"], rel=1e-5)
+        assert a["accuracy"] == pytest.approx(b["accuracy"], abs=1e-3)
+        assert a["map"] == pytest.approx(b["map"], abs=1e-3)
+    for key in ("cross_entropy", "accuracy", "map"):
+        assert one["test_metrics"][key] == pytest.approx(two["test_metrics"][key], abs=1e-3)
+    weights = [load_checkpoint(tmp_path / run / "checkpoint.pt")[0].state_dict() for run in ("one", "two")]
+    for name, value in weights[0].items():
+        np.testing.assert_allclose(value.numpy(), weights[1][name].numpy(), atol=1e-5, err_msg=name)
+    assert torch.distributed.is_initialized() is False
+
+
+def test_distributed_outside_torchrun_is_a_clear_error(
+    demos: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    for name in ("RANK", "WORLD_SIZE", "LOCAL_RANK", "MASTER_ADDR", "MASTER_PORT"):
+        monkeypatch.delenv(name, raising=False)
+    assert cli_main(["train", "--distributed", "--demos", str(demos), "--out", str(tmp_path), *TRAIN]) == 2
+    assert "torchrun --nproc-per-node N" in capsys.readouterr().err
+
+
+def test_groups_gates_through_the_launcher_are_the_tables_cache(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, datasets_dir: str
+) -> None:
+    from mgpi_agent.grids import gate_cells, train_gates
+    from mgpi_agent.groups import evaluation as ev
+    from mgpi_agent.groups.protocols import ProtocolConfig, run_protocols
+
+    monkeypatch.setattr(ev, "GATE_EPS_GRID", np.array([0.3, 0.5, 0.7]))
+    monkeypatch.setattr(ev, "POSE_EPS_GRID", np.array([0.1, 0.2]))
+    config = ProtocolConfig(
+        protocols=("label-free",), scenarios=("static",), seeds=(0, 1), epochs=1, samples_per_epoch=64,
+        batch_size=64, steps=16, procedural_layouts=2, eps_episodes=1, eps_steps=10, eps_stride=5,
+        over_time_episodes=1, over_time_steps=4, data_dir=datasets_dir,
+    )
+    assert [c[0] for c in gate_cells(dataclasses.replace(config, protocols=("leave-one-out", "paper")))] == [
+        "leave-out-synthetic", "leave-out-coffee_break", "leave-out-cocktail_party",
+        "leave-out-synthetic", "leave-out-coffee_break", "leave-out-cocktail_party", "paper", "paper"]
+    train_gates(config, tmp_path, LaunchConfig(), log=lambda _: None)
+    import mgpi_agent.train
+
+    def refuse(*_: object, **__: object) -> None:
+        raise AssertionError("run_protocols trained a gate the launcher had trained")
+
+    monkeypatch.setattr(mgpi_agent.train, "train", refuse)
+    results = run_protocols(config, tmp_path, log=lambda _: None)
+    assert results["rows"]["KPM gate, label-free, static, eps on simulated episodes"]["T=1"]["mean"]["f1"]["n"] == 2
