@@ -1,9 +1,11 @@
 """Wall time of one `mgpi tables` grid through each launcher, and the time of a paper-size cell.
 
-    python benchmarks/bench_launcher.py [--grid tiny|small] [--no-ray] [--paper-cell]
+    python benchmarks/bench_launcher.py [--grid tiny|medium] [--no-ray] [--paper-cell]
 
 Launchers: ``local --workers 1`` (today's default: cells one after another, in one
-process, torch's default threads), ``local --workers 2`` (a spawned pool, one torch
+process, torch's default threads), the same with one torch thread (``--cpus-per-task 1``:
+separates the gain of running cells side by side from that of one thread per
+process on a busy machine), ``local --workers 2`` (a spawned pool, one torch
 thread per worker), ``ray`` (a local Ray instance started by the command, one CPU per
 task). Each runs the SAME grid, from nothing, as a separate ``mgpi tables`` process
 (interpreter start and imports included, as a user would see it); the table gives
@@ -39,14 +41,14 @@ from mgpi_agent.demonstrations import (
     simulate,
 )
 
-GRIDS = {  # (architectures, samples per epoch, epochs)
-    "tiny": ("sso,mgpi", 512, 1),  # the grid of tests/test_launch.py
-    "small": ("nso,sso,eqpool,mgpi", 8192, 2),
+GRIDS = {  # (architectures, samples per epoch, epochs, procedural layouts, steps of the demonstrations)
+    "tiny": ("sso,mgpi", 512, 1, 4, 40),  # the grid and demonstrations of tests/test_launch.py
+    "medium": ("nso,sso,eqpool,mgpi", 8192, 3, 8, 150),  # cells of tens of seconds
 }
 
 
 def grid_command(demos: Path, out: Path, grid: str, launcher: list[str]) -> list[str]:
-    architectures, samples, epochs = GRIDS[grid]
+    architectures, samples, epochs, _, _ = GRIDS[grid]
     return [sys.executable, "-m", "mgpi_agent.cli", "tables", "--demos", str(demos), "--out", str(out),
             "--scenarios", "static", "--architectures", architectures, "--neighbours", "2",
             "--history", "4", "--appendix-histories", "", "--epochs", str(epochs), "--batch-size", "256",
@@ -56,12 +58,14 @@ def grid_command(demos: Path, out: Path, grid: str, launcher: list[str]) -> list
 
 def time_launchers(demos: Path, work: Path, grid: str, with_ray: bool) -> list[tuple[str, float, float]]:
     variants = [("local --workers 1", ["--launcher", "local", "--workers", "1"]),
+                ("local --workers 1 --cpus-per-task 1", ["--launcher", "local", "--workers", "1",
+                                                         "--cpus-per-task", "1"]),
                 ("local --workers 2", ["--launcher", "local", "--workers", "2"])]
     if with_ray:
         variants.append(("ray (local instance, 1 CPU per task)", ["--launcher", "ray"]))
     rows = []
-    for name, launcher in variants:
-        out = work / name.split()[0] / name.replace(" ", "_")
+    for k, (name, launcher) in enumerate(variants):
+        out = work / f"grid{k}"
         out.mkdir(parents=True)
         started = time.perf_counter()
         subprocess.run(grid_command(demos, out, grid, launcher), check=True, capture_output=True, text=True)
@@ -109,13 +113,14 @@ def main() -> None:
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
-        demos = simulate(DemoConfig(layouts=(("procedural", 4),), scenarios=("static",), steps=40, seed=5),
-                         work / "demos", progress=False)
+        architectures, samples, epochs, layouts, steps = GRIDS[args.grid]
+        demos = simulate(DemoConfig(layouts=(("procedural", layouts),), scenarios=("static",), steps=steps,
+                                    seed=5), work / "demos", progress=False)
         rows = time_launchers(demos, work, args.grid, with_ray=not args.no_ray)
-        architectures, samples, epochs = GRIDS[args.grid]
         cells = len(architectures.split(","))
         print(f"`mgpi tables` grid '{args.grid}': {cells} cells (static, J=2, H=4, {epochs} epoch(s) of "
-              f"{samples} samples, two folds each), {os.cpu_count()} cores\n")
+              f"up to {samples} samples, two folds each, {layouts} procedural layouts x {steps} steps), "
+              f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at the end\n")
         print("| launcher | wall time | x workers 1 | sum of cell times |\n|---|---|---|---|")
         for name, wall, cell_sum in rows:
             print(f"| {name} | {wall:.1f} s | {rows[0][1] / wall:.2f} | {cell_sum:.1f} s |")

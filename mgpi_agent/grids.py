@@ -37,6 +37,7 @@ from mgpi_agent.demonstrations import (
 from mgpi_agent.launch import GridError, LaunchConfig, Task, run_tasks, stderr_log
 
 Log = Callable[[str], None]
+EPISODES_PER_RAY_TASK = 10  # a paper-size episode (T=600) records in about a second
 
 # --------------------------------------------------------------------------- demonstrations
 
@@ -61,7 +62,10 @@ def simulate_spread(
         return simulate(config, out, progress=progress)
     simulate(config, out, progress=False, episodes=frozenset())  # checks the folder, writes the manifest
     todo = [item for item in plan_episodes(config) if not (out / item["file"]).exists()]
-    per_task = max(1, -(-len(todo) // (4 * _width(launch))))  # about 4 tasks per worker: balance
+    if launch.launcher == "ray":  # the cluster's size is unknown here: small tasks spread on any
+        per_task = EPISODES_PER_RAY_TASK
+    else:  # about 4 tasks per worker: the pool stays busy to the end
+        per_task = max(1, -(-len(todo) // (4 * launch.workers)))
     tasks = []
     for _, items in itertools.groupby(todo, key=lambda item: (item["scenario"], item["layout_source"])):
         items = [item["episode"] for item in items]
@@ -72,10 +76,6 @@ def simulate_spread(
     if failures:
         raise GridError("demonstration chunks", failures)
     return simulate(config, out, progress=False)  # records nothing: every episode is there
-
-
-def _width(launch: LaunchConfig) -> int:
-    return launch.workers if launch.launcher == "local" else max(1, (os.cpu_count() or 1))
 
 
 # --------------------------------------------------------------------------- mgpi tables
