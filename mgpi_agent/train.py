@@ -313,8 +313,8 @@ def train(
             "samples_per_s": seen / seconds,
         }
         history.append(row)
-        last = (epoch + 1) % config.checkpoint_every == 0 or epoch + 1 == config.epochs
-        if out is not None and last and distributed.is_main():  # issue 12 hook: rank 0 writes
+        due = (epoch + 1) % config.checkpoint_every == 0 or epoch + 1 == config.epochs
+        if out is not None and due and distributed.is_main():  # issue 12 hook: rank 0 writes
             extra = {
                 "train_config": config.to_dict(),
                 "optimizer": optimizer.state_dict(),
