@@ -159,18 +159,33 @@ TRAIN = ["--scenario", "static", "--fold", "0", "-J", "2", "-H", "4", "--hidden-
          "--device", "cpu", "--no-progress"]
 
 
+def _one_window_left(demos: Path) -> int:
+    """A --samples-per-epoch whose last batch holds ONE window: one process gets none of it."""
+    from mgpi_agent.data import WindowDataset, two_fold_split
+    from mgpi_agent.demonstrations import load_demonstrations
+
+    dataset = WindowDataset(two_fold_split(load_demonstrations(demos, scenario="static"))[0], 2, 4)
+    step = dataset.windows_per_batch(256)
+    for samples in range(300, 2000):
+        windows = min(dataset.windows.shape[0], max(1, round(samples / dataset.mean_people)))
+        if windows % step == 1 and windows > step:
+            return samples
+    raise AssertionError("no such epoch size")
+
+
 @pytest.mark.slow
 def test_two_gloo_processes_train_like_one(demos: Path, tmp_path: Path) -> None:
     import torch
 
     from mgpi_agent.models import load_checkpoint
 
-    assert cli_main(["train", "--demos", str(demos), "--out", str(tmp_path / "one"), *TRAIN]) == 0
+    options = [*TRAIN, "--samples-per-epoch", str(_one_window_left(demos))]  # the last one counts
+    assert cli_main(["train", "--demos", str(demos), "--out", str(tmp_path / "one"), *options]) == 0
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]),
            "OMP_NUM_THREADS": "1"}
     command = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", "2",
                "-m", "mgpi_agent.cli", "train", "--distributed", "--demos", str(demos),
-               "--out", str(tmp_path / "two"), *TRAIN]
+               "--out", str(tmp_path / "two"), *options]
     done = subprocess.run(command, env=env, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
     one, two = (json.loads((tmp_path / run / "result.json").read_text()) for run in ("one", "two"))
