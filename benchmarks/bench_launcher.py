@@ -75,6 +75,22 @@ def time_launchers(demos: Path, work: Path, grid: str, with_ray: bool) -> list[t
     return rows
 
 
+def time_startup(with_ray: bool) -> list[tuple[str, float]]:
+    """Seconds of two trivial tasks (``len``) on a pool of two and on a local Ray instance."""
+    from mgpi_agent.launch import LaunchConfig, Task, run_tasks
+
+    tasks = [Task("a", len, ("x",)), Task("b", len, ("yy",))]
+    launches = [("pool of 2", LaunchConfig(workers=2))]
+    if with_ray:
+        launches.append(("local Ray instance", LaunchConfig(launcher="ray")))
+    rows = []
+    for name, launch in launches:
+        started = time.perf_counter()
+        run_tasks(tasks, launch)
+        rows.append((name, time.perf_counter() - started))
+    return rows
+
+
 def paper_samples(data_dir: str | None) -> int | None:
     """Samples per scenario of the paper's demonstrations (None: the data sets are not here)."""
     from social_party_env.layouts import make_layout_source
@@ -124,6 +140,8 @@ def main() -> None:
         print("| launcher | wall time | x workers 1 | sum of cell times |\n|---|---|---|---|")
         for name, wall, cell_sum in rows:
             print(f"| {name} | {wall:.1f} s | {rows[0][1] / wall:.2f} | {cell_sum:.1f} s |")
+        startup = ", ".join(f"{name} {seconds:.1f} s" for name, seconds in time_startup(not args.no_ray))
+        print(f"\nStart-up cost, two trivial tasks: {startup}")
         if args.paper_cell:
             paper_cell(work, args)
 
