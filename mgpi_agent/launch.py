@@ -216,7 +216,7 @@ def _run_ray(tasks: Sequence[Task], launch: LaunchConfig, log: Callable[[str], N
     started_here = not ray.is_initialized()
     if started_here:
         options: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
-        if launch.ray_address is None:  # a local instance: its workers see this checkout
+        if launch.ray_address is None and "RAY_ADDRESS" not in os.environ:  # a local instance
             options["runtime_env"] = {"env_vars": {"PYTHONPATH": _package_path()}}
         try:
             ray.init(address=launch.ray_address, **options)
