@@ -18,6 +18,7 @@ nav:
   - Group identification: groups.md
   - Integrations: integrations.md
   - Performance: performance.md
+  - Scaling out: scale.md
   - Results: results.md
   - Architecture: architecture.md
   - API reference: api.md

@@ -14,6 +14,7 @@ from mgpi_agent import _cli
 from mgpi_agent._cli import Formatter, add_json_option, add_options, from_args, report_json
 from mgpi_agent.config import PAPER, TRAIN_PRESETS, TrainConfig
 from mgpi_agent.demonstrations import PRESETS, DemoConfig
+from mgpi_agent.launch import add_launch_options, launch_config
 
 # the old private names, still imported by mgpi_agent/groups/commands.py (which should import
 # mgpi_agent._cli instead: then nothing imports this module back)
@@ -38,6 +39,7 @@ def add_simulate(subparsers: argparse._SubParsersAction) -> None:
                         help="take this many layouts (evenly spaced) from each of the preset's layout "
                         "sources instead of the preset's counts (a reduced 'paper' set)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_launch_options(parser)  # episodes spread over the launcher
     add_json_option(parser)
     parser.set_defaults(func=run_simulate)
 
@@ -45,13 +47,14 @@ def add_simulate(subparsers: argparse._SubParsersAction) -> None:
 def run_simulate(args: argparse.Namespace) -> int:
     import dataclasses
 
-    from mgpi_agent.demonstrations import load_demonstrations, simulate
+    from mgpi_agent.demonstrations import load_demonstrations
+    from mgpi_agent.grids import simulate_spread
 
     config = from_args(args, PRESETS[args.preset])
     if args.layouts_per_source is not None:
         config = dataclasses.replace(
             config, layouts=tuple((source, args.layouts_per_source) for source, _ in config.layouts))
-    out = simulate(config, args.out, progress=not args.no_progress)
+    out = simulate_spread(config, args.out, launch_config(args), progress=not args.no_progress)
     demo_set = load_demonstrations(out)
     print(f"{len(demo_set)} episodes, {demo_set.n_samples:,} samples in {out}")
     report_json(args, {"out": str(out), "episodes": len(demo_set), "samples": demo_set.n_samples,
@@ -75,14 +78,29 @@ def add_train(subparsers: argparse._SubParsersAction) -> None:
                         help="train on this fold of the two-fold split by layout and test on the other "
                         "(default: train on everything)")
     add_options(parser, TrainConfig, PAPER, required=("out_dir",))
+    parser.add_argument("--distributed", action="store_true",
+                        help="one run over the processes torchrun starts (DistributedDataParallel; "
+                        "gloo on cpu, nccl on cuda); --batch-size is the global batch")
     add_json_option(parser)
     parser.set_defaults(func=run_train)
 
 
 def run_train(args: argparse.Namespace) -> int:
+    import dataclasses
+
     from mgpi_agent.train import result_summary, train
 
-    result = train(from_args(args, TRAIN_PRESETS[args.preset]), args.demos, fold=args.fold)
+    config = from_args(args, TRAIN_PRESETS[args.preset])
+    if args.distributed:  # one run over the processes torchrun started
+        from mgpi_agent.distributed import session
+
+        with session(config.device) as (device, main):
+            local = dataclasses.replace(config, device=str(device), progress=config.progress and main)
+            result = train(local, args.demos, fold=args.fold)
+        if not main:
+            return 0
+    else:
+        result = train(config, args.demos, fold=args.fold)
     if result.test_metrics is not None:
         m = result.test_metrics
         print(f"test: mAP {m['map']:.4f}  CE {m['cross_entropy']:.4f}  acc {m['accuracy']:.4f}  "
@@ -143,14 +161,16 @@ def add_tables(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--demos", required=True, help="demonstration folder (both scenarios)")
     parser.add_argument("--out", required=True, help="folder of the runs, tables.md and tables.json")
     add_options(parser, TablesConfig, TablesConfig(), exclude=PER_CELL)
+    add_launch_options(parser)  # cells run through the launcher
     add_json_option(parser)
     parser.set_defaults(func=run_tables)
 
 
 def run_tables(args: argparse.Namespace) -> int:
-    from mgpi_agent.experiments import TablesConfig, tables
+    from mgpi_agent.experiments import TablesConfig
+    from mgpi_agent.grids import run_tables as run_table_cells
 
-    payload = tables(args.demos, from_args(args, TablesConfig()), args.out)
+    payload = run_table_cells(args.demos, from_args(args, TablesConfig()), args.out, launch_config(args))
     print(payload["markdown"])
     report_json(args, payload)
     return 0

@@ -397,32 +397,46 @@ def simulate(
             something that is not a demonstration manifest, or another simulation is
             writing into it.
     """
-    from social_party_env.layouts import make_layout_source
+    config, out = resolve_config(preset_or_config), demo_folder(out_dir)
+    with folder_lock(out):
+        record_planned(config, out, planned_todo(config, out), progress)
+    return out
 
-    config = resolve_config(preset_or_config)
+
+def demo_folder(out_dir: str | os.PathLike[str]) -> Path:
+    """``out_dir``, created; ``ValueError`` if it is a file."""
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out} is a file, not a folder")
     out.mkdir(parents=True, exist_ok=True)
-    with folder_lock(out):
-        _check_manifest(out, config)
-        plan = plan_episodes(config)
-        write_json(out / MANIFEST, {"format": FORMAT, "format_version": FORMAT_VERSION,
-                                    "config": config.to_manifest(), "episodes": plan})
-        todo = [item for item in plan if not _finished(out / item["file"], item, config.steps)]
-        sources: dict[str, Any] = {}
-        bar = tqdm(total=len(plan), initial=len(plan) - len(todo), desc="simulate", unit="episode",
-                   disable=not progress)
-        for item in todo:
-            name = item["layout_source"]
-            if name not in sources:
-                sources[name] = make_layout_source(name, data_dir=config.data_dir)
-            params = WorldParams(scenario=item["scenario"], rules=item["rules"])
-            recording = record_episode(sources[name][item["layout_index"]], params, item["seed"], config.steps)
-            _write_npz(out / item["file"], {**episode_arrays(recording), **_episode_metadata(item, params.n_actions)})
-            bar.update(1)
-        bar.close()
     return out
+
+
+def planned_todo(config: DemoConfig, out: Path) -> list[dict[str, Any]]:
+    """Check ``out``'s manifest against ``config``, write it, and return the planned
+    episodes not yet on disk as planned (call it holding :func:`folder_lock`)."""
+    _check_manifest(out, config)
+    plan = plan_episodes(config)
+    write_json(out / MANIFEST, {"format": FORMAT, "format_version": FORMAT_VERSION,
+                                "config": config.to_manifest(), "episodes": plan})
+    return [item for item in plan if not _finished(out / item["file"], item, config.steps)]
+
+
+def record_planned(config: DemoConfig, out: Path, items: Sequence[Mapping[str, Any]], progress: bool = False) -> None:
+    """Record the planned episodes ``items`` into ``out`` (each file written atomically).
+
+    It takes no lock: :func:`simulate` holds the folder's, and so does a spread recording
+    (``mgpi_agent.grids.simulate_spread``) while its tasks call this in other processes."""
+    from social_party_env.layouts import make_layout_source
+
+    sources: dict[str, Any] = {}
+    for item in tqdm(items, desc="simulate", unit="episode", disable=not progress):
+        name = item["layout_source"]
+        if name not in sources:
+            sources[name] = make_layout_source(name, data_dir=config.data_dir)
+        params = WorldParams(scenario=item["scenario"], rules=item["rules"])
+        recording = record_episode(sources[name][item["layout_index"]], params, item["seed"], config.steps)
+        _write_npz(out / item["file"], {**episode_arrays(recording), **_episode_metadata(item, params.n_actions)})
 
 
 # --------------------------------------------------------------------------- loading

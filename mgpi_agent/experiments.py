@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import os
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -135,20 +135,51 @@ class TablesConfig:
     """Training seeds; each cell reports mean +- std over them."""
 
 
-def _grid_runs(config: TablesConfig, subset: DemoSet, scenario: str, kind: str, history: int,
-               out: Path) -> tuple[dict[tuple[str, int, int], list[dict[str, Any]]], list[dict[str, Any]]]:
-    """Every (architecture, J, seed) run of one table: (cells, records)."""
-    runs: dict[tuple[str, int, int], list[dict[str, Any]]] = {}
-    records = []
-    for arch, J, seed in itertools.product(config.architectures, config.n_neighbours, config.seeds):
-        run_dir = out / "runs" / f"{scenario}_{kind}_{arch}_J{J}_H{history}_seed{seed}"
-        run = dataclasses.replace(config.train, architecture=arch, scenario=scenario, n_neighbours=J,
-                                  history=history, seed=seed, out_dir=str(run_dir))
-        summary = {key: two_fold_evaluate(run, subset)[key] for key in SCALARS}
-        runs.setdefault((arch, J, history), []).append(summary)
-        records.append({"scenario": scenario, "table": kind, "architecture": arch,
-                        "n_neighbours": J, "history": history, "seed": seed, **summary})
-    return runs, records
+@dataclass(frozen=True)
+class TableCell:
+    """One (scenario, table, architecture, J, H, seed) run of :func:`tables`: its two folds."""
+
+    scenario: str
+    kind: str
+    """``main`` or ``appendix``."""
+    layout_source: str | None
+    """The layouts it trains and tests on (``None``: every layout of the demonstrations)."""
+    train: TrainConfig
+    """Its run (``out_dir``: the cell's folder, which names it)."""
+
+    @property
+    def key(self) -> str:
+        return Path(self.train.out_dir).name
+
+    def subset(self, demos: DemoSet | str | os.PathLike[str]) -> DemoSet:
+        demo_set = demos if isinstance(demos, DemoSet) else load_demonstrations(demos, scenario=self.scenario)
+        demo_set = demo_set.select(scenario=self.scenario)
+        return demo_set if self.layout_source is None else demo_set.select(layout_sources=[self.layout_source])
+
+    def run(self, demos: DemoSet | str | os.PathLike[str]) -> dict[str, float]:
+        """Train (or reuse) both folds; the cell's scalars."""
+        result = two_fold_evaluate(self.train, self.subset(demos))
+        return {key: result[key] for key in SCALARS}
+
+
+def table_grids(config: TablesConfig) -> list[tuple[str, int, str | None]]:
+    """``(kind, H, layout source)`` of each table of a scenario: the main one, then the appendix's."""
+    main_source = None if config.layout_source == "all" else config.layout_source
+    appendix_source = None if config.appendix_source == "all" else config.appendix_source
+    return [("main", config.train.history, main_source)] + [("appendix", h, appendix_source) for h in config.appendix_histories]
+
+
+def table_cells(config: TablesConfig, out: Path) -> list[TableCell]:
+    """Every cell of the grid, in the order :func:`tables` runs them (the launcher's tasks too)."""
+    cells = []
+    for scenario in config.scenarios:
+        for kind, history, source in table_grids(config):
+            for arch, J, seed in itertools.product(config.architectures, config.n_neighbours, config.seeds):
+                run_dir = out / "runs" / f"{scenario}_{kind}_{arch}_J{J}_H{history}_seed{seed}"
+                run = dataclasses.replace(config.train, architecture=arch, scenario=scenario, n_neighbours=J,
+                                          history=history, seed=seed, out_dir=str(run_dir))
+                cells.append(TableCell(scenario, kind, source, run))
+    return cells
 
 
 def _cell(values: list[float]) -> str:
@@ -199,13 +230,16 @@ def _table_sections(config: TablesConfig, runs: dict, scenario: str, label: str,
 
 
 def tables(
-    demos: DemoSet | str | os.PathLike[str], config: TablesConfig, out_dir: str | os.PathLike[str]
+    demos: DemoSet | str | os.PathLike[str], config: TablesConfig, out_dir: str | os.PathLike[str],
+    skip_cells: Collection[str] = frozenset(),
 ) -> dict[str, Any]:
     """Regenerate Tables 1 and 2 (and the appendix tables) as Markdown.
 
-    Every (scenario, architecture, J, H, seed) cell is a :func:`two_fold_evaluate` run
-    stored under ``out_dir/runs/...``: killed runs resume and finished ones are reused,
-    so a large grid can be run (and extended) in pieces.
+    Every (scenario, architecture, J, H, seed) cell (:func:`table_cells`) is a
+    :func:`two_fold_evaluate` run stored under ``out_dir/runs/...``: killed runs resume and
+    finished ones are reused, so a large grid can be run (and extended) in pieces, or its
+    cells run elsewhere first (``mgpi_agent.grids.run_tables``). Cells named in
+    ``skip_cells`` (the launcher's failed ones) are left out of the tables.
 
     Returns:
         ``{"markdown": str, "runs": [...]}``; the Markdown is also written to
@@ -214,7 +248,6 @@ def tables(
     demo_set = demos if isinstance(demos, DemoSet) else load_demonstrations(demos)
     out = Path(out_dir)
     base = config.train
-    records: list[dict[str, Any]] = []
     sections: list[str] = [
         "# Action prediction (two-fold cross-validation by layout)",
         f"Seeds {list(config.seeds)}; {base.epochs} epochs, batch {base.batch_size}, "
@@ -222,17 +255,21 @@ def tables(
         f"samples/epoch {base.samples_per_epoch or 'all'}; {len(demo_set)} episodes from "
         f"{', '.join(demo_set.layout_sources)}. Cells: mean ± std over seeds.",
     ]
-    appendix_source = None if config.appendix_source == "all" else config.appendix_source
-    grids = [("main", base.history, None if config.layout_source == "all" else config.layout_source)]
-    grids += [("appendix", h, appendix_source) for h in config.appendix_histories]
-    for number, scenario in enumerate(config.scenarios, start=1):
-        scenario_set = demo_set.select(scenario=scenario)
-        for kind, history, source in grids:
-            subset = scenario_set if source is None else scenario_set.select(layout_sources=[source])
-            runs, cell_records = _grid_runs(config, subset, scenario, kind, history, out)
-            records += cell_records
-            label = f"Table {number}" if kind == "main" else f"Table A{number}"
-            sections += _table_sections(config, runs, scenario, label, history, source)
+    records: list[dict[str, Any]] = []
+    tables_of: dict[tuple[str, str, int, str | None], dict[tuple[str, int, int], list[dict[str, Any]]]] = {}
+    for cell in table_cells(config, out):
+        runs = tables_of.setdefault((cell.scenario, cell.kind, cell.train.history, cell.layout_source), {})
+        if cell.key in skip_cells:
+            continue
+        summary = cell.run(demo_set)
+        runs.setdefault((cell.train.architecture, cell.train.n_neighbours, cell.train.history), []).append(summary)
+        records.append({"scenario": cell.scenario, "table": cell.kind, "architecture": cell.train.architecture,
+                        "n_neighbours": cell.train.n_neighbours, "history": cell.train.history,
+                        "seed": cell.train.seed, "layout_source": cell.layout_source or "all", **summary})
+    for (scenario, kind, history, source), runs in tables_of.items():
+        number = list(config.scenarios).index(scenario) + 1
+        label = f"Table {number}" if kind == "main" else f"Table A{number}"
+        sections += _table_sections(config, runs, scenario, label, history, source)
     markdown = "\n\n".join(sections) + "\n"
     write_text(out / "tables.md", markdown)
     payload = {"markdown": markdown, "runs": records, "config": dataclasses.asdict(config)}

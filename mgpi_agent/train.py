@@ -31,9 +31,9 @@ import torch.nn.functional as F
 from torch import nn
 from tqdm.auto import tqdm
 
-from mgpi_agent import augment
+from mgpi_agent import augment, distributed
 from mgpi_agent.config import TrainConfig, resolve_device
-from mgpi_agent.data import WindowDataset, two_fold_split
+from mgpi_agent.data import Batch, WindowDataset, two_fold_split
 from mgpi_agent.demonstrations import DemoSet, load_demonstrations
 from mgpi_agent.metrics import classification_metrics, evaluate
 from mgpi_agent.models import ModelConfig, build_model, load_checkpoint, save_checkpoint
@@ -79,6 +79,8 @@ class _State:
     optimizer: torch.optim.Optimizer
     generator: torch.Generator
     class_weights: torch.Tensor | None = None
+    trained: nn.Module | None = None
+    """What the optimizer steps through: the model, or its DistributedDataParallel wrapper."""
 
 
 def seeded_model(config: ModelConfig, seed: int) -> nn.Module:
@@ -155,6 +157,27 @@ def _windows_per_epoch(config: TrainConfig, dataset: WindowDataset) -> int:
     return min(n_windows, max(1, round(config.samples_per_epoch / dataset.mean_people)))
 
 
+def _objective(model: nn.Module, batch: Batch, config: TrainConfig, class_weights: torch.Tensor | None,
+               reduction: str) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(logits, loss)``: the (class-weighted) cross-entropy, averaged with the mirrored scene's."""
+    target = batch.real_target
+    logits = batch.logits(model)
+    loss = F.cross_entropy(logits, target, weight=class_weights, reduction=reduction)
+    if config.mirror:  # the mirrored copy of every sample, in the same step
+        mirrored = dataclasses.replace(batch, observation=augment.mirrored(batch.observation))
+        loss = 0.5 * (loss + F.cross_entropy(mirrored.logits(model), target, weight=class_weights, reduction=reduction))
+    return logits, loss
+
+
+def _summed_objective(model: nn.Module, batch: Batch, config: TrainConfig,
+                      class_weights: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor, float]:
+    """``(logits, summed loss, its normaliser)`` for a share of a global batch (DDP)."""
+    logits, summed = _objective(model, batch, config, class_weights, "sum")
+    target = batch.real_target
+    norm = float(class_weights[target].sum()) if class_weights is not None else float(target.numel())
+    return logits, summed, norm
+
+
 def _train_epoch(state: _State, dataset: WindowDataset, config: TrainConfig, epoch: int,
                  windows_per_epoch: int) -> dict[str, float]:
     """One pass over ``windows_per_epoch`` shuffled windows; returns the epoch's log row."""
@@ -165,13 +188,16 @@ def _train_epoch(state: _State, dataset: WindowDataset, config: TrainConfig, epo
     bar = tqdm(total=round(windows_per_epoch * dataset.mean_people), desc=f"epoch {epoch + 1}/{config.epochs}",
                unit="sample", unit_scale=True, leave=False, disable=not config.progress)
     started = time.perf_counter()
-    for batch in dataset.window_batches(config.batch_size, windows=order):
-        logits = batch.logits(state.model)
+    if distributed.is_active():  # this process's share of every global batch, totals over all
+        total_loss, correct, seen, all_probs, all_targets = distributed.train_epoch(
+            state.trained, state.optimizer, dataset, order, config.batch_size,
+            lambda model, batch: _summed_objective(model, batch, config, state.class_weights))
+        batches = iter(())
+    else:
+        batches = dataset.window_batches(config.batch_size, windows=order)
+    for batch in batches:
+        logits, loss = _objective(state.model, batch, config, state.class_weights, "mean")
         target = batch.real_target
-        loss = F.cross_entropy(logits, target, weight=state.class_weights)
-        if config.mirror:  # the mirrored copy of every sample, in the same step
-            mirrored = dataclasses.replace(batch, observation=augment.mirrored(batch.observation))
-            loss = 0.5 * (loss + F.cross_entropy(mirrored.logits(state.model), target, weight=state.class_weights))
         state.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         state.optimizer.step()
@@ -259,11 +285,13 @@ def train(
         start_epoch, epoch_log = _resume(out / CHECKPOINT_NAME, config, identity, state)
         if config.progress and start_epoch < config.epochs:
             tqdm.write(f"resuming {out / CHECKPOINT_NAME} after epoch {start_epoch}")
+    state.trained = distributed.wrap_model(state.model, device)  # DDP under `torchrun ... --distributed`
     windows_per_epoch = _windows_per_epoch(config, dataset)
     for epoch in range(start_epoch, config.epochs):
         epoch_log.append(_train_epoch(state, dataset, config, epoch, windows_per_epoch))
         if out is not None and ((epoch + 1) % config.checkpoint_every == 0 or epoch + 1 == config.epochs):
-            _save(out, config, state, identity, epoch_log)
+            if distributed.is_main():  # one writer: rank 0
+                _save(out, config, state, identity, epoch_log)
         if config.progress:
             tqdm.write(_log_line(epoch_log[-1]))
         if on_epoch_end is not None:
@@ -275,7 +303,8 @@ def train(
     result = TrainResult(state.model, state.model_config, config, epoch_log, identity, test_metrics,
                          str(out / CHECKPOINT_NAME) if out is not None else None, start_epoch)
     if out is not None:
-        write_json(out / RESULT_NAME, result_summary(result))
+        if distributed.is_main():
+            write_json(out / RESULT_NAME, result_summary(result))
     return result
 
 
