@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
+import zipfile
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -264,18 +266,102 @@ def build_parser() -> argparse.ArgumentParser:
         prog="mgpi", formatter_class=Formatter,
         description="MGpi (AAMAS 2020): expert demonstrations, behaviour cloning, evaluation.",
     )
+    parser.add_argument("--debug", action="store_true",
+                        help="show the Python traceback of an error instead of one line")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for add in SUBCOMMANDS.values():
         add(subparsers)
     return parser
 
 
+#: Errors a user's input causes (bad option, folder, file, device, environment): one line and
+#: exit status 2. Anything else is a bug and keeps its traceback.
+USER_ERRORS: tuple[type[BaseException], ...] = (
+    ValueError, OSError, EOFError, zipfile.BadZipFile, KeyError, IndexError, ModuleNotFoundError,
+)
+#: Names of the local variables that hold the file being read, in the project's readers.
+_PATH_NAMES = ("path", "file", "filename", "folder", "out", "out_dir")
+
+
+def _file_in_traceback(error: BaseException) -> str | None:
+    """The file or folder the innermost frame of ``error`` was working on, if it names one.
+
+    ``EOFError``, ``BadZipFile`` and ``KeyError`` from NumPy or a dict say what is wrong but
+    not where; the reader's local ``path`` (or ``file`` ...) does.
+    """
+    frames = []
+    tb = error.__traceback__
+    while tb is not None:
+        frames.append(tb.tb_frame)
+        tb = tb.tb_next
+    for frame in reversed(frames):
+        for name in _PATH_NAMES:
+            value = frame.f_locals.get(name)
+            if isinstance(value, (str, os.PathLike)) and str(value):
+                return os.fspath(value)
+    return None
+
+
+def describe_error(error: BaseException) -> str:
+    """One line that says what is wrong and with which file or option."""
+    where = _file_in_traceback(error)
+    if isinstance(error, OSError) and error.filename:
+        hints = {
+            PermissionError: "check its permissions, or write somewhere else (--out)",
+            FileExistsError: "a file is in the way where a folder is needed: remove it or choose another --out",
+            NotADirectoryError: "a file is in the way where a folder is needed: choose another --out",
+            IsADirectoryError: "this is a folder where a file is expected",
+            FileNotFoundError: "no such file or folder",
+        }
+        hint = next((text for kind, text in hints.items() if isinstance(error, kind)), None)
+        message = f"{error.strerror or type(error).__name__}: {error.filename}"
+        return f"{message} ({hint})" if hint and hint != "no such file or folder" else message
+    if isinstance(error, (EOFError, zipfile.BadZipFile)):
+        detail = str(error) or type(error).__name__
+        return (f"{where or 'a file'} is empty or truncated ({detail}): delete it and write it again"
+                if where else f"a file is empty or truncated ({detail})")
+    if isinstance(error, KeyError):
+        key = error.args[0] if error.args else "?"
+        return f"missing entry {key!r}" + (f" in {where}" if where else "") + ": not a file this version wrote?"
+    if isinstance(error, ModuleNotFoundError) and error.name and str(error).startswith("No module"):
+        return f"this needs the Python package {error.name!r}, which is not installed"
+    message = str(error) or type(error).__name__
+    if where and where not in message and isinstance(error, IndexError):
+        message += f" (while reading {where})"
+    return message
+
+
+def _check_device(args: argparse.Namespace) -> None:
+    """Refuse an unusable ``--device`` before any data is loaded."""
+    device = getattr(args, "device", None)
+    if isinstance(device, str):
+        from mgpi_agent.devices import resolve_device
+
+        resolve_device(device)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    """Run one ``mgpi`` command; a user's mistake prints one line to stderr and returns 2.
+
+    ``mgpi --debug ...`` (the flag may stand anywhere) re-raises instead, with the traceback.
+    """
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv
+    rest = [a for a in argv if a != "--debug"]  # a global flag, also accepted after the command
+    args = build_parser().parse_args(["--debug", *rest] if debug else rest)
     try:
+        _check_device(args)
         return int(args.func(args) or 0)
-    except (ValueError, FileNotFoundError) as error:
-        print(f"mgpi {args.command}: error: {error}", file=sys.stderr)
+    except KeyboardInterrupt:
+        if debug:
+            raise
+        print(f"mgpi {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except USER_ERRORS as error:
+        if debug:
+            raise
+        print(f"mgpi {args.command}: error: {describe_error(error)} (mgpi --debug shows the traceback)",
+              file=sys.stderr)
         return 2
 
 

@@ -16,11 +16,14 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
 
-from mgpi_agent.demonstrations import DemoSet, Episode
+from mgpi_agent.demonstrations import DemoSet, Episode, _episode_file
+from mgpi_agent.episode_checks import EpisodeFileError as EpisodeFileError  # re-exported
+from mgpi_agent.episode_checks import check_episode_arrays
 from social_party_env.core.observation import (
     Observation,
     observe,
@@ -96,6 +99,8 @@ class WindowDataset:
         if int(n_neighbours) < 1 or int(history) < 1:
             raise ValueError(f"need n_neighbours >= 1 and history >= 1, got J={n_neighbours}, H={history}")
         self.n_actions = n_actions.pop()
+        for e in episodes:
+            check_episode(e, demo_set.path)
         self.scenario = episodes[0].scenario
         self.n_neighbours = int(n_neighbours)
         self.history = int(history)
@@ -226,6 +231,20 @@ class WindowDataset:
             indices = indices[torch.randperm(indices.numel(), generator=generator)]
         for start in range(0, indices.numel(), batch_size):
             yield self.batch(indices[start : start + batch_size])
+
+
+def check_episode(episode: Episode, folder: str | None = None) -> None:
+    """:class:`EpisodeFileError` (a ``ValueError``) naming the file if ``episode``'s arrays are damaged.
+
+    Run before any tensor is built, so that a bad file stops the run at load, not in a batch.
+    """
+    name = _episode_file(episode.episode, episode.scenario, episode.layout_source, episode.layout_index)
+    where = str(Path(folder) / name) if folder else name
+    arrays = {
+        "positions": episode.positions, "gazes": episode.gazes, "actions": episode.actions,
+        "group_ids": episode.group_ids, "expert_probs": episode.expert_probs,
+    }
+    check_episode_arrays(arrays, episode.n_actions, where)
 
 
 def two_fold_split(demo_set: DemoSet, seed: int = 0) -> tuple[DemoSet, DemoSet]:
