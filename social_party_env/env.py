@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Mapping
 from numbers import Integral
 from typing import Any
@@ -21,6 +22,20 @@ REWARD_MODES = ("expert", "none")
 OBSERVATION_FORMATS = ("flat", "dict")
 MAX_NEIGHBOURS = 64
 MAX_HISTORY = 256
+#: Longest episode (steps). The env keeps the whole trajectory (for observation histories and
+#: :meth:`SocialPartyEnv.trajectory`); beyond this a typo such as ``max_cycles=10**9`` would
+#: try to allocate gigabytes instead of failing.
+MAX_CYCLES = 100_000
+#: Largest distance between two people of a layout (metres) that the env accepts. Real and
+#: procedural scenes span at most 10 m (procedural 10.0, synthetic 7.5, coffee break 5.9,
+#: cocktail party 4.0); a folder in millimetres read as metres spans thousands.
+MAX_LAYOUT_SPAN_M = 25.0
+#: Bound of every ``rel_pos`` coordinate of the observation Box (metres): the largest layout
+#: span plus room for the dynamic scenario's walkers, who stand at most a few metres outside
+#: the scene's outline while joining a group.
+POSITION_BOUND_M = MAX_LAYOUT_SPAN_M + 5.0
+#: Bound of the absolute coordinates in :meth:`SocialPartyEnv.state` (metres from the origin).
+STATE_BOUND_M = 1e3
 
 
 class SocialPartyEnv(ParallelEnv):
@@ -55,7 +70,7 @@ class SocialPartyEnv(ParallelEnv):
             raise ValueError(f"params.scenario={params.scenario!r} but scenario={scenario!r}")
         _check_int("n_neighbours", n_neighbours, 1, MAX_NEIGHBOURS)
         _check_int("history", history, 1, MAX_HISTORY)
-        _check_int("max_cycles", max_cycles, 1, 10**7)
+        _check_int("max_cycles", max_cycles, 1, MAX_CYCLES)
         if reward not in REWARD_MODES:
             raise ValueError(f"unknown reward {reward!r}: expected one of {REWARD_MODES}")
         if observation_format not in OBSERVATION_FORMATS:
@@ -83,7 +98,12 @@ class SocialPartyEnv(ParallelEnv):
         self._observation_space = _observation_space(self.observation_layout, observation_format)
         self._action_space = spaces.Discrete(self.n_actions)
         n_max = len(self.possible_agents)
-        self.state_space = spaces.Box(-1e3, 1e3, shape=(n_max * (5 + self.n_actions),), dtype=np.float32)
+        self.state_space = spaces.Box(
+            -STATE_BOUND_M, STATE_BOUND_M, shape=(n_max * (5 + self.n_actions),), dtype=np.float32
+        )
+        # PettingZoo's dict attributes, for libraries that read them instead of the methods
+        self.observation_spaces = {a: self._observation_space for a in self.possible_agents}
+        self.action_spaces = {a: self._action_space for a in self.possible_agents}
         self._seed_sequence = np.random.SeedSequence()
         self._make_generators(None)
         self.world: World | None = None
@@ -102,7 +122,7 @@ class SocialPartyEnv(ParallelEnv):
 
     def reset(self, seed: int | None = None, options: Mapping[str, Any] | None = None):
         if seed is not None:
-            self._make_generators(seed)
+            self._make_generators(_check_seed(seed))
         options = dict(options or {})
         if "layout" in options and options["layout"] is not None:
             index = options["layout"]
@@ -116,6 +136,7 @@ class SocialPartyEnv(ParallelEnv):
             index = int(self._layout_rng.integers(len(self.layout_source)))
         self.layout_index = index
         self.layout = self.layout_source[index]
+        _check_layout_span(self.layout)
         self.world = world_rules.initial(self.layout, self.params, self._world_rng)
         n = self.world.n_agents
         self.agents = self.possible_agents[:n]
@@ -265,20 +286,13 @@ class SocialPartyEnv(ParallelEnv):
             raise KeyError(f"missing action(s) for agent(s) {missing}: every live agent must act")
         joint = np.empty(len(self.agents), dtype=np.int64)
         for i, agent in enumerate(self.agents):
-            value = actions[agent]
-            if isinstance(value, np.ndarray) and value.size == 1:
-                value = value.reshape(()).item()
-            if isinstance(value, (bool, np.bool_)) or not isinstance(value, Integral):
-                raise TypeError(
-                    f"action for {agent} must be an integer in [0, {self.n_actions - 1}], got {value!r} "
-                    f"({type(value).__name__})"
-                )
-            if not 0 <= int(value) < self.n_actions:
+            value = _action_index(actions[agent], agent, self.n_actions)
+            if not 0 <= value < self.n_actions:
                 raise ValueError(
-                    f"action {int(value)} for {agent} is out of range: the {self.scenario} scenario has "
+                    f"action {value} for {agent} is out of range: the {self.scenario} scenario has "
                     f"actions 0 .. {self.n_actions - 1}"
                 )
-            joint[i] = int(value)
+            joint[i] = value
         return joint
 
     def _check_agent_name(self, agent: str) -> None:
@@ -300,6 +314,55 @@ class SocialPartyEnv(ParallelEnv):
         return state
 
 
+def _action_index(value: Any, agent: str, n_actions: int) -> int:
+    """An action as a Python int: ints, NumPy integers, 0-d (or one-element) integer arrays and tensors.
+
+    ``operator.index`` accepts exactly the integer types (it refuses floats and 0-d float
+    tensors); booleans are refused on purpose, ``True`` is not an action.
+    """
+    if isinstance(value, np.ndarray) and value.size == 1:
+        value = value.reshape(())[()]
+    dtype = str(getattr(value, "dtype", ""))
+    if isinstance(value, (bool, np.bool_)) or "bool" in dtype:
+        raise TypeError(f"action for {agent} must be an integer in [0, {n_actions - 1}], got the boolean {value!r}")
+    if getattr(value, "ndim", 0) != 0 and getattr(value, "numel", lambda: 2)() == 1:
+        value = value.reshape(())  # a one-element tensor
+    try:
+        return operator.index(value)
+    except TypeError:
+        raise TypeError(
+            f"action for {agent} must be an integer in [0, {n_actions - 1}], got {value!r} "
+            f"({type(value).__name__})"
+        ) from None
+
+
+def _check_seed(seed: Any) -> int:
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, Integral) or int(seed) < 0:
+        raise ValueError(f"reset(seed=...) must be None or a non-negative integer, got seed={seed!r}")
+    return int(seed)
+
+
+def _check_layout_span(layout: Any) -> None:
+    """A clear error for a layout the observation Box cannot hold (e.g. millimetres read as metres)."""
+    positions = np.asarray(layout.positions, dtype=np.float64)
+    offsets = positions[:, None, :] - positions[None, :, :]
+    span = float(np.sqrt((offsets**2).sum(axis=-1).max()))
+    where = f"layout {layout.source}[{layout.index}]"
+    if span > MAX_LAYOUT_SPAN_M:
+        raise ValueError(
+            f"{where} spans {span:,.1f} m (its two farthest people), more than the "
+            f"{MAX_LAYOUT_SPAN_M:g} m the observation space allows (social_party_env.env.MAX_LAYOUT_SPAN_M): "
+            "are its positions in metres? A data-set folder in other units needs "
+            "DatasetLayouts(path, scale=units_per_metre), e.g. scale=1000 for millimetres"
+        )
+    farthest = float(np.abs(positions).max())
+    if farthest > STATE_BOUND_M - POSITION_BOUND_M:
+        raise ValueError(
+            f"{where} has a person {farthest:,.1f} m from the origin; state() holds coordinates up to "
+            f"{STATE_BOUND_M:g} m: centre the layout"
+        )
+
+
 def _check_int(name: str, value: Any, low: int, high: int) -> None:
     if isinstance(value, bool) or not isinstance(value, Integral) or not low <= int(value) <= high:
         raise ValueError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
@@ -308,7 +371,7 @@ def _check_int(name: str, value: Any, low: int, high: int) -> None:
 def _observation_space(layout: ObservationLayout, observation_format: str) -> spaces.Space:
     bounds = {
         "rel_gaze": (-1.0 - 1e-5, 1.0 + 1e-5),  # unit vectors; the margin absorbs float rounding
-        "rel_pos": (-1e3, 1e3),  # metres; any room up to a kilometre across
+        "rel_pos": (-POSITION_BOUND_M, POSITION_BOUND_M),  # metres; see MAX_LAYOUT_SPAN_M
         "neighbour_actions": (0.0, 1.0),
         "own_actions": (0.0, 1.0),
         "mask": (0.0, 1.0),

@@ -63,6 +63,22 @@ a folder of `.mat` files in the public format, or a sequence of `Layout`.
 `n_neighbours`: J. `history`: H (steps). `max_cycles`: steps before truncation.
 `params`: a `WorldParams` with every rule's constant.
 `render_mode`: `None`, `"rgb_array"` or `"human"`.
+`pad_agents`: `True` lists every possible agent at every step (see "Fixed agent set").
+
+## Fixed agent set
+
+A party has 5 to 14 people, so `agents` changes from episode to episode. Libraries that
+need one fixed set of agents (SuperSuit's vector envs, TorchRL, BenchMARL, Tianshou) take
+`parallel_env(pad_agents=True)`: `agents == possible_agents` at every step; a slot with
+nobody in the scene gets zero observations and zero reward, its actions are ignored, and
+`infos[slot]["present"]` is 0 (1 for real people). It is `wrappers.pad_agents_v0(parallel_env())`.
+
+## Limits
+
+`max_cycles` <= 100,000 (`env.MAX_CYCLES`). A layout may span at most 25 m between its two
+farthest people (`env.MAX_LAYOUT_SPAN_M`): the observation Box bounds `rel_pos` at +/-30 m
+(`env.POSITION_BOUND_M`), so that bounds-based normalisers see real distances; a layout in
+other units (a folder in millimetres read at `scale=1.0`) is refused at `reset()`.
 
 ## Version History
 
@@ -71,27 +87,115 @@ a folder of `.mat` files in the public format, or a sequence of `Layout`.
 
 from __future__ import annotations
 
-from pettingzoo.utils import parallel_to_aec, wrappers
+from typing import Any
 
+from pettingzoo.utils import wrappers
+from pettingzoo.utils.conversions import parallel_to_aec_wrapper
+
+from social_party_env.core.params import WorldParams
 from social_party_env.env import SocialPartyEnv
+from social_party_env.wrappers import PadAgents, pad_agents_v0
 
 __all__ = ["env", "parallel_env", "raw_env", "metadata"]
 
 metadata = SocialPartyEnv.metadata
 
 
-def parallel_env(**kwargs) -> SocialPartyEnv:
-    """The native parallel env (simultaneous moves)."""
-    return SocialPartyEnv(**kwargs)
+def parallel_env(
+    scenario: str = "static",
+    layouts: Any = "procedural",
+    data_dir: str | None = None,
+    n_neighbours: int = 12,
+    history: int = 15,
+    max_cycles: int = 600,
+    reward: str = "expert",
+    observation_format: str = "flat",
+    params: WorldParams | None = None,
+    render_mode: str | None = None,
+    pad_agents: bool = False,
+) -> SocialPartyEnv | PadAgents:
+    """The native parallel env (simultaneous moves).
+
+    Args:
+        scenario: ``"static"`` (6 actions) or ``"dynamic"`` (adds walking to another group).
+        layouts: ``"procedural"``, ``"synthetic"``, ``"coffee_break"``, ``"cocktail_party"``,
+            ``"real"``, a folder of ``.mat`` files in the public format, or a sequence of
+            :class:`~social_party_env.Layout`.
+        data_dir: folder of the data sets (default: ``$SOCIAL_PARTY_DATA``).
+        n_neighbours: J, neighbour slots per observation (1 .. 64).
+        history: H, steps of history per observation (1 .. 256).
+        max_cycles: steps before truncation (1 .. 100,000).
+        reward: ``"expert"`` (the expert's probability of the action taken) or ``"none"``.
+        observation_format: ``"flat"`` (one float32 vector) or ``"dict"`` (a ``Dict`` space).
+        params: a :class:`~social_party_env.WorldParams` with every rule's constant
+            (default: ``WorldParams(scenario=scenario)``).
+        render_mode: ``None``, ``"rgb_array"`` or ``"human"``.
+        pad_agents: list every possible agent at every step (absent slots zero-filled,
+            ``infos[a]["present"] == 0``), for libraries that need a fixed agent set; the
+            result is ``wrappers.pad_agents_v0`` over the env.
+
+    Returns:
+        A :class:`~social_party_env.env.SocialPartyEnv`, or a
+        :class:`~social_party_env.wrappers.PadAgents` over one with ``pad_agents=True``.
+    """
+    base = SocialPartyEnv(
+        scenario=scenario, layouts=layouts, data_dir=data_dir, n_neighbours=n_neighbours,
+        history=history, max_cycles=max_cycles, reward=reward,
+        observation_format=observation_format, params=params, render_mode=render_mode,
+    )
+    return pad_agents_v0(base) if pad_agents else base
 
 
-def raw_env(**kwargs):
-    """The AEC version, without the order-enforcing and bounds wrappers."""
-    return parallel_to_aec(parallel_env(**kwargs))
+def raw_env(
+    scenario: str = "static",
+    layouts: Any = "procedural",
+    data_dir: str | None = None,
+    n_neighbours: int = 12,
+    history: int = 15,
+    max_cycles: int = 600,
+    reward: str = "expert",
+    observation_format: str = "flat",
+    params: WorldParams | None = None,
+    render_mode: str | None = None,
+):
+    """The bare AEC (turn-based) conversion of :func:`parallel_env`, without any wrapper.
+
+    Arguments as for :func:`parallel_env`. Returns PettingZoo's
+    ``pettingzoo.utils.conversions.parallel_to_aec_wrapper`` over the parallel env, as is
+    (``pettingzoo.utils.parallel_to_aec`` would add an ``OrderEnforcingWrapper``);
+    :func:`env` adds PettingZoo's standard wrappers.
+    """
+    return parallel_to_aec_wrapper(
+        parallel_env(
+            scenario=scenario, layouts=layouts, data_dir=data_dir, n_neighbours=n_neighbours,
+            history=history, max_cycles=max_cycles, reward=reward,
+            observation_format=observation_format, params=params, render_mode=render_mode,
+        )
+    )
 
 
-def env(**kwargs):
-    """The AEC version with PettingZoo's standard wrappers."""
-    aec = raw_env(**kwargs)
+def env(
+    scenario: str = "static",
+    layouts: Any = "procedural",
+    data_dir: str | None = None,
+    n_neighbours: int = 12,
+    history: int = 15,
+    max_cycles: int = 600,
+    reward: str = "expert",
+    observation_format: str = "flat",
+    params: WorldParams | None = None,
+    render_mode: str | None = None,
+):
+    """The AEC version with PettingZoo's standard wrappers: :func:`raw_env` inside
+    ``AssertOutOfBoundsWrapper`` (actions checked) and ``OrderEnforcingWrapper`` (``reset``
+    before ``step``).
+
+    Arguments as for :func:`parallel_env`.
+    """
+    aec = raw_env(
+        scenario=scenario, layouts=layouts, data_dir=data_dir, n_neighbours=n_neighbours,
+        history=history, max_cycles=max_cycles, reward=reward,
+        observation_format=observation_format, params=params, render_mode=render_mode,
+    )
     aec = wrappers.AssertOutOfBoundsWrapper(aec)
     return wrappers.OrderEnforcingWrapper(aec)

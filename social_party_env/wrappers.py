@@ -15,11 +15,32 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
 from pettingzoo.utils.wrappers import BaseParallelWrapper
+
+
+def zeros_like_space(space: spaces.Space) -> Any:
+    """An all-zero observation of ``space`` (a ``Box`` or a ``Dict`` of them)."""
+    if isinstance(space, spaces.Dict):
+        return {name: zeros_like_space(sub) for name, sub in space.spaces.items()}
+    if isinstance(space, spaces.Box):
+        return np.zeros(space.shape, dtype=space.dtype)
+    raise TypeError(f"pad_agents_v0: cannot zero-fill an observation space of type {type(space).__name__}")
 
 
 class PadAgents(BaseParallelWrapper):
     """Always expose ``possible_agents``; absent slots are zero-filled (see module docs)."""
+
+    def __init__(self, env: Any) -> None:
+        if not isinstance(env, ParallelEnv):
+            raise TypeError(
+                f"pad_agents_v0 wraps a parallel env (social_party_v0.parallel_env()), got "
+                f"{type(env).__name__}, an AEC env or something else: use "
+                "social_party_v0.parallel_env(pad_agents=True)"
+            )
+        super().__init__(env)
+        zeros_like_space(env.observation_space(env.possible_agents[0]))  # a clear error up front
 
     def reset(self, seed: int | None = None, options: dict | None = None):
         observations, infos = self.env.reset(seed=seed, options=options)
@@ -43,8 +64,11 @@ class PadAgents(BaseParallelWrapper):
         return observations, rewards, terminations, truncations, infos
 
     def _pad(self, observations: dict, infos: dict):
-        zeros = np.zeros(self.observation_space(self.possible_agents[0]).shape, dtype=np.float32)
-        observations = {a: observations.get(a, zeros) for a in self.possible_agents}
+        space = self.observation_space(self.possible_agents[0])
+        # a fresh zero array per absent slot: a caller writing into one never changes another
+        observations = {
+            a: observations[a] if a in observations else zeros_like_space(space) for a in self.possible_agents
+        }
         infos = {
             a: {**infos[a], "present": 1} if a in infos else {"group_id": -1, "expert_action": 0, "present": 0}
             for a in self.possible_agents

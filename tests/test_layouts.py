@@ -45,10 +45,10 @@ def data_dir() -> Path:
 @pytest.fixture(scope="module")
 def reference_dir(data_dir: Path) -> Path:
     ref = Path(
-        os.environ.get("SOCIAL_PARTY_GCFF_REFERENCE", data_dir.parent / "reference" / "gcff")
+        os.environ.get("SOCIAL_PARTY_REFERENCE", data_dir.parent / "reference" / "gcff")
     )
     if not (ref / "out_Synth.txt").is_file():
-        pytest.skip(f"GCFF reference outputs not found in {ref} (set SOCIAL_PARTY_GCFF_REFERENCE)")
+        pytest.skip(f"GCFF reference outputs not found in {ref} (set SOCIAL_PARTY_REFERENCE)")
     return ref
 
 
