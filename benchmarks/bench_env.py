@@ -3,7 +3,9 @@
     python benchmarks/bench_env.py [--steps 3000]
 
 Prints a Markdown table. The reference (mpe2's simple_spread_v3, 10 agents, random
-actions) runs in the same process so that the ratio is meaningful on a noisy machine.
+actions) runs in the same process so that the ratio is meaningful on a noisy machine;
+it comes with the ``bench`` extra (``pip install -e ".[bench]"``), and without it the
+benchmark stops with that command instead of printing a table without its reference.
 """
 
 from __future__ import annotations
@@ -48,11 +50,18 @@ def time_social_party(n_people: int, policy: str, steps: int, scenario: str) -> 
     return steps / elapsed, steps * n_people / elapsed
 
 
-def time_simple_spread(steps: int) -> tuple[float, float] | None:
+class MissingReference(RuntimeError):
+    """The reference env of the ratio column is not installed."""
+
+
+def time_simple_spread(steps: int) -> tuple[float, float]:
     try:
         from mpe2 import simple_spread_v3
-    except ImportError:
-        return None
+    except ImportError as error:
+        raise MissingReference(
+            "bench_env.py compares against mpe2's simple_spread_v3, and mpe2 is not installed: "
+            "pip install -e '.[bench]'"
+        ) from error
     env = simple_spread_v3.parallel_env(N=10, max_cycles=25)
     env.reset(seed=0)
     for agent in env.possible_agents:
@@ -73,17 +82,19 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--steps", type=int, default=3000, help="parallel steps timed per row")
     parser.add_argument("--scenario", default="dynamic", choices=["static", "dynamic"])
     args = parser.parse_args(argv)
-    reference = time_simple_spread(max(args.steps // 5, 200))
+    try:
+        reference = time_simple_spread(max(args.steps // 5, 200))
+    except MissingReference as error:
+        raise SystemExit(f"error: {error}") from None
     print(f"machine: {platform.processor() or platform.machine()}, python {platform.python_version()}, one process")
     print(f"social_party_v0 {args.scenario}, J=12, H=15\n")
     print("| env | agents | actions | parallel steps/s | agent-steps/s | x simple_spread (agent-steps) |")
     print("|---|---|---|---|---|---|")
-    if reference is not None:
-        print(f"| mpe2 simple_spread_v3 | 10 | random | {reference[0]:,.0f} | {reference[1]:,.0f} | 1.00 |")
+    print(f"| mpe2 simple_spread_v3 | 10 | random | {reference[0]:,.0f} | {reference[1]:,.0f} | 1.00 |")
     for n_people in (6, 12):
         for policy in ("expert", "random"):
             steps_s, agent_steps_s = time_social_party(n_people, policy, args.steps, args.scenario)
-            ratio = f"{agent_steps_s / reference[1]:.2f}" if reference else "n/a"
+            ratio = f"{agent_steps_s / reference[1]:.2f}"
             print(f"| social_party_v0 | {n_people} | {policy} | {steps_s:,.0f} | {agent_steps_s:,.0f} | {ratio} |")
 
 

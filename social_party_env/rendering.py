@@ -74,8 +74,14 @@ SINGLETON_COLOUR = "#c8c8c8"
 _BACKGROUND = "#ffffff"
 _GAZE_COLOUR = "#333333"
 _DPI = 100
+#: The figure is laid out at this size (inches, at ``_DPI``) and rasterised at ``size_px`` by
+#: changing the resolution only, so that fonts, legend and axes keep their places at every
+#: frame size (a smaller frame is the same picture, scaled; nothing is cut at the edges).
+_DESIGN_INCHES = 6.4
 # axes rectangle in figure fractions (left, bottom, width, height); the legend goes below
-_AXES_RECT = (0.09, 0.175, 0.88, 0.77)
+_AXES_RECT = (0.09, 0.2, 0.88, 0.745)
+#: Smallest frame side at which the legend's text stays legible (about 7 pixels high).
+READABLE_SIZE_PX = 480
 
 
 def _rgb(colour: str) -> np.ndarray:
@@ -193,7 +199,8 @@ class FrameRenderer:
 
     Args:
         scenario: ``"static"`` or ``"dynamic"``; the legend lists that scenario's actions.
-        size_px: width and height of the frame (pixels).
+        size_px: width and height of the frame (pixels). The picture is the same at every size;
+            below :data:`READABLE_SIZE_PX` its text gets hard to read.
         title: text above the scene; ``None`` gives ``"<scenario> scenario"``.
         margin_m: free space around the agents when the renderer picks bounds (metres).
     """
@@ -219,8 +226,9 @@ class FrameRenderer:
         self.size_px = int(size_px)
         self.margin_m = float(margin_m)
         self._title = title
+        self._dpi = self.size_px / _DESIGN_INCHES
         self._figure = Figure(
-            figsize=(self.size_px / _DPI, self.size_px / _DPI), dpi=_DPI, facecolor=_BACKGROUND
+            figsize=(_DESIGN_INCHES, _DESIGN_INCHES), dpi=self._dpi, facecolor=_BACKGROUND
         )
         self._canvas = FigureCanvasAgg(self._figure)
         self._ax = self._figure.add_axes(_AXES_RECT)
@@ -342,15 +350,16 @@ class FrameRenderer:
                     [], [], color="#555555", linewidth=1.2, linestyle="--", label="walks to group"
                 )
             )
-        self._figure.legend(
+        self._legend = self._figure.legend(
             handles=handles,
             loc="lower center",
             ncol=3,
-            fontsize=7.5,
+            fontsize=8.5,
             frameon=False,
-            bbox_to_anchor=(0.53, 0.0),
-            handlelength=1.8,
-            columnspacing=1.2,
+            bbox_to_anchor=(0.5, 0.005),
+            handlelength=1.6,
+            handletextpad=0.5,
+            columnspacing=1.0,
         )
 
     def _axes_aspect(self) -> float:
@@ -397,7 +406,6 @@ class FrameRenderer:
 
     def _build_agents(self, n: int) -> None:
         from matplotlib.collections import EllipseCollection, LineCollection, PathCollection
-        from matplotlib.patches import FancyArrowPatch
         from matplotlib.transforms import Affine2D
 
         ax = self._ax
@@ -442,19 +450,7 @@ class FrameRenderer:
             zorder=3,
         )
         self._walk = LineCollection([], colors="#555555", linewidths=1.2, linestyles="--", zorder=1)
-        self._talk = [
-            FancyArrowPatch(
-                (0, 0),
-                (1, 1),
-                arrowstyle="-|>",
-                mutation_scale=16,
-                linewidth=2.4,
-                connectionstyle="arc3,rad=0.18",
-                zorder=5,
-                visible=False,
-            )
-            for _ in range(n)
-        ]
+        self._talk = [_talk_arrow() for _ in range(n)]
         # slot numbers as one collection of glyph outlines: far cheaper than n Text artists
         self._labels = PathCollection(
             [_centred_text_path(str(i), 7.0) for i in range(n)],
@@ -464,24 +460,8 @@ class FrameRenderer:
             edgecolors="none",
             zorder=6,
         )
-        self._labels.set_transform(Affine2D().scale(_DPI / 72.0))  # points to pixels
-        self._step = ax.text(
-            0.015,
-            0.985,
-            "",
-            transform=ax.transAxes,
-            ha="left",
-            va="top",
-            fontsize=10,
-            fontweight="bold",
-            zorder=7,
-            bbox={
-                "boxstyle": "round,pad=0.25",
-                "facecolor": "white",
-                "edgecolor": "#999999",
-                "alpha": 0.9,
-            },
-        )
+        self._labels.set_transform(Affine2D().scale(self._dpi / 72.0))  # points to pixels
+        self._step = _step_text(ax)
         ax.add_collection(self._walk)
         ax.add_collection(self._bodies)
         ax.add_collection(self._heads)
@@ -542,6 +522,38 @@ class FrameRenderer:
         self._walk.set_segments(segments)
         self._walk.set_visible(bool(segments))
         self._step.set_text(f"step {world.t}")
+
+
+def _talk_arrow() -> Any:
+    """An (initially hidden) arrow from an addresser or responder to its partner."""
+    from matplotlib.patches import FancyArrowPatch
+
+    return FancyArrowPatch(
+        (0, 0),
+        (1, 1),
+        arrowstyle="-|>",
+        mutation_scale=16,
+        linewidth=2.4,
+        connectionstyle="arc3,rad=0.18",
+        zorder=5,
+        visible=False,
+    )
+
+
+def _step_text(ax: Any) -> Any:
+    """The boxed step counter in the top-left corner of the axes."""
+    return ax.text(
+        0.015,
+        0.985,
+        "",
+        transform=ax.transAxes,
+        ha="left",
+        va="top",
+        fontsize=10,
+        fontweight="bold",
+        zorder=7,
+        bbox={"boxstyle": "round,pad=0.25", "facecolor": "white", "edgecolor": "#999999", "alpha": 0.9},
+    )
 
 
 _CACHE: dict[tuple[str, int], FrameRenderer] = {}
@@ -709,7 +721,8 @@ def save_video(frames: Sequence[np.ndarray], path: str | os.PathLike[str], fps: 
 
     The video is written to a temporary file in the same folder and moved into place with
     :func:`os.replace`, so that ``path`` never holds a half-written video. MP4 needs the
-    ``imageio-ffmpeg`` package. Note that GIF writers merge identical consecutive frames.
+    ``imageio-ffmpeg`` package (the ``video`` extra: ``pip install 'social-party[video]'``);
+    without it a ``.mp4`` path raises ``ModuleNotFoundError`` before anything is written. Note that GIF writers merge identical consecutive frames.
 
     Returns:
         The path written.
@@ -725,9 +738,10 @@ def save_video(frames: Sequence[np.ndarray], path: str | os.PathLike[str], fps: 
     if fps < 1:
         raise ValueError(f"save_video: fps must be at least 1, got {fps}")
     if suffix == ".mp4" and importlib.util.find_spec("imageio_ffmpeg") is None:
-        raise RuntimeError(
+        raise ModuleNotFoundError(
             f"save_video: writing {path.name} needs the imageio-ffmpeg package, which is not installed: "
-            "`pip install imageio-ffmpeg`, or save a .gif instead"
+            "`pip install 'social-party[video]'` (or `pip install imageio-ffmpeg`), or save a .gif instead",
+            name="imageio_ffmpeg",
         )
     stack = _check_frames(frames)
     path.parent.mkdir(parents=True, exist_ok=True)

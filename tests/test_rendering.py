@@ -180,17 +180,44 @@ def test_failed_write_leaves_nothing(tmp_path: Path) -> None:
     assert list(tmp_path.iterdir()) == []
 
 
-def test_mp4_needs_imageio_ffmpeg(tmp_path: Path) -> None:
+def test_mp4_without_imageio_ffmpeg_names_the_extra(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     import importlib.util
 
+    from social_party_env import rendering
+
+    real_find_spec = importlib.util.find_spec
+    monkeypatch.setattr(
+        rendering.importlib.util, "find_spec",
+        lambda name, *args: None if name == "imageio_ffmpeg" else real_find_spec(name, *args),
+    )
+    with pytest.raises(ModuleNotFoundError, match=r"social-party\[video\]"):
+        save_video(_distinct_frames(3), tmp_path / "episode.mp4")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_mp4_with_imageio_ffmpeg(tmp_path: Path) -> None:
+    pytest.importorskip("imageio_ffmpeg", reason="the video extra is not installed")
     path = tmp_path / "episode.mp4"
-    if importlib.util.find_spec("imageio_ffmpeg") is None:
-        with pytest.raises(RuntimeError, match="imageio-ffmpeg"):
-            save_video(_distinct_frames(3), path)
-    else:
-        save_video(_distinct_frames(3, size=64), path)
-        assert path.is_file() and path.stat().st_size > 0
+    save_video(_distinct_frames(3, size=64), path)
+    assert path.is_file() and path.stat().st_size > 0
     assert [p.name for p in tmp_path.iterdir() if p.name != "episode.mp4"] == []
+
+
+@pytest.mark.parametrize("size_px", [200, 320, 640, 900])
+@pytest.mark.parametrize("scenario", ["static", "dynamic"])
+def test_legend_and_axes_inside_the_frame(size_px: int, scenario: str) -> None:
+    """Nothing is cut at the edges at any size (the rollout GIF's legend once lost its left edge)."""
+    worlds = _episode(scenario, steps=2)
+    renderer = FrameRenderer(scenario, size_px=size_px)
+    frame = renderer.render(worlds[-1])
+    assert frame.shape == (size_px, size_px, 3)
+    figure = renderer._figure
+    boxes = [renderer._legend.get_window_extent(), renderer._ax.get_tightbbox(figure.canvas.get_renderer())]
+    for box in boxes:
+        assert box.x0 >= 0 and box.y0 >= 0, box
+        assert box.x1 <= size_px and box.y1 <= size_px, box
+    labels = [t.get_text() for t in renderer._legend.get_texts()]
+    assert "speaking" in labels and "listening" in labels
 
 
 def test_side_by_side() -> None:

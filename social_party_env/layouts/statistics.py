@@ -199,9 +199,10 @@ def main(argv: list[str] | None = None) -> int:
     from social_party_env.layouts.procedural import ProceduralLayouts
 
     parser = argparse.ArgumentParser(
-        prog="python -m social_party_env.layouts.statistics", description=__doc__.split("\n")[0]
+        prog="python -m social_party_env.layouts.statistics", description=__doc__.split("\n")[0],
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    parser.add_argument("--data-dir", default=None, help=f"data sets folder (else ${DATA_ENV_VAR})")
+    parser.add_argument("--data-dir", default=None, help=f"data sets folder (default: ${DATA_ENV_VAR})")
     parser.add_argument("--n", type=int, default=2000, help="procedural layouts to measure")
     parser.add_argument("--seed", type=int, default=0, help="procedural seed")
     args = parser.parse_args(argv)
