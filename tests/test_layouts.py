@@ -44,11 +44,11 @@ def data_dir() -> Path:
 
 @pytest.fixture(scope="module")
 def reference_dir(data_dir: Path) -> Path:
-    ref = Path(
-        os.environ.get("SOCIAL_PARTY_REFERENCE", data_dir.parent / "reference" / "gcff")
-    )
-    if not (ref / "out_Synth.txt").is_file():
-        pytest.skip(f"GCFF reference outputs not found in {ref} (set SOCIAL_PARTY_REFERENCE)")
+    from mgpi_agent.groups.gcff_reference import find_reference_dir  # the one lookup rule
+
+    ref = find_reference_dir(data_dir.parent / "reference" / "gcff")
+    if ref is None:
+        pytest.skip("GCFF reference outputs not found (set SOCIAL_PARTY_REFERENCE)")
     return ref
 
 

@@ -15,7 +15,7 @@ from social_party_env import social_party_v0
 
 def make_env() -> PettingZooEnv:
     # Tianshou steps AEC envs with a fixed agent list: pad the party's slots
-    return PettingZooEnv(parallel_to_aec(social_party_v0.parallel_env(max_cycles=50, pad_agents=True)))
+    return PettingZooEnv(parallel_to_aec(social_party_v0.parallel_env(max_cycles=20, pad_agents=True)))
 
 
 if __name__ == "__main__":
@@ -30,9 +30,9 @@ if __name__ == "__main__":
     collector = Collector(algorithm, envs, VectorReplayBuffer(20_000, len(envs)), exploration_noise=True)
     envs.seed(0)  # copy k is seeded with 0 + k
     collector.reset()
-    for _round in range(3):  # collect, then a few gradient steps on the shared Q-network
-        stats = collector.collect(n_step=1_400)
+    for _round in range(2):  # collect, then a few gradient steps on the shared Q-network
+        stats = collector.collect(n_step=560)  # one episode of each copy: 2 x 14 slots x 20 steps
         with policy_within_training_step(algorithm.policy):  # what Tianshou's trainers do
-            for _ in range(10):
+            for _ in range(5):
                 algorithm.update(buffer=collector.buffer, sample_size=256)
     print(f"{len(collector.buffer)} agent turns in the buffer, last round {stats.n_collected_episodes} episode(s)")
