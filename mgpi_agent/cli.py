@@ -302,8 +302,20 @@ def _file_in_traceback(error: BaseException) -> str | None:
     return None
 
 
+#: Longest message printed; the rest of a library's long explanation is in ``--debug``.
+_MESSAGE_CHARS = 400
+
+
 def describe_error(error: BaseException) -> str:
     """One line that says what is wrong and with which file or option."""
+    text = _describe(error)
+    first = next((line.strip() for line in text.splitlines() if line.strip()), type(error).__name__)
+    if len(first) > _MESSAGE_CHARS:
+        first = first[: _MESSAGE_CHARS - 3].rstrip() + "..."
+    return first
+
+
+def _describe(error: BaseException) -> str:
     where = _file_in_traceback(error)
     if isinstance(error, OSError) and error.filename:
         hints = {

@@ -183,11 +183,11 @@ def test_failed_write_leaves_nothing(tmp_path: Path) -> None:
 def test_mp4_without_imageio_ffmpeg_names_the_extra(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     import importlib.util
 
-    from social_party_env import rendering
+    from social_party_env import video
 
     real_find_spec = importlib.util.find_spec
     monkeypatch.setattr(
-        rendering.importlib.util, "find_spec",
+        video.importlib.util, "find_spec",
         lambda name, *args: None if name == "imageio_ffmpeg" else real_find_spec(name, *args),
     )
     with pytest.raises(ModuleNotFoundError, match=r"social-party\[video\]"):
