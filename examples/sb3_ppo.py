@@ -45,6 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from social_party_env import social_party_v0
+from social_party_env.files import atomic_path, write_text_atomic
 from social_party_env.scoring import Policy, expert_policy, mean_expert_reward, random_policy
 from social_party_env.wrappers import pad_agents_v0
 
@@ -179,9 +180,11 @@ def main(argv: Sequence[str] | None = None) -> dict[str, float]:
     ax.set_ylim(0, 1.05)
     ax.legend(loc="lower right", fontsize=8)
     fig.tight_layout()
-    fig.savefig(args.out / "sb3_ppo_reward.png", dpi=100)
+    with atomic_path(args.out / "sb3_ppo_reward.png") as temporary:  # never half a figure
+        fig.savefig(temporary, dpi=100, format="png")
     plt.close(fig)
-    (args.out / "sb3_ppo_results.json").write_text(
+    write_text_atomic(
+        args.out / "sb3_ppo_results.json",
         json.dumps({**results, "curve": callback.curve, "args": {k: str(v) for k, v in vars(args).items()}}, indent=1)
     )
 

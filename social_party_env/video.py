@@ -7,12 +7,13 @@ from __future__ import annotations
 
 import importlib.util
 import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from social_party_env.files import atomic_path
 
 
 def _check_frames(frames: Sequence[np.ndarray]) -> np.ndarray:
@@ -59,12 +60,7 @@ def save_video(frames: Sequence[np.ndarray], path: str | os.PathLike[str], fps: 
             name="imageio_ffmpeg",
         )
     stack = _check_frames(frames)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temp = tempfile.mkstemp(
-        dir=path.parent, prefix=f".{path.stem}.", suffix=f".tmp{suffix}"
-    )
-    os.close(handle)
-    try:
+    with atomic_path(path) as temp:
         if suffix == ".gif":
             import imageio.v3 as iio
 
@@ -80,11 +76,6 @@ def save_video(frames: Sequence[np.ndarray], path: str | os.PathLike[str], fps: 
                 macro_block_size=2,
                 pixelformat="yuv420p",
             )
-        os.replace(temp, path)
-    except BaseException:
-        if os.path.exists(temp):
-            os.remove(temp)
-        raise
     return path
 
 
