@@ -50,6 +50,15 @@ def test_pettingzoo_api(scenario: str, source: str) -> None:
     api_test(aec, num_cycles=60)
 
 
+@pytest.mark.parametrize("observation_format", ["flat", "dict"])
+def test_pettingzoo_api_fixed_slots(observation_format: str) -> None:
+    """parallel_env(pad_agents=True) passes PettingZoo's test too, in both observation formats."""
+    env = make("custom", max_cycles=25, pad_agents=True, observation_format=observation_format)
+    parallel_api_test(env, num_cycles=40)
+    observations, infos = env.reset(seed=3)
+    assert sorted(observations) == sorted(env.possible_agents) == sorted(infos)
+
+
 @pytest.mark.parametrize("scenario", SCENARIOS)
 def test_seed_tests(scenario: str) -> None:
     seed_test(lambda **kw: social_party_v0.env(scenario=scenario, max_cycles=30, **kw), num_cycles=20)
