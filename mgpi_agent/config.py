@@ -13,9 +13,9 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
-import torch
 
 from mgpi_agent._cli import cli
+from mgpi_agent.devices import resolve_device  # noqa: F401  (re-exported: one resolver)
 from mgpi_agent.models import ARCHITECTURES
 from social_party_env.env import MAX_HISTORY, MAX_NEIGHBOURS
 
@@ -133,20 +133,3 @@ SMALL = TrainConfig(epochs=4, batch_size=512, learning_rate=5e-3)
 #: Seconds, for tests and smoke runs.
 TINY = dataclasses.replace(SMALL, epochs=1, samples_per_epoch=1000, hidden_size=16)
 TRAIN_PRESETS: dict[str, TrainConfig] = {"paper": PAPER, "small": SMALL, "tiny": TINY}
-
-
-def resolve_device(device: str) -> torch.device:
-    """``auto`` -> ``cuda`` if available else ``cpu``; anything else as given (checked).
-
-    Raises:
-        ValueError: a device torch does not know, or ``cuda`` on a machine without CUDA.
-    """
-    if device == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    try:
-        resolved = torch.device(device)
-    except (RuntimeError, TypeError) as error:
-        raise ValueError(f"unknown torch device {device!r} (expected auto, cpu, cuda, cuda:N, ...)") from error
-    if resolved.type == "cuda" and not torch.cuda.is_available():
-        raise ValueError(f"device {device!r} asked for, but CUDA is not available here: use --device cpu")
-    return resolved
