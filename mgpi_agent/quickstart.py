@@ -127,63 +127,61 @@ def _scalar_metrics(metrics: dict[str, Any]) -> dict[str, Any]:
     return {k: metrics[k] for k in keys if k in metrics}
 
 
-def _frames(demo_set: Any, every: int) -> tuple[list[np.ndarray], list[np.ndarray], list[list[list[int]]]]:
-    """Simulated group-identification frames: positions, orientations, true groups (>= 2 people)."""
-    from mgpi_agent.groups.detector import labels_to_groups
-    from social_party_env.core.actions import Action
-
-    positions, orientations, truth = [], [], []
-    for episode in demo_set.episodes:
-        for t in range(0, episode.positions.shape[0], every):
-            groups = np.asarray(episode.group_ids[t], dtype=np.int64).copy()
-            moving = np.asarray(episode.actions[t]) == Action.MOVING
-            groups[moving] = groups.max() + 1 + np.arange(int(moving.sum()))  # walkers are alone
-            positions.append(np.asarray(episode.positions[t], dtype=np.float64))
-            gaze = np.asarray(episode.gazes[t], dtype=np.float64)
-            orientations.append(np.arctan2(gaze[:, 1], gaze[:, 0]))
-            truth.append(labels_to_groups(groups, min_size=2))
-    return positions, orientations, truth
-
-
-def _score_detector(detector: Any, positions: list, orientations: list, truth: list) -> dict[str, float]:
-    from mgpi_agent.groups.detector import labels_to_groups
-    from mgpi_agent.groups.metric import TOLERANCE_ALL, TOLERANCE_TWO_THIRDS, score_frames
-
-    detected = [labels_to_groups(detector(p, o), min_size=2) for p, o in zip(positions, orientations)]
+def _scores_payload(scores: Any, name: str) -> dict[str, float]:
+    """One frame set's P/R/F1 at both tolerances, flat (the report's keys)."""
     out: dict[str, float] = {}
-    for name, tolerance in (("t1", TOLERANCE_ALL), ("t23", TOLERANCE_TWO_THIRDS)):
-        s = score_frames(detected, truth, tolerance)
-        out.update({f"precision_{name}": s.precision, f"recall_{name}": s.recall, f"f1_{name}": s.f1})
-    out["n_frames"] = len(truth)
+    for key, tname in (("t1", "T=1"), ("t23", "T=2/3")):
+        s = scores.scores[tname][name]
+        out.update({f"precision_{key}": s.precision, f"recall_{key}": s.recall, f"f1_{key}": s.f1})
+    out["n_frames"] = scores.scores["T=1"][name].n_frames
     return out
 
 
-def _real_scores(gate_detector: Any, pose_detector: Any, data_dir: str) -> dict[str, Any]:
-    from mgpi_agent.groups.detector import labels_to_groups
-    from mgpi_agent.groups.metric import TOLERANCE_ALL, TOLERANCE_TWO_THIRDS, score_datasets
-    from social_party_env.layouts import DATASET_NAMES, make_layout_source
+def _real_scores(detectors: dict[str, tuple[Any, float]], data_dir: str) -> dict[str, Any]:
+    """Each ``key -> (distances, eps)`` on the public sets, by the groups package's scoring."""
+    from mgpi_agent.groups import evaluation as ev
 
-    truth: dict[str, list] = {}
-    detected: dict[str, dict[str, list]] = {"kpm_gate": {}, "pose_only": {}}
-    for name in DATASET_NAMES:
-        source = make_layout_source(name, data_dir=data_dir)
-        layouts = [source[k] for k in range(len(source))]
-        truth[name] = [labels_to_groups(lay.group_ids, min_size=2) for lay in layouts]
-        for key, detector in (("kpm_gate", gate_detector), ("pose_only", pose_detector)):
-            detected[key][name] = [labels_to_groups(detector(lay.positions, lay.orientations), min_size=2)
-                                   for lay in layouts]
+    real = ev.load_real_frames(data_dir)
     out: dict[str, Any] = {}
-    for key in detected:
-        out[key] = {}
-        for tname, tolerance in (("t1", TOLERANCE_ALL), ("t23", TOLERANCE_TWO_THIRDS)):
-            scores = score_datasets(detected[key], truth, tolerance)
-            rows = {n: {"precision": s.precision, "recall": s.recall, "f1": s.f1, "n_frames": s.n_frames}
-                    for n, s in scores.per_dataset.items()}
-            mean = scores.mean
-            rows["mean"] = {"precision": mean.precision, "recall": mean.recall, "f1": mean.f1,
-                            "n_frames": mean.n_frames}
-            out[key][tname] = rows
+    for key, (distance_fn, eps) in detectors.items():
+        scores = ev.score_real(distance_fn, real, eps)
+        out[key] = {tname: {n: {"precision": s.precision, "recall": s.recall, "f1": s.f1,
+                                "n_frames": s.n_frames} for n, s in scores.scores[tol].items()}
+                    for tname, tol in (("t1", "T=1"), ("t23", "T=2/3"))}
     return out
+
+
+def _group_identification(checkpoint: Path, train_fold: Any, test_fold: Any, every: int,
+                          out: Path, data_dir: str | None) -> dict[str, Any]:
+    """The main job's group step: eps chosen and detectors scored on simulated frames, by
+    the same functions as ``mgpi groups`` (:mod:`mgpi_agent.groups.evaluation`)."""
+    from mgpi_agent.groups import evaluation as ev
+    from mgpi_agent.groups.detector import cluster, labels_to_groups
+    from mgpi_agent.groups.gate import NumpyKPMGate
+    from mgpi_agent.models import load_checkpoint
+
+    model, _, _ = load_checkpoint(checkpoint)
+    gate = NumpyKPMGate.from_model(model, {"checkpoint": str(checkpoint)})
+    train_frames = ev.recorded_frames(train_fold.episodes, every)
+    test_frames = ev.recorded_frames(test_fold.episodes, every)
+    detectors = {"kpm_gate": (ev.gate_distances(gate), ev.GATE_EPS_GRID),
+                 "pose_only": (ev.pose_distances, ev.POSE_EPS_GRID)}
+    result: dict[str, Any] = {"gate_json": "kpm_gate.json", "frames_for_eps": len(train_frames)}
+    chosen: dict[str, tuple[Any, float]] = {}
+    for key, (distance_fn, grid) in detectors.items():
+        eps, f1 = ev.eps_on_simulated(distance_fn, train_frames, grid)
+        chosen[key] = (distance_fn, eps)
+        scores = ev.score_real(distance_fn, {"held_out": test_frames}, eps)
+        result[key] = {"eps": eps, "train_f1_t1": float(f1.max()), **_scores_payload(scores, "held_out")}
+    gate.with_metadata(eps=chosen["kpm_gate"][1], protocol="eps chosen on simulated training-fold frames").save(
+        out / "kpm_gate.json")
+    first = test_frames[0]
+    result["scene"] = {"true": [g for g in first.truth if len(g) > 1]}
+    for key, (distance_fn, eps) in chosen.items():
+        labels = cluster(distance_fn(first.positions, first.orientations), eps)
+        result["scene"][key] = labels_to_groups(labels, min_size=2)
+    result["real"] = _real_scores(chosen, data_dir) if data_dir is not None else None
+    return result
 
 
 def run_quickstart(
@@ -288,44 +286,7 @@ def run_quickstart(
     kpm = steps.run(5, "kpm_map", kpm_map)
 
     def groups() -> dict[str, Any]:
-        from mgpi_agent.groups.detector import (
-            GroupDetector,
-            choose_eps,
-            gate_distance_matrix,
-            pose_distance_matrix,
-        )
-        from mgpi_agent.groups.gate import NumpyKPMGate
-        from mgpi_agent.models import load_checkpoint
-
-        model, _, _ = load_checkpoint(checkpoint)
-        gate = NumpyKPMGate.from_model(model, {"checkpoint": str(checkpoint)})
-        pos_tr, ori_tr, truth_tr = _frames(train_fold, config.group_frame_every)
-        pos_te, ori_te, truth_te = _frames(test_fold, config.group_frame_every)
-        gate_candidates = np.round(np.linspace(0.02, 0.98, 49), 3)
-        pose_candidates = np.round(np.linspace(0.02, 0.6, 30), 3)
-        gate_eps, gate_f1 = choose_eps([gate_distance_matrix(p, o, gate) for p, o in zip(pos_tr, ori_tr)],
-                                       truth_tr, gate_candidates)
-        pose_eps, pose_f1 = choose_eps([pose_distance_matrix(p) for p in pos_tr], truth_tr, pose_candidates)
-        gate_detector = GroupDetector(gate.with_metadata(eps=gate_eps), eps=gate_eps)
-        pose_detector = GroupDetector.from_pose_only(pose_eps)
-        gate.with_metadata(eps=gate_eps, protocol="eps chosen on simulated training-fold frames").save(
-            out / "kpm_gate.json")
-        result: dict[str, Any] = {
-            "gate_json": "kpm_gate.json",
-            "kpm_gate": {"eps": gate_eps, "train_f1_t1": float(gate_f1.max()),
-                         **_score_detector(gate_detector, pos_te, ori_te, truth_te)},
-            "pose_only": {"eps": pose_eps, "train_f1_t1": float(pose_f1.max()),
-                          **_score_detector(pose_detector, pos_te, ori_te, truth_te)},
-            "frames_for_eps": len(truth_tr),
-            "real": None,
-        }
-        # one scene: the first held-out frame, detected by both
-        scene = {"true": truth_te[0], "kpm_gate": [g for g in gate_detector.groups(pos_te[0], ori_te[0]) if len(g) > 1],
-                 "pose_only": [g for g in pose_detector.groups(pos_te[0], ori_te[0]) if len(g) > 1]}
-        result["scene"] = scene
-        if data_dir is not None:
-            result["real"] = _real_scores(gate_detector, pose_detector, data_dir)
-        return result
+        return _group_identification(checkpoint, train_fold, test_fold, config.group_frame_every, out, data_dir)
 
     group_result = steps.run(6, "groups", groups, extra_key={"data_dir": data_dir})
 

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import mgpi_agent.groups as groups_pkg
+import mgpi_agent.groups.gate as gate_module
 from mgpi_agent.groups.detector import (
     GateFunction,
     GroupDetector,
@@ -227,7 +228,7 @@ def test_invalid_cluster_arguments() -> None:
 
 
 def test_no_default_gate_is_a_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.delattr(groups_pkg, "default_gate", raising=False)
+    monkeypatch.setattr(gate_module, "default_gate", lambda: None)
     pos, ori = ring(3, 0.5)
     with pytest.raises(NoDefaultGateError, match="no default gate weights are installed"):
         detect_groups(pos, ori)
@@ -236,10 +237,15 @@ def test_no_default_gate_is_a_clear_error(monkeypatch: pytest.MonkeyPatch) -> No
 
 
 def test_default_gate_hook_is_used(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(groups_pkg, "default_gate", lambda: toy_gate, raising=False)
+    monkeypatch.setattr(gate_module, "default_gate", lambda: toy_gate)
     pos, ori = ring(3, 0.5)
     assert detect_groups(pos, ori).tolist() == [0, 0, 0]
     assert GroupDetector().gate is toy_gate
+
+
+def test_detect_groups_is_importable_from_the_package() -> None:
+    assert groups_pkg.detect_groups is detect_groups
+    assert groups_pkg.GroupDetector is GroupDetector
 
 
 # --------------------------------------------------------------------------- choose_eps

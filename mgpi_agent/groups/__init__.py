@@ -1,15 +1,12 @@
-"""Conversational-group detection from a gate function, and its metric."""
+"""Conversational-group detection from a gate function, and its metric.
+
+``from mgpi_agent.groups import detect_groups`` gives the detector with the shipped gate;
+see ``docs/groups.md``.
+"""
 
 from __future__ import annotations
 
-from functools import lru_cache
+from mgpi_agent.groups.detector import GroupDetector, detect_groups
+from mgpi_agent.groups.gate import NumpyKPMGate, default_gate
 
-from mgpi_agent.groups.gate import DEFAULT_GATE_PATH, NumpyKPMGate
-
-
-@lru_cache(maxsize=1)
-def default_gate() -> NumpyKPMGate | None:
-    """The shipped KPM gate (label-free protocol), or ``None`` if no weights are installed."""
-    if not DEFAULT_GATE_PATH.exists():
-        return None
-    return NumpyKPMGate.load(DEFAULT_GATE_PATH)
+__all__ = ["GroupDetector", "NumpyKPMGate", "default_gate", "detect_groups"]

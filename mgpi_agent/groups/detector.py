@@ -20,8 +20,8 @@ Conventions:
   gives ``[0]``.
 - Gates follow :class:`GateFunction`: plain NumPy in, weights in ``[0, 1]``
   out, so this module needs no torch. The learned KPM gate is wrapped to it
-  elsewhere; the package-level hook ``mgpi_agent.groups.default_gate()``, once
-  installed, supplies the default gate of :func:`detect_groups`.
+  elsewhere; :func:`mgpi_agent.groups.gate.default_gate` (the shipped weights)
+  supplies the default gate of :func:`detect_groups`.
 - ``eps`` is DBSCAN's neighbourhood radius on the distance matrix (a pair is
   neighbours when ``D <= eps``). On gate distances ``eps = 0.5`` means "the two
   gates agree on average more than half"; pick it with :func:`choose_eps`, on
@@ -30,21 +30,24 @@ Conventions:
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Hashable, Sequence
 from typing import Literal, Protocol, runtime_checkable
 
 import numpy as np
 import sklearn
+from scipy.cluster.hierarchy import fcluster, linkage
+from scipy.spatial.distance import squareform
 from sklearn.cluster import DBSCAN
 
 from social_party_env.core.observation import pairwise_relative
 
+from . import gate as gate_module
 from .metric import TOLERANCE_ALL, score_frames
 
 __all__ = [
     "DEFAULT_GATE_EPS",
     "DEFAULT_POSE_EPS",
+    "METHODS",
     "GateFunction",
     "GroupDetector",
     "NoDefaultGateError",
@@ -53,8 +56,10 @@ __all__ = [
     "detect_groups",
     "gate_distance_matrix",
     "labels_to_groups",
+    "pick_threshold",
     "pose_distance_matrix",
     "resolve_default_gate",
+    "sweep_thresholds",
     "validate_frame",
 ]
 
@@ -66,6 +71,11 @@ DEFAULT_POSE_EPS: float = 0.2
 
 _GATE_RANGE_SLACK = 1e-6
 Backend = Literal["sklearn", "numpy"]
+Method = Literal["dbscan", "average"]
+METHODS: tuple[str, ...] = ("dbscan", "average")
+"""Clusterings of a distance matrix: DBSCAN (the paper's, ``min_samples`` neighbours within
+``eps``) and average-linkage agglomerative clustering cut where the mean distance between
+two clusters exceeds the threshold (every pair of people weighs in, not one chain)."""
 
 
 @runtime_checkable
@@ -262,8 +272,9 @@ def cluster(
     min_samples: int = 2,
     *,
     backend: Backend = "sklearn",
+    method: Method = "dbscan",
 ) -> np.ndarray:
-    """DBSCAN on a precomputed distance matrix; every person gets a label.
+    """DBSCAN (or average linkage) on a precomputed distance matrix; every person gets a label.
 
     Args:
         distance_matrix: ``(N, N)`` non-negative, finite distances.
@@ -273,6 +284,9 @@ def cluster(
         backend: ``"sklearn"`` runs scikit-learn's ``DBSCAN(metric="precomputed")``;
             ``"numpy"`` runs an equivalent vectorised version (same partition),
             faster on the few-dozen-people frames of the data sets.
+        method: ``"dbscan"`` (the paper's) or ``"average"``: average-linkage
+            agglomerative clustering (SciPy), merging while the mean distance between
+            two clusters is at most ``eps`` (``min_samples`` and ``backend`` unused).
 
     Returns:
         ``(N,)`` int64 labels in ``0..k-1`` by order of first appearance; people
@@ -283,6 +297,11 @@ def cluster(
     n = d.shape[0]
     if n <= 1:
         return np.zeros(n, dtype=np.int64)
+    if method == "average":
+        merged = linkage(squareform(d, checks=False), method="average")
+        return _relabel(fcluster(merged, t=e, criterion="distance").astype(np.int64))
+    if method != "dbscan":
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     if backend == "sklearn":
         raw = _dbscan_sklearn(d, e, m)
     elif backend == "numpy":
@@ -318,18 +337,16 @@ def labels_to_groups(
 
 
 def resolve_default_gate() -> GateFunction:
-    """The package's default gate from the hook ``mgpi_agent.groups.default_gate()``.
+    """The shipped default gate (:func:`mgpi_agent.groups.gate.default_gate`).
 
     Raises:
-        NoDefaultGateError: the hook is absent or returns ``None``.
+        NoDefaultGateError: no default gate weights are installed.
     """
-    package = importlib.import_module("mgpi_agent.groups")
-    hook = getattr(package, "default_gate", None)
-    gate = hook() if callable(hook) else None
+    gate = gate_module.default_gate()
     if gate is None:
         raise NoDefaultGateError(
-            "no default gate weights are installed (mgpi_agent.groups.default_gate() is not "
-            "available): pass gate=... (a GateFunction, e.g. a trained KPM gate) or use "
+            f"no default gate weights are installed ({gate_module.DEFAULT_GATE_PATH} is missing): "
+            "pass gate=... (a GateFunction, e.g. a trained KPM gate) or use "
             "GroupDetector.from_pose_only(eps) for the pose-only baseline"
         )
     return gate
@@ -449,33 +466,39 @@ class GroupDetector:
         return f"GroupDetector({kind}, eps={self.eps}, min_samples={self.min_samples})"
 
 
-def choose_eps(
+def pick_threshold(candidates: Sequence[float] | np.ndarray, f1: np.ndarray) -> float:
+    """The candidate with the best F1; among ties the (lower) median one in increasing
+    order, away from the edges of the best plateau."""
+    cands = np.asarray(candidates, dtype=np.float64).reshape(-1)
+    best = np.flatnonzero(np.isclose(f1, np.max(f1), rtol=0.0, atol=1e-12))
+    tied = best[np.argsort(cands[best], kind="stable")]
+    return float(cands[tied[(tied.shape[0] - 1) // 2]])
+
+
+def sweep_thresholds(
     distance_matrices: Sequence[np.ndarray],
-    truth_groups: Sequence[Sequence[Sequence[int]]],
+    truth_groups: Sequence[Sequence[Sequence[Hashable]]],
     candidates: Sequence[float] | np.ndarray,
     tolerance: float = TOLERANCE_ALL,
-    min_samples: int = 2,
     *,
-    backend: Backend = "sklearn",
-) -> tuple[float, np.ndarray]:
-    """The DBSCAN radius with the best F1 on the given frames.
+    person_ids: Sequence[Sequence[Hashable] | np.ndarray] | None = None,
+    min_samples: int = 2,
+    backend: Backend = "numpy",
+    method: Method = "dbscan",
+) -> np.ndarray:
+    """F1 of each candidate radius (or linkage threshold) on the given frames.
 
-    Use it on simulated frames (whose groups the simulator knows) for the
-    label-free protocol, or on the test frames themselves for a labelled upper
-    bound.
+    The one search of the package: every choice of eps (label-free on simulated frames,
+    cross-validated, best on the scored frames) goes through it.
 
     Args:
         distance_matrices: per frame, its ``(N, N)`` distance matrix.
-        truth_groups: per frame, its true groups as lists of row indices of
-            that frame's matrix.
+        truth_groups: per frame, its true groups, written with ``person_ids`` (default:
+            row indices of that frame's matrix).
         candidates: radii to try (positive).
         tolerance: the metric's ``T``.
-        min_samples: see :func:`cluster`.
-
-    Returns:
-        ``(best_eps, f1)`` with ``f1[k]`` the F1 of ``candidates[k]``. Among
-        candidates tied for the best F1 the median one (in increasing order of
-        eps, lower median) is returned, away from the edges of the plateau.
+        person_ids: per frame, the ids of its rows.
+        min_samples, backend, method: see :func:`cluster`.
     """
     cands = np.asarray(candidates, dtype=np.float64).reshape(-1)
     if cands.size == 0:
@@ -486,12 +509,37 @@ def choose_eps(
             f"{len(truth_groups)}"
         )
     matrices = [_validate_distance_matrix(d) for d in distance_matrices]
+    ids = [None] * len(matrices) if person_ids is None else list(person_ids)
     f1 = np.empty(cands.shape[0], dtype=np.float64)
     for k, eps in enumerate(cands):
         detected = [
-            labels_to_groups(cluster(d, eps, min_samples, backend=backend)) for d in matrices
+            labels_to_groups(cluster(d, eps, min_samples, backend=backend, method=method), i)
+            for d, i in zip(matrices, ids, strict=True)
         ]
         f1[k] = score_frames(detected, truth_groups, tolerance).f1
-    best = np.flatnonzero(np.isclose(f1, f1.max(), rtol=0.0, atol=1e-12))
-    tied = best[np.argsort(cands[best], kind="stable")]
-    return float(cands[tied[(tied.shape[0] - 1) // 2]]), f1
+    return f1
+
+
+def choose_eps(
+    distance_matrices: Sequence[np.ndarray],
+    truth_groups: Sequence[Sequence[Sequence[int]]],
+    candidates: Sequence[float] | np.ndarray,
+    tolerance: float = TOLERANCE_ALL,
+    min_samples: int = 2,
+    *,
+    backend: Backend = "sklearn",
+    method: Method = "dbscan",
+) -> tuple[float, np.ndarray]:
+    """The DBSCAN radius with the best F1 on the given frames (:func:`sweep_thresholds`,
+    then :func:`pick_threshold`).
+
+    Use it on simulated frames (whose groups the simulator knows) for the
+    label-free protocol, or on the test frames themselves for a labelled upper
+    bound. ``truth_groups`` are lists of row indices of each frame's matrix.
+
+    Returns:
+        ``(best_eps, f1)`` with ``f1[k]`` the F1 of ``candidates[k]``.
+    """
+    f1 = sweep_thresholds(distance_matrices, truth_groups, candidates, tolerance,
+                          min_samples=min_samples, backend=backend, method=method)
+    return pick_threshold(candidates, f1), f1

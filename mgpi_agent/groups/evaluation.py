@@ -44,11 +44,15 @@ import numpy as np
 
 from mgpi_agent.groups.detector import (
     GateFunction,
+    Method,
     cluster,
     gate_distance_matrix,
     labels_to_groups,
+    pick_threshold,
     pose_distance_matrix,
+    sweep_thresholds,
 )
+from mgpi_agent.groups.frames import Frame, load_public_frames
 from mgpi_agent.groups.metric import (
     TOLERANCE_ALL,
     TOLERANCE_TWO_THIRDS,
@@ -66,12 +70,14 @@ __all__ = [
     "OverTime",
     "RealScores",
     "eps_best_on_scored",
+    "eps_best_per_set",
     "eps_cross_validated",
     "eps_on_simulated",
     "f1_over_time",
     "gate_distances",
     "load_real_frames",
     "plot_over_time",
+    "recorded_frames",
     "pose_distances",
     "score_real",
     "simulate_group_episodes",
@@ -92,27 +98,11 @@ TOLERANCES: dict[str, float] = {"T=1": TOLERANCE_ALL, "T=2/3": TOLERANCE_TWO_THI
 GATE_EPS_GRID: np.ndarray = np.round(np.arange(0.02, 0.99, 0.02), 4)
 """Candidate DBSCAN radii on gate distances (unitless, in (0, 1))."""
 
-POSE_EPS_GRID: np.ndarray = np.round(np.arange(0.01, 0.61, 0.01), 4)
-"""Candidate DBSCAN radii on pose distances (fraction of the frame's largest distance)."""
+POSE_EPS_GRID: np.ndarray = np.round(np.arange(0.01, 0.81, 0.01), 4)
+"""Candidate DBSCAN radii on pose distances (fraction of the frame's largest distance);
+up to 0.8, since the best radius on Cocktail Party's small frames lies above 0.6."""
 
 DistanceFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
-
-
-@dataclass(frozen=True)
-class Frame:
-    """One scene to detect groups in, with its true groups.
-
-    Attributes:
-        positions: ``(N, 2)`` metres.
-        orientations: ``(N,)`` radians.
-        person_ids: ``(N,)`` ids the groups are written with.
-        truth: true groups, lists of person ids (singletons may be listed or not).
-    """
-
-    positions: np.ndarray
-    orientations: np.ndarray
-    person_ids: np.ndarray
-    truth: list[list[int]]
 
 
 def gate_distances(gate: GateFunction) -> DistanceFn:
@@ -147,26 +137,10 @@ def load_real_frames(
         data set -> frames in pooled order; ``truth`` is the verbatim annotation
         (the GCFF fixture's convention).
     """
-    from social_party_env.layouts import DatasetLayouts
-
-    out: dict[str, list[Frame]] = {}
     for name in datasets:
         if name not in DATASET_LABELS:
             raise ValueError(f"unknown data set {name!r}: expected one of {sorted(DATASET_LABELS)}")
-        source = DatasetLayouts(name, data_dir)
-        frames = []
-        for k in range(len(source)):
-            layout = source[k]
-            frames.append(
-                Frame(
-                    np.asarray(layout.positions),
-                    np.asarray(layout.orientations),
-                    np.asarray(layout.person_ids),
-                    [list(g) for g in source.annotation(k)],
-                )
-            )
-        out[name] = frames
-    return out
+    return load_public_frames(data_dir, datasets)
 
 
 def simulate_group_episodes(
@@ -221,20 +195,53 @@ def simulate_group_episodes(
     return episodes
 
 
-def _truth_from_ids(group_ids: np.ndarray) -> list[list[int]]:
-    return [np.flatnonzero(group_ids == g).tolist() for g in np.unique(group_ids)]
+def walking(positions: np.ndarray) -> np.ndarray:
+    """``(T+1, N)`` bool: who moves into or out of their position at each step.
+
+    In this simulator a person's position changes only while they walk (the static
+    scenario never moves anyone), so walking is read from the recorded positions alone.
+    """
+    step = np.any(np.diff(positions, axis=0) != 0.0, axis=-1)
+    none = np.zeros((1, positions.shape[1]), dtype=bool)
+    return np.concatenate([step, none]) | np.concatenate([none, step])
+
+
+def truth_of_step(group_ids: np.ndarray, walkers: np.ndarray) -> list[list[int]]:
+    """True groups of one simulated step (row indices): a walker is alone.
+
+    The simulator keeps a walker's old group id until they arrive; an annotator of a
+    still frame would put someone walking between groups in none of them.
+    """
+    ids = np.asarray(group_ids, dtype=np.int64).copy()
+    ids[walkers] = ids.max(initial=0) + 1 + np.arange(int(walkers.sum()))
+    return [np.flatnonzero(ids == g).tolist() for g in np.unique(ids)]
 
 
 def episode_frames(episode: dict[str, np.ndarray], stride: int, start: int = 0) -> list[Frame]:
-    """Frames ``start, start + stride, ...`` of an episode (row indices as person ids)."""
-    n_steps = episode["positions"].shape[0]
-    n = episode["positions"].shape[1]
-    ids = np.arange(n)
+    """Frames ``start, start + stride, ...`` of an episode (row indices as person ids),
+    walkers alone (:func:`truth_of_step`). The one reading of simulated frames: the eps
+    choices here and the main job (``mgpi run``) use it."""
+    positions = np.asarray(episode["positions"], dtype=np.float64)
+    walkers = walking(positions)
+    ids = np.arange(positions.shape[1])
     return [
-        Frame(episode["positions"][t], episode["orientations"][t], ids,
-              _truth_from_ids(episode["group_ids"][t]))
-        for t in range(start, n_steps, stride)
+        Frame(positions[t], np.asarray(episode["orientations"][t], dtype=np.float64), ids,
+              truth_of_step(episode["group_ids"][t], walkers[t]))
+        for t in range(start, positions.shape[0], stride)
     ]
+
+
+def recorded_frames(episodes: Iterable[Any], stride: int) -> list[Frame]:
+    """Frames every ``stride`` steps of recorded episodes (objects with ``positions``,
+    ``gazes`` and ``group_ids`` arrays, e.g. :class:`~mgpi_agent.demonstrations.Episode`),
+    read as :func:`episode_frames` reads simulated ones."""
+    frames: list[Frame] = []
+    for episode in episodes:
+        gazes = np.asarray(episode.gazes, dtype=np.float64)
+        frames.extend(episode_frames({
+            "positions": episode.positions, "group_ids": episode.group_ids,
+            "orientations": np.arctan2(gazes[..., 1], gazes[..., 0])}, stride))
+    return frames
 
 
 def simulate_group_frames(
@@ -265,9 +272,10 @@ def _matrices(distance_fn: DistanceFn, frames: Iterable[Frame]) -> list[np.ndarr
     return [distance_fn(f.positions, f.orientations) for f in frames]
 
 
-def _detected(matrices: Sequence[np.ndarray], frames: Sequence[Frame], eps: float) -> list[list[list]]:
+def _detected(matrices: Sequence[np.ndarray], frames: Sequence[Frame], eps: float,
+              method: Method = "dbscan") -> list[list[list]]:
     return [
-        labels_to_groups(cluster(d, eps, backend="numpy"), f.person_ids)
+        labels_to_groups(cluster(d, eps, backend="numpy", method=method), f.person_ids)
         for d, f in zip(matrices, frames, strict=True)
     ]
 
@@ -277,18 +285,12 @@ def sweep(
     frames: Sequence[Frame],
     candidates: Sequence[float],
     tolerance: float = TOLERANCE_ALL,
+    method: Method = "dbscan",
 ) -> np.ndarray:
-    """F1 of each candidate eps on the frames (precomputed matrices)."""
-    truth = [f.truth for f in frames]
-    return np.array(
-        [score_frames(_detected(matrices, frames, e), truth, tolerance).f1 for e in candidates]
-    )
-
-
-def _pick(candidates: np.ndarray, f1: np.ndarray) -> float:
-    """Best F1; among ties the (lower) median candidate, away from plateau edges."""
-    best = np.flatnonzero(np.isclose(f1, f1.max(), rtol=0.0, atol=1e-12))
-    return float(candidates[best[(best.shape[0] - 1) // 2]])
+    """F1 of each candidate eps on the frames (precomputed matrices), by
+    :func:`~mgpi_agent.groups.detector.sweep_thresholds`."""
+    return sweep_thresholds(matrices, [f.truth for f in frames], candidates, tolerance,
+                            person_ids=[f.person_ids for f in frames], method=method)
 
 
 def eps_on_simulated(
@@ -296,24 +298,29 @@ def eps_on_simulated(
     frames: Sequence[Frame],
     candidates: Sequence[float] = GATE_EPS_GRID,
     tolerance: float = TOLERANCE_ALL,
+    method: Method = "dbscan",
 ) -> tuple[float, np.ndarray]:
     """Label-free eps: best F1 (at ``tolerance``) on simulated frames.
 
     Returns ``(eps, f1 per candidate)``.
     """
     cands = np.asarray(candidates, dtype=np.float64)
-    f1 = sweep(_matrices(distance_fn, frames), list(frames), cands, tolerance)
-    return _pick(cands, f1), f1
+    f1 = sweep(_matrices(distance_fn, frames), list(frames), cands, tolerance, method)
+    return pick_threshold(cands, f1), f1
 
 
-def _mean_f1_curve(
-    matrices: dict[str, list[np.ndarray]],
-    frames: dict[str, list[Frame]],
-    names: Sequence[str],
+def _curves(
+    distance_fn: DistanceFn,
+    real: dict[str, list[Frame]],
     candidates: np.ndarray,
     tolerance: float,
-) -> np.ndarray:
-    return np.mean([sweep(matrices[n], frames[n], candidates, tolerance) for n in names], axis=0)
+    matrices: dict[str, list[np.ndarray]] | None,
+    method: Method,
+) -> dict[str, np.ndarray]:
+    """Per data set, F1 of each candidate on its frames."""
+    if matrices is None:
+        matrices = {n: _matrices(distance_fn, fr) for n, fr in real.items()}
+    return {n: sweep(matrices[n], real[n], candidates, tolerance, method) for n in real}
 
 
 def eps_cross_validated(
@@ -322,19 +329,15 @@ def eps_cross_validated(
     candidates: Sequence[float] = GATE_EPS_GRID,
     tolerance: float = TOLERANCE_ALL,
     matrices: dict[str, list[np.ndarray]] | None = None,
+    method: Method = "dbscan",
 ) -> dict[str, float]:
     """Per data set, the eps with the best mean F1 on the other data sets."""
     cands = np.asarray(candidates, dtype=np.float64)
-    if matrices is None:
-        matrices = {n: _matrices(distance_fn, fr) for n, fr in real.items()}
-    curves = {n: sweep(matrices[n], real[n], cands, tolerance) for n in real}
-    out = {}
-    for held in real:
-        others = [n for n in real if n != held]
-        if not others:
-            raise ValueError("cross-validated eps needs at least two data sets")
-        out[held] = _pick(cands, np.mean([curves[n] for n in others], axis=0))
-    return out
+    if len(real) < 2:
+        raise ValueError("cross-validated eps needs at least two data sets")
+    curves = _curves(distance_fn, real, cands, tolerance, matrices, method)
+    return {held: pick_threshold(cands, np.mean([c for n, c in curves.items() if n != held], axis=0))
+            for held in real}
 
 
 def eps_best_on_scored(
@@ -343,12 +346,27 @@ def eps_best_on_scored(
     candidates: Sequence[float] = GATE_EPS_GRID,
     tolerance: float = TOLERANCE_ALL,
     matrices: dict[str, list[np.ndarray]] | None = None,
+    method: Method = "dbscan",
 ) -> float:
-    """UPPER BOUND ONLY: the eps with the best mean F1 on the scored frames themselves."""
+    """UPPER BOUND ONLY: the one eps with the best mean F1 on the scored frames themselves."""
     cands = np.asarray(candidates, dtype=np.float64)
-    if matrices is None:
-        matrices = {n: _matrices(distance_fn, fr) for n, fr in real.items()}
-    return _pick(cands, _mean_f1_curve(matrices, real, list(real), cands, tolerance))
+    curves = _curves(distance_fn, real, cands, tolerance, matrices, method)
+    return pick_threshold(cands, np.mean(list(curves.values()), axis=0))
+
+
+def eps_best_per_set(
+    distance_fn: DistanceFn,
+    real: dict[str, list[Frame]],
+    candidates: Sequence[float] = GATE_EPS_GRID,
+    tolerance: float = TOLERANCE_ALL,
+    matrices: dict[str, list[np.ndarray]] | None = None,
+    method: Method = "dbscan",
+) -> dict[str, float]:
+    """UPPER BOUND ONLY, the paper's protocol (the authors' ``test_group.py``): per data
+    set, the eps with the best F1 on that set's scored frames."""
+    cands = np.asarray(candidates, dtype=np.float64)
+    curves = _curves(distance_fn, real, cands, tolerance, matrices, method)
+    return {n: pick_threshold(cands, c) for n, c in curves.items()}
 
 
 @dataclass
@@ -385,6 +403,7 @@ def score_real(
     real: dict[str, list[Frame]],
     eps: float | dict[str, float],
     matrices: dict[str, list[np.ndarray]] | None = None,
+    method: Method = "dbscan",
 ) -> RealScores:
     """P/R/F1 per data set and mean of data sets, at T=1 and T=2/3.
 
@@ -393,6 +412,7 @@ def score_real(
         real: data set -> frames (:func:`load_real_frames`).
         eps: one radius, or one per data set.
         matrices: precomputed distance matrices (else computed and timed here).
+        method: the clustering (:func:`~mgpi_agent.groups.detector.cluster`).
     """
     eps_per = {n: float(eps[n] if isinstance(eps, dict) else eps) for n in real}
     seconds = 0.0
@@ -400,7 +420,7 @@ def score_real(
         started = time.perf_counter()
         matrices = {n: _matrices(distance_fn, fr) for n, fr in real.items()}
         seconds = (time.perf_counter() - started) / max(1, sum(len(f) for f in real.values()))
-    detected = {n: _detected(matrices[n], real[n], eps_per[n]) for n in real}
+    detected = {n: _detected(matrices[n], real[n], eps_per[n], method) for n in real}
     scores: dict[str, dict[str, GroupScores]] = {}
     for key, tol in TOLERANCES.items():
         per = {n: score_frames(detected[n], [f.truth for f in real[n]], tol) for n in real}

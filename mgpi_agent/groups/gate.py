@@ -12,6 +12,7 @@ import json
 import os
 import tempfile
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -134,3 +135,11 @@ class NumpyKPMGate:
 
 #: Where the shipped default gate lives (trained by ``mgpi groups train-default``).
 DEFAULT_GATE_PATH = Path(__file__).resolve().parents[1] / "weights" / "kpm_gate_default.json"
+
+
+@lru_cache(maxsize=1)
+def default_gate() -> NumpyKPMGate | None:
+    """The shipped KPM gate (label-free protocol), or ``None`` if no weights are installed."""
+    if not DEFAULT_GATE_PATH.exists():
+        return None
+    return NumpyKPMGate.load(DEFAULT_GATE_PATH)

@@ -24,6 +24,9 @@ Conventions:
   the data set's ids. ``positions = [x, y] / scale`` (metres), ``orientations`` are the
   data set's radians unchanged (not wrapped).
 * Everyone in no annotated group is a singleton (a group id of their own).
+* A frame with no one or one person tracked (common in real recordings) is read and
+  kept for scoring (:attr:`DatasetLayouts.all_frames`), but is no layout
+  (:attr:`DatasetLayouts.skipped` counts them).
 * An annotated id with no row in the frame's features has no position, so it is
   dropped from its group (a group left with one member makes that person a
   singleton). This happens only in Cocktail Party: id 202 in 9 of the 320 frames.
@@ -102,6 +105,9 @@ DATASET_SCALES: dict[str, float] = {
 
 EXPECTED_FRAMES: dict[str, int] = {"synthetic": 100, "coffee_break": 119, "cocktail_party": 320}
 """Annotated frames of each data set (the paper's 100, 119 and 320 layouts)."""
+
+MIN_LAYOUT_PEOPLE = 2
+"""Fewest tracked people that make an annotated frame a layout."""
 
 FEATURES_FILE = "features.mat"
 GROUNDTRUTH_FILE = "groundtruth.mat"
@@ -223,8 +229,52 @@ def _group_members(cell: np.ndarray, path: Path, frame: int) -> tuple[tuple[int,
     return tuple(groups)
 
 
-def read_sequence(folder: str | os.PathLike[str]) -> tuple[AnnotatedFrame, ...]:
+ORIENTATION_COLUMNS: dict[str, int] = {"head": 3, "body": 4}
+"""Column of each orientation in a 5-column features row ``[id, x, y, head, body]``."""
+
+
+def _feature_rows(
+    rows: np.ndarray, where: str, orientation: str | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(ids (n,), raw (n, 3) [x, y, orientation])`` of one features cell.
+
+    A frame may hold no one (an empty cell) or one person (a 1-D row of 4 or 5 values):
+    such frames are read, kept for scoring, and are no layouts (see :class:`DatasetLayouts`).
+    Rows are ``[id, x, y, orientation_rad]`` or ``[id, x, y, head_rad, body_rad]``, the
+    latter read with the orientation named by ``orientation`` (default ``"head"``).
+    """
+    if rows.size == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros((0, 3))
+    if rows.ndim == 1 and rows.shape[0] in (4, 5):
+        rows = rows.reshape(1, -1)
+    if rows.ndim != 2 or rows.shape[1] not in (4, 5):
+        raise ValueError(
+            f"{where}: rows must be [id, x, y, orientation_rad] (4 columns) or "
+            f"[id, x, y, head_rad, body_rad] (5 columns), got shape {rows.shape}"
+        )
+    if rows.dtype.kind not in "iuf":
+        raise ValueError(f"{where}: must be numeric, got dtype {rows.dtype}")
+    rows = rows.astype(np.float64)
+    if not np.isfinite(rows).all():
+        raise ValueError(f"{where}: non-finite values (NaN/inf)")
+    ids_f = rows[:, 0]
+    if not np.array_equal(ids_f, np.round(ids_f)):
+        raise ValueError(f"{where}: person ids (column 1) must be integers")
+    ids = ids_f.astype(np.int64)
+    if np.unique(ids).size != ids.size:
+        raise ValueError(f"{where}: repeated person ids {ids.tolist()}")
+    column = 3 if rows.shape[1] == 4 else ORIENTATION_COLUMNS[orientation or "head"]
+    return ids, rows[:, [1, 2, column]]
+
+
+def read_sequence(
+    folder: str | os.PathLike[str], orientation: str | None = None
+) -> tuple[AnnotatedFrame, ...]:
     """Parse one sequence folder (``features.mat`` + ``groundtruth.mat``).
+
+    Every annotated frame is returned, also those with no one or one person tracked
+    (their ``person_ids`` are empty or of length 1). ``orientation`` (``"head"`` or
+    ``"body"``) picks the column of 5-column features rows; 4-column rows have one.
 
     Raises:
         FileNotFoundError: a file is missing.
@@ -233,6 +283,8 @@ def read_sequence(folder: str | os.PathLike[str]) -> tuple[AnnotatedFrame, ...]:
             timestamp has no tracked frame. The message names the file.
     """
     folder = Path(folder)
+    if orientation is not None and orientation not in ORIENTATION_COLUMNS:
+        raise ValueError(f"orientation must be 'head' or 'body', got {orientation!r}")
     feat_path = folder / FEATURES_FILE
     gt_path = folder / GROUNDTRUTH_FILE
     feat = _load_mat(feat_path, ["features", "timestamp"])
@@ -272,30 +324,11 @@ def read_sequence(folder: str | os.PathLike[str]) -> tuple[AnnotatedFrame, ...]:
 
     frames = []
     for k, (fi, cell) in enumerate(zip(match.tolist(), gt_groups, strict=True)):
-        rows = features[fi]
         where = f"{feat_path}: features{{{fi + 1}}} (annotated frame {k + 1})"
-        if rows.size == 0:
-            raise ValueError(f"{where}: no people in an annotated frame")
-        if rows.ndim != 2 or rows.shape[1] != 4:
-            raise ValueError(
-                f"{where}: rows must be [id, x, y, orientation_rad] (4 columns), "
-                f"got shape {rows.shape}"
-            )
-        if rows.dtype.kind not in "iuf":
-            raise ValueError(f"{where}: must be numeric, got dtype {rows.dtype}")
-        rows = rows.astype(np.float64)
-        if not np.isfinite(rows).all():
-            raise ValueError(f"{where}: non-finite values (NaN/inf)")
-        ids_f = rows[:, 0]
-        if not np.array_equal(ids_f, np.round(ids_f)):
-            raise ValueError(f"{where}: person ids (column 1) must be integers")
-        ids = ids_f.astype(np.int64)
-        if np.unique(ids).size != ids.size:
-            raise ValueError(f"{where}: repeated person ids {ids.tolist()}")
+        ids, raw = _feature_rows(features[fi], where, orientation)
         groups = _group_members(cell, gt_path, k)
         annotated = np.array([i for g in groups for i in g], dtype=np.int64)
         missing = tuple(int(i) for i in annotated[~np.isin(annotated, ids)])
-        raw = rows[:, 1:]
         ids.flags.writeable = False
         raw.flags.writeable = False
         frames.append(
@@ -340,6 +373,12 @@ class DatasetLayouts:
         scale: data units per metre; defaults to :data:`DATASET_SCALES` for a name and
             1.0 for a folder.
         name: the source name; defaults to the data set name or the folder's name.
+        orientation: ``"head"`` (default) or ``"body"``: which orientation of 5-column
+            features rows ``[id, x, y, head, body]`` is read (4-column rows have one).
+
+    Frames with fewer than two people tracked are no layouts: :attr:`frames` and the
+    layouts skip them, :attr:`all_frames` keeps every annotated frame for scoring and
+    :attr:`skipped` counts the difference (:meth:`describe_skipped` says it in words).
     """
 
     def __init__(
@@ -349,6 +388,7 @@ class DatasetLayouts:
         *,
         scale: float | None = None,
         name: str | None = None,
+        orientation: str | None = None,
     ) -> None:
         if isinstance(dataset, str) and dataset in DATASET_NAMES:
             root = resolve_data_dir(data_dir)
@@ -383,15 +423,32 @@ class DatasetLayouts:
         for f in self.folders:
             key = f.resolve()
             if key not in self._parsed:
-                self._parsed[key] = read_sequence(f)
-        self.frames: tuple[AnnotatedFrame, ...] = tuple(
+                self._parsed[key] = read_sequence(f, orientation)
+        self.all_frames: tuple[AnnotatedFrame, ...] = tuple(
             fr for f in self.folders for fr in self._parsed[f.resolve()]
         )
+        """Every annotated frame in pooled order, for scoring (GCFF's convention: a frame
+        with fewer than two people tracked still counts, with its annotation verbatim)."""
+        self.frames: tuple[AnnotatedFrame, ...] = tuple(
+            fr for fr in self.all_frames if fr.person_ids.shape[0] >= MIN_LAYOUT_PEOPLE
+        )
+        """The annotated frames that are layouts (``frames[k]`` is layout ``k``)."""
+        self.skipped: int = len(self.all_frames) - len(self.frames)
+        """Annotated frames with fewer than :data:`MIN_LAYOUT_PEOPLE` people: no layouts."""
         self._layouts: list[Layout | None] = [None] * len(self.frames)
-        self._max_agents = max(fr.person_ids.shape[0] for fr in self.frames)
+        self._max_agents = max((fr.person_ids.shape[0] for fr in self.frames), default=0)
 
     def __repr__(self) -> str:
         return f"DatasetLayouts({self.name!r}, {len(self)} layouts, scale={self.scale:g})"
+
+    def describe_skipped(self) -> str:
+        """One sentence on the frames that are no layouts (empty when none)."""
+        if not self.skipped:
+            return ""
+        return (
+            f"{self.name}: {self.skipped} of {len(self.all_frames)} annotated frames have fewer "
+            f"than {MIN_LAYOUT_PEOPLE} people tracked: no layouts (kept for scoring)"
+        )
 
     def __len__(self) -> int:
         return len(self.frames)
