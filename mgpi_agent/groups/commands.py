@@ -46,7 +46,15 @@ def read_scene(path: str | Path) -> tuple[np.ndarray, np.ndarray, list[Any]]:
             names the row).
     """
     path = Path(path)
-    text = path.read_text()
+    if path.is_dir():
+        raise ValueError(f"{path}: is a folder; a scene is one .csv or .json file "
+                         "(to score an annotated folder use `mgpi groups score PATH`)")
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: file not found")
+    try:
+        text = path.read_text(encoding="utf-8-sig")  # a BOM (spreadsheet exports) is skipped
+    except UnicodeDecodeError as error:
+        raise ValueError(f"{path}: not a UTF-8 text file ({error})") from error
     rows: list[dict[str, Any]]
     if path.suffix.lower() == ".json" or text.lstrip().startswith(("[", "{")):
         try:
@@ -76,7 +84,18 @@ def read_scene(path: str | Path) -> tuple[np.ndarray, np.ndarray, list[Any]]:
         except (TypeError, ValueError) as error:
             raise ValueError(f"{path}: person {k}: {error}") from error
         ids.append(row.get("id", k))
+    _check_unique_ids(ids, path)
     return np.asarray(positions, dtype=np.float64).reshape(-1, 2), np.asarray(orientations), ids
+
+
+def _check_unique_ids(ids: list[Any], path: Path) -> None:
+    seen: dict[Any, int] = {}
+    for k, person in enumerate(ids):
+        if not isinstance(person, str | int | float):
+            raise ValueError(f"{path}: person {k}: an id must be a string or a number, got {person!r}")
+        if person in seen:
+            raise ValueError(f"{path}: person {k} repeats the id {person!r} of person {seen[person]}")
+        seen[person] = k
 
 
 # --------------------------------------------------------------------------- gates
@@ -116,42 +135,84 @@ def run_detect(args: argparse.Namespace) -> int:
 # --------------------------------------------------------------------------- score
 
 
-def run_score(args: argparse.Namespace) -> int:
+def _scored_sets(args: argparse.Namespace) -> tuple[dict[str, list[Any]], dict[str, str]]:
+    """The frames to score: a user's annotated folder, else the three public data sets."""
+    from mgpi_agent.groups import evaluation as ev
+    from mgpi_agent.groups.frames import load_annotated
+
+    if args.path is None:
+        if args.scale is not None:
+            raise ValueError("--scale applies to an annotated folder PATH (the public data sets "
+                             "have their own scales)")
+        return ev.load_real_frames(args.data_dir), dict(ev.DATASET_LABELS)
+    frames, note = load_annotated(args.path, 1.0 if args.scale is None else args.scale, args.orientation)
+    if note:
+        print(note, file=sys.stderr)
+    if not frames:
+        raise ValueError(f"{args.path}: no annotated frame")
+    name = Path(args.path).expanduser().resolve().name or "frames"
+    return {name: frames}, {name: name}
+
+
+def _choose_eps(args: argparse.Namespace, gate: Any, real: dict[str, list[Any]],
+                info: dict[str, Any]) -> tuple[float | dict[str, float], str]:
+    """eps by ``--eps`` or ``--protocol-eps``; returns it and the choice's name."""
     from mgpi_agent.groups import evaluation as ev
 
-    gate = _load_gate(args.gate)
     fn = ev.pose_distances if gate is None else ev.gate_distances(gate)
     grid = ev.POSE_EPS_GRID if gate is None else ev.GATE_EPS_GRID
-    real = ev.load_real_frames(args.data_dir)
     choice = args.protocol_eps
-    info: dict[str, Any] = {"gate": args.gate, "protocol_eps": choice}
     if args.eps is not None:
-        eps: float | dict[str, float] = args.eps
-        choice = "given"
-    elif choice == "simulated":
+        return args.eps, "given"
+    if choice == "simulated":
         frames = ev.simulate_group_frames(args.eps_scenarios, args.eps_episodes, args.eps_steps,
                                           args.eps_stride, layout_seed=1)
         eps, curve = ev.eps_on_simulated(fn, frames, grid)
         info["simulated_frames"] = len(frames)
         info["simulated_f1_curve"] = dict(zip(map(float, grid), map(float, curve), strict=True))
-    elif choice == "cv":
-        eps = ev.eps_cross_validated(fn, real, grid)
-    elif choice == "best":
-        eps = ev.eps_best_on_scored(fn, real, grid)
-    else:  # stored
-        if gate is None:
-            raise ValueError("--protocol-eps stored needs a gate (pose-only stores no eps)")
-        eps = float(gate.metadata.get("eps", 0.5))
+        return eps, choice
+    if choice == "cv":
+        if len(real) < 2:
+            raise ValueError("--protocol-eps cv needs several data sets (it chooses each set's eps "
+                             "on the others); use simulated, stored, best or --eps for one folder")
+        return ev.eps_cross_validated(fn, real, grid), choice
+    if choice == "best":
+        return ev.eps_best_on_scored(fn, real, grid), choice
+    if choice == "best-per-set":
+        return ev.eps_best_per_set(fn, real, grid), choice
+    if gate is None:
+        raise ValueError("--protocol-eps stored needs a gate (pose-only stores no eps)")
+    return float(gate.metadata.get("eps", 0.5)), choice
+
+
+def run_score(args: argparse.Namespace) -> int:
+    from mgpi_agent.groups import evaluation as ev
+
+    gate = _load_gate(args.gate)
+    real, labels = _scored_sets(args)
+    info: dict[str, Any] = {"gate": args.gate, "protocol_eps": args.protocol_eps,
+                            "path": args.path, "scale": args.scale, "orientation": args.orientation}
+    eps, choice = _choose_eps(args, gate, real, info)
+    fn = ev.pose_distances if gate is None else ev.gate_distances(gate)
     result = ev.score_real(fn, real, eps)
-    label = " (UPPER BOUND: eps chosen on the scored frames)" if choice == "best" else ""
+    label = " (UPPER BOUND: eps chosen on the scored frames)" if choice.startswith("best") else ""
     print(f"{args.gate}, eps {choice}{label}: {json.dumps(result.eps)}")
-    print("| data set | P (T=1) | R (T=1) | F1 (T=1) | F1 (T=2/3) |\n|---|---|---|---|---|")
-    for name in (*ev.DATASET_LABELS, "mean"):
+    print("| data set | frames | P (T=1) | R (T=1) | F1 (T=1) | F1 (T=2/3) |\n|---|---|---|---|---|---|")
+    names = [*labels, "mean"] if len(real) > 1 else list(labels)
+    for name in names:
         s, s2 = result.scores["T=1"][name], result.scores["T=2/3"][name]
-        label_name = ev.DATASET_LABELS.get(name, "mean of three")
-        print(f"| {label_name} | {s.precision:.3f} | {s.recall:.3f} | {s.f1:.3f} | {s2.f1:.3f} |")
+        print(f"| {labels.get(name, 'mean')} | {s.n_frames} | {s.precision:.3f} | {s.recall:.3f} | "
+              f"{s.f1:.3f} | {s2.f1:.3f} |")
     print(f"{result.seconds_per_frame * 1e3:.3f} ms per frame (distances)")
     _report(args, {**info, "eps_choice": choice, **result.to_dict()})
+    return 0
+
+
+def run_convert(args: argparse.Namespace) -> int:
+    from mgpi_agent.groups.frames import mat_to_csv
+
+    people, groups = mat_to_csv(args.mat_folder, args.out, args.orientation)
+    print(f"wrote {people} and {groups}")
     return 0
 
 
@@ -159,21 +220,22 @@ def run_score(args: argparse.Namespace) -> int:
 
 
 def _protocol_config(args: argparse.Namespace) -> Any:
+    """A :class:`ProtocolConfig` from the options a command has (others keep their defaults)."""
     from mgpi_agent.groups.protocols import ProtocolConfig
 
-    seeds = tuple(range(args.seeds)) if isinstance(args.seeds, int) else args.seeds
+    names = {"protocols": "protocols", "scenarios": "scenarios", "epochs": "epochs",
+             "samples_per_epoch": "samples_per_epoch", "batch_size": "batch_size", "lr": "learning_rate",
+             "steps": "steps", "procedural_layouts": "procedural_layouts", "real_layouts": "real_layouts",
+             "loo_procedural": "loo_procedural", "eps_scenarios": "eps_scenarios",
+             "eps_episodes": "eps_episodes", "eps_steps": "eps_steps", "eps_stride": "eps_stride",
+             "over_time_episodes": "over_time_episodes", "over_time_steps": "over_time_steps",
+             "data_dir": "data_dir", "progress": "progress"}
+    given = {field: getattr(args, option) for option, field in names.items() if hasattr(args, option)}
+    seeds = getattr(args, "seeds", (0,))
+    given["seeds"] = tuple(range(seeds)) if isinstance(seeds, int) else seeds
     other = getattr(args, "other_seeds", None)
-    other_seeds = tuple(range(other)) if isinstance(other, int) else other
-    return ProtocolConfig(
-        other_seeds=other_seeds,
-        protocols=args.protocols, scenarios=args.scenarios, seeds=seeds, epochs=args.epochs,
-        samples_per_epoch=args.samples_per_epoch, batch_size=args.batch_size, learning_rate=args.lr,
-        steps=args.steps, procedural_layouts=args.procedural_layouts, real_layouts=args.real_layouts,
-        loo_procedural=args.loo_procedural, eps_scenarios=args.eps_scenarios,
-        eps_episodes=args.eps_episodes, eps_steps=args.eps_steps, eps_stride=args.eps_stride,
-        over_time_episodes=args.over_time_episodes, over_time_steps=args.over_time_steps,
-        data_dir=args.data_dir, progress=args.progress,
-    )
+    given["other_seeds"] = tuple(range(other)) if isinstance(other, int) else other
+    return ProtocolConfig(**given)
 
 
 def run_table(args: argparse.Namespace) -> int:
@@ -191,6 +253,16 @@ def run_table(args: argparse.Namespace) -> int:
 
 
 # --------------------------------------------------------------------------- train-default
+
+
+def _train_default_out(args: argparse.Namespace) -> Path:
+    from mgpi_agent.groups.gate import DEFAULT_GATE_PATH
+
+    if args.replace_shipped:
+        if args.out is not None:
+            raise ValueError("give either --out or --replace-shipped, not both")
+        return DEFAULT_GATE_PATH
+    return Path(args.out) if args.out is not None else Path(args.work) / "gate.json"
 
 
 def run_train_default(args: argparse.Namespace) -> int:
@@ -221,7 +293,7 @@ def run_train_default(args: argparse.Namespace) -> int:
         "eps_scenarios": list(config.eps_scenarios),
         "seconds": round(time.perf_counter() - started, 1),
     }
-    out = gate.with_metadata(**metadata).save(args.out)
+    out = gate.with_metadata(**metadata).save(_train_default_out(args))
     print(f"wrote {out}: eps {eps:g} (simulated F1 {curve.max():.3f} on {len(frames)} frames)")
     _report(args, {"out": str(out), **metadata})
     return 0
@@ -245,13 +317,17 @@ def _add_eps_frames(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--eps-stride", type=int, default=25, help="a frame every this many steps")
 
 
-def _add_protocol_options(parser: argparse.ArgumentParser, seeds_default: Any) -> None:
+def _add_training_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--epochs", type=int, default=20, help="training epochs per gate (paper: 20)")
     parser.add_argument("--samples-per-epoch", type=int, default=None,
                         help="samples drawn per epoch (default: all of them)")
     parser.add_argument("--batch-size", type=int, default=4096, help="samples per mini-batch")
     parser.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate")
     parser.add_argument("--steps", type=int, default=600, help="T, steps per demonstration episode")
+
+
+def _add_protocol_options(parser: argparse.ArgumentParser) -> None:
+    _add_training_options(parser)
     parser.add_argument("--procedural-layouts", type=int, default=300,
                         help="procedural layouts of the label-free demonstrations")
     parser.add_argument("--real-layouts", type=int, default=100,
@@ -299,21 +375,43 @@ def add_groups(subparsers: argparse._SubParsersAction) -> None:
     detect.set_defaults(func=run_detect)
 
     score = actions.add_parser(
-        "score", formatter_class=Formatter, help="score a gate on the three real data sets",
-        description="P/R/F1 at T=1 and T=2/3 on Synthetic, Coffee Break (119 frames pooled) and "
-        "Cocktail Party, and their mean. eps: 'simulated' = best F1 on simulated procedural episodes "
-        "(label-free), 'cv' = per data set, best on the two others, 'best' = best on the scored "
-        "frames (an UPPER BOUND, not a result), 'stored' = the gate's metadata eps.",
+        "score", formatter_class=Formatter, help="score a detector on annotated frames",
+        description="P/R/F1 at T=1 and T=2/3 on an annotated folder PATH (plain text: people.csv + "
+        "groups.csv; or features.mat + groundtruth.mat, see docs/groups.md), or without PATH on "
+        "Synthetic, Coffee Break (119 frames pooled) and Cocktail Party and their mean. eps: "
+        "'simulated' = best F1 on simulated procedural episodes (label-free), 'stored' = the gate's "
+        "metadata eps, 'cv' = per data set, best on the others, 'best' = one eps best on the scored "
+        "frames, 'best-per-set' = per data set, best on its scored frames (the paper's protocol); "
+        "both 'best' choices are UPPER BOUNDS, not results.",
     )
+    score.add_argument("path", nargs="?", default=None,
+                       help="annotated folder to score (default: the three public data sets)")
+    score.add_argument("--scale", type=float, default=None, metavar="UNITS_PER_METRE",
+                       help="the folder's units per metre (1 = metres, 100 = centimetres; default 1)")
+    score.add_argument("--orientation", choices=("head", "body"), default=None,
+                       help="which orientation to read where the files hold both (5-column .mat "
+                       "rows [id, x, y, head, body], or head and body CSV columns; default head)")
     score.add_argument("--gate", default="default",
                        help="'default' (the shipped gate), 'pose-only', or a gate JSON file")
-    score.add_argument("--protocol-eps", choices=("simulated", "cv", "best", "stored"),
+    score.add_argument("--protocol-eps", choices=("simulated", "stored", "cv", "best", "best-per-set"),
                        default="simulated", help="how eps is chosen")
     score.add_argument("--eps", type=float, default=None, help="use this eps (overrides --protocol-eps)")
     _add_eps_frames(score)
     _add_data_dir(score)
     _add_json(score)
     score.set_defaults(func=run_score)
+
+    convert = actions.add_parser(
+        "convert", formatter_class=Formatter, help="write a .mat folder as people.csv + groups.csv",
+        description="Convert an annotated folder in the .mat format (features.mat + groundtruth.mat, "
+        "or sub-folders of them, pooled) to the plain-text format: OUT/people.csv "
+        "(frame,id,x,y,orientation, in the data's own units) and OUT/groups.csv (frame,group,id).",
+    )
+    convert.add_argument("mat_folder", help="folder holding features.mat + groundtruth.mat")
+    convert.add_argument("out", help="folder to write people.csv and groups.csv to")
+    convert.add_argument("--orientation", choices=("head", "body"), default=None,
+                         help="for 5-column rows [id, x, y, head, body]: which orientation (default head)")
+    convert.set_defaults(func=run_convert)
 
     table = actions.add_parser(
         "table", formatter_class=Formatter, help="the three protocols x scenarios x seeds, as Markdown",
@@ -331,23 +429,31 @@ def add_groups(subparsers: argparse._SubParsersAction) -> None:
     table.add_argument("--markdown", default=None, help="also write the table to this Markdown file")
     table.add_argument("--figure", default=None,
                        help="PNG of F1 vs step over dynamic episodes (default: WORK/over_time.png)")
-    _add_protocol_options(table, 5)
+    _add_protocol_options(table)
     _add_json(table)
     table.set_defaults(func=run_table)
 
     default = actions.add_parser(
-        "train-default", formatter_class=Formatter, help="train the shipped default gate (label-free)",
+        "train-default", formatter_class=Formatter, help="train a default gate (label-free)",
         description="Train MGpi on procedural demonstrations only, copy its KPM gate, choose eps on "
-        "simulated episodes, and write the gate JSON with its metadata (command, seed, protocol, eps).",
+        "simulated episodes, and write the gate JSON with its metadata (command, seed, protocol, eps) "
+        "to --out (default WORK/gate.json). Use it with `--gate FILE`; --replace-shipped overwrites "
+        "the package's shipped default gate instead.",
     )
     from mgpi_agent.groups.gate import DEFAULT_GATE_PATH
 
-    default.add_argument("--out", default=str(DEFAULT_GATE_PATH), help="gate JSON file to write")
     default.add_argument("--work", default="runs/groups_default",
-                         help="cache folder of the demonstrations and the training run")
+                         help="cache folder of the demonstrations and the training run (a rerun resumes)")
+    default.add_argument("--out", default=None, help="gate JSON file to write (default: WORK/gate.json)")
+    default.add_argument("--replace-shipped", action="store_true",
+                         help=f"write the package's shipped default gate ({DEFAULT_GATE_PATH.name})")
     default.add_argument("--seed", type=int, default=0, help="training seed")
     default.add_argument("--scenario", choices=("static", "dynamic"), default="static",
                          help="scenario of the demonstrations")
-    _add_protocol_options(default, 1)
+    _add_training_options(default)
+    default.add_argument("--procedural-layouts", type=int, default=300,
+                         help="procedural layouts of the demonstrations")
+    default.add_argument("--progress", action="store_true", help="progress bars")
+    _add_eps_frames(default)
     _add_json(default)
-    default.set_defaults(func=run_train_default, seeds=(0,), command_text="")
+    default.set_defaults(func=run_train_default, command_text="")
