@@ -36,7 +36,7 @@ __all__ = [
     "make_layout_source",
 ]
 
-LAYOUT_NAMES: tuple[str, ...] = ("procedural", *DATASET_NAMES, "real")
+LAYOUT_NAMES: tuple[str, ...] = ("procedural", "procedural-wide", *DATASET_NAMES, "real")
 """The names :func:`make_layout_source` knows."""
 
 
@@ -63,6 +63,8 @@ def make_layout_source(
 
     Args:
         layouts: ``"procedural"`` (default; :class:`ProceduralLayouts` with ``seed``),
+            ``"procedural-wide"`` (the same with ``variety="wide"``: each scene draws its
+            own density, group sizes, spacing and orientation noise),
             ``"synthetic"``, ``"coffee_break"``, ``"cocktail_party"`` (a public data set,
             :class:`DatasetLayouts`), ``"real"`` (the three pooled in that order, a
             :class:`ConcatLayouts` whose layouts keep their own ``source`` name), a folder
@@ -82,6 +84,8 @@ def make_layout_source(
     if isinstance(layouts, str):
         if layouts == "procedural":
             return ProceduralLayouts(seed=seed)
+        if layouts == "procedural-wide":
+            return ProceduralLayouts(seed=seed, variety="wide")
         if layouts in DATASET_NAMES:
             return DatasetLayouts(layouts, data_dir)
         if layouts == "real":

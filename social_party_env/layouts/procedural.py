@@ -39,7 +39,7 @@ import numpy as np
 
 from social_party_env.layouts.layout import Layout
 
-__all__ = ["ProceduralLayouts", "ProceduralParams", "generate_layout"]
+__all__ = ["VARIETIES", "ProceduralLayouts", "ProceduralParams", "draw_wide_params", "generate_layout"]
 
 _PAIR_SEPARATIONS = np.array([np.pi, np.pi / 2, np.pi / 3])  # vis-a-vis, L-shape, side-by-side
 _ADJACENT_DIRECTION_NOISE = 0.3  # rad: spread of the direction a neighbour is placed in
@@ -83,6 +83,10 @@ class ProceduralParams:
         margin: the scene's bounding box starts at ``(margin, margin)`` [m].
         max_tries: candidate placements tried per group before the room is enlarged
             [tries].
+        p_singleton_faces_group: probability that a singleton placed back to back next to
+            a group turns to face it instead (someone alone looking on, a hard case for a
+            detector) [probability]; 0 in the default scenes, so that they draw nothing
+            for it.
     """
 
     min_people: int = 5
@@ -106,6 +110,7 @@ class ProceduralParams:
     min_distance: float = 0.4
     margin: float = 0.5
     max_tries: int = 24
+    p_singleton_faces_group: float = 0.0
     _size_probs: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -135,7 +140,7 @@ class ProceduralParams:
             raise ValueError("adjacent_gap must start at or above min_distance")
         if self.density <= 0 or self.min_distance < 0 or self.max_tries < 1:
             raise ValueError("density > 0, min_distance >= 0 and max_tries >= 1 are required")
-        for name in ("p_horseshoe", "p_adjacent"):
+        for name in ("p_horseshoe", "p_adjacent", "p_singleton_faces_group"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be a probability")
         object.__setattr__(self, "_size_probs", w / w.sum())
@@ -244,6 +249,8 @@ def generate_layout(
                     cand_facing = out_angle[:, None] + rng.normal(
                         0.0, p.singleton_orientation_noise, size=(k, 1)
                     )
+                    if p.p_singleton_faces_group > 0 and rng.random() < p.p_singleton_faces_group:
+                        cand_facing = cand_facing + np.pi  # looking on, towards the group
             else:
                 rot = rng.uniform(0.0, 2.0 * np.pi, size=k)
                 rotated = _rotate(local, rot)
@@ -286,18 +293,81 @@ def generate_layout(
     )
 
 
+VARIETIES: tuple[str, ...] = ("default", "wide")
+"""Kinds of procedural scenes: ``default`` (one calibrated :class:`ProceduralParams` for
+every scene) and ``wide`` (each scene draws its own parameters, :func:`draw_wide_params`)."""
+
+WIDE_MAX_PEOPLE = 20
+_QUANTISATIONS = (0, 8, 4)  # orientation directions of a wide scene (0: continuous)
+_QUANTISATION_PROBS = (0.5, 0.25, 0.25)
+
+
+def draw_wide_params(rng: np.random.Generator) -> tuple[ProceduralParams, int]:
+    """Parameters of one ``wide`` scene, and its orientation quantisation (0, 8 or 4).
+
+    Each scene draws what real recordings vary in, instead of one calibration: 3 to 20
+    people, group sizes 1 to 8 in a random mix (Dirichlet weights), spacing of members,
+    density, orientation noise, how often groups and people alone stand close to
+    others (and whether someone alone looks on), and orientations continuous or
+    quantised to 8 or 4 directions (as some annotations are).
+    """
+    n = int(rng.integers(3, WIDE_MAX_PEOPLE + 1))
+    min_distance = float(rng.uniform(0.3, 0.45))
+    gap_low = float(rng.uniform(max(0.45, min_distance), 0.9))
+    params = ProceduralParams(
+        min_people=n,
+        max_people=n,
+        group_size_weights=tuple(rng.dirichlet(np.ones(8))),
+        pair_distance=(float(rng.uniform(0.6, 1.2)), float(rng.uniform(0.05, 0.25))),
+        pair_distance_range=(max(0.45, min_distance), 1.8),
+        member_spacing=(float(rng.uniform(0.55, 1.1)), float(rng.uniform(0.05, 0.2))),
+        member_spacing_range=(max(0.45, min_distance), 1.6),
+        p_horseshoe=float(rng.uniform(0.0, 0.7)),
+        angular_jitter=float(rng.uniform(0.05, 0.25)),
+        position_noise=float(rng.uniform(0.0, 0.08)),
+        orientation_noise=float(rng.uniform(0.05, 0.9)),
+        singleton_orientation_noise=float(rng.uniform(0.2, 1.5)),
+        p_adjacent=float(rng.uniform(0.1, 0.9)),
+        adjacent_gap=(gap_low, gap_low + float(rng.uniform(0.3, 1.2))),
+        density=float(rng.uniform(0.15, 1.0)),
+        min_distance=min_distance,
+        p_singleton_faces_group=float(rng.uniform(0.0, 0.5)),
+    )
+    directions = int(rng.choice(_QUANTISATIONS, p=_QUANTISATION_PROBS))
+    return params, directions
+
+
+def _quantised(layout: Layout, directions: int) -> Layout:
+    if directions == 0:
+        return layout
+    step = 2.0 * np.pi / directions
+    orientations = np.mod(np.round(layout.orientations / step) * step, 2.0 * np.pi)
+    return Layout(layout.positions, orientations, layout.group_ids, layout.source, layout.index,
+                  layout.person_ids)
+
+
 class ProceduralLayouts:
     """A :class:`LayoutSource` of ``n_layouts`` procedural party scenes.
 
     Layout ``k`` is generated from ``np.random.default_rng([seed, k])`` on every access
     (deterministic; nothing is stored). ``max_agents`` is ``params.max_people``.
+
+    ``variety="wide"`` draws each scene's own parameters first (:func:`draw_wide_params`;
+    ``params`` is then unused, the source is named ``procedural-wide`` and ``max_agents``
+    is 20); the default scenes are unchanged by it.
     """
 
     name: str = "procedural"
 
     def __init__(
-        self, n_layouts: int = 10_000, seed: int = 0, params: ProceduralParams | None = None
+        self,
+        n_layouts: int = 10_000,
+        seed: int = 0,
+        params: ProceduralParams | None = None,
+        variety: str = "default",
     ) -> None:
+        if variety not in VARIETIES:
+            raise ValueError(f"variety must be one of {VARIETIES}, got {variety!r}")
         if int(n_layouts) < 1:
             raise ValueError(f"n_layouts must be >= 1, got {n_layouts}")
         if int(seed) < 0:
@@ -305,10 +375,12 @@ class ProceduralLayouts:
         self.n_layouts = int(n_layouts)
         self.seed = int(seed)
         self.params = ProceduralParams() if params is None else params
-        self.name = "procedural"
+        self.variety = variety
+        self.name = "procedural" if variety == "default" else f"procedural-{variety}"
 
     def __repr__(self) -> str:
-        return f"ProceduralLayouts(n_layouts={self.n_layouts}, seed={self.seed})"
+        extra = "" if self.variety == "default" else f", variety={self.variety!r}"
+        return f"ProceduralLayouts(n_layouts={self.n_layouts}, seed={self.seed}{extra})"
 
     def __len__(self) -> int:
         return self.n_layouts
@@ -320,8 +392,11 @@ class ProceduralLayouts:
                 f"layout index {index} out of range for {self.name!r} ({self.n_layouts} layouts)"
             )
         rng = np.random.default_rng([self.seed, index])
+        if self.variety == "wide":
+            params, directions = draw_wide_params(rng)
+            return _quantised(generate_layout(rng, params, index=index, name=self.name), directions)
         return generate_layout(rng, self.params, index=index, name=self.name)
 
     @property
     def max_agents(self) -> int:
-        return self.params.max_people
+        return WIDE_MAX_PEOPLE if self.variety == "wide" else self.params.max_people
