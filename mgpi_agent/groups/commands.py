@@ -31,7 +31,7 @@ import numpy as np
 
 from mgpi_agent.cli import Formatter, _add_json, _csv_ints, _csv_strs, _report
 
-__all__ = ["add_groups", "read_scene"]
+__all__ = ["add_groups", "read_scene", "train_default_out"]
 
 
 # --------------------------------------------------------------------------- scene files
@@ -255,7 +255,9 @@ def run_table(args: argparse.Namespace) -> int:
 # --------------------------------------------------------------------------- train-default
 
 
-def _train_default_out(args: argparse.Namespace) -> Path:
+def train_default_out(args: argparse.Namespace) -> Path:
+    """Where ``train-default`` writes: ``--out``, the shipped file with
+    ``--replace-shipped``, else ``WORK/gate.json`` (the shipped weights stay untouched)."""
     from mgpi_agent.groups.gate import DEFAULT_GATE_PATH
 
     if args.replace_shipped:
@@ -293,7 +295,7 @@ def run_train_default(args: argparse.Namespace) -> int:
         "eps_scenarios": list(config.eps_scenarios),
         "seconds": round(time.perf_counter() - started, 1),
     }
-    out = gate.with_metadata(**metadata).save(_train_default_out(args))
+    out = gate.with_metadata(**metadata).save(train_default_out(args))
     print(f"wrote {out}: eps {eps:g} (simulated F1 {curve.max():.3f} on {len(frames)} frames)")
     _report(args, {"out": str(out), **metadata})
     return 0
@@ -351,14 +353,7 @@ def _seeds(text: str) -> int | tuple[int, ...]:
     return int(text) if "," not in text else _csv_ints(text)
 
 
-def add_groups(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser(
-        "groups", formatter_class=Formatter, help="conversational-group detection with the KPM gate",
-        description="Detect conversational groups (KPM gate distances + DBSCAN), score detectors on "
-        "the real data sets, regenerate the group-identification table, train the default gate.",
-    )
-    actions = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
-
+def _add_detect(actions: argparse._SubParsersAction) -> None:
     detect = actions.add_parser(
         "detect", formatter_class=Formatter, help="print the groups of a scene file",
         description="Groups of one scene. SCENE is a CSV with header x,y,orientation[,id] (metres, "
@@ -374,6 +369,8 @@ def add_groups(subparsers: argparse._SubParsersAction) -> None:
     _add_json(detect)
     detect.set_defaults(func=run_detect)
 
+
+def _add_score(actions: argparse._SubParsersAction) -> None:
     score = actions.add_parser(
         "score", formatter_class=Formatter, help="score a detector on annotated frames",
         description="P/R/F1 at T=1 and T=2/3 on an annotated folder PATH (plain text: people.csv + "
@@ -401,6 +398,8 @@ def add_groups(subparsers: argparse._SubParsersAction) -> None:
     _add_json(score)
     score.set_defaults(func=run_score)
 
+
+def _add_convert(actions: argparse._SubParsersAction) -> None:
     convert = actions.add_parser(
         "convert", formatter_class=Formatter, help="write a .mat folder as people.csv + groups.csv",
         description="Convert an annotated folder in the .mat format (features.mat + groundtruth.mat, "
@@ -413,6 +412,8 @@ def add_groups(subparsers: argparse._SubParsersAction) -> None:
                          help="for 5-column rows [id, x, y, head, body]: which orientation (default head)")
     convert.set_defaults(func=run_convert)
 
+
+def _add_table(actions: argparse._SubParsersAction) -> None:
     table = actions.add_parser(
         "table", formatter_class=Formatter, help="the three protocols x scenarios x seeds, as Markdown",
         description="Train the gates of the label-free, leave-one-data-set-out and paper protocols "
@@ -433,6 +434,8 @@ def add_groups(subparsers: argparse._SubParsersAction) -> None:
     _add_json(table)
     table.set_defaults(func=run_table)
 
+
+def _add_train_default(actions: argparse._SubParsersAction) -> None:
     default = actions.add_parser(
         "train-default", formatter_class=Formatter, help="train a default gate (label-free)",
         description="Train MGpi on procedural demonstrations only, copy its KPM gate, choose eps on "
@@ -457,3 +460,17 @@ def add_groups(subparsers: argparse._SubParsersAction) -> None:
     _add_eps_frames(default)
     _add_json(default)
     default.set_defaults(func=run_train_default, command_text="")
+
+
+def add_groups(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "groups", formatter_class=Formatter, help="conversational-group detection with the KPM gate",
+        description="Detect conversational groups (KPM gate distances + DBSCAN), score detectors on "
+        "the real data sets, regenerate the group-identification table, train the default gate.",
+    )
+    actions = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
+    _add_detect(actions)
+    _add_score(actions)
+    _add_convert(actions)
+    _add_table(actions)
+    _add_train_default(actions)

@@ -311,6 +311,162 @@ def _gcff_rows() -> dict[str, dict[str, float]] | None:
     return out
 
 
+@dataclass
+class _Run:
+    """What the steps of :func:`run_protocols` share: inputs, and the rows they add."""
+
+    config: ProtocolConfig
+    work: Path
+    log: Callable[[str], None]
+    real: dict[str, list[ev.Frame]]
+    rows: dict[str, Any] = dataclasses.field(default_factory=dict)
+    timing: dict[str, float] = dataclasses.field(default_factory=dict)
+    eps_frames: list[ev.Frame] = dataclasses.field(default_factory=list)
+    pose_eps: float = 0.0
+    shipped: NumpyKPMGate | None = None
+    label_free_gates: dict[str, list[NumpyKPMGate]] = dataclasses.field(default_factory=dict)
+
+    def timed(self, key: str, started: float) -> None:
+        self.timing[key] = time.perf_counter() - started
+
+
+def _upper_bound_rows(run: _Run, name: str, fn: ev.DistanceFn, grid: np.ndarray,
+                      matrices: dict[str, list[np.ndarray]] | None = None) -> None:
+    """The two labelled upper bounds: one eps best on the scored frames, and the paper's
+    protocol (the authors' ``test_group.py``), eps best per data set."""
+    one = ev.eps_best_on_scored(fn, run.real, grid, matrices=matrices)
+    run.rows[f"{name}, eps best on scored frames (UPPER BOUND)"] = _row(
+        [ev.score_real(fn, run.real, one, matrices)])
+    per_set = ev.eps_best_per_set(fn, run.real, grid, matrices=matrices)
+    run.rows[f"{name}, eps best per data set (paper's protocol, UPPER BOUND)"] = _row(
+        [ev.score_real(fn, run.real, per_set, matrices)])
+
+
+def _simulate_eps_frames(run: _Run) -> None:
+    """Label-free eps frames: simulated procedural episodes, held-out layouts (seed 1)."""
+    t0, c = time.perf_counter(), run.config
+    run.eps_frames = ev.simulate_group_frames(c.eps_scenarios, c.eps_episodes, c.eps_steps, c.eps_stride,
+                                              layout_seed=1, seed=c.demo_seed)
+    run.timed("eps_frames_s", t0)
+    run.log(f"{len(run.eps_frames)} simulated frames for the label-free eps ({run.timing['eps_frames_s']:.1f} s)")
+
+
+def _pose_only_rows(run: _Run) -> None:
+    run.pose_eps, _ = ev.eps_on_simulated(ev.pose_distances, run.eps_frames, ev.POSE_EPS_GRID)
+    run.rows["pose-only, eps on simulated episodes"] = _row(
+        [ev.score_real(ev.pose_distances, run.real, run.pose_eps)])
+    _upper_bound_rows(run, "pose-only", ev.pose_distances, ev.POSE_EPS_GRID)
+
+
+def _shipped_rows(run: _Run) -> None:
+    """The shipped default gate (label-free, `mgpi groups train-default`), if installed."""
+    from mgpi_agent.groups.gate import default_gate
+
+    run.shipped = default_gate() if run.config.include_default_gate else None
+    if run.shipped is None:
+        return
+    fn = ev.gate_distances(run.shipped)
+    run.rows["shipped default gate (label-free, 1 seed), its stored eps (chosen on simulated episodes)"] = _row(
+        [ev.score_real(fn, run.real, float(run.shipped.metadata.get("eps", 0.5)))])
+    _upper_bound_rows(run, "shipped default gate", fn, ev.GATE_EPS_GRID)
+
+
+def _label_free_rows(run: _Run, scenario: str) -> None:
+    t0, c = time.perf_counter(), run.config
+    sim_scores, best_scores, gates = [], [], []
+    for seed in c.seeds:
+        gate = train_gate(run.work, "label-free", [("procedural", c.procedural_layouts)],
+                          scenario, seed, c, {"protocol": "label-free"})
+        fn = ev.gate_distances(gate)
+        matrices = {n: [fn(f.positions, f.orientations) for f in fr] for n, fr in run.real.items()}
+        eps, _ = ev.eps_on_simulated(fn, run.eps_frames, ev.GATE_EPS_GRID)
+        sim_scores.append(ev.score_real(fn, run.real, eps, matrices))
+        best = ev.eps_best_on_scored(fn, run.real, ev.GATE_EPS_GRID, matrices=matrices)
+        best_scores.append(ev.score_real(fn, run.real, best, matrices))
+        gates.append(gate)
+        run.log(f"label-free {scenario} seed {seed}: eps {eps:g}, mean F1 {sim_scores[-1].f1('mean'):.3f}")
+    run.label_free_gates[scenario] = gates
+    run.rows[f"KPM gate, label-free, {scenario}, eps on simulated episodes"] = _row(sim_scores)
+    run.rows[f"KPM gate, label-free, {scenario}, eps best on scored frames (UPPER BOUND)"] = _row(best_scores)
+    run.timed(f"label-free/{scenario}_s", t0)
+
+
+def _leave_one_out_rows(run: _Run, scenario: str) -> None:
+    t0, c = time.perf_counter(), run.config
+    per_seed = []
+    for seed in c.reference_seeds:
+        parts = {}
+        for held in DATASETS:
+            sources = [(n, c.real_layouts) for n in DATASETS if n != held]
+            if c.loo_procedural:
+                sources.append(("procedural", c.procedural_layouts))
+            gate = train_gate(run.work, f"leave-out-{held}", sources, scenario, seed, c,
+                              {"protocol": "leave-one-out", "held_out": held})
+            fn = ev.gate_distances(gate)
+            eps = ev.eps_cross_validated(fn, run.real, ev.GATE_EPS_GRID)[held]
+            parts[held] = ev.score_real(fn, {held: run.real[held]}, eps)
+            parts[held].eps[held] = eps
+        per_seed.append(_combine_heldout(parts))
+        run.log(f"leave-one-out {scenario} seed {seed}: mean F1 {per_seed[-1].f1('mean'):.3f}")
+    run.rows[f"KPM gate, leave-one-data-set-out, {scenario}, eps on the two other sets"] = _row(per_seed)
+    run.timed(f"leave-one-out/{scenario}_s", t0)
+
+
+def _paper_rows(run: _Run, scenario: str) -> None:
+    t0, c = time.perf_counter(), run.config
+    one, per_set = [], []
+    for seed in c.reference_seeds:
+        gate = train_gate(run.work, "paper", [(n, c.real_layouts) for n in DATASETS],
+                          scenario, seed, c, {"protocol": "paper"})
+        fn = ev.gate_distances(gate)
+        matrices = {n: [fn(f.positions, f.orientations) for f in fr] for n, fr in run.real.items()}
+        best = ev.eps_best_on_scored(fn, run.real, ev.GATE_EPS_GRID, matrices=matrices)
+        one.append(ev.score_real(fn, run.real, best, matrices))
+        per_set.append(ev.score_real(fn, run.real, ev.eps_best_per_set(fn, run.real, ev.GATE_EPS_GRID,
+                                                                       matrices=matrices), matrices))
+        run.log(f"paper {scenario} seed {seed}: eps {best:g}, mean F1 {one[-1].f1('mean'):.3f}")
+    name = f"KPM gate, paper's protocol (real layouts), {scenario}"
+    run.rows[f"{name}, eps best on scored frames (UPPER BOUND)"] = _row(one)
+    run.rows[f"{name}, eps best per data set (paper's protocol, UPPER BOUND)"] = _row(per_set)
+    run.timed(f"paper/{scenario}_s", t0)
+
+
+def _over_time(run: _Run, figure: str | os.PathLike[str] | None) -> dict[str, Any] | None:
+    """F1 per step over dynamic episodes (layout seed 2), for the label-free gates."""
+    if not run.label_free_gates:
+        return None
+    t0, c = time.perf_counter(), run.config
+    episodes = ev.simulate_group_episodes("dynamic", c.over_time_episodes, c.over_time_steps,
+                                          layout_seed=2, seed=c.demo_seed + 1)
+    detectors: dict[str, tuple[ev.DistanceFn, float]] = {"pose-only": (ev.pose_distances, run.pose_eps)}
+    if run.shipped is not None:
+        detectors["shipped default gate"] = (ev.gate_distances(run.shipped),
+                                             float(run.shipped.metadata.get("eps", 0.5)))
+    for scenario, gates in run.label_free_gates.items():
+        fn = ev.gate_distances(gates[0])
+        detectors[f"KPM gate ({scenario}, seed {c.seeds[0]})"] = (
+            fn, ev.eps_on_simulated(fn, run.eps_frames, ev.GATE_EPS_GRID)[0])
+    over = ev.f1_over_time(episodes, detectors)
+    figure_path = ev.plot_over_time(over, figure if figure is not None else run.work / "over_time.png")
+    run.timed("over_time_s", t0)
+    return {**over.to_dict(), "figure": str(figure_path)}
+
+
+def _write_results(run: _Run, over_time: dict[str, Any] | None) -> dict[str, Any]:
+    results = {"config": run.config.to_dict(), "rows": run.rows, "gcff": _gcff_rows(), "over_time": over_time,
+               "timing": run.timing, "n_frames": {n: len(f) for n, f in run.real.items()},
+               "n_eps_frames": len(run.eps_frames)}
+    results["markdown"] = render_table(results)
+    write_json_atomic(run.work / "results.json", results)
+    (run.work / "table.md").write_text(results["markdown"])
+    return results
+
+
+_PROTOCOL_STEPS: dict[str, Callable[[_Run, str], None]] = {
+    "label-free": _label_free_rows, "leave-one-out": _leave_one_out_rows, "paper": _paper_rows,
+}
+
+
 def run_protocols(
     config: ProtocolConfig,
     work: str | os.PathLike[str],
@@ -328,114 +484,18 @@ def run_protocols(
     Returns:
         The results, with ``"markdown"`` the table.
     """
-    work = Path(work)
-    work.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
-    real = ev.load_real_frames(config.data_dir)
-    rows: dict[str, Any] = {}
-    timing: dict[str, float] = {}
-
-    # label-free eps frames: simulated procedural episodes, held-out layouts (seed 1)
-    t0 = time.perf_counter()
-    eps_frames = ev.simulate_group_frames(config.eps_scenarios, config.eps_episodes, config.eps_steps,
-                                          config.eps_stride, layout_seed=1, seed=config.demo_seed)
-    timing["eps_frames_s"] = time.perf_counter() - t0
-    log(f"{len(eps_frames)} simulated frames for the label-free eps ({timing['eps_frames_s']:.1f} s)")
-
-    # pose-only baseline
-    pose_eps, _ = ev.eps_on_simulated(ev.pose_distances, eps_frames, ev.POSE_EPS_GRID)
-    rows["pose-only, eps on simulated episodes"] = _row([ev.score_real(ev.pose_distances, real, pose_eps)])
-    pose_best = ev.eps_best_on_scored(ev.pose_distances, real, ev.POSE_EPS_GRID)
-    rows["pose-only, eps best on scored frames (UPPER BOUND)"] = _row(
-        [ev.score_real(ev.pose_distances, real, pose_best)])
-
-    # the shipped default gate (label-free, trained by `mgpi groups train-default`), if installed
-    from mgpi_agent.groups import default_gate
-
-    shipped = default_gate() if config.include_default_gate else None
-    if shipped is not None:
-        rows["shipped default gate (label-free, 1 seed), its stored eps (chosen on simulated episodes)"] = _row(
-            [ev.score_real(ev.gate_distances(shipped), real, float(shipped.metadata.get("eps", 0.5)))])
-
-    label_free_gates: dict[str, list[NumpyKPMGate]] = {}
+    run = _Run(config, Path(work), log, ev.load_real_frames(config.data_dir))
+    run.work.mkdir(parents=True, exist_ok=True)
+    _simulate_eps_frames(run)
+    _pose_only_rows(run)
+    _shipped_rows(run)
     for scenario in config.scenarios:
-        if "label-free" in config.protocols:
-            t0 = time.perf_counter()
-            sim_scores, best_scores, gates = [], [], []
-            for seed in config.seeds:
-                gate = train_gate(work, "label-free", [("procedural", config.procedural_layouts)],
-                                  scenario, seed, config, {"protocol": "label-free"})
-                fn = ev.gate_distances(gate)
-                matrices = {n: [fn(f.positions, f.orientations) for f in fr] for n, fr in real.items()}
-                eps, _ = ev.eps_on_simulated(fn, eps_frames, ev.GATE_EPS_GRID)
-                sim_scores.append(ev.score_real(fn, real, eps, matrices))
-                best = ev.eps_best_on_scored(fn, real, ev.GATE_EPS_GRID, matrices=matrices)
-                best_scores.append(ev.score_real(fn, real, best, matrices))
-                gates.append(gate)
-                log(f"label-free {scenario} seed {seed}: eps {eps:g}, mean F1 {sim_scores[-1].f1('mean'):.3f}")
-            label_free_gates[scenario] = gates
-            rows[f"KPM gate, label-free, {scenario}, eps on simulated episodes"] = _row(sim_scores)
-            rows[f"KPM gate, label-free, {scenario}, eps best on scored frames (UPPER BOUND)"] = _row(best_scores)
-            timing[f"label-free/{scenario}_s"] = time.perf_counter() - t0
-        if "leave-one-out" in config.protocols:
-            t0 = time.perf_counter()
-            per_seed = []
-            for seed in config.reference_seeds:
-                parts = {}
-                for held in DATASETS:
-                    sources = [(n, config.real_layouts) for n in DATASETS if n != held]
-                    if config.loo_procedural:
-                        sources.append(("procedural", config.procedural_layouts))
-                    gate = train_gate(work, f"leave-out-{held}", sources, scenario, seed, config,
-                                      {"protocol": "leave-one-out", "held_out": held})
-                    fn = ev.gate_distances(gate)
-                    eps = ev.eps_cross_validated(fn, real, ev.GATE_EPS_GRID)[held]
-                    parts[held] = ev.score_real(fn, {held: real[held]}, eps)
-                    parts[held].eps[held] = eps
-                per_seed.append(_combine_heldout(parts))
-                log(f"leave-one-out {scenario} seed {seed}: mean F1 {per_seed[-1].f1('mean'):.3f}")
-            rows[f"KPM gate, leave-one-data-set-out, {scenario}, eps on the two other sets"] = _row(per_seed)
-            timing[f"leave-one-out/{scenario}_s"] = time.perf_counter() - t0
-        if "paper" in config.protocols:
-            t0 = time.perf_counter()
-            per_seed = []
-            for seed in config.reference_seeds:
-                gate = train_gate(work, "paper", [(n, config.real_layouts) for n in DATASETS],
-                                  scenario, seed, config, {"protocol": "paper"})
-                fn = ev.gate_distances(gate)
-                best = ev.eps_best_on_scored(fn, real, ev.GATE_EPS_GRID)
-                per_seed.append(ev.score_real(fn, real, best))
-                log(f"paper {scenario} seed {seed}: eps {best:g}, mean F1 {per_seed[-1].f1('mean'):.3f}")
-            rows[f"KPM gate, paper's protocol (real layouts), {scenario}, eps best on scored frames "
-                 "(UPPER BOUND)"] = _row(per_seed)
-            timing[f"paper/{scenario}_s"] = time.perf_counter() - t0
-
-    over_time = None
-    if label_free_gates:
-        t0 = time.perf_counter()
-        episodes = ev.simulate_group_episodes("dynamic", config.over_time_episodes, config.over_time_steps,
-                                              layout_seed=2, seed=config.demo_seed + 1)
-        detectors: dict[str, tuple[ev.DistanceFn, float]] = {"pose-only": (ev.pose_distances, pose_eps)}
-        if shipped is not None:
-            detectors["shipped default gate"] = (ev.gate_distances(shipped),
-                                                 float(shipped.metadata.get("eps", 0.5)))
-        for scenario, gates in label_free_gates.items():
-            fn = ev.gate_distances(gates[0])
-            detectors[f"KPM gate ({scenario}, seed {config.seeds[0]})"] = (
-                fn, ev.eps_on_simulated(fn, eps_frames, ev.GATE_EPS_GRID)[0])
-        over = ev.f1_over_time(episodes, detectors)
-        figure_path = ev.plot_over_time(over, figure if figure is not None else work / "over_time.png")
-        over_time = {**over.to_dict(), "figure": str(figure_path)}
-        timing["over_time_s"] = time.perf_counter() - t0
-
-    timing["total_s"] = time.perf_counter() - started
-    results = {"config": config.to_dict(), "rows": rows, "gcff": _gcff_rows(), "over_time": over_time,
-               "timing": timing, "n_frames": {n: len(f) for n, f in real.items()},
-               "n_eps_frames": len(eps_frames)}
-    results["markdown"] = render_table(results)
-    write_json_atomic(work / "results.json", results)
-    (work / "table.md").write_text(results["markdown"])
-    return results
+        for protocol in (p for p in PROTOCOLS if p in config.protocols):
+            _PROTOCOL_STEPS[protocol](run, scenario)
+    over_time = _over_time(run, figure)
+    run.timed("total_s", started)
+    return _write_results(run, over_time)
 
 
 # --------------------------------------------------------------------------- the table
@@ -453,11 +513,14 @@ def _eps_text(row: dict[str, Any]) -> str:
 
 
 _ROW_ORDER: tuple[str, ...] = (
-    "pose-only, eps on", "pose-only, eps best", "shipped",
+    "pose-only, eps on", "pose-only, eps best on", "pose-only, eps best per", "shipped default gate (",
+    "shipped default gate, eps best on", "shipped default gate, eps best per",
     "KPM gate, label-free, static, eps on", "KPM gate, label-free, static, eps best",
-    "KPM gate, leave-one-data-set-out, static", "KPM gate, paper's protocol (real layouts), static",
+    "KPM gate, leave-one-data-set-out, static", "KPM gate, paper's protocol (real layouts), static, eps best on",
+    "KPM gate, paper's protocol (real layouts), static, eps best per",
     "KPM gate, label-free, dynamic, eps on", "KPM gate, label-free, dynamic, eps best",
-    "KPM gate, leave-one-data-set-out, dynamic", "KPM gate, paper's protocol (real layouts), dynamic",
+    "KPM gate, leave-one-data-set-out, dynamic", "KPM gate, paper's protocol (real layouts), dynamic, eps best on",
+    "KPM gate, paper's protocol (real layouts), dynamic, eps best per",
 )
 
 

@@ -306,30 +306,34 @@ def draw_wide_params(rng: np.random.Generator) -> tuple[ProceduralParams, int]:
     """Parameters of one ``wide`` scene, and its orientation quantisation (0, 8 or 4).
 
     Each scene draws what real recordings vary in, instead of one calibration: 3 to 20
-    people, group sizes 1 to 8 in a random mix (Dirichlet weights), spacing of members,
+    people, an overall size (every distance x 0.75 to 1.6), group sizes 1 to 8 in a random mix (Dirichlet weights), spacing of members,
     density, orientation noise, how often groups and people alone stand close to
     others (and whether someone alone looks on), and orientations continuous or
     quantised to 8 or 4 directions (as some annotations are).
     """
     n = int(rng.integers(3, WIDE_MAX_PEOPLE + 1))
-    min_distance = float(rng.uniform(0.3, 0.45))
-    gap_low = float(rng.uniform(max(0.45, min_distance), 0.9))
+    # one size for the whole scene (how far apart people stand, recordings and
+    # annotators differ), times the spread of each quantity within it
+    size = float(np.exp(rng.uniform(np.log(0.75), np.log(1.6))))
+    min_distance = size * float(rng.uniform(0.3, 0.45))
+    low = max(0.45 * size, min_distance)
+    gap_low = float(rng.uniform(low, 0.9 * size))
     params = ProceduralParams(
         min_people=n,
         max_people=n,
         group_size_weights=tuple(rng.dirichlet(np.ones(8))),
-        pair_distance=(float(rng.uniform(0.6, 1.2)), float(rng.uniform(0.05, 0.25))),
-        pair_distance_range=(max(0.45, min_distance), 1.8),
-        member_spacing=(float(rng.uniform(0.55, 1.1)), float(rng.uniform(0.05, 0.2))),
-        member_spacing_range=(max(0.45, min_distance), 1.6),
+        pair_distance=(size * float(rng.uniform(0.6, 1.2)), size * float(rng.uniform(0.05, 0.25))),
+        pair_distance_range=(low, 1.8 * size),
+        member_spacing=(size * float(rng.uniform(0.55, 1.1)), size * float(rng.uniform(0.05, 0.2))),
+        member_spacing_range=(low, 1.6 * size),
         p_horseshoe=float(rng.uniform(0.0, 0.7)),
         angular_jitter=float(rng.uniform(0.05, 0.25)),
-        position_noise=float(rng.uniform(0.0, 0.08)),
-        orientation_noise=float(rng.uniform(0.05, 0.9)),
+        position_noise=size * float(rng.uniform(0.0, 0.08)),
+        orientation_noise=float(rng.uniform(0.05, 1.4)),
         singleton_orientation_noise=float(rng.uniform(0.2, 1.5)),
         p_adjacent=float(rng.uniform(0.1, 0.9)),
-        adjacent_gap=(gap_low, gap_low + float(rng.uniform(0.3, 1.2))),
-        density=float(rng.uniform(0.15, 1.0)),
+        adjacent_gap=(gap_low, gap_low + size * float(rng.uniform(0.3, 1.2))),
+        density=float(rng.uniform(0.15, 1.0)) / size**2,
         min_distance=min_distance,
         p_singleton_faces_group=float(rng.uniform(0.0, 0.5)),
     )

@@ -1,0 +1,177 @@
+"""A user's own annotated data: the .mat loader's tolerance, the plain-text format, the
+converter, ``mgpi groups score PATH`` / ``convert`` / ``detect`` / ``train-default``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.io
+
+from mgpi_agent.cli import build_parser, main
+from mgpi_agent.groups import evaluation as ev
+from mgpi_agent.groups.commands import read_scene, train_default_out
+from mgpi_agent.groups.frames import load_annotated, mat_to_csv, read_csv_folder, read_mat_folder
+from mgpi_agent.groups.gate import DEFAULT_GATE_PATH
+from social_party_env.layouts import DatasetLayouts
+
+
+def _cells(items: list) -> np.ndarray:
+    out = np.empty((1, len(items)), dtype=object)
+    for k, item in enumerate(items):
+        out[0, k] = item
+    return out
+
+
+def write_mat(folder: Path, frames: list[np.ndarray], groups: list[list[list[int]]]) -> Path:
+    """A .mat sequence: ``frames[k]`` rows ``[id, x, y, theta(, body)]``, ``groups[k]`` id lists."""
+    folder.mkdir(parents=True, exist_ok=True)
+    ts = np.arange(1, len(frames) + 1, dtype=np.float64)
+    scipy.io.savemat(folder / "features.mat", {"features": _cells([np.asarray(f, float) for f in frames]),
+                                               "timestamp": ts})
+    gt = _cells([_cells([np.asarray(g, float) for g in frame]) for frame in groups])
+    scipy.io.savemat(folder / "groundtruth.mat", {"GTgroups": gt, "GTtimestamp": ts})
+    return folder
+
+
+# frame 0: two facing pairs (cm); frame 1: nobody tracked, one group annotated;
+# frame 2: one person, the annotation names an absent id 9
+FRAMES = [
+    np.array([[1, 0, 0, 0.0], [2, 80, 0, np.pi], [3, 800, 500, 0.0], [4, 880, 500, np.pi]]),
+    np.zeros((0, 0)),
+    np.array([[1, 0, 0, 0.0]]),
+]
+GROUPS = [[[1, 2], [3, 4]], [[5, 6]], [[1, 9]]]
+
+
+def test_mat_loader_keeps_small_frames_for_scoring_not_as_layouts(tmp_path: Path) -> None:
+    folder = write_mat(tmp_path / "seq", FRAMES, GROUPS)
+    source = DatasetLayouts(folder, scale=100.0)
+    assert len(source) == 1 and len(source.all_frames) == 3 and source.skipped == 2
+    assert "2 of 3 annotated frames" in source.describe_skipped()
+    assert source[0].n_agents == 4
+    frames, note = read_mat_folder(folder, 100.0)
+    assert "2 of 3" in note
+    assert [f.positions.shape[0] for f in frames] == [4, 0, 1]
+    assert frames[1].truth == [[5, 6]] and frames[2].truth == [[1, 9]]  # verbatim, absent ids kept
+    np.testing.assert_allclose(frames[0].positions[1], [0.8, 0.0])
+
+
+def test_small_frames_count_with_gcff_conventions(tmp_path: Path) -> None:
+    frames, _ = read_mat_folder(write_mat(tmp_path / "seq", FRAMES, GROUPS), 100.0)
+    scores = ev.score_real(ev.pose_distances, {"mine": frames}, 0.2)
+    # frame 0 right (P = R = 1); frames 1 and 2: no detection, one true group (P = 1, R = 0)
+    s = scores.scores["T=1"]["mine"]
+    assert (s.n_frames, s.precision, s.recall) == (3, 1.0, pytest.approx(1 / 3))
+
+
+def test_five_column_rows_read_head_or_body(tmp_path: Path) -> None:
+    rows = np.array([[1, 0, 0, 0.5, 1.5], [2, 1, 0, 2.5, 3.0]])
+    folder = write_mat(tmp_path / "hb", [rows], [[[1, 2]]])
+    head, _ = read_mat_folder(folder)
+    body, _ = read_mat_folder(folder, orientation="body")
+    np.testing.assert_allclose(head[0].orientations, [0.5, 2.5])
+    np.testing.assert_allclose(body[0].orientations, [1.5, 3.0])
+    with pytest.raises(ValueError, match="head' or 'body"):
+        read_mat_folder(folder, orientation="feet")
+
+
+def test_converter_round_trips_and_units_do_not_change_scores(tmp_path: Path) -> None:
+    mat = write_mat(tmp_path / "seq", FRAMES, GROUPS)
+    mat_to_csv(mat, tmp_path / "csv")
+    from_csv = read_csv_folder(tmp_path / "csv", scale=100.0)
+    from_mat, _ = read_mat_folder(mat, 100.0)
+    assert len(from_csv) == len(from_mat) == 3
+    for a, b in zip(from_csv, from_mat, strict=True):
+        np.testing.assert_allclose(a.positions, b.positions)
+        assert [[str(i) for i in g] for g in b.truth] == a.truth
+    metres = tmp_path / "m"
+    metres.mkdir()
+    text = (tmp_path / "csv" / "people.csv").read_text().splitlines()
+    rows = [text[0]] + [",".join([r.split(",")[0], r.split(",")[1], str(float(r.split(",")[2]) / 100),
+                                  str(float(r.split(",")[3]) / 100), r.split(",")[4]]) for r in text[1:]]
+    (metres / "people.csv").write_text("\n".join(rows) + "\n")
+    (metres / "groups.csv").write_text((tmp_path / "csv" / "groups.csv").read_text())
+    cm = ev.score_real(ev.pose_distances, {"x": from_csv}, 0.2).f1("x")
+    m = ev.score_real(ev.pose_distances, {"x": read_csv_folder(metres)}, 0.2).f1("x")
+    assert cm == m
+
+
+def test_csv_format_errors_name_file_and_line(tmp_path: Path) -> None:
+    folder = tmp_path / "bad"
+    folder.mkdir()
+    (folder / "groups.csv").write_text("frame,group,id\n0,a,1\n0,a,2\n")
+    (folder / "people.csv").write_text("frame,id,x,y,orientation\n0,1,0,0,0\n0,1,1,0,3\n")
+    with pytest.raises(ValueError, match=r"people\.csv, line 3: person '1' appears twice"):
+        read_csv_folder(folder)
+    (folder / "people.csv").write_text("frame,id,x,y,orientation\n0,1,0,zero,0\n")
+    with pytest.raises(ValueError, match=r"line 2: y = 'zero' is not a number"):
+        read_csv_folder(folder)
+    (folder / "people.csv").write_text("frame,id,x,y\n0,1,0,0\n")
+    with pytest.raises(ValueError, match="orientation"):
+        read_csv_folder(folder)
+    (folder / "people.csv").write_text("frame,id,x,y,orientation\n0,1,0,0,0\n")
+    (folder / "groups.csv").write_text("frame,group,id\n0,a,1\n0,b,1\n")
+    with pytest.raises(ValueError, match="in two groups"):
+        read_csv_folder(folder)
+    with pytest.raises(FileNotFoundError, match="not a folder"):
+        load_annotated(folder / "people.csv")
+
+
+def test_csv_with_bom_head_and_body_columns(tmp_path: Path) -> None:
+    folder = tmp_path / "hb"
+    folder.mkdir()
+    (folder / "people.csv").write_text("\ufeff" "frame,id,x,y,head,body\n0,a,0,0,0.1,0.2\n0,b,1,0,3,3.1\n",
+                                       encoding="utf-8")
+    (folder / "groups.csv").write_text("\ufeff" "frame,group,id\n0,g,a\n0,g,b\n", encoding="utf-8")
+    body = read_csv_folder(folder, orientation="body")
+    assert body[0].person_ids.tolist() == ["a", "b"] and body[0].truth == [["a", "b"]]
+    np.testing.assert_allclose(body[0].orientations, [0.2, 3.1])
+
+
+def test_groups_score_path_and_convert(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    mat = write_mat(tmp_path / "party", FRAMES, GROUPS)
+    assert main(["groups", "score", str(mat), "--scale", "100", "--gate", "pose-only", "--eps", "0.2"]) == 0
+    captured = capsys.readouterr()
+    assert "| party | 3 | 1.000 | 0.333 | 0.500 |" in captured.out
+    assert "2 of 3 annotated frames" in captured.err
+    assert main(["groups", "convert", str(mat), str(tmp_path / "csv")]) == 0
+    capsys.readouterr()
+    assert main(["groups", "score", str(tmp_path / "csv"), "--scale", "100", "--gate", "pose-only",
+                 "--eps", "0.2"]) == 0
+    assert "| csv | 3 | 1.000 | 0.333 | 0.500 |" in capsys.readouterr().out
+    assert main(["groups", "score", str(tmp_path / "nothing")]) == 2
+    assert "not a folder" in capsys.readouterr().err
+    assert main(["groups", "score", str(mat), "--protocol-eps", "cv", "--gate", "pose-only"]) == 2
+    assert "several data sets" in capsys.readouterr().err
+
+
+def test_detect_rejects_duplicates_reads_bom_and_names_a_folder(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    scene = tmp_path / "scene.csv"
+    scene.write_text("\ufeffid,x,y,orientation\na,0,0,0\nb,0.8,0,3.14159\n", encoding="utf-8")
+    positions, _, ids = read_scene(scene)
+    assert ids == ["a", "b"] and positions.shape == (2, 2)
+    scene.write_text("id,x,y,orientation\na,0,0,0\na,0.8,0,3.14159\n")
+    assert main(["groups", "detect", str(scene)]) == 2
+    assert "repeats the id 'a'" in capsys.readouterr().err
+    assert main(["groups", "detect", str(tmp_path)]) == 2
+    assert "is a folder" in capsys.readouterr().err
+
+
+def test_train_default_writes_a_user_file_unless_told(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit):
+        main(["groups", "train-default", "--help"])
+    text = capsys.readouterr().out
+    for foreign in ("--protocols", "--real-layouts", "--loo-procedural", "--over-time", "--data-dir"):
+        assert foreign not in text
+    assert "--replace-shipped" in text
+
+    def out(*argv: str) -> Path:
+        return train_default_out(build_parser().parse_args(["groups", "train-default", *argv]))
+
+    assert out("--work", "W") == Path("W") / "gate.json"
+    assert out("--replace-shipped") == DEFAULT_GATE_PATH
+    assert out("--out", "g.json") == Path("g.json")
