@@ -37,8 +37,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from mgpi_agent.demonstrations import write_json_atomic
 
 __all__ = ["QuickstartConfig", "TINY", "add_run", "run_quickstart"]

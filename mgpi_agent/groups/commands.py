@@ -102,15 +102,28 @@ def _check_unique_ids(ids: list[Any], path: Path) -> None:
 
 
 def _load_gate(spec: str) -> Any:
-    """``default`` -> the shipped gate, ``pose-only`` -> None, else a gate JSON file."""
+    """``default`` -> the shipped gate, ``pose-only`` -> None, else a gate or context JSON file."""
     from mgpi_agent.groups.detector import resolve_default_gate
     from mgpi_agent.groups.gate import NumpyKPMGate
+    from mgpi_agent.groups.transfer import CONTEXT_FILE_FORMAT, ContextScorer
 
     if spec == "pose-only":
         return None
     if spec == "default":
         return resolve_default_gate()
-    return NumpyKPMGate.load(spec)
+    path = Path(spec)
+    if path.is_file() and f'"{CONTEXT_FILE_FORMAT}"' in path.read_text()[:200]:
+        return ContextScorer.load(path)
+    return NumpyKPMGate.load(path)
+
+
+def _add_gate_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--gate", default="default",
+                        help="'default' (the shipped gate), 'pose-only', or a gate (or context scorer) "
+                        "JSON file")
+    parser.add_argument("--method", choices=("dbscan", "average"), default=None,
+                        help="clustering: DBSCAN (the paper's) or average linkage; default: the gate's "
+                        "stored default detector (the shipped gate: average linkage), pose-only: dbscan")
 
 
 # --------------------------------------------------------------------------- detect
@@ -124,11 +137,12 @@ def run_detect(args: argparse.Namespace) -> int:
     if gate is None:
         detector = GroupDetector.from_pose_only(args.eps if args.eps is not None else DEFAULT_POSE_EPS)
     else:
-        detector = GroupDetector(gate, args.eps)
+        detector = GroupDetector(gate, args.eps, method=args.method)
     groups = detector.groups(positions, orientations, ids) if len(ids) else []
     for k, group in enumerate(groups):
         print(f"group {k}: {' '.join(map(str, group))}")
-    _report(args, {"scene": str(args.scene), "gate": args.gate, "eps": detector.eps, "groups": groups})
+    _report(args, {"scene": str(args.scene), "gate": args.gate, "method": detector.method,
+                   "eps": detector.eps, "groups": groups})
     return 0
 
 
@@ -158,16 +172,20 @@ def _choose_eps(args: argparse.Namespace, gate: Any, real: dict[str, list[Any]],
                 info: dict[str, Any]) -> tuple[float | dict[str, float], str]:
     """eps by ``--eps`` or ``--protocol-eps``; returns it and the choice's name."""
     from mgpi_agent.groups import evaluation as ev
+    from mgpi_agent.groups.detector import stored_detector
+    from mgpi_agent.groups.transfer import threshold_frames
 
     fn = ev.pose_distances if gate is None else ev.gate_distances(gate)
     grid = ev.POSE_EPS_GRID if gate is None else ev.GATE_EPS_GRID
+    method = args.method
     choice = args.protocol_eps
     if args.eps is not None:
         return args.eps, "given"
-    if choice == "simulated":
-        frames = ev.simulate_group_frames(args.eps_scenarios, args.eps_episodes, args.eps_steps,
-                                          args.eps_stride, layout_seed=1)
-        eps, curve = ev.eps_on_simulated(fn, frames, grid)
+    if choice in ("simulated", "wide"):
+        frames = (threshold_frames(args.threshold_scenes) if choice == "wide" else
+                  ev.simulate_group_frames(args.eps_scenarios, args.eps_episodes, args.eps_steps,
+                                           args.eps_stride, layout_seed=1))
+        eps, curve = ev.eps_on_simulated(fn, frames, grid, method=method)
         info["simulated_frames"] = len(frames)
         info["simulated_f1_curve"] = dict(zip(map(float, grid), map(float, curve), strict=True))
         return eps, choice
@@ -175,28 +193,30 @@ def _choose_eps(args: argparse.Namespace, gate: Any, real: dict[str, list[Any]],
         if len(real) < 2:
             raise ValueError("--protocol-eps cv needs several data sets (it chooses each set's eps "
                              "on the others); use simulated, stored, best or --eps for one folder")
-        return ev.eps_cross_validated(fn, real, grid), choice
+        return ev.eps_cross_validated(fn, real, grid, method=method), choice
     if choice == "best":
-        return ev.eps_best_on_scored(fn, real, grid), choice
+        return ev.eps_best_on_scored(fn, real, grid, method=method), choice
     if choice == "best-per-set":
-        return ev.eps_best_per_set(fn, real, grid), choice
+        return ev.eps_best_per_set(fn, real, grid, method=method), choice
     if gate is None:
         raise ValueError("--protocol-eps stored needs a gate (pose-only stores no eps)")
-    return float(gate.metadata.get("eps", 0.5)), choice
+    return stored_detector(gate, method)[1], choice
 
 
 def run_score(args: argparse.Namespace) -> int:
     from mgpi_agent.groups import evaluation as ev
+    from mgpi_agent.groups.detector import stored_detector
 
     gate = _load_gate(args.gate)
+    args.method = "dbscan" if gate is None else stored_detector(gate, args.method)[0]
     real, labels = _scored_sets(args)
-    info: dict[str, Any] = {"gate": args.gate, "protocol_eps": args.protocol_eps,
+    info: dict[str, Any] = {"gate": args.gate, "method": args.method, "protocol_eps": args.protocol_eps,
                             "path": args.path, "scale": args.scale, "orientation": args.orientation}
     eps, choice = _choose_eps(args, gate, real, info)
     fn = ev.pose_distances if gate is None else ev.gate_distances(gate)
-    result = ev.score_real(fn, real, eps)
+    result = ev.score_real(fn, real, eps, method=args.method)
     label = " (UPPER BOUND: eps chosen on the scored frames)" if choice.startswith("best") else ""
-    print(f"{args.gate}, eps {choice}{label}: {json.dumps(result.eps)}")
+    print(f"{args.gate}, {args.method}, threshold {choice}{label}: {json.dumps(result.eps)}")
     print("| data set | frames | P (T=1) | R (T=1) | F1 (T=1) | F1 (T=2/3) |\n|---|---|---|---|---|---|")
     names = [*labels, "mean"] if len(real) > 1 else list(labels)
     for name in names:
@@ -361,10 +381,9 @@ def _add_detect(actions: argparse._SubParsersAction) -> None:
         "objects (or {\"people\": [...]}). Prints one line per group, singletons included.",
     )
     detect.add_argument("scene", help="scene file (.csv or .json)")
-    detect.add_argument("--gate", default="default",
-                        help="'default' (the shipped gate), 'pose-only', or a gate JSON file")
+    _add_gate_options(detect)
     detect.add_argument("--eps", type=float, default=None,
-                        help="DBSCAN radius (unitless distance); default: the gate's stored eps "
+                        help="clustering threshold (unitless distance); default: the gate's stored one "
                         "(pose-only: 0.2 of the frame's largest distance)")
     _add_json(detect)
     detect.set_defaults(func=run_detect)
@@ -376,8 +395,8 @@ def _add_score(actions: argparse._SubParsersAction) -> None:
         description="P/R/F1 at T=1 and T=2/3 on an annotated folder PATH (plain text: people.csv + "
         "groups.csv; or features.mat + groundtruth.mat, see docs/groups.md), or without PATH on "
         "Synthetic, Coffee Break (119 frames pooled) and Cocktail Party and their mean. eps: "
-        "'simulated' = best F1 on simulated procedural episodes (label-free), 'stored' = the gate's "
-        "metadata eps, 'cv' = per data set, best on the others, 'best' = one eps best on the scored "
+        "'simulated' = best F1 on simulated procedural episodes (label-free), 'wide' = best F1 on "
+        "held-out wide procedural scenes (label-free), 'stored' = the gate's stored threshold, 'cv' = per data set, best on the others, 'best' = one eps best on the scored "
         "frames, 'best-per-set' = per data set, best on its scored frames (the paper's protocol); "
         "both 'best' choices are UPPER BOUNDS, not results.",
     )
@@ -388,9 +407,10 @@ def _add_score(actions: argparse._SubParsersAction) -> None:
     score.add_argument("--orientation", choices=("head", "body"), default=None,
                        help="which orientation to read where the files hold both (5-column .mat "
                        "rows [id, x, y, head, body], or head and body CSV columns; default head)")
-    score.add_argument("--gate", default="default",
-                       help="'default' (the shipped gate), 'pose-only', or a gate JSON file")
-    score.add_argument("--protocol-eps", choices=("simulated", "stored", "cv", "best", "best-per-set"),
+    _add_gate_options(score)
+    score.add_argument("--threshold-scenes", type=int, default=400,
+                       help="--protocol-eps wide: held-out wide procedural scenes the threshold is chosen on")
+    score.add_argument("--protocol-eps", choices=("simulated", "wide", "stored", "cv", "best", "best-per-set"),
                        default="simulated", help="how eps is chosen")
     score.add_argument("--eps", type=float, default=None, help="use this eps (overrides --protocol-eps)")
     _add_eps_frames(score)
@@ -462,6 +482,88 @@ def _add_train_default(actions: argparse._SubParsersAction) -> None:
     default.set_defaults(func=run_train_default, command_text="")
 
 
+def run_choose_threshold(args: argparse.Namespace) -> int:
+    from mgpi_agent.groups import evaluation as ev
+    from mgpi_agent.groups.gate import DEFAULT_GATE_PATH, NumpyKPMGate
+    from mgpi_agent.groups.transfer import THRESHOLD_SEED, threshold_frames
+
+    if args.replace_shipped == (args.out is not None):
+        raise ValueError("give exactly one of --out FILE or --replace-shipped")
+    gate = _load_gate(args.gate)
+    if not isinstance(gate, NumpyKPMGate):
+        raise ValueError("choose-threshold stores the detector in a KPM gate file: --gate default or a gate JSON")
+    frames = threshold_frames(args.threshold_scenes)
+    threshold, curve = ev.eps_on_simulated(ev.gate_distances(gate), frames, ev.GATE_EPS_GRID, method=args.method)
+    command = "mgpi " + shlex.join(sys.argv[1:]) if sys.argv[1:2] == ["groups"] else ""
+    detector = {"method": args.method, "threshold": threshold, "simulated_f1": float(curve.max()),
+                "chosen_on": f"best F1 (T=1) on {len(frames)} held-out wide procedural scenes "
+                             f"(layout seed {THRESHOLD_SEED}); no real annotation or layout used",
+                "command": command}
+    out = gate.with_metadata(default_detector=detector).save(
+        DEFAULT_GATE_PATH if args.replace_shipped else args.out)
+    print(f"wrote {out}: {args.method}, threshold {threshold:g} (simulated F1 {curve.max():.3f})")
+    _report(args, {"out": str(out), **detector})
+    return 0
+
+
+def _add_choose_threshold(actions: argparse._SubParsersAction) -> None:
+    choose = actions.add_parser(
+        "choose-threshold", formatter_class=Formatter, help="store a gate's default detector (label-free)",
+        description="Choose a clustering threshold for a gate on held-out wide procedural scenes "
+        "(label-free: nothing real is read) and store it, with the method, as the gate's default "
+        "detector (used by detect_groups and `groups detect` when no --eps/--method is given).",
+    )
+    choose.add_argument("--gate", default="default", help="'default' (the shipped gate) or a gate JSON file")
+    choose.add_argument("--method", choices=("dbscan", "average"), default="average", help="clustering")
+    choose.add_argument("--threshold-scenes", type=int, default=400, help="held-out wide scenes")
+    choose.add_argument("--out", default=None, help="gate JSON file to write")
+    choose.add_argument("--replace-shipped", action="store_true", help="rewrite the shipped default gate")
+    _add_json(choose)
+    choose.set_defaults(func=run_choose_threshold)
+
+
+def run_levers_command(args: argparse.Namespace) -> int:
+    from mgpi_agent.groups.levers import LeversConfig, run_levers
+
+    config = LeversConfig(train_scenes=args.train_scenes, small_train_scenes=args.small_train_scenes,
+                          threshold_scenes=args.threshold_scenes, gate_epochs=args.gate_epochs,
+                          gate_samples_per_epoch=args.gate_samples_per_epoch,
+                          context_epochs=args.context_epochs, seed=args.seed, data_dir=args.data_dir)
+    results = run_levers(config, args.work, log=lambda m: print(m, file=sys.stderr, flush=True))
+    print(results["markdown"])
+    _report(args, {k: v for k, v in results.items() if k != "markdown"})
+    return 0
+
+
+def _add_levers(actions: argparse._SubParsersAction) -> None:
+    from mgpi_agent.groups.levers import LeversConfig
+
+    levers = actions.add_parser(
+        "levers", formatter_class=Formatter, help="measure each lever of a transferring detector",
+        description="Train the reference gates (default and wide procedural scenes, two budgets) and the "
+        "context scorer on simulated scenes only, choose every threshold on held-out wide simulated "
+        "scenes, and score each with DBSCAN and average linkage on the three public data sets (with "
+        "the labelled upper bounds beside). Trained models are cached in --work (training resumes).",
+    )
+    defaults = LeversConfig()
+    levers.add_argument("--work", required=True, help="cache folder (models, runs/, results.json, levers.md)")
+    levers.add_argument("--train-scenes", type=int, default=defaults.train_scenes,
+                        help="procedural scenes each model is trained on")
+    levers.add_argument("--small-train-scenes", type=int, default=defaults.small_train_scenes,
+                        help="scenes of the small-budget reference gate")
+    levers.add_argument("--threshold-scenes", type=int, default=defaults.threshold_scenes,
+                        help="held-out wide scenes the label-free thresholds are chosen on")
+    levers.add_argument("--gate-epochs", type=int, default=defaults.gate_epochs, help="reference gate epochs")
+    levers.add_argument("--gate-samples-per-epoch", type=int, default=defaults.gate_samples_per_epoch,
+                        help="pairs drawn per reference-gate epoch")
+    levers.add_argument("--context-epochs", type=int, default=defaults.context_epochs,
+                        help="context scorer epochs")
+    levers.add_argument("--seed", type=int, default=defaults.seed, help="training seed")
+    _add_data_dir(levers)
+    _add_json(levers)
+    levers.set_defaults(func=run_levers_command)
+
+
 def add_groups(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "groups", formatter_class=Formatter, help="conversational-group detection with the KPM gate",
@@ -474,3 +576,5 @@ def add_groups(subparsers: argparse._SubParsersAction) -> None:
     _add_convert(actions)
     _add_table(actions)
     _add_train_default(actions)
+    _add_levers(actions)
+    _add_choose_threshold(actions)

@@ -30,7 +30,7 @@ Conventions:
 
 from __future__ import annotations
 
-from collections.abc import Hashable, Sequence
+from collections.abc import Callable, Hashable, Sequence
 from typing import Literal, Protocol, runtime_checkable
 
 import numpy as np
@@ -54,11 +54,13 @@ __all__ = [
     "choose_eps",
     "cluster",
     "detect_groups",
+    "distance_function",
     "gate_distance_matrix",
     "labels_to_groups",
     "pick_threshold",
     "pose_distance_matrix",
     "resolve_default_gate",
+    "stored_detector",
     "sweep_thresholds",
     "validate_frame",
 ]
@@ -353,9 +355,45 @@ def resolve_default_gate() -> GateFunction:
 
 
 def _default_eps(gate: GateFunction | None) -> float:
-    """eps stored with a gate (chosen when it was trained), else the module default."""
+    """DBSCAN eps stored with a gate (chosen when it was trained), else the module default."""
     metadata = getattr(gate, "metadata", None) or {}
     return float(metadata.get("eps", DEFAULT_GATE_EPS))
+
+
+def stored_detector(gate: object, method: str | None = None) -> tuple[str, float]:
+    """``(method, threshold)`` a gate's metadata recommends.
+
+    A gate may store a default detector (``metadata["default_detector"] = {"method",
+    "threshold"}``, written by ``mgpi groups choose-threshold``); otherwise, or when
+    ``method="dbscan"`` is asked for, DBSCAN with the gate's stored ``eps`` (the paper's
+    detector). Another method with no stored threshold gets :data:`DEFAULT_GATE_EPS`.
+    """
+    metadata = getattr(gate, "metadata", None) or {}
+    stored = metadata.get("default_detector") or {}
+    if method is None:
+        method = stored.get("method", "dbscan")
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if stored.get("method") == method:
+        return method, float(stored["threshold"])
+    return method, _default_eps(gate) if method == "dbscan" else DEFAULT_GATE_EPS
+
+
+def distance_function(gate: object) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """``(positions, orientations) -> (N, N)`` distances of a gate or a frame scorer.
+
+    A :class:`GateFunction` gives :func:`gate_distance_matrix`; an object with a
+    ``distance_matrix(positions, orientations)`` method (a scorer that looks at the whole
+    frame, e.g. :class:`~mgpi_agent.groups.transfer.ContextScorer`) is used as is.
+    """
+    frame_scorer = getattr(gate, "distance_matrix", None)
+    if callable(frame_scorer):
+        return frame_scorer
+
+    def distances(positions: np.ndarray, orientations: np.ndarray) -> np.ndarray:
+        return gate_distance_matrix(positions, orientations, gate)  # type: ignore[arg-type]
+
+    return distances
 
 
 def detect_groups(
@@ -366,18 +404,21 @@ def detect_groups(
     min_samples: int = 2,
     *,
     backend: Backend = "sklearn",
+    method: Method | None = None,
 ) -> np.ndarray:
-    """Group labels of one frame: gate distances, then DBSCAN.
+    """Group labels of one frame: gate distances, then clustering.
 
     Args:
         positions: ``(N, 2)`` metres.
         orientations: ``(N,)`` radians (0 = +x, counter-clockwise).
-        gate: a :class:`GateFunction`; ``None`` uses the package's default gate
-            (:func:`resolve_default_gate`).
-        eps: DBSCAN radius on gate distances; ``None`` takes the eps stored with
-            the gate (the shipped default gate carries the eps chosen, without real
-            labels, on simulated episodes), else ``DEFAULT_GATE_EPS``.
+        gate: a :class:`GateFunction` (or a frame scorer, :func:`distance_function`);
+            ``None`` uses the shipped default gate (:func:`resolve_default_gate`).
+        eps: the clustering threshold; ``None`` takes the one stored with the gate
+            (:func:`stored_detector`).
         min_samples, backend: see :func:`cluster`.
+        method: ``"dbscan"`` (the paper's) or ``"average"``; ``None``: the gate's stored
+            default detector (the shipped gate: average linkage, its threshold chosen on
+            simulated scenes), else DBSCAN.
 
     Returns:
         ``(N,)`` int64 labels (see :func:`cluster`).
@@ -392,20 +433,25 @@ def detect_groups(
         return np.zeros(pos.shape[0], dtype=np.int64)
     if gate is None:
         gate = resolve_default_gate()
-    eps = _default_eps(gate) if eps is None else eps
+    method, stored = stored_detector(gate, method)
+    eps = stored if eps is None else eps
     _validate_eps(eps, min_samples)
-    return cluster(gate_distance_matrix(pos, ori, gate), eps, min_samples, backend=backend)
+    return cluster(distance_function(gate)(pos, ori), eps, min_samples, backend=backend, method=method)
 
 
 class GroupDetector:
     """A configured detector: ``detector(positions, orientations) -> labels``.
 
     Args:
-        gate: a :class:`GateFunction`; ``None`` resolves the package's default
-            gate now (raising :class:`NoDefaultGateError` if none is installed).
-        eps, min_samples, backend: see :func:`cluster`.
+        gate: a :class:`GateFunction` or a frame scorer (:func:`distance_function`);
+            ``None`` resolves the package's default gate now (raising
+            :class:`NoDefaultGateError` if none is installed).
+        eps: clustering threshold; ``None``: the gate's stored one (:func:`stored_detector`).
+        min_samples, backend: see :func:`cluster`.
+        method: ``"dbscan"`` or ``"average"``; ``None``: the gate's stored default.
 
-    Use :meth:`from_pose_only` for the paper's pose-only baseline.
+    Use :meth:`from_pose_only` for the paper's pose-only baseline and :meth:`paper` for
+    the paper's detector (DBSCAN).
     """
 
     def __init__(
@@ -415,6 +461,7 @@ class GroupDetector:
         min_samples: int = 2,
         *,
         backend: Backend = "sklearn",
+        method: Method | None = None,
         _pose_only: bool = False,
     ) -> None:
         if backend not in ("sklearn", "numpy"):
@@ -424,9 +471,13 @@ class GroupDetector:
         self.gate: GateFunction | None = (
             None if self.pose_only else (gate if gate is not None else resolve_default_gate())
         )
-        if eps is None:
-            eps = DEFAULT_POSE_EPS if self.pose_only else _default_eps(self.gate)
-        self.eps, self.min_samples = _validate_eps(eps, min_samples)
+        if self.pose_only:
+            method = method or "dbscan"
+            stored = DEFAULT_POSE_EPS
+        else:
+            method, stored = stored_detector(self.gate, method)
+        self.method: Method = method  # type: ignore[assignment]
+        self.eps, self.min_samples = _validate_eps(stored if eps is None else eps, min_samples)
 
     @classmethod
     def from_pose_only(
@@ -435,13 +486,18 @@ class GroupDetector:
         """The pose-only baseline: DBSCAN on :func:`pose_distance_matrix`."""
         return cls(None, eps, min_samples, backend=backend, _pose_only=True)
 
+    @classmethod
+    def paper(cls, gate: GateFunction | None = None, eps: float | None = None) -> GroupDetector:
+        """The paper's detector: DBSCAN on gate distances (default: the shipped gate and
+        its DBSCAN eps chosen on simulated episodes)."""
+        return cls(gate, eps, method="dbscan")
+
     def distance_matrix(self, positions: np.ndarray, orientations: np.ndarray) -> np.ndarray:
         """The ``(N, N)`` distance matrix this detector clusters."""
         pos, ori = validate_frame(positions, orientations)
         if self.pose_only:
             return pose_distance_matrix(pos)
-        assert self.gate is not None
-        return gate_distance_matrix(pos, ori, self.gate)
+        return distance_function(self.gate)(pos, ori)
 
     def __call__(self, positions: np.ndarray, orientations: np.ndarray) -> np.ndarray:
         """``(N,)`` labels of one frame (see :func:`cluster`)."""
@@ -450,6 +506,7 @@ class GroupDetector:
             self.eps,
             self.min_samples,
             backend=self.backend,
+            method=self.method,
         )
 
     def groups(
@@ -463,7 +520,7 @@ class GroupDetector:
 
     def __repr__(self) -> str:
         kind = "pose_only" if self.pose_only else f"gate={self.gate!r}"
-        return f"GroupDetector({kind}, eps={self.eps}, min_samples={self.min_samples})"
+        return f"GroupDetector({kind}, method={self.method!r}, eps={self.eps}, min_samples={self.min_samples})"
 
 
 def pick_threshold(candidates: Sequence[float] | np.ndarray, f1: np.ndarray) -> float:

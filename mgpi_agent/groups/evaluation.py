@@ -46,7 +46,7 @@ from mgpi_agent.groups.detector import (
     GateFunction,
     Method,
     cluster,
-    gate_distance_matrix,
+    distance_function,
     labels_to_groups,
     pick_threshold,
     pose_distance_matrix,
@@ -106,12 +106,9 @@ DistanceFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 
 def gate_distances(gate: GateFunction) -> DistanceFn:
-    """The distance function of a gate (:func:`~mgpi_agent.groups.detector.gate_distance_matrix`)."""
-
-    def distances(positions: np.ndarray, orientations: np.ndarray) -> np.ndarray:
-        return gate_distance_matrix(positions, orientations, gate)
-
-    return distances
+    """The distance function of a gate or frame scorer
+    (:func:`~mgpi_agent.groups.detector.distance_function`)."""
+    return distance_function(gate)
 
 
 def pose_distances(positions: np.ndarray, orientations: np.ndarray) -> np.ndarray:

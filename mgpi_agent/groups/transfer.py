@@ -47,6 +47,7 @@ __all__ = [
     "ContextScorer",
     "TrainingRun",
     "pair_features",
+    "threshold_frames",
     "train_context_scorer",
     "train_pair_gate",
     "wide_frames",
@@ -75,6 +76,18 @@ def wide_frames(n_layouts: int, seed: int) -> list[Frame]:
         frames.append(Frame(layout.positions, layout.orientations, np.arange(layout.n_agents),
                             layout.groups()))
     return frames
+
+
+THRESHOLD_SEED = 101
+"""Layout seed of the held-out wide scenes thresholds are chosen on (training uses 100)."""
+TRAIN_SEED = 100
+
+
+def threshold_frames(n_scenes: int = 400) -> list[Frame]:
+    """The label-free threshold frames: held-out wide procedural scenes (seed 101). They
+    span 3-20 people, densities and sizes, so a threshold best on them is not one
+    recording's."""
+    return wide_frames(n_scenes, THRESHOLD_SEED)
 
 
 def _gazes(orientations: np.ndarray) -> np.ndarray:
