@@ -2,13 +2,15 @@
 
 Run as ``python benchmarks/bench_detect_groups.py`` (``--help`` for options).
 Prints a Markdown table, in milliseconds per frame (median over batches), for
-frames of 6, 12 and 50 people standing in small facing groups:
+frames of 6, 12, 20 and 50 people standing in small facing groups:
 
 - ``distances``: :func:`gate_distance_matrix` (pairwise frames + the gate call +
   symmetrising), and within it ``gate call``, the gate alone;
-- ``cluster``: :func:`cluster` with scikit-learn's DBSCAN (``sklearn``) and the
-  equivalent NumPy backend (``numpy``);
-- ``detect_groups``: the whole call (validation, distances, clustering);
+- clustering: :func:`cluster` with scikit-learn's DBSCAN (``sklearn``), the
+  equivalent NumPy backend (``numpy``), and average linkage (SciPy);
+- whole calls (validation, distances, clustering): the paper's detector (DBSCAN,
+  NumPy backend), ``detect_groups`` with the gate's stored default detector, and
+  with ``--context FILE`` the context scorer (average linkage);
 - references measured in the same run: a bare ``DBSCAN(metric="precomputed").fit``
   on the same matrices, and the pose-only baseline end to end, with ratios.
 
@@ -40,6 +42,7 @@ from mgpi_agent.groups.detector import (
     cluster,
     detect_groups,
     gate_distance_matrix,
+    stored_detector,
 )
 from social_party_env.core.observation import pairwise_relative
 
@@ -116,35 +119,31 @@ def bench_size(
     frames: list[tuple[np.ndarray, np.ndarray]],
     gate: GateFunction,
     args: argparse.Namespace,
+    context: object | None,
 ) -> str:
     """One Markdown row for frames of ``n`` people."""
     pose_only = GroupDetector.from_pose_only()
     bare = DBSCAN(eps=args.eps, min_samples=2, metric="precomputed")
     pairs = [pairwise_relative(p, np.stack([np.cos(o), np.sin(o)], 1)) for p, o in frames]
     mats = [gate_distance_matrix(p, o, gate) for p, o in frames]
-    t_dist = per_frame_ms(
-        lambda k: gate_distance_matrix(*frames[k], gate), args.frames, args.batches
-    )
-    t_gate = per_frame_ms(lambda k: gate(*pairs[k]), args.frames, args.batches)
-    t_sk = per_frame_ms(lambda k: cluster(mats[k], args.eps), args.frames, args.batches)
-    t_np = per_frame_ms(
-        lambda k: cluster(mats[k], args.eps, backend="numpy"), args.frames, args.batches
-    )
-    t_det = per_frame_ms(
-        lambda k: detect_groups(*frames[k], gate, args.eps), args.frames, args.batches
-    )
-    t_det_np = per_frame_ms(
-        lambda k: detect_groups(*frames[k], gate, args.eps, backend="numpy"),
-        args.frames,
-        args.batches,
-    )
-    t_bare = per_frame_ms(lambda k: bare.fit(mats[k]), args.frames, args.batches)
-    t_pose = per_frame_ms(lambda k: pose_only(*frames[k]), args.frames, args.batches)
-    return (
-        f"| {n} | {t_dist:.3f} | {t_gate:.3f} | {t_sk:.3f} | {t_np:.3f} | {t_det:.3f} "
-        f"| {t_det_np:.3f} | {t_bare:.3f} | {t_sk / t_bare:.2f} | {t_pose:.3f} "
-        f"| {t_det_np / t_pose:.2f} |"
-    )
+
+    def ms(fn: Callable[[int], object]) -> float:
+        return per_frame_ms(fn, args.frames, args.batches)
+
+    method, threshold = stored_detector(gate)
+    cells = [
+        ms(lambda k: gate_distance_matrix(*frames[k], gate)),
+        ms(lambda k: gate(*pairs[k])),
+        ms(lambda k: cluster(mats[k], args.eps)),
+        ms(lambda k: cluster(mats[k], args.eps, backend="numpy")),
+        ms(lambda k: cluster(mats[k], threshold, method="average")),
+        ms(lambda k: detect_groups(*frames[k], gate, args.eps, backend="numpy", method="dbscan")),
+        ms(lambda k: detect_groups(*frames[k], gate)),
+        ms(lambda k: detect_groups(*frames[k], context, 0.5, method="average")) if context else float("nan"),
+        ms(lambda k: bare.fit(mats[k])),
+        ms(lambda k: pose_only(*frames[k])),
+    ]
+    return f"| {n} | " + " | ".join(f"{c:.3f}" for c in cells) + f" | {method} |"
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -152,7 +151,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--gate", default=None,
                         help="gate to time: default = the shipped KPM gate; 'standin', a gate .json "
                         "file, or module:attr of a GateFunction (or factory)")
-    parser.add_argument("--sizes", type=int, nargs="+", default=[6, 12, 50])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[6, 12, 20, 50])
+    parser.add_argument("--context", default=None,
+                        help="a context scorer JSON (mgpi groups levers writes WORK/context.json) to time too")
     parser.add_argument("--frames", type=int, default=200, help="distinct frames per size")
     parser.add_argument("--batches", type=int, default=7)
     parser.add_argument("--eps", type=float, default=None,
@@ -172,18 +173,24 @@ def main(argv: list[str] | None = None) -> None:
         f"Python {platform.python_version()}, NumPy {np.__version__}"
     )
     print()
+    context = None
+    if args.context:
+        from mgpi_agent.groups.transfer import ContextScorer
+
+        context = ContextScorer.load(args.context)
     print(
-        "| people | distances | gate call | cluster sklearn | cluster numpy "
-        "| detect_groups (sklearn) | detect_groups (numpy) | bare DBSCAN.fit "
-        "| cluster sklearn / bare fit | pose-only detect | detect (numpy) / pose-only |"
+        "| people | distances | gate call | DBSCAN sklearn | DBSCAN numpy | average linkage "
+        "| paper's detector (DBSCAN numpy) | default detect_groups | context scorer detect "
+        "| bare DBSCAN.fit | pose-only detect | default method |"
     )
-    print("|" + "---|" * 11)
+    print("|" + "---|" * 12)
     for n in args.sizes:
-        print(bench_size(n, [make_frame(n, rng) for _ in range(args.frames)], gate, args))
+        print(bench_size(n, [make_frame(n, rng) for _ in range(args.frames)], gate, args, context))
     print()
     print(
-        "Clustering excludes the gate; 'distances' includes the gate call. The pose-only "
-        "baseline uses the sklearn backend."
+        "Clustering columns exclude the gate; 'distances' includes the gate call; the detect columns "
+        "are whole calls (validation, distances, clustering). The pose-only baseline uses the "
+        "sklearn backend; 'default detect_groups' uses the gate's stored default detector."
     )
 
 

@@ -61,9 +61,16 @@ def test_ring_of_six_facing_the_centre_is_one_group() -> None:
 def test_back_to_back_is_not_a_group() -> None:
     positions = np.array([[0.0, 0.0], [0.7, 0.0]])
     orientations = np.array([np.pi, 0.0])  # facing away from each other
-    assert detect_groups(positions, orientations).tolist() == [0, 1]
+    paper = GroupDetector.paper()
+    assert paper(positions, orientations).tolist() == [0, 1]
     # the same two people turned to face each other are a group
+    assert paper(positions, orientations + np.pi).tolist() == [0, 0]
+    # the default detector (average linkage, a lenient threshold that suits noisy real
+    # orientations) keeps two conversing pairs standing back to back apart
+    pairs = np.array([[-0.8, 0.0], [0.0, 0.0], [0.7, 0.0], [1.5, 0.0]])
+    assert detect_groups(pairs, np.array([0.0, np.pi, 0.0, np.pi])).tolist() == [0, 0, 1, 1]
     assert detect_groups(positions, orientations + np.pi).tolist() == [0, 0]
+    assert detect_groups(positions + [[0.0, 0.0], [1.5, 0.0]], orientations).tolist() == [0, 1]
 
 
 # --------------------------------------------------------------------------- bad input
