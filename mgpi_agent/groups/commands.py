@@ -3,13 +3,17 @@
 Actions:
 
 - ``mgpi groups detect SCENE``: groups of one scene file (format below).
-- ``mgpi groups score``: a gate (file, ``default`` or ``pose-only``) on the three real
-  data sets, with eps chosen on simulated episodes, by cross-validation across the
-  real sets, or best on the scored frames (upper bound), or the gate's stored eps.
+- ``mgpi groups score [PATH]``: a detector on an annotated folder (plain text or
+  ``.mat``, :mod:`mgpi_agent.groups.frames`) or the three public data sets, with the
+  threshold stored, chosen on simulated frames, cross-validated, or best on the scored
+  frames (upper bounds).
+- ``mgpi groups convert MAT OUT``: a ``.mat`` folder as ``people.csv`` + ``groups.csv``.
+- ``mgpi groups choose-threshold``: store a gate's default detector (label-free).
+- ``mgpi groups levers --work DIR``: each lever of a transferring detector, measured.
 - ``mgpi groups table --work DIR``: the three training protocols x scenarios x seeds,
   cached in DIR (a rerun resumes), written as Markdown.
-- ``mgpi groups train-default``: the shipped gate, label-free protocol
-  (``mgpi_agent/weights/kpm_gate_default.json``).
+- ``mgpi groups train-default``: a default gate, label-free protocol (``WORK/gate.json``;
+  ``--replace-shipped`` writes ``mgpi_agent/weights/kpm_gate_default.json``).
 
 Scene files (``detect``): a CSV with a header naming the columns ``x``, ``y``,
 ``orientation`` (metres, metres, radians; 0 = +x, counter-clockwise) and optionally

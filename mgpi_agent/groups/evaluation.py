@@ -10,25 +10,32 @@ What this module measures:
   (:meth:`~social_party_env.layouts.DatasetLayouts.annotation`, ids with no position
   included), exactly the convention under which GCFF's published detections score
   0.909 / 0.625 / 0.640 (T = 1), see ``tests/test_group_metric.py``.
-* **Simulated frames** (:func:`simulate_group_frames`): procedural episodes run by the
-  scripted expert, static and/or dynamic, with the simulator's ground truth
-  ``env.world.group_ids`` at every step; frames are sampled every ``stride`` steps.
-  No real annotation is read.
-* **DBSCAN radius** ``eps``, three ways, always on precomputed distance matrices so
-  that a sweep clusters but never recomputes distances:
+* **Simulated frames** (:func:`simulate_group_frames`, :func:`episode_frames`,
+  :func:`recorded_frames`): procedural episodes run by the scripted expert, static
+  and/or dynamic, with the simulator's ground truth ``group_ids`` at every step, a
+  walker alone (:func:`truth_of_step`); frames are sampled every ``stride`` steps. The
+  main job (``mgpi run``) reads its demonstrations through the same functions. No real
+  annotation is read.
+* **The clustering threshold** ``eps`` (DBSCAN's radius or average linkage's cut), by
+  one search (:func:`~mgpi_agent.groups.detector.sweep_thresholds`), always on
+  precomputed distance matrices so that a sweep clusters but never recomputes distances:
 
-  - :func:`eps_on_simulated` -- the **label-free** choice: best F1 on simulated frames;
+  - :func:`eps_on_simulated` -- the **label-free** choice: best F1 on simulated frames
+    (expert episodes, or the wide scenes of :func:`~mgpi_agent.groups.transfer.threshold_frames`);
   - :func:`eps_cross_validated` -- per real data set, the best mean F1 on the *other
     two* real data sets;
-  - :func:`eps_best_on_scored` -- best mean F1 on the scored frames themselves: an
-    **upper bound** (it looks at the test labels), never a result.
+  - :func:`eps_best_on_scored` -- one eps, best mean F1 on the scored frames themselves:
+    an **upper bound** (it looks at the test labels), never a result;
+  - :func:`eps_best_per_set` -- the paper's protocol, per data set the best on its scored
+    frames: an **upper bound** too.
 
 * **Over time** (:func:`f1_over_time`): in dynamic episodes, F1 at each step over the
   episodes (people leave and join groups, the truth changes); :func:`plot_over_time`
   draws it.
 
 Detectors are given as a *distance function* ``(positions, orientations) -> (N, N)``:
-:func:`gate_distances` for a gate, :func:`pose_distances` for the pose-only baseline.
+:func:`gate_distances` for a gate (or a frame scorer), :func:`pose_distances` for the
+pose-only baseline; every scoring function takes the clustering ``method``.
 """
 
 from __future__ import annotations

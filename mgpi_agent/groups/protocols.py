@@ -118,9 +118,8 @@ class ProtocolConfig:
     """Root seed of the demonstrations."""
     eps_scenarios: tuple[str, ...] = ("static",)
     """Scenarios of the simulated episodes eps is chosen on (label-free). Static by
-    default: the real data sets are snapshots of standing conversations, while in dynamic
-    episodes a walking person keeps the group id of the group they left until they arrive,
-    so the simulator's truth there is not what an annotator would write."""
+    default: the real data sets are snapshots of standing conversations (in dynamic
+    frames walkers are counted alone, :func:`~mgpi_agent.groups.evaluation.truth_of_step`)."""
     eps_episodes: int = 12
     """Simulated episodes per scenario for the label-free eps (procedural layouts seed 1)."""
     eps_steps: int = 300
