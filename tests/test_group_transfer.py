@@ -145,3 +145,23 @@ def test_frame_features_tell_quantised_orientations() -> None:
     quantised = tr.frame_features(positions, rng.integers(0, 4, 12) * np.pi / 2 + 0.3)
     continuous = tr.frame_features(positions, rng.uniform(0, 2 * np.pi, 12))
     assert quantised[0, 1, 8] == pytest.approx(1.0) and continuous[0, 1, 8] < 0.7
+
+
+def test_fformation_linkage_is_average_linkage_plus_a_facing_term() -> None:
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        n = int(rng.integers(2, 12))
+        x = rng.uniform(size=(n, n))
+        d = (x + x.T) / 2
+        np.fill_diagonal(d, 0.0)
+        t = float(rng.uniform(0.2, 0.8))
+        labels = tr.fformation_linkage(d, rng.normal(size=(n, 2)), rng.normal(size=n), t, 0.0)
+        assert labels.tolist() == cluster(d, t, method="average").tolist()
+    # two conversing pairs back to back, all four close in distance: only the facing term splits them
+    positions = np.array([[-0.8, 0.0], [0.0, 0.0], [0.7, 0.0], [1.5, 0.0]])
+    orientations = np.array([0.0, np.pi, 0.0, np.pi])
+    d = np.full((4, 4), 0.5)
+    d[0, 1] = d[1, 0] = d[2, 3] = d[3, 2] = 0.1
+    np.fill_diagonal(d, 0.0)
+    assert tr.fformation_linkage(d, positions, orientations, 0.6, 0.0).tolist() == [0, 0, 0, 0]
+    assert tr.fformation_linkage(d, positions, orientations, 0.6, 0.4).tolist() == [0, 0, 1, 1]

@@ -13,7 +13,9 @@ public data sets. Nothing real is read before scoring. Levers:
 * **reference gate**: the KPM gate's network trained as a same-group classifier, on the
   default procedural scenes or on wide ones (**generator**), on few or many scenes
   (**budget**);
-* **beyond pairs**: the context scorer (a set network over a frame).
+* **beyond pairs**: the context scorer (a set network over a frame), and average linkage
+  that asks whether each merged group faces a common centre (an F-formation,
+  :func:`~mgpi_agent.groups.transfer.fformation_linkage`) over the shipped gate's distances.
 
 The shipped gate (behaviour cloning on procedural demonstrations) is scored the same way.
 """
@@ -120,6 +122,65 @@ def _score_model(fn: Any, real: dict[str, list[Frame]], chosen_on: list[Frame]) 
     return out
 
 
+FACING_WEIGHTS: tuple[float, ...] = (0.0, 0.1, 0.2, 0.4, 0.6)
+"""Weights of the F-formation term tried (0: plain average linkage)."""
+FFORMATION_THRESHOLDS: np.ndarray = np.round(np.arange(0.5, 0.99, 0.04), 4)
+
+
+def _fformation_detected(matrices: list[np.ndarray], frames: list[Frame], threshold: float,
+                         weight: float) -> list[list[list]]:
+    from mgpi_agent.groups.detector import labels_to_groups
+
+    return [labels_to_groups(tr.fformation_linkage(d, f.positions, f.orientations, threshold, weight),
+                             f.person_ids) for d, f in zip(matrices, frames, strict=True)]
+
+
+def _fformation_grid(matrices: list[np.ndarray], frames: list[Frame]) -> np.ndarray:
+    """F1 (T=1) of every (weight, threshold) on the frames: ``(weights, thresholds)``."""
+    from mgpi_agent.groups.metric import score_frames
+
+    truth = [f.truth for f in frames]
+    return np.array([[score_frames(_fformation_detected(matrices, frames, t, w), truth).f1
+                      for t in FFORMATION_THRESHOLDS] for w in FACING_WEIGHTS])
+
+
+def _best_cell(grid: np.ndarray) -> tuple[float, float]:
+    """(weight, threshold) of the best F1; ties go to the smaller weight, then the lower threshold."""
+    w, t = np.unravel_index(int(np.argmax(grid)), grid.shape)
+    return FACING_WEIGHTS[w], float(FFORMATION_THRESHOLDS[t])
+
+
+def _fformation_scores(matrices: dict[str, list[np.ndarray]], real: dict[str, list[Frame]],
+                       params: dict[str, tuple[float, float]]) -> dict[str, Any]:
+    from mgpi_agent.groups.metric import GroupScores, score_frames
+
+    scores: dict[str, dict[str, Any]] = {}
+    detected = {n: _fformation_detected(matrices[n], real[n], params[n][1], params[n][0]) for n in real}
+    for key, tol in ev.TOLERANCES.items():
+        per = {n: score_frames(detected[n], [f.truth for f in real[n]], tol) for n in real}
+        p, r, f = (float(v) for v in np.mean([[s.precision, s.recall, s.f1] for s in per.values()], axis=0))
+        per["mean"] = GroupScores(p, r, f, sum(s.n_frames for s in per.values()))
+        scores[key] = per
+    result = ev.RealScores(scores, {n: params[n][1] for n in real}).to_dict()
+    result["facing_weight"] = {n: params[n][0] for n in real}
+    return result
+
+
+def _score_fformation(fn: Any, real: dict[str, list[Frame]], chosen_on: list[Frame]) -> dict[str, Any]:
+    """Average linkage with the F-formation term: (weight, threshold) label-free on the wide
+    scenes, and the two labelled upper bounds."""
+    matrices = {n: [fn(f.positions, f.orientations) for f in fr] for n, fr in real.items()}
+    simulated = _fformation_grid([fn(f.positions, f.orientations) for f in chosen_on], chosen_on)
+    curves = {n: _fformation_grid(matrices[n], real[n]) for n in real}
+    label_free = _best_cell(simulated)
+    one = _best_cell(np.mean(list(curves.values()), axis=0))
+    return {"simulated_f1": float(simulated.max()),
+            "label-free": _fformation_scores(matrices, real, dict.fromkeys(real, label_free)),
+            "best one (UPPER BOUND)": _fformation_scores(matrices, real, dict.fromkeys(real, one)),
+            "best per set (UPPER BOUND)": _fformation_scores(
+                matrices, real, {n: _best_cell(c) for n, c in curves.items()})}
+
+
 def run_levers(config: LeversConfig, work: str | os.PathLike[str],
                log: Callable[[str], None] = print) -> dict[str, Any]:
     """Train (or reuse) every model, score every lever; write ``results.json`` and
@@ -133,6 +194,8 @@ def run_levers(config: LeversConfig, work: str | os.PathLike[str],
     rows = {}
     for name, (fn, trained_on) in models.items():
         rows[name] = {"trained_on": trained_on, **_score_model(fn, real, chosen_on)}
+        if trained_on == "shipped":  # beyond pairs with the shipped gate's affinities
+            rows[name]["average + F-formation"] = _score_fformation(fn, real, chosen_on)
         log(f"{name}: label-free mean F1 (average linkage) "
             f"{rows[name]['average']['label-free']['scores']['T=1']['mean']['f1']:.3f}")
     results = {"config": dataclasses.asdict(config), "rows": rows, "threshold_frames": len(chosen_on),
@@ -146,7 +209,10 @@ def run_levers(config: LeversConfig, work: str | os.PathLike[str],
 def _cells(scores: dict[str, Any]) -> str:
     t1 = scores["scores"]["T=1"]
     eps = scores["eps"]
+    weights = scores.get("facing_weight")
     eps_text = ", ".join(sorted({f"{v:g}" for v in eps.values()}))
+    if weights:
+        eps_text += " (facing weight " + ", ".join(sorted({f"{v:g}" for v in weights.values()})) + ")"
     return (" | ".join(f"{t1[n]['f1']:.3f}" for n in (*ev.DATASET_LABELS, "mean"))
             + f" | {scores['scores']['T=2/3']['mean']['f1']:.3f} | {eps_text} |")
 
@@ -161,7 +227,7 @@ def render_levers(results: dict[str, Any]) -> str:
     lines.append("| GCFF, published detections | | | " + " | ".join(
         f"{gcff['T=1'][n]:.3f}" for n in (*ev.DATASET_LABELS, "mean")) + f" | {gcff['T=2/3']['mean']:.3f} | |")
     for name, row in results["rows"].items():
-        for method in ("dbscan", "average"):
+        for method in (m for m in ("dbscan", "average", "average + F-formation") if m in row):
             for key in ("label-free", "best one (UPPER BOUND)", "best per set (UPPER BOUND)"):
                 lines.append(f"| {name} ({row['trained_on']}) | {method} | {key} | {_cells(row[method][key])}")
     lines.append("")

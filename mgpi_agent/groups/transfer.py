@@ -503,3 +503,57 @@ def train_context_scorer(
     return ContextScorer(weights, {"kind": "context scorer: set network on wide simulated scenes",
                                    "frames": len(frames), "epochs": epochs, "hidden": [hidden, hidden2],
                                    "seed": seed})
+
+
+# --------------------------------------------------------------------------- F-formation linkage
+
+
+def _facing(positions: np.ndarray, gazes: np.ndarray, members: list[int]) -> float:
+    """How well ``members`` face their common centre: mean cosine between each one's gaze
+    and the direction to the members' mean position (1: a perfect F-formation)."""
+    to_centre = positions[members].mean(axis=0) - positions[members]
+    length = np.linalg.norm(to_centre, axis=1)
+    cosine = (to_centre * gazes[members]).sum(axis=1) / np.maximum(length, 1e-9)
+    return float(np.mean(np.where(length > 1e-9, cosine, 1.0)))
+
+
+def fformation_linkage(
+    distance: np.ndarray,
+    positions: np.ndarray,
+    orientations: np.ndarray,
+    threshold: float,
+    facing_weight: float,
+) -> np.ndarray:
+    """Average linkage that asks whether a merged group is an F-formation.
+
+    Greedy agglomeration: the next merge is the pair of clusters ``A, B`` with the
+    lowest cost ``mean D(A, B) + facing_weight * (1 - facing(A u B))``, where ``facing``
+    is how well the merged members face their common centre; merging stops when the
+    lowest cost exceeds ``threshold``. With ``facing_weight = 0`` this is average
+    linkage. Returns ``(N,)`` labels ``0..k-1`` by first appearance.
+    """
+    n = distance.shape[0]
+    gazes = _gazes(np.asarray(orientations, dtype=np.float64))
+    clusters: list[list[int]] = [[i] for i in range(n)]
+    between = np.array(distance, dtype=np.float64)  # mean distance between clusters
+    np.fill_diagonal(between, np.inf)
+    while len(clusters) > 1:
+        best, pair = np.inf, (0, 0)
+        for a, b in zip(*np.nonzero(np.triu(between <= threshold, 1)), strict=True):
+            cost = between[a, b] + facing_weight * (1.0 - _facing(positions, gazes, clusters[a] + clusters[b]))
+            if cost < best:
+                best, pair = cost, (int(a), int(b))
+        if best > threshold:
+            break
+        a, b = pair
+        sizes = np.array([len(c) for c in clusters], dtype=np.float64)
+        merged = (sizes[a] * between[a] + sizes[b] * between[b]) / (sizes[a] + sizes[b])
+        between[a], between[:, a] = merged, merged
+        between[a, a] = np.inf
+        between = np.delete(np.delete(between, b, axis=0), b, axis=1)
+        clusters[a] = clusters[a] + clusters[b]
+        del clusters[b]
+    labels = np.empty(n, dtype=np.int64)
+    for k, members in enumerate(sorted(clusters, key=min)):
+        labels[members] = k
+    return labels
