@@ -10,7 +10,8 @@ frames of 6, 12, 20 and 50 people standing in small facing groups:
   equivalent NumPy backend (``numpy``), and average linkage (SciPy);
 - whole calls (validation, distances, clustering): the paper's detector (DBSCAN,
   NumPy backend), ``detect_groups`` with the gate's stored default detector, and
-  with ``--context FILE`` the context scorer (average linkage);
+  with ``--context FILE`` the context scorer (average linkage), and the F-formation
+  linkage over the gate's distances (threshold 0.98, facing weight 0.4);
 - references measured in the same run: a bare ``DBSCAN(metric="precomputed").fit``
   on the same matrices, and the pose-only baseline end to end, with ratios.
 
@@ -44,6 +45,7 @@ from mgpi_agent.groups.detector import (
     gate_distance_matrix,
     stored_detector,
 )
+from mgpi_agent.groups.transfer import fformation_linkage
 from social_party_env.core.observation import pairwise_relative
 
 
@@ -140,6 +142,7 @@ def bench_size(
         ms(lambda k: detect_groups(*frames[k], gate, args.eps, backend="numpy", method="dbscan")),
         ms(lambda k: detect_groups(*frames[k], gate)),
         ms(lambda k: detect_groups(*frames[k], context, 0.5, method="average")) if context else float("nan"),
+        ms(lambda k: fformation_linkage(gate_distance_matrix(*frames[k], gate), *frames[k], 0.98, 0.4)),
         ms(lambda k: bare.fit(mats[k])),
         ms(lambda k: pose_only(*frames[k])),
     ]
@@ -181,9 +184,9 @@ def main(argv: list[str] | None = None) -> None:
     print(
         "| people | distances | gate call | DBSCAN sklearn | DBSCAN numpy | average linkage "
         "| paper's detector (DBSCAN numpy) | default detect_groups | context scorer detect "
-        "| bare DBSCAN.fit | pose-only detect | default method |"
+        "| F-formation linkage detect | bare DBSCAN.fit | pose-only detect | default method |"
     )
-    print("|" + "---|" * 12)
+    print("|" + "---|" * 13)
     for n in args.sizes:
         print(bench_size(n, [make_frame(n, rng) for _ in range(args.frames)], gate, args, context))
     print()
