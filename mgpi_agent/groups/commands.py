@@ -3,13 +3,17 @@
 Actions:
 
 - ``mgpi groups detect SCENE``: groups of one scene file (format below).
-- ``mgpi groups score``: a gate (file, ``default`` or ``pose-only``) on the three real
-  data sets, with eps chosen on simulated episodes, by cross-validation across the
-  real sets, or best on the scored frames (upper bound), or the gate's stored eps.
+- ``mgpi groups score [PATH]``: a detector on an annotated folder (plain text or
+  ``.mat``, :mod:`mgpi_agent.groups.frames`) or the three public data sets, with the
+  threshold stored, chosen on simulated frames, cross-validated, or best on the scored
+  frames (upper bounds).
+- ``mgpi groups convert MAT OUT``: a ``.mat`` folder as ``people.csv`` + ``groups.csv``.
+- ``mgpi groups choose-threshold``: store a gate's default detector (label-free).
+- ``mgpi groups levers --work DIR``: each lever of a transferring detector, measured.
 - ``mgpi groups table --work DIR``: the three training protocols x scenarios x seeds,
   cached in DIR (a rerun resumes), written as Markdown.
-- ``mgpi groups train-default``: the shipped gate, label-free protocol
-  (``mgpi_agent/weights/kpm_gate_default.json``).
+- ``mgpi groups train-default``: a default gate, label-free protocol (``WORK/gate.json``;
+  ``--replace-shipped`` writes ``mgpi_agent/weights/kpm_gate_default.json``).
 
 Scene files (``detect``): a CSV with a header naming the columns ``x``, ``y``,
 ``orientation`` (metres, metres, radians; 0 = +x, counter-clockwise) and optionally
@@ -29,10 +33,11 @@ from typing import Any
 
 import numpy as np
 
-from mgpi_agent.cli import Formatter, _add_json, _csv_ints, _csv_strs, _report
+from mgpi_agent._cli import Formatter, csv_ints as _csv_ints, csv_strs as _csv_strs
+from mgpi_agent._cli import add_json_option as _add_json, report_json as _report
 from mgpi_agent.launch import add_launch_options, launch_config
 
-__all__ = ["add_groups", "read_scene"]
+__all__ = ["add_groups", "read_scene", "train_default_out"]
 
 
 # --------------------------------------------------------------------------- scene files
@@ -47,7 +52,15 @@ def read_scene(path: str | Path) -> tuple[np.ndarray, np.ndarray, list[Any]]:
             names the row).
     """
     path = Path(path)
-    text = path.read_text()
+    if path.is_dir():
+        raise ValueError(f"{path}: is a folder; a scene is one .csv or .json file "
+                         "(to score an annotated folder use `mgpi groups score PATH`)")
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: file not found")
+    try:
+        text = path.read_text(encoding="utf-8-sig")  # a BOM (spreadsheet exports) is skipped
+    except UnicodeDecodeError as error:
+        raise ValueError(f"{path}: not a UTF-8 text file ({error})") from error
     rows: list[dict[str, Any]]
     if path.suffix.lower() == ".json" or text.lstrip().startswith(("[", "{")):
         try:
@@ -77,22 +90,46 @@ def read_scene(path: str | Path) -> tuple[np.ndarray, np.ndarray, list[Any]]:
         except (TypeError, ValueError) as error:
             raise ValueError(f"{path}: person {k}: {error}") from error
         ids.append(row.get("id", k))
+    _check_unique_ids(ids, path)
     return np.asarray(positions, dtype=np.float64).reshape(-1, 2), np.asarray(orientations), ids
+
+
+def _check_unique_ids(ids: list[Any], path: Path) -> None:
+    seen: dict[Any, int] = {}
+    for k, person in enumerate(ids):
+        if not isinstance(person, str | int | float):
+            raise ValueError(f"{path}: person {k}: an id must be a string or a number, got {person!r}")
+        if person in seen:
+            raise ValueError(f"{path}: person {k} repeats the id {person!r} of person {seen[person]}")
+        seen[person] = k
 
 
 # --------------------------------------------------------------------------- gates
 
 
 def _load_gate(spec: str) -> Any:
-    """``default`` -> the shipped gate, ``pose-only`` -> None, else a gate JSON file."""
+    """``default`` -> the shipped gate, ``pose-only`` -> None, else a gate or context JSON file."""
     from mgpi_agent.groups.detector import resolve_default_gate
     from mgpi_agent.groups.gate import NumpyKPMGate
+    from mgpi_agent.groups.transfer import CONTEXT_FILE_FORMAT, ContextScorer
 
     if spec == "pose-only":
         return None
     if spec == "default":
         return resolve_default_gate()
-    return NumpyKPMGate.load(spec)
+    path = Path(spec)
+    if path.is_file() and f'"{CONTEXT_FILE_FORMAT}"' in path.read_text()[:200]:
+        return ContextScorer.load(path)
+    return NumpyKPMGate.load(path)
+
+
+def _add_gate_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--gate", default="default",
+                        help="'default' (the shipped gate), 'pose-only', or a gate (or context scorer) "
+                        "JSON file")
+    parser.add_argument("--method", choices=("dbscan", "average"), default=None,
+                        help="clustering: DBSCAN (the paper's) or average linkage; default: the gate's "
+                        "stored default detector (the shipped gate: average linkage), pose-only: dbscan")
 
 
 # --------------------------------------------------------------------------- detect
@@ -106,53 +143,102 @@ def run_detect(args: argparse.Namespace) -> int:
     if gate is None:
         detector = GroupDetector.from_pose_only(args.eps if args.eps is not None else DEFAULT_POSE_EPS)
     else:
-        detector = GroupDetector(gate, args.eps)
+        detector = GroupDetector(gate, args.eps, method=args.method)
     groups = detector.groups(positions, orientations, ids) if len(ids) else []
     for k, group in enumerate(groups):
         print(f"group {k}: {' '.join(map(str, group))}")
-    _report(args, {"scene": str(args.scene), "gate": args.gate, "eps": detector.eps, "groups": groups})
+    _report(args, {"scene": str(args.scene), "gate": args.gate, "method": detector.method,
+                   "eps": detector.eps, "groups": groups})
     return 0
 
 
 # --------------------------------------------------------------------------- score
 
 
-def run_score(args: argparse.Namespace) -> int:
+def _scored_sets(args: argparse.Namespace) -> tuple[dict[str, list[Any]], dict[str, str]]:
+    """The frames to score: a user's annotated folder, else the three public data sets."""
     from mgpi_agent.groups import evaluation as ev
+    from mgpi_agent.groups.frames import load_annotated
 
-    gate = _load_gate(args.gate)
+    if args.path is None:
+        if args.scale is not None:
+            raise ValueError("--scale applies to an annotated folder PATH (the public data sets "
+                             "have their own scales)")
+        return ev.load_real_frames(args.data_dir), dict(ev.DATASET_LABELS)
+    frames, note = load_annotated(args.path, 1.0 if args.scale is None else args.scale, args.orientation)
+    if note:
+        print(note, file=sys.stderr)
+    if not frames:
+        raise ValueError(f"{args.path}: no annotated frame")
+    name = Path(args.path).expanduser().resolve().name or "frames"
+    return {name: frames}, {name: name}
+
+
+def _choose_eps(args: argparse.Namespace, gate: Any, real: dict[str, list[Any]],
+                info: dict[str, Any]) -> tuple[float | dict[str, float], str]:
+    """eps by ``--eps`` or ``--protocol-eps``; returns it and the choice's name."""
+    from mgpi_agent.groups import evaluation as ev
+    from mgpi_agent.groups.detector import stored_detector
+    from mgpi_agent.groups.transfer import threshold_frames
+
     fn = ev.pose_distances if gate is None else ev.gate_distances(gate)
     grid = ev.POSE_EPS_GRID if gate is None else ev.GATE_EPS_GRID
-    real = ev.load_real_frames(args.data_dir)
+    method = args.method
     choice = args.protocol_eps
-    info: dict[str, Any] = {"gate": args.gate, "protocol_eps": choice}
     if args.eps is not None:
-        eps: float | dict[str, float] = args.eps
-        choice = "given"
-    elif choice == "simulated":
-        frames = ev.simulate_group_frames(args.eps_scenarios, args.eps_episodes, args.eps_steps,
-                                          args.eps_stride, layout_seed=1)
-        eps, curve = ev.eps_on_simulated(fn, frames, grid)
+        return args.eps, "given"
+    if choice in ("simulated", "wide"):
+        frames = (threshold_frames(args.threshold_scenes) if choice == "wide" else
+                  ev.simulate_group_frames(args.eps_scenarios, args.eps_episodes, args.eps_steps,
+                                           args.eps_stride, layout_seed=1))
+        eps, curve = ev.eps_on_simulated(fn, frames, grid, method=method)
         info["simulated_frames"] = len(frames)
         info["simulated_f1_curve"] = dict(zip(map(float, grid), map(float, curve), strict=True))
-    elif choice == "cv":
-        eps = ev.eps_cross_validated(fn, real, grid)
-    elif choice == "best":
-        eps = ev.eps_best_on_scored(fn, real, grid)
-    else:  # stored
-        if gate is None:
-            raise ValueError("--protocol-eps stored needs a gate (pose-only stores no eps)")
-        eps = float(gate.metadata.get("eps", 0.5))
-    result = ev.score_real(fn, real, eps)
-    label = " (UPPER BOUND: eps chosen on the scored frames)" if choice == "best" else ""
-    print(f"{args.gate}, eps {choice}{label}: {json.dumps(result.eps)}")
-    print("| data set | P (T=1) | R (T=1) | F1 (T=1) | F1 (T=2/3) |\n|---|---|---|---|---|")
-    for name in (*ev.DATASET_LABELS, "mean"):
+        return eps, choice
+    if choice == "cv":
+        if len(real) < 2:
+            raise ValueError("--protocol-eps cv needs several data sets (it chooses each set's eps "
+                             "on the others); use simulated, stored, best or --eps for one folder")
+        return ev.eps_cross_validated(fn, real, grid, method=method), choice
+    if choice == "best":
+        return ev.eps_best_on_scored(fn, real, grid, method=method), choice
+    if choice == "best-per-set":
+        return ev.eps_best_per_set(fn, real, grid, method=method), choice
+    if gate is None:
+        raise ValueError("--protocol-eps stored needs a gate (pose-only stores no eps)")
+    return stored_detector(gate, method)[1], choice
+
+
+def run_score(args: argparse.Namespace) -> int:
+    from mgpi_agent.groups import evaluation as ev
+    from mgpi_agent.groups.detector import stored_detector
+
+    gate = _load_gate(args.gate)
+    args.method = "dbscan" if gate is None else stored_detector(gate, args.method)[0]
+    real, labels = _scored_sets(args)
+    info: dict[str, Any] = {"gate": args.gate, "method": args.method, "protocol_eps": args.protocol_eps,
+                            "path": args.path, "scale": args.scale, "orientation": args.orientation}
+    eps, choice = _choose_eps(args, gate, real, info)
+    fn = ev.pose_distances if gate is None else ev.gate_distances(gate)
+    result = ev.score_real(fn, real, eps, method=args.method)
+    label = " (UPPER BOUND: eps chosen on the scored frames)" if choice.startswith("best") else ""
+    print(f"{args.gate}, {args.method}, threshold {choice}{label}: {json.dumps(result.eps)}")
+    print("| data set | frames | P (T=1) | R (T=1) | F1 (T=1) | F1 (T=2/3) |\n|---|---|---|---|---|---|")
+    names = [*labels, "mean"] if len(real) > 1 else list(labels)
+    for name in names:
         s, s2 = result.scores["T=1"][name], result.scores["T=2/3"][name]
-        label_name = ev.DATASET_LABELS.get(name, "mean of three")
-        print(f"| {label_name} | {s.precision:.3f} | {s.recall:.3f} | {s.f1:.3f} | {s2.f1:.3f} |")
+        print(f"| {labels.get(name, 'mean')} | {s.n_frames} | {s.precision:.3f} | {s.recall:.3f} | "
+              f"{s.f1:.3f} | {s2.f1:.3f} |")
     print(f"{result.seconds_per_frame * 1e3:.3f} ms per frame (distances)")
     _report(args, {**info, "eps_choice": choice, **result.to_dict()})
+    return 0
+
+
+def run_convert(args: argparse.Namespace) -> int:
+    from mgpi_agent.groups.frames import mat_to_csv
+
+    people, groups = mat_to_csv(args.mat_folder, args.out, args.orientation)
+    print(f"wrote {people} and {groups}")
     return 0
 
 
@@ -160,21 +246,22 @@ def run_score(args: argparse.Namespace) -> int:
 
 
 def _protocol_config(args: argparse.Namespace) -> Any:
+    """A :class:`ProtocolConfig` from the options a command has (others keep their defaults)."""
     from mgpi_agent.groups.protocols import ProtocolConfig
 
-    seeds = tuple(range(args.seeds)) if isinstance(args.seeds, int) else args.seeds
+    names = {"protocols": "protocols", "scenarios": "scenarios", "epochs": "epochs",
+             "samples_per_epoch": "samples_per_epoch", "batch_size": "batch_size", "lr": "learning_rate",
+             "steps": "steps", "procedural_layouts": "procedural_layouts", "real_layouts": "real_layouts",
+             "loo_procedural": "loo_procedural", "eps_scenarios": "eps_scenarios",
+             "eps_episodes": "eps_episodes", "eps_steps": "eps_steps", "eps_stride": "eps_stride",
+             "over_time_episodes": "over_time_episodes", "over_time_steps": "over_time_steps",
+             "data_dir": "data_dir", "progress": "progress"}
+    given = {field: getattr(args, option) for option, field in names.items() if hasattr(args, option)}
+    seeds = getattr(args, "seeds", (0,))
+    given["seeds"] = tuple(range(seeds)) if isinstance(seeds, int) else seeds
     other = getattr(args, "other_seeds", None)
-    other_seeds = tuple(range(other)) if isinstance(other, int) else other
-    return ProtocolConfig(
-        other_seeds=other_seeds,
-        protocols=args.protocols, scenarios=args.scenarios, seeds=seeds, epochs=args.epochs,
-        samples_per_epoch=args.samples_per_epoch, batch_size=args.batch_size, learning_rate=args.lr,
-        steps=args.steps, procedural_layouts=args.procedural_layouts, real_layouts=args.real_layouts,
-        loo_procedural=args.loo_procedural, eps_scenarios=args.eps_scenarios,
-        eps_episodes=args.eps_episodes, eps_steps=args.eps_steps, eps_stride=args.eps_stride,
-        over_time_episodes=args.over_time_episodes, over_time_steps=args.over_time_steps,
-        data_dir=args.data_dir, progress=args.progress,
-    )
+    given["other_seeds"] = tuple(range(other)) if isinstance(other, int) else other
+    return ProtocolConfig(**given)
 
 
 def run_table(args: argparse.Namespace) -> int:
@@ -194,6 +281,18 @@ def run_table(args: argparse.Namespace) -> int:
 
 
 # --------------------------------------------------------------------------- train-default
+
+
+def train_default_out(args: argparse.Namespace) -> Path:
+    """Where ``train-default`` writes: ``--out``, the shipped file with
+    ``--replace-shipped``, else ``WORK/gate.json`` (the shipped weights stay untouched)."""
+    from mgpi_agent.groups.gate import DEFAULT_GATE_PATH
+
+    if args.replace_shipped:
+        if args.out is not None:
+            raise ValueError("give either --out or --replace-shipped, not both")
+        return DEFAULT_GATE_PATH
+    return Path(args.out) if args.out is not None else Path(args.work) / "gate.json"
 
 
 def run_train_default(args: argparse.Namespace) -> int:
@@ -224,7 +323,7 @@ def run_train_default(args: argparse.Namespace) -> int:
         "eps_scenarios": list(config.eps_scenarios),
         "seconds": round(time.perf_counter() - started, 1),
     }
-    out = gate.with_metadata(**metadata).save(args.out)
+    out = gate.with_metadata(**metadata).save(train_default_out(args))
     print(f"wrote {out}: eps {eps:g} (simulated F1 {curve.max():.3f} on {len(frames)} frames)")
     _report(args, {"out": str(out), **metadata})
     return 0
@@ -248,13 +347,17 @@ def _add_eps_frames(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--eps-stride", type=int, default=25, help="a frame every this many steps")
 
 
-def _add_protocol_options(parser: argparse.ArgumentParser, seeds_default: Any) -> None:
+def _add_training_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--epochs", type=int, default=20, help="training epochs per gate (paper: 20)")
     parser.add_argument("--samples-per-epoch", type=int, default=None,
                         help="samples drawn per epoch (default: all of them)")
     parser.add_argument("--batch-size", type=int, default=4096, help="samples per mini-batch")
     parser.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate")
     parser.add_argument("--steps", type=int, default=600, help="T, steps per demonstration episode")
+
+
+def _add_protocol_options(parser: argparse.ArgumentParser) -> None:
+    _add_training_options(parser)
     parser.add_argument("--procedural-layouts", type=int, default=300,
                         help="procedural layouts of the label-free demonstrations")
     parser.add_argument("--real-layouts", type=int, default=100,
@@ -278,14 +381,7 @@ def _seeds(text: str) -> int | tuple[int, ...]:
     return int(text) if "," not in text else _csv_ints(text)
 
 
-def add_groups(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser(
-        "groups", formatter_class=Formatter, help="conversational-group detection with the KPM gate",
-        description="Detect conversational groups (KPM gate distances + DBSCAN), score detectors on "
-        "the real data sets, regenerate the group-identification table, train the default gate.",
-    )
-    actions = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
-
+def _add_detect(actions: argparse._SubParsersAction) -> None:
     detect = actions.add_parser(
         "detect", formatter_class=Formatter, help="print the groups of a scene file",
         description="Groups of one scene. SCENE is a CSV with header x,y,orientation[,id] (metres, "
@@ -293,24 +389,36 @@ def add_groups(subparsers: argparse._SubParsersAction) -> None:
         "objects (or {\"people\": [...]}). Prints one line per group, singletons included.",
     )
     detect.add_argument("scene", help="scene file (.csv or .json)")
-    detect.add_argument("--gate", default="default",
-                        help="'default' (the shipped gate), 'pose-only', or a gate JSON file")
+    _add_gate_options(detect)
     detect.add_argument("--eps", type=float, default=None,
-                        help="DBSCAN radius (unitless distance); default: the gate's stored eps "
+                        help="clustering threshold (unitless distance); default: the gate's stored one "
                         "(pose-only: 0.2 of the frame's largest distance)")
     _add_json(detect)
     detect.set_defaults(func=run_detect)
 
+
+def _add_score(actions: argparse._SubParsersAction) -> None:
     score = actions.add_parser(
-        "score", formatter_class=Formatter, help="score a gate on the three real data sets",
-        description="P/R/F1 at T=1 and T=2/3 on Synthetic, Coffee Break (119 frames pooled) and "
-        "Cocktail Party, and their mean. eps: 'simulated' = best F1 on simulated procedural episodes "
-        "(label-free), 'cv' = per data set, best on the two others, 'best' = best on the scored "
-        "frames (an UPPER BOUND, not a result), 'stored' = the gate's metadata eps.",
+        "score", formatter_class=Formatter, help="score a detector on annotated frames",
+        description="P/R/F1 at T=1 and T=2/3 on an annotated folder PATH (plain text: people.csv + "
+        "groups.csv; or features.mat + groundtruth.mat, see docs/groups.md), or without PATH on "
+        "Synthetic, Coffee Break (119 frames pooled) and Cocktail Party and their mean. eps: "
+        "'simulated' = best F1 on simulated procedural episodes (label-free), 'wide' = best F1 on "
+        "held-out wide procedural scenes (label-free), 'stored' = the gate's stored threshold, 'cv' = per data set, best on the others, 'best' = one eps best on the scored "
+        "frames, 'best-per-set' = per data set, best on its scored frames (the paper's protocol); "
+        "both 'best' choices are UPPER BOUNDS, not results.",
     )
-    score.add_argument("--gate", default="default",
-                       help="'default' (the shipped gate), 'pose-only', or a gate JSON file")
-    score.add_argument("--protocol-eps", choices=("simulated", "cv", "best", "stored"),
+    score.add_argument("path", nargs="?", default=None,
+                       help="annotated folder to score (default: the three public data sets)")
+    score.add_argument("--scale", type=float, default=None, metavar="UNITS_PER_METRE",
+                       help="the folder's units per metre (1 = metres, 100 = centimetres; default 1)")
+    score.add_argument("--orientation", choices=("head", "body"), default=None,
+                       help="which orientation to read where the files hold both (5-column .mat "
+                       "rows [id, x, y, head, body], or head and body CSV columns; default head)")
+    _add_gate_options(score)
+    score.add_argument("--threshold-scenes", type=int, default=400,
+                       help="--protocol-eps wide: held-out wide procedural scenes the threshold is chosen on")
+    score.add_argument("--protocol-eps", choices=("simulated", "wide", "stored", "cv", "best", "best-per-set"),
                        default="simulated", help="how eps is chosen")
     score.add_argument("--eps", type=float, default=None, help="use this eps (overrides --protocol-eps)")
     _add_eps_frames(score)
@@ -318,6 +426,22 @@ def add_groups(subparsers: argparse._SubParsersAction) -> None:
     _add_json(score)
     score.set_defaults(func=run_score)
 
+
+def _add_convert(actions: argparse._SubParsersAction) -> None:
+    convert = actions.add_parser(
+        "convert", formatter_class=Formatter, help="write a .mat folder as people.csv + groups.csv",
+        description="Convert an annotated folder in the .mat format (features.mat + groundtruth.mat, "
+        "or sub-folders of them, pooled) to the plain-text format: OUT/people.csv "
+        "(frame,id,x,y,orientation, in the data's own units) and OUT/groups.csv (frame,group,id).",
+    )
+    convert.add_argument("mat_folder", help="folder holding features.mat + groundtruth.mat")
+    convert.add_argument("out", help="folder to write people.csv and groups.csv to")
+    convert.add_argument("--orientation", choices=("head", "body"), default=None,
+                         help="for 5-column rows [id, x, y, head, body]: which orientation (default head)")
+    convert.set_defaults(func=run_convert)
+
+
+def _add_table(actions: argparse._SubParsersAction) -> None:
     table = actions.add_parser(
         "table", formatter_class=Formatter, help="the three protocols x scenarios x seeds, as Markdown",
         description="Train the gates of the label-free, leave-one-data-set-out and paper protocols "
@@ -334,24 +458,132 @@ def add_groups(subparsers: argparse._SubParsersAction) -> None:
     table.add_argument("--markdown", default=None, help="also write the table to this Markdown file")
     table.add_argument("--figure", default=None,
                        help="PNG of F1 vs step over dynamic episodes (default: WORK/over_time.png)")
-    _add_protocol_options(table, 5)
-    add_launch_options(table)  # issue 12: gates and demonstrations through the launcher
+    _add_protocol_options(table)
+    add_launch_options(table)  # gates and demonstrations through the launcher
     _add_json(table)
     table.set_defaults(func=run_table)
 
+
+def _add_train_default(actions: argparse._SubParsersAction) -> None:
     default = actions.add_parser(
-        "train-default", formatter_class=Formatter, help="train the shipped default gate (label-free)",
+        "train-default", formatter_class=Formatter, help="train a default gate (label-free)",
         description="Train MGpi on procedural demonstrations only, copy its KPM gate, choose eps on "
-        "simulated episodes, and write the gate JSON with its metadata (command, seed, protocol, eps).",
+        "simulated episodes, and write the gate JSON with its metadata (command, seed, protocol, eps) "
+        "to --out (default WORK/gate.json). Use it with `--gate FILE`; --replace-shipped overwrites "
+        "the package's shipped default gate instead.",
     )
     from mgpi_agent.groups.gate import DEFAULT_GATE_PATH
 
-    default.add_argument("--out", default=str(DEFAULT_GATE_PATH), help="gate JSON file to write")
     default.add_argument("--work", default="runs/groups_default",
-                         help="cache folder of the demonstrations and the training run")
+                         help="cache folder of the demonstrations and the training run (a rerun resumes)")
+    default.add_argument("--out", default=None, help="gate JSON file to write (default: WORK/gate.json)")
+    default.add_argument("--replace-shipped", action="store_true",
+                         help=f"write the package's shipped default gate ({DEFAULT_GATE_PATH.name})")
     default.add_argument("--seed", type=int, default=0, help="training seed")
     default.add_argument("--scenario", choices=("static", "dynamic"), default="static",
                          help="scenario of the demonstrations")
-    _add_protocol_options(default, 1)
+    _add_training_options(default)
+    default.add_argument("--procedural-layouts", type=int, default=300,
+                         help="procedural layouts of the demonstrations")
+    default.add_argument("--progress", action="store_true", help="progress bars")
+    _add_eps_frames(default)
     _add_json(default)
-    default.set_defaults(func=run_train_default, seeds=(0,), command_text="")
+    default.set_defaults(func=run_train_default, command_text="")
+
+
+def run_choose_threshold(args: argparse.Namespace) -> int:
+    from mgpi_agent.groups import evaluation as ev
+    from mgpi_agent.groups.gate import DEFAULT_GATE_PATH, NumpyKPMGate
+    from mgpi_agent.groups.transfer import THRESHOLD_SEED, threshold_frames
+
+    if args.replace_shipped == (args.out is not None):
+        raise ValueError("give exactly one of --out FILE or --replace-shipped")
+    gate = _load_gate(args.gate)
+    if not isinstance(gate, NumpyKPMGate):
+        raise ValueError("choose-threshold stores the detector in a KPM gate file: --gate default or a gate JSON")
+    frames = threshold_frames(args.threshold_scenes)
+    threshold, curve = ev.eps_on_simulated(ev.gate_distances(gate), frames, ev.GATE_EPS_GRID, method=args.method)
+    command = "mgpi " + shlex.join(sys.argv[1:]) if sys.argv[1:2] == ["groups"] else ""
+    detector = {"method": args.method, "threshold": threshold, "simulated_f1": float(curve.max()),
+                "chosen_on": f"best F1 (T=1) on {len(frames)} held-out wide procedural scenes "
+                             f"(layout seed {THRESHOLD_SEED}); no real annotation or layout used",
+                "command": command}
+    out = gate.with_metadata(default_detector=detector).save(
+        DEFAULT_GATE_PATH if args.replace_shipped else args.out)
+    print(f"wrote {out}: {args.method}, threshold {threshold:g} (simulated F1 {curve.max():.3f})")
+    _report(args, {"out": str(out), **detector})
+    return 0
+
+
+def _add_choose_threshold(actions: argparse._SubParsersAction) -> None:
+    choose = actions.add_parser(
+        "choose-threshold", formatter_class=Formatter, help="store a gate's default detector (label-free)",
+        description="Choose a clustering threshold for a gate on held-out wide procedural scenes "
+        "(label-free: nothing real is read) and store it, with the method, as the gate's default "
+        "detector (used by detect_groups and `groups detect` when no --eps/--method is given).",
+    )
+    choose.add_argument("--gate", default="default", help="'default' (the shipped gate) or a gate JSON file")
+    choose.add_argument("--method", choices=("dbscan", "average"), default="average", help="clustering")
+    choose.add_argument("--threshold-scenes", type=int, default=400, help="held-out wide scenes")
+    choose.add_argument("--out", default=None, help="gate JSON file to write")
+    choose.add_argument("--replace-shipped", action="store_true", help="rewrite the shipped default gate")
+    _add_json(choose)
+    choose.set_defaults(func=run_choose_threshold)
+
+
+def run_levers_command(args: argparse.Namespace) -> int:
+    from mgpi_agent.groups.levers import LeversConfig, run_levers
+
+    config = LeversConfig(train_scenes=args.train_scenes, small_train_scenes=args.small_train_scenes,
+                          threshold_scenes=args.threshold_scenes, gate_epochs=args.gate_epochs,
+                          gate_samples_per_epoch=args.gate_samples_per_epoch,
+                          context_epochs=args.context_epochs, seed=args.seed, data_dir=args.data_dir)
+    results = run_levers(config, args.work, log=lambda m: print(m, file=sys.stderr, flush=True))
+    print(results["markdown"])
+    _report(args, {k: v for k, v in results.items() if k != "markdown"})
+    return 0
+
+
+def _add_levers(actions: argparse._SubParsersAction) -> None:
+    from mgpi_agent.groups.levers import LeversConfig
+
+    levers = actions.add_parser(
+        "levers", formatter_class=Formatter, help="measure each lever of a transferring detector",
+        description="Train the reference gates (default and wide procedural scenes, two budgets) and the "
+        "context scorer on simulated scenes only, choose every threshold on held-out wide simulated "
+        "scenes, and score each with DBSCAN and average linkage on the three public data sets (with "
+        "the labelled upper bounds beside). Trained models are cached in --work (training resumes).",
+    )
+    defaults = LeversConfig()
+    levers.add_argument("--work", required=True, help="cache folder (models, runs/, results.json, levers.md)")
+    levers.add_argument("--train-scenes", type=int, default=defaults.train_scenes,
+                        help="procedural scenes each model is trained on")
+    levers.add_argument("--small-train-scenes", type=int, default=defaults.small_train_scenes,
+                        help="scenes of the small-budget reference gate")
+    levers.add_argument("--threshold-scenes", type=int, default=defaults.threshold_scenes,
+                        help="held-out wide scenes the label-free thresholds are chosen on")
+    levers.add_argument("--gate-epochs", type=int, default=defaults.gate_epochs, help="reference gate epochs")
+    levers.add_argument("--gate-samples-per-epoch", type=int, default=defaults.gate_samples_per_epoch,
+                        help="pairs drawn per reference-gate epoch")
+    levers.add_argument("--context-epochs", type=int, default=defaults.context_epochs,
+                        help="context scorer epochs")
+    levers.add_argument("--seed", type=int, default=defaults.seed, help="training seed")
+    _add_data_dir(levers)
+    _add_json(levers)
+    levers.set_defaults(func=run_levers_command)
+
+
+def add_groups(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "groups", formatter_class=Formatter, help="conversational-group detection with the KPM gate",
+        description="Detect conversational groups (KPM gate distances + DBSCAN), score detectors on "
+        "the real data sets, regenerate the group-identification table, train the default gate.",
+    )
+    actions = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
+    _add_detect(actions)
+    _add_score(actions)
+    _add_convert(actions)
+    _add_table(actions)
+    _add_train_default(actions)
+    _add_levers(actions)
+    _add_choose_threshold(actions)

@@ -20,8 +20,8 @@ Conventions:
   gives ``[0]``.
 - Gates follow :class:`GateFunction`: plain NumPy in, weights in ``[0, 1]``
   out, so this module needs no torch. The learned KPM gate is wrapped to it
-  elsewhere; the package-level hook ``mgpi_agent.groups.default_gate()``, once
-  installed, supplies the default gate of :func:`detect_groups`.
+  elsewhere; :func:`mgpi_agent.groups.gate.default_gate` (the shipped weights)
+  supplies the default gate of :func:`detect_groups`.
 - ``eps`` is DBSCAN's neighbourhood radius on the distance matrix (a pair is
   neighbours when ``D <= eps``). On gate distances ``eps = 0.5`` means "the two
   gates agree on average more than half"; pick it with :func:`choose_eps`, on
@@ -30,31 +30,38 @@ Conventions:
 
 from __future__ import annotations
 
-import importlib
-from collections.abc import Hashable, Sequence
+from collections.abc import Callable, Hashable, Sequence
 from typing import Literal, Protocol, runtime_checkable
 
 import numpy as np
 import sklearn
+from scipy.cluster.hierarchy import fcluster, linkage
+from scipy.spatial.distance import squareform
 from sklearn.cluster import DBSCAN
 
 from social_party_env.core.observation import pairwise_relative
 
+from . import gate as gate_module
 from .metric import TOLERANCE_ALL, score_frames
 
 __all__ = [
     "DEFAULT_GATE_EPS",
     "DEFAULT_POSE_EPS",
+    "METHODS",
     "GateFunction",
     "GroupDetector",
     "NoDefaultGateError",
     "choose_eps",
     "cluster",
     "detect_groups",
+    "distance_function",
     "gate_distance_matrix",
     "labels_to_groups",
+    "pick_threshold",
     "pose_distance_matrix",
     "resolve_default_gate",
+    "stored_detector",
+    "sweep_thresholds",
     "validate_frame",
 ]
 
@@ -66,6 +73,11 @@ DEFAULT_POSE_EPS: float = 0.2
 
 _GATE_RANGE_SLACK = 1e-6
 Backend = Literal["sklearn", "numpy"]
+Method = Literal["dbscan", "average"]
+METHODS: tuple[str, ...] = ("dbscan", "average")
+"""Clusterings of a distance matrix: DBSCAN (the paper's, ``min_samples`` neighbours within
+``eps``) and average-linkage agglomerative clustering cut where the mean distance between
+two clusters exceeds the threshold (every pair of people weighs in, not one chain)."""
 
 
 @runtime_checkable
@@ -262,8 +274,9 @@ def cluster(
     min_samples: int = 2,
     *,
     backend: Backend = "sklearn",
+    method: Method = "dbscan",
 ) -> np.ndarray:
-    """DBSCAN on a precomputed distance matrix; every person gets a label.
+    """DBSCAN (or average linkage) on a precomputed distance matrix; every person gets a label.
 
     Args:
         distance_matrix: ``(N, N)`` non-negative, finite distances.
@@ -273,6 +286,9 @@ def cluster(
         backend: ``"sklearn"`` runs scikit-learn's ``DBSCAN(metric="precomputed")``;
             ``"numpy"`` runs an equivalent vectorised version (same partition),
             faster on the few-dozen-people frames of the data sets.
+        method: ``"dbscan"`` (the paper's) or ``"average"``: average-linkage
+            agglomerative clustering (SciPy), merging while the mean distance between
+            two clusters is at most ``eps`` (``min_samples`` and ``backend`` unused).
 
     Returns:
         ``(N,)`` int64 labels in ``0..k-1`` by order of first appearance; people
@@ -283,6 +299,11 @@ def cluster(
     n = d.shape[0]
     if n <= 1:
         return np.zeros(n, dtype=np.int64)
+    if method == "average":
+        merged = linkage(squareform(d, checks=False), method="average")
+        return _relabel(fcluster(merged, t=e, criterion="distance").astype(np.int64))
+    if method != "dbscan":
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     if backend == "sklearn":
         raw = _dbscan_sklearn(d, e, m)
     elif backend == "numpy":
@@ -318,27 +339,61 @@ def labels_to_groups(
 
 
 def resolve_default_gate() -> GateFunction:
-    """The package's default gate from the hook ``mgpi_agent.groups.default_gate()``.
+    """The shipped default gate (:func:`mgpi_agent.groups.gate.default_gate`).
 
     Raises:
-        NoDefaultGateError: the hook is absent or returns ``None``.
+        NoDefaultGateError: no default gate weights are installed.
     """
-    package = importlib.import_module("mgpi_agent.groups")
-    hook = getattr(package, "default_gate", None)
-    gate = hook() if callable(hook) else None
+    gate = gate_module.default_gate()
     if gate is None:
         raise NoDefaultGateError(
-            "no default gate weights are installed (mgpi_agent.groups.default_gate() is not "
-            "available): pass gate=... (a GateFunction, e.g. a trained KPM gate) or use "
+            f"no default gate weights are installed ({gate_module.DEFAULT_GATE_PATH} is missing): "
+            "pass gate=... (a GateFunction, e.g. a trained KPM gate) or use "
             "GroupDetector.from_pose_only(eps) for the pose-only baseline"
         )
     return gate
 
 
 def _default_eps(gate: GateFunction | None) -> float:
-    """eps stored with a gate (chosen when it was trained), else the module default."""
+    """DBSCAN eps stored with a gate (chosen when it was trained), else the module default."""
     metadata = getattr(gate, "metadata", None) or {}
     return float(metadata.get("eps", DEFAULT_GATE_EPS))
+
+
+def stored_detector(gate: object, method: str | None = None) -> tuple[str, float]:
+    """``(method, threshold)`` a gate's metadata recommends.
+
+    A gate may store a default detector (``metadata["default_detector"] = {"method",
+    "threshold"}``, written by ``mgpi groups choose-threshold``); otherwise, or when
+    ``method="dbscan"`` is asked for, DBSCAN with the gate's stored ``eps`` (the paper's
+    detector). Another method with no stored threshold gets :data:`DEFAULT_GATE_EPS`.
+    """
+    metadata = getattr(gate, "metadata", None) or {}
+    stored = metadata.get("default_detector") or {}
+    if method is None:
+        method = stored.get("method", "dbscan")
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if stored.get("method") == method:
+        return method, float(stored["threshold"])
+    return method, _default_eps(gate) if method == "dbscan" else DEFAULT_GATE_EPS
+
+
+def distance_function(gate: object) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """``(positions, orientations) -> (N, N)`` distances of a gate or a frame scorer.
+
+    A :class:`GateFunction` gives :func:`gate_distance_matrix`; an object with a
+    ``distance_matrix(positions, orientations)`` method (a scorer that looks at the whole
+    frame, e.g. :class:`~mgpi_agent.groups.transfer.ContextScorer`) is used as is.
+    """
+    frame_scorer = getattr(gate, "distance_matrix", None)
+    if callable(frame_scorer):
+        return frame_scorer
+
+    def distances(positions: np.ndarray, orientations: np.ndarray) -> np.ndarray:
+        return gate_distance_matrix(positions, orientations, gate)  # type: ignore[arg-type]
+
+    return distances
 
 
 def detect_groups(
@@ -349,18 +404,21 @@ def detect_groups(
     min_samples: int = 2,
     *,
     backend: Backend = "sklearn",
+    method: Method | None = None,
 ) -> np.ndarray:
-    """Group labels of one frame: gate distances, then DBSCAN.
+    """Group labels of one frame: gate distances, then clustering.
 
     Args:
         positions: ``(N, 2)`` metres.
         orientations: ``(N,)`` radians (0 = +x, counter-clockwise).
-        gate: a :class:`GateFunction`; ``None`` uses the package's default gate
-            (:func:`resolve_default_gate`).
-        eps: DBSCAN radius on gate distances; ``None`` takes the eps stored with
-            the gate (the shipped default gate carries the eps chosen, without real
-            labels, on simulated episodes), else ``DEFAULT_GATE_EPS``.
+        gate: a :class:`GateFunction` (or a frame scorer, :func:`distance_function`);
+            ``None`` uses the shipped default gate (:func:`resolve_default_gate`).
+        eps: the clustering threshold; ``None`` takes the one stored with the gate
+            (:func:`stored_detector`).
         min_samples, backend: see :func:`cluster`.
+        method: ``"dbscan"`` (the paper's) or ``"average"``; ``None``: the gate's stored
+            default detector (the shipped gate: average linkage, its threshold chosen on
+            simulated scenes), else DBSCAN.
 
     Returns:
         ``(N,)`` int64 labels (see :func:`cluster`).
@@ -375,20 +433,25 @@ def detect_groups(
         return np.zeros(pos.shape[0], dtype=np.int64)
     if gate is None:
         gate = resolve_default_gate()
-    eps = _default_eps(gate) if eps is None else eps
+    method, stored = stored_detector(gate, method)
+    eps = stored if eps is None else eps
     _validate_eps(eps, min_samples)
-    return cluster(gate_distance_matrix(pos, ori, gate), eps, min_samples, backend=backend)
+    return cluster(distance_function(gate)(pos, ori), eps, min_samples, backend=backend, method=method)
 
 
 class GroupDetector:
     """A configured detector: ``detector(positions, orientations) -> labels``.
 
     Args:
-        gate: a :class:`GateFunction`; ``None`` resolves the package's default
-            gate now (raising :class:`NoDefaultGateError` if none is installed).
-        eps, min_samples, backend: see :func:`cluster`.
+        gate: a :class:`GateFunction` or a frame scorer (:func:`distance_function`);
+            ``None`` resolves the package's default gate now (raising
+            :class:`NoDefaultGateError` if none is installed).
+        eps: clustering threshold; ``None``: the gate's stored one (:func:`stored_detector`).
+        min_samples, backend: see :func:`cluster`.
+        method: ``"dbscan"`` or ``"average"``; ``None``: the gate's stored default.
 
-    Use :meth:`from_pose_only` for the paper's pose-only baseline.
+    Use :meth:`from_pose_only` for the paper's pose-only baseline and :meth:`paper` for
+    the paper's detector (DBSCAN).
     """
 
     def __init__(
@@ -398,6 +461,7 @@ class GroupDetector:
         min_samples: int = 2,
         *,
         backend: Backend = "sklearn",
+        method: Method | None = None,
         _pose_only: bool = False,
     ) -> None:
         if backend not in ("sklearn", "numpy"):
@@ -407,9 +471,13 @@ class GroupDetector:
         self.gate: GateFunction | None = (
             None if self.pose_only else (gate if gate is not None else resolve_default_gate())
         )
-        if eps is None:
-            eps = DEFAULT_POSE_EPS if self.pose_only else _default_eps(self.gate)
-        self.eps, self.min_samples = _validate_eps(eps, min_samples)
+        if self.pose_only:
+            method = method or "dbscan"
+            stored = DEFAULT_POSE_EPS
+        else:
+            method, stored = stored_detector(self.gate, method)
+        self.method: Method = method  # type: ignore[assignment]
+        self.eps, self.min_samples = _validate_eps(stored if eps is None else eps, min_samples)
 
     @classmethod
     def from_pose_only(
@@ -418,13 +486,18 @@ class GroupDetector:
         """The pose-only baseline: DBSCAN on :func:`pose_distance_matrix`."""
         return cls(None, eps, min_samples, backend=backend, _pose_only=True)
 
+    @classmethod
+    def paper(cls, gate: GateFunction | None = None, eps: float | None = None) -> GroupDetector:
+        """The paper's detector: DBSCAN on gate distances (default: the shipped gate and
+        its DBSCAN eps chosen on simulated episodes)."""
+        return cls(gate, eps, method="dbscan")
+
     def distance_matrix(self, positions: np.ndarray, orientations: np.ndarray) -> np.ndarray:
         """The ``(N, N)`` distance matrix this detector clusters."""
         pos, ori = validate_frame(positions, orientations)
         if self.pose_only:
             return pose_distance_matrix(pos)
-        assert self.gate is not None
-        return gate_distance_matrix(pos, ori, self.gate)
+        return distance_function(self.gate)(pos, ori)
 
     def __call__(self, positions: np.ndarray, orientations: np.ndarray) -> np.ndarray:
         """``(N,)`` labels of one frame (see :func:`cluster`)."""
@@ -433,6 +506,7 @@ class GroupDetector:
             self.eps,
             self.min_samples,
             backend=self.backend,
+            method=self.method,
         )
 
     def groups(
@@ -446,36 +520,42 @@ class GroupDetector:
 
     def __repr__(self) -> str:
         kind = "pose_only" if self.pose_only else f"gate={self.gate!r}"
-        return f"GroupDetector({kind}, eps={self.eps}, min_samples={self.min_samples})"
+        return f"GroupDetector({kind}, method={self.method!r}, eps={self.eps}, min_samples={self.min_samples})"
 
 
-def choose_eps(
+def pick_threshold(candidates: Sequence[float] | np.ndarray, f1: np.ndarray) -> float:
+    """The candidate with the best F1; among ties the (lower) median one in increasing
+    order, away from the edges of the best plateau."""
+    cands = np.asarray(candidates, dtype=np.float64).reshape(-1)
+    best = np.flatnonzero(np.isclose(f1, np.max(f1), rtol=0.0, atol=1e-12))
+    tied = best[np.argsort(cands[best], kind="stable")]
+    return float(cands[tied[(tied.shape[0] - 1) // 2]])
+
+
+def sweep_thresholds(
     distance_matrices: Sequence[np.ndarray],
-    truth_groups: Sequence[Sequence[Sequence[int]]],
+    truth_groups: Sequence[Sequence[Sequence[Hashable]]],
     candidates: Sequence[float] | np.ndarray,
     tolerance: float = TOLERANCE_ALL,
-    min_samples: int = 2,
     *,
-    backend: Backend = "sklearn",
-) -> tuple[float, np.ndarray]:
-    """The DBSCAN radius with the best F1 on the given frames.
+    person_ids: Sequence[Sequence[Hashable] | np.ndarray] | None = None,
+    min_samples: int = 2,
+    backend: Backend = "numpy",
+    method: Method = "dbscan",
+) -> np.ndarray:
+    """F1 of each candidate radius (or linkage threshold) on the given frames.
 
-    Use it on simulated frames (whose groups the simulator knows) for the
-    label-free protocol, or on the test frames themselves for a labelled upper
-    bound.
+    The one search of the package: every choice of eps (label-free on simulated frames,
+    cross-validated, best on the scored frames) goes through it.
 
     Args:
         distance_matrices: per frame, its ``(N, N)`` distance matrix.
-        truth_groups: per frame, its true groups as lists of row indices of
-            that frame's matrix.
+        truth_groups: per frame, its true groups, written with ``person_ids`` (default:
+            row indices of that frame's matrix).
         candidates: radii to try (positive).
         tolerance: the metric's ``T``.
-        min_samples: see :func:`cluster`.
-
-    Returns:
-        ``(best_eps, f1)`` with ``f1[k]`` the F1 of ``candidates[k]``. Among
-        candidates tied for the best F1 the median one (in increasing order of
-        eps, lower median) is returned, away from the edges of the plateau.
+        person_ids: per frame, the ids of its rows.
+        min_samples, backend, method: see :func:`cluster`.
     """
     cands = np.asarray(candidates, dtype=np.float64).reshape(-1)
     if cands.size == 0:
@@ -486,12 +566,37 @@ def choose_eps(
             f"{len(truth_groups)}"
         )
     matrices = [_validate_distance_matrix(d) for d in distance_matrices]
+    ids = [None] * len(matrices) if person_ids is None else list(person_ids)
     f1 = np.empty(cands.shape[0], dtype=np.float64)
     for k, eps in enumerate(cands):
         detected = [
-            labels_to_groups(cluster(d, eps, min_samples, backend=backend)) for d in matrices
+            labels_to_groups(cluster(d, eps, min_samples, backend=backend, method=method), i)
+            for d, i in zip(matrices, ids, strict=True)
         ]
         f1[k] = score_frames(detected, truth_groups, tolerance).f1
-    best = np.flatnonzero(np.isclose(f1, f1.max(), rtol=0.0, atol=1e-12))
-    tied = best[np.argsort(cands[best], kind="stable")]
-    return float(cands[tied[(tied.shape[0] - 1) // 2]]), f1
+    return f1
+
+
+def choose_eps(
+    distance_matrices: Sequence[np.ndarray],
+    truth_groups: Sequence[Sequence[Sequence[int]]],
+    candidates: Sequence[float] | np.ndarray,
+    tolerance: float = TOLERANCE_ALL,
+    min_samples: int = 2,
+    *,
+    backend: Backend = "sklearn",
+    method: Method = "dbscan",
+) -> tuple[float, np.ndarray]:
+    """The DBSCAN radius with the best F1 on the given frames (:func:`sweep_thresholds`,
+    then :func:`pick_threshold`).
+
+    Use it on simulated frames (whose groups the simulator knows) for the
+    label-free protocol, or on the test frames themselves for a labelled upper
+    bound. ``truth_groups`` are lists of row indices of each frame's matrix.
+
+    Returns:
+        ``(best_eps, f1)`` with ``f1[k]`` the F1 of ``candidates[k]``.
+    """
+    f1 = sweep_thresholds(distance_matrices, truth_groups, candidates, tolerance,
+                          min_samples=min_samples, backend=backend, method=method)
+    return pick_threshold(candidates, f1), f1
