@@ -13,7 +13,6 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
-
 from mgpi_agent._cli import cli
 from mgpi_agent.devices import resolve_device  # noqa: F401  (re-exported: one resolver)
 from mgpi_agent.models import ARCHITECTURES

@@ -31,6 +31,9 @@ from social_party_env._io import atomic_write
 
 __all__ = ["add_kpm_map", "gate_grid", "load_gate", "save_kpm_map"]
 
+#: ``--agent-looks`` words (``-x`` alone would read as an option) and their drawing frames.
+AGENT_LOOKS_WORDS = {"right": "+x", "left": "-x", "+x": "+x", "-x": "-x"}
+
 
 def load_gate(checkpoint: str | os.PathLike[str] | None = None, gate: str | os.PathLike[str] | None = None) -> Any:
     """A :class:`~mgpi_agent.groups.gate.NumpyKPMGate` from a checkpoint or a gate JSON file.
@@ -174,8 +177,9 @@ def add_kpm_map(subparsers: argparse._SubParsersAction) -> None:
                         "(180: facing back toward the agent)")
     parser.add_argument("--face-agent", action="store_true",
                         help="turn the neighbour at every grid point to look at the agent instead")
-    parser.add_argument("--agent-looks", choices=("+x", "-x"), default="+x",
-                        help="drawing frame: the agent looks along +x (env frame) or -x (the paper's figure)")
+    parser.add_argument("--agent-looks", choices=sorted(AGENT_LOOKS_WORDS), default="right",
+                        help="drawing frame: the agent looks right, along +x (the env's frame), or left, "
+                        "along -x (the paper's figure)")
     parser.add_argument("--dpi", type=int, default=90, help="resolution of the PNG")
     _cli.add_json_option(parser)
     parser.set_defaults(func=run_kpm_map)
@@ -184,7 +188,7 @@ def add_kpm_map(subparsers: argparse._SubParsersAction) -> None:
 def run_kpm_map(args: argparse.Namespace) -> int:
     gate = load_gate(args.checkpoint, args.gate)
     summary = save_kpm_map(gate, args.out, args.extent, args.resolution, args.neighbour_gaze, args.face_agent,
-                           args.agent_looks, dpi=args.dpi)
+                           AGENT_LOOKS_WORDS[args.agent_looks], dpi=args.dpi)
     print(f"wrote {summary['png']}: K in [{summary['k_min']:.3f}, {summary['k_max']:.3f}], "
           f"1 m ahead {summary['k_1m_ahead']:.3f}, 1 m behind {summary['k_1m_behind']:.3f}")
     _cli.report_json(args, summary)

@@ -275,7 +275,7 @@ def rollout(
     layouts: Sequence[int] | None = None,
     video_episode: int | None = None,
     video_steps: int = 150,
-    frame_size_px: int = 320,
+    frame_size_px: int = 640,
     progress: bool = False,
     label: str = "",
 ) -> dict[str, Any]:

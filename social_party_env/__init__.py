@@ -2,11 +2,22 @@
 
 from __future__ import annotations
 
-from social_party_env.core import Action, Observation, ObservationLayout, World, WorldParams
+from social_party_env.core import (
+    RULE_SETS,
+    TALKING_ACTIONS,
+    Action,
+    Observation,
+    ObservationLayout,
+    World,
+    WorldParams,
+)
 from social_party_env.layouts.layout import Layout
 
 __version__ = "0.1.0"
-__all__ = ["Action", "Layout", "Observation", "ObservationLayout", "World", "WorldParams", "social_party_v0"]
+__all__ = [
+    "Action", "Layout", "Observation", "ObservationLayout", "RULE_SETS", "TALKING_ACTIONS", "World", "WorldParams",
+    "social_party_v0",
+]
 
 
 def _register() -> None:

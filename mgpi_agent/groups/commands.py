@@ -33,8 +33,11 @@ from typing import Any
 
 import numpy as np
 
-from mgpi_agent._cli import Formatter, csv_ints as _csv_ints, csv_strs as _csv_strs
-from mgpi_agent._cli import add_json_option as _add_json, report_json as _report
+from mgpi_agent._cli import Formatter
+from mgpi_agent._cli import add_json_option as _add_json
+from mgpi_agent._cli import csv_ints as _csv_ints
+from mgpi_agent._cli import csv_strs as _csv_strs
+from mgpi_agent._cli import report_json as _report
 from mgpi_agent.launch import add_launch_options, launch_config
 
 __all__ = ["add_groups", "read_scene", "train_default_out"]
