@@ -5,7 +5,11 @@ Conversation in a crowd: several groups of people, each talking in turn. Every
 agent chooses its conversational action (speak, listen, get distracted, strongly
 or weakly address someone, respond, and in the dynamic scenario walk to another
 group); the world does the rest (gaze, addressees, walking, joining). A scripted
-expert follows the turn-taking rules of the MGpi paper (Sanghvi et al., AAMAS 2020).
+expert follows the turn-taking rules of the MGpi paper (Sanghvi et al., AAMAS 2020):
+by default (`rules="paper"`) those of the authors' public simulator, rule for rule
+(`docs/fidelity.md` lists every departure); `rules="attentive"` is this project's
+alternative. A person alone converses with an invisible partner, as in the authors'
+simulator; it is no agent, and nothing about it is observed.
 
 | Import               | `from social_party_env import social_party_v0`          |
 |----------------------|---------------------------------------------------------|
@@ -87,6 +91,7 @@ other units (a folder in millimetres read at `scale=1.0`) is refused at `reset()
 
 from __future__ import annotations
 
+import inspect
 from typing import Any
 
 from pettingzoo.utils import wrappers
@@ -112,6 +117,7 @@ def parallel_env(
     observation_format: str = "flat",
     params: WorldParams | None = None,
     render_mode: str | None = None,
+    rules: str | None = None,
     pad_agents: bool = False,
 ) -> SocialPartyEnv | PadAgents:
     """The native parallel env (simultaneous moves).
@@ -128,8 +134,10 @@ def parallel_env(
         reward: ``"expert"`` (the expert's probability of the action taken) or ``"none"``.
         observation_format: ``"flat"`` (one float32 vector) or ``"dict"`` (a ``Dict`` space).
         params: a :class:`~social_party_env.WorldParams` with every rule's constant
-            (default: ``WorldParams(scenario=scenario)``).
+            (default: ``WorldParams(scenario=scenario, rules=rules)``).
         render_mode: ``None``, ``"rgb_array"`` or ``"human"``.
+        rules: the expert's rule set, ``"paper"`` (the authors' simulator, the default) or
+            ``"attentive"``; ``None``: ``params.rules``, else ``"paper"``.
         pad_agents: list every possible agent at every step (absent slots zero-filled,
             ``infos[a]["present"] == 0``), for libraries that need a fixed agent set; the
             result is ``wrappers.pad_agents_v0`` over the env.
@@ -140,62 +148,39 @@ def parallel_env(
     """
     base = SocialPartyEnv(
         scenario=scenario, layouts=layouts, data_dir=data_dir, n_neighbours=n_neighbours,
-        history=history, max_cycles=max_cycles, reward=reward,
-        observation_format=observation_format, params=params, render_mode=render_mode,
+        history=history, max_cycles=max_cycles, reward=reward, observation_format=observation_format,
+        params=params, render_mode=render_mode, rules=rules,
     )
     return pad_agents_v0(base) if pad_agents else base
 
 
-def raw_env(
-    scenario: str = "static",
-    layouts: Any = "procedural",
-    data_dir: str | None = None,
-    n_neighbours: int = 12,
-    history: int = 15,
-    max_cycles: int = 600,
-    reward: str = "expert",
-    observation_format: str = "flat",
-    params: WorldParams | None = None,
-    render_mode: str | None = None,
-):
+def raw_env(**kwargs: Any):
     """The bare AEC (turn-based) conversion of :func:`parallel_env`, without any wrapper.
 
-    Arguments as for :func:`parallel_env`. Returns PettingZoo's
+    Arguments as for :func:`parallel_env` (but ``pad_agents``). Returns PettingZoo's
     ``pettingzoo.utils.conversions.parallel_to_aec_wrapper`` over the parallel env, as is
     (``pettingzoo.utils.parallel_to_aec`` would add an ``OrderEnforcingWrapper``);
     :func:`env` adds PettingZoo's standard wrappers.
     """
-    return parallel_to_aec_wrapper(
-        parallel_env(
-            scenario=scenario, layouts=layouts, data_dir=data_dir, n_neighbours=n_neighbours,
-            history=history, max_cycles=max_cycles, reward=reward,
-            observation_format=observation_format, params=params, render_mode=render_mode,
-        )
-    )
+    return parallel_to_aec_wrapper(parallel_env(**kwargs))
 
 
-def env(
-    scenario: str = "static",
-    layouts: Any = "procedural",
-    data_dir: str | None = None,
-    n_neighbours: int = 12,
-    history: int = 15,
-    max_cycles: int = 600,
-    reward: str = "expert",
-    observation_format: str = "flat",
-    params: WorldParams | None = None,
-    render_mode: str | None = None,
-):
+def env(**kwargs: Any):
     """The AEC version with PettingZoo's standard wrappers: :func:`raw_env` inside
     ``AssertOutOfBoundsWrapper`` (actions checked) and ``OrderEnforcingWrapper`` (``reset``
     before ``step``).
 
-    Arguments as for :func:`parallel_env`.
+    Arguments as for :func:`parallel_env` (but ``pad_agents``).
     """
-    aec = raw_env(
-        scenario=scenario, layouts=layouts, data_dir=data_dir, n_neighbours=n_neighbours,
-        history=history, max_cycles=max_cycles, reward=reward,
-        observation_format=observation_format, params=params, render_mode=render_mode,
-    )
-    aec = wrappers.AssertOutOfBoundsWrapper(aec)
-    return wrappers.OrderEnforcingWrapper(aec)
+    return wrappers.OrderEnforcingWrapper(wrappers.AssertOutOfBoundsWrapper(raw_env(**kwargs)))
+
+
+def _aec_signature() -> inspect.Signature:
+    """:func:`parallel_env`'s keyword arguments without ``pad_agents`` (AEC envs are not padded)."""
+    signature = inspect.signature(parallel_env)
+    keep = [p.replace(kind=inspect.Parameter.KEYWORD_ONLY) for name, p in signature.parameters.items() if name != "pad_agents"]
+    return signature.replace(parameters=keep, return_annotation=inspect.Signature.empty)
+
+
+# help() and IDEs show the real arguments, declared once in parallel_env
+raw_env.__signature__ = env.__signature__ = _aec_signature()  # type: ignore[attr-defined]
