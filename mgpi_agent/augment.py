@@ -36,7 +36,7 @@ def balanced_class_weights(targets: np.ndarray, n_actions: int) -> np.ndarray:
 
 def training_targets(demo_set: DemoSet) -> np.ndarray:
     """Every demonstrated next action of ``demo_set`` (the samples' targets)."""
-    return np.concatenate([e.actions[1:].reshape(-1) for e in demo_set.episodes])
+    return np.concatenate([e.labels.reshape(-1) for e in demo_set.episodes])
 
 
 def mirrored(observation: Observation) -> Observation:

@@ -168,6 +168,12 @@ def add_rollout(subparsers: argparse._SubParsersAction) -> None:
     add(subparsers)
 
 
+def add_dagger(subparsers: argparse._SubParsersAction) -> None:
+    from mgpi_agent.dagger import add_dagger as add
+
+    add(subparsers)
+
+
 def add_run(subparsers: argparse._SubParsersAction) -> None:
     from mgpi_agent.quickstart import add_run as add
 
@@ -189,6 +195,7 @@ SUBCOMMANDS: dict[str, Callable[[argparse._SubParsersAction], None]] = {
     "kpm-map": add_kpm_map,
     "groups": add_groups,
     "rollout": add_rollout,
+    "dagger": add_dagger,
     "run": add_run,
 }
 

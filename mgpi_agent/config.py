@@ -74,6 +74,10 @@ class TrainConfig:
     """Standard deviation of the noise added once to every training gaze vector, which is then
     renormalised (the authors: 0.1)."""
 
+    soft_labels: bool = False
+    """Train on the expert's whole action distribution at every state (cross-entropy against
+    the stored expert_probs) instead of the one action it sampled there."""
+
     split_seed: int = 0
     """Seed of the two-fold split by layout (used with a fold)."""
 

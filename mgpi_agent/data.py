@@ -8,8 +8,9 @@ would have given the agent at that step.
 
 A sample is ``(episode, t, agent)`` with ``t in 0 .. T-1``: the observation at step
 ``t`` (the window ``t-H+1 .. t``, padded with the initial state), the target
-``actions[t+1]`` (the action the expert took next) and the expert's distribution of
-that action, ``expert_probs[t]``.
+``labels[t]`` (the expert's action there: ``actions[t+1]`` in a demonstration, the
+recorded expert action in a DAgger round) and the expert's distribution of that
+action, ``expert_probs[t]``.
 """
 
 from __future__ import annotations
@@ -109,6 +110,7 @@ class WindowDataset:
         gazes = np.zeros((E, T + 1, N, 2), dtype=np.float32)
         gazes[..., 0] = 1.0  # padded slots: any unit vector (they are masked out)
         actions = np.zeros((E, T + 1, N), dtype=np.int64)
+        labels = np.zeros((E, T, N), dtype=np.int64)
         expert_probs = np.zeros((E, T, N, self.n_actions), dtype=np.float32)
         present = np.zeros((E, N), dtype=bool)
         rows = []
@@ -117,6 +119,7 @@ class WindowDataset:
             positions[k, : steps + 1, :n] = e.positions
             gazes[k, : steps + 1, :n] = e.gazes
             actions[k, : steps + 1, :n] = e.actions
+            labels[k, :steps, :n] = e.labels
             expert_probs[k, :steps, :n] = e.expert_probs
             present[k, :n] = True
             t, agent = np.meshgrid(np.arange(steps), np.arange(n), indexing="ij")
@@ -125,6 +128,7 @@ class WindowDataset:
         self.positions = torch.from_numpy(positions).to(to)
         self.gazes = torch.from_numpy(gazes).to(to)
         self.actions = torch.from_numpy(actions).to(to)
+        self.labels = torch.from_numpy(labels).to(to)
         self.expert_probs = torch.from_numpy(expert_probs).to(to)
         self.present = torch.from_numpy(present).to(to)
         self.samples = torch.from_numpy(np.concatenate(rows).astype(np.int64)).to(to)
@@ -153,7 +157,7 @@ class WindowDataset:
         observation = Observation(*(field[:, 0] for field in observation))  # squeeze M=1
         return Batch(
             observation=observation,
-            target=self.actions[episode, t + 1, agent],
+            target=self.labels[episode, t, agent],
             expert_probs=self.expert_probs[episode, t, agent],
             index=index,
         )
@@ -175,7 +179,7 @@ class WindowDataset:
         )
         return Batch(
             observation=observation,
-            target=self.actions[episode, t + 1],
+            target=self.labels[episode, t],
             expert_probs=self.expert_probs[episode, t],
             index=index,
             valid=present,

@@ -13,6 +13,9 @@ key                shape, dtype         meaning
 ``group_ids``      (T+1, n) int16       ground-truth groups (evaluation only)
 ``expert_probs``   (T, n, A) float32    the expert's distribution of ``actions[t+1]``
                                         given the world at ``t`` (cross-entropy floor)
+``expert_actions`` (T, n) int8          optional (DAgger rounds, where a learned policy
+                                        acted): the expert's sampled action at ``t``,
+                                        the hard label; absent: ``actions[1:]``
 =================  ===================  =============================================
 
 plus 0-d metadata arrays: ``scenario``, ``layout_source``, ``layout_index``, ``seed``,
@@ -152,6 +155,13 @@ class Episode:
     n_actions: int
     episode: int = 0
     rules: str = "attentive"
+    expert_actions: np.ndarray | None = None
+    """``(T, n)`` the expert's sampled actions where another policy acted (DAgger); ``None``: the expert acted."""
+
+    @property
+    def labels(self) -> np.ndarray:
+        """``(T, n)`` the expert's action at every state: the hard training targets."""
+        return self.actions[1:] if self.expert_actions is None else self.expert_actions
 
     @property
     def steps(self) -> int:
@@ -303,15 +313,25 @@ def plan_episodes(config: DemoConfig) -> list[dict[str, Any]]:
 # --------------------------------------------------------------------------- simulation
 
 
-def episode_arrays(recording: Recording) -> dict[str, np.ndarray]:
-    """A :class:`~mgpi_agent.recorder.Recording` in the dtypes of an episode file."""
-    return {
+def episode_arrays(recording: Recording, expert_actions: bool = False) -> dict[str, np.ndarray]:
+    """A :class:`~mgpi_agent.recorder.Recording` in the dtypes of an episode file
+    (with ``expert_actions``: also the expert's labels, for episodes another policy drove)."""
+    arrays = {
         "positions": recording.positions.astype(np.float32),
         "gazes": recording.gazes.astype(np.float32),
         "actions": recording.actions.astype(np.int8),
         "group_ids": recording.group_ids.astype(np.int16),
         "expert_probs": recording.expert_probs.astype(np.float32),
     }
+    if expert_actions:
+        arrays["expert_actions"] = recording.expert_actions.astype(np.int8)
+    return arrays
+
+
+def write_episode(path: Path, recording: Recording, item: Mapping[str, Any], n_actions: int,
+                  expert_actions: bool = False) -> None:
+    """Write one planned episode ``item`` (a row of :func:`plan_episodes`' form) atomically."""
+    _write_npz(path, {**episode_arrays(recording, expert_actions), **_episode_metadata(item, n_actions)})
 
 
 def _episode_metadata(item: Mapping[str, Any], n_actions: int) -> dict[str, np.ndarray]:
@@ -367,7 +387,7 @@ def _check_manifest(out: Path, config: DemoConfig) -> None:
         )
 
 
-def _finished(path: Path, item: Mapping[str, Any], steps: int) -> bool:
+def finished_episode(path: Path, item: Mapping[str, Any], steps: int) -> bool:
     """The episode file exists, reads, and is the planned episode (else it is simulated again)."""
     if not path.is_file():
         return False
@@ -409,7 +429,7 @@ def simulate(
         plan = plan_episodes(config)
         write_json(out / MANIFEST, {"format": FORMAT, "format_version": FORMAT_VERSION,
                                     "config": config.to_manifest(), "episodes": plan})
-        todo = [item for item in plan if not _finished(out / item["file"], item, config.steps)]
+        todo = [item for item in plan if not finished_episode(out / item["file"], item, config.steps)]
         sources: dict[str, Any] = {}
         bar = tqdm(total=len(plan), initial=len(plan) - len(todo), desc="simulate", unit="episode",
                    disable=not progress)
@@ -419,7 +439,7 @@ def simulate(
                 sources[name] = make_layout_source(name, data_dir=config.data_dir)
             params = WorldParams(scenario=item["scenario"], rules=item["rules"])
             recording = record_episode(sources[name][item["layout_index"]], params, item["seed"], config.steps)
-            _write_npz(out / item["file"], {**episode_arrays(recording), **_episode_metadata(item, params.n_actions)})
+            write_episode(out / item["file"], recording, item, params.n_actions)
             bar.update(1)
         bar.close()
     return out
@@ -476,6 +496,7 @@ def load_episode(path: str | os.PathLike[str]) -> Episode:
         n_actions=int(values["n_actions"]),
         episode=int(values["episode"]),
         rules=str(values["rules"]) if "rules" in values else LEGACY_RULES,
+        expert_actions=values.get("expert_actions"),
     )
 
 

@@ -9,14 +9,20 @@ again with the same ``DIR`` and options, so an interrupted run resumes):
    tested on fold 1 (the held-out layouts), at ``--baseline-epochs`` and at ``--epochs``;
 3. ``baselines``: SSO and EQPOOL for ``--baseline-epochs`` epochs on the same fold,
    tested on the same held-out fold (plus the confusion matrix of MGpi);
-4. ``rollout``: the learned policy in closed loop vs the expert, on held-out layouts
-   with the same seeds (statistics, ``DIR/rollout.gif`` side by side);
-5. ``kpm_map``: the learned gate around an agent (``DIR/kpm_map.png``);
-6. ``groups``: group identification on simulated frames of the held-out layouts, with the
+4. ``dagger``: DAgger rounds from the MGpi run (:mod:`mgpi_agent.dagger`, ``DIR/dagger``):
+   roll out the policy mixed with the expert on the training layouts, label every state
+   with the expert, aggregate, retrain warm-started;
+5. ``rollout``: the expert, behaviour cloning (the MGpi run) and DAgger in closed loop on
+   held-out layouts, the same env seeds for all, every statistic as mean +/- std over
+   ``--rollout-seeds`` (:func:`mgpi_agent.rollout.closed_loop`; ``DIR/rollout.gif``
+   side by side);
+6. ``kpm_map``: the learned gate around an agent (``DIR/kpm_map.png``);
+7. ``groups``: group identification on simulated frames of the held-out layouts, with the
    learned gate (DBSCAN eps chosen on simulated frames of the training layouts, no real
    labels) and the pose-only baseline (eps chosen the same way); with
    ``$SOCIAL_PARTY_DATA`` (or ``--data-dir``) also on the real data sets;
-7. ``report``: ``DIR/report.md`` and ``DIR/report.json``.
+8. ``report``: ``DIR/report.md`` and ``DIR/report.json`` (``closed_loop.expert``,
+   ``closed_loop.bc``, ``closed_loop.dagger``).
 
 Wall time measured on this project's 2-core CPU (torch CPU, ``OMP_NUM_THREADS=1``), while
 other jobs shared the machine (load average about 4): ``mgpi run --out outputs/quickstart``
@@ -47,14 +53,16 @@ from mgpi_agent.demonstrations import DemoConfig, DemoSet, load_demonstrations, 
 from mgpi_agent.kpm_map import load_gate, save_kpm_map
 from mgpi_agent.metrics import save_confusion_png
 from mgpi_agent.quickstart_report import render_report
-from mgpi_agent.rollout import compare, json_ready, summary_lines
+from mgpi_agent.dagger import DaggerConfig, dagger
+from mgpi_agent.policy import MGpiPolicy
+from mgpi_agent.rollout import EXPERT, closed_loop, closed_loop_lines, rollout
 from mgpi_agent.run import load_run
 from mgpi_agent.train import train
 from social_party_env._io import write_json, write_text
 
 __all__ = ["PRESETS", "QuickstartConfig", "TINY", "add_run", "run_quickstart"]
 
-STEPS = ("demos", "train", "baselines", "rollout", "kpm_map", "groups", "report")
+STEPS = ("demos", "train", "baselines", "dagger", "rollout", "kpm_map", "groups", "report")
 
 
 @dataclass(frozen=True)
@@ -76,8 +84,29 @@ class QuickstartConfig:
     baselines: tuple[str, ...] = ("sso", "eqpool")
     """Baseline architectures."""
 
+    dagger_rounds: int = 2
+    """DAgger rounds after behaviour cloning (0: no DAgger stage beyond the BC policy)."""
+
+    dagger_beta_decay: float = 0.5
+    """DAgger's round k mixes in the expert with probability dagger_beta_decay**k per guest and step."""
+
+    dagger_epochs: int = 1
+    """Epochs of each DAgger round's retraining."""
+
+    dagger_samples: int | None = 25_000
+    """Samples of each DAgger epoch (unset: the whole aggregate)."""
+
+    dagger_steps: int = 150
+    """Steps of each recorded DAgger episode (one per training layout and round)."""
+
+    dagger_soft_labels: bool = True
+    """DAgger rounds train on the expert's whole distribution (soft labels)."""
+
     rollout_episodes: int = 2
-    """Closed-loop episodes of the learned policy and of the expert."""
+    """Closed-loop episodes per seed of the expert, BC and DAgger."""
+
+    rollout_seeds: int = 2
+    """Root seeds of the closed-loop table (mean +/- std over them)."""
 
     rollout_steps: int = 300
     """Steps per rollout episode."""
@@ -100,8 +129,8 @@ class QuickstartConfig:
 
 #: ``--preset tiny`` (``--tiny``): seconds, for tests.
 TINY = QuickstartConfig(
-    train=TINY_TRAINING, n_layouts=4, steps=40, baseline_epochs=1, rollout_episodes=1, rollout_steps=30,
-    video_steps=8, group_frame_every=5,
+    train=TINY_TRAINING, n_layouts=4, steps=40, baseline_epochs=1, dagger_rounds=1, dagger_samples=1000,
+    dagger_steps=30, rollout_episodes=1, rollout_seeds=1, rollout_steps=30, video_steps=8, group_frame_every=5,
 )
 PRESETS = {"small": QuickstartConfig(), "tiny": TINY}
 #: Training options the job sets itself.
@@ -315,19 +344,41 @@ class _Job:
         result["confusion_png"] = "confusion.png"
         return result
 
-    def rollouts(self, checkpoint: str, held_out: list[int]) -> dict[str, Any]:
-        """Step 4: the learned policy vs the expert in closed loop, on held-out layouts."""
+    def dagger(self, checkpoint: str) -> dict[str, Any]:
+        """Step 4: DAgger rounds, starting from the MGpi run (round 0)."""
+        c = self.config
+        round_training = dataclasses.replace(self.train_config("mgpi", c.train.epochs), soft_labels=c.dagger_soft_labels,
+                                             samples_per_epoch=c.dagger_samples)
+        config = DaggerConfig(train=round_training, rounds=c.dagger_rounds, beta_decay=c.dagger_beta_decay,
+                              round_epochs=c.dagger_epochs, steps=c.dagger_steps, fold=0)
+        rounds = dagger(config, self.demos_dir, self.out / "dagger", initial_checkpoint=checkpoint)
+        return {"folder": "dagger", "rounds": rounds, "checkpoint": rounds[-1]["checkpoint"]}
+
+    def rollouts(self, bc: str, dagger_checkpoint: str, held_out: list[int]) -> dict[str, Any]:
+        """Step 5: the expert, BC and DAgger in closed loop on held-out layouts, over seeds."""
         config = self.config
         layouts = [held_out[i % len(held_out)] for i in range(config.rollout_episodes)]
         env_kwargs = {"scenario": config.train.scenario, "layouts": "procedural", "max_cycles": config.rollout_steps,
                       "n_neighbours": config.train.n_neighbours, "history": config.train.history}
-        result = compare(checkpoint, env_kwargs, episodes=config.rollout_episodes, seed=config.train.seed,
-                         layouts=layouts, video=self.out / "rollout.gif", video_steps=config.video_steps,
-                         progress=self.progress)
-        print("\n".join(summary_lines(result)), flush=True)
-        result = json_ready(result)
-        result["video"] = "rollout.gif"
-        return result
+        seeds = [config.train.seed + k for k in range(config.rollout_seeds)]
+        result = closed_loop({"bc": bc, "dagger": dagger_checkpoint}, env_kwargs, episodes=config.rollout_episodes,
+                             seeds=seeds, layouts=layouts, progress=self.progress)
+        print("\n".join(closed_loop_lines(result)), flush=True)
+        self._video(bc, dagger_checkpoint, env_kwargs, layouts[0])
+        return {**result["policies"], "seeds": result["seeds"], "episodes": result["episodes"],
+                "steps": config.rollout_steps, "layouts": result["layouts"], "video": "rollout.gif"}
+
+    def _video(self, bc: str, dagger_checkpoint: str, env_kwargs: dict[str, Any], layout: int) -> None:
+        """``DIR/rollout.gif``: expert | BC | DAgger, the same layout and env seed."""
+        from social_party_env.rendering import save_video, side_by_side
+
+        kwargs = {**env_kwargs, "max_cycles": self.config.video_steps}
+        common = {"episodes": 1, "seed": self.config.train.seed, "layouts": [layout], "video_episode": 0,
+                  "video_steps": self.config.video_steps}
+        frames = [rollout(p if p == EXPERT else MGpiPolicy.from_checkpoint(p), kwargs, **common)["frames"]
+                  for p in (EXPERT, bc, dagger_checkpoint)]
+        learned = side_by_side(frames[1], frames[2], labels=("BC (MGpi)", "DAgger"))
+        save_video(side_by_side(frames[0], learned, labels=("expert", "")), self.out / "rollout.gif", fps=10)
 
     def kpm_map(self, checkpoint: str) -> dict[str, Any]:
         """Step 5: the learned gate around an agent."""
@@ -369,9 +420,13 @@ def run_quickstart(
         "demos": demo_info,
         "mgpi": {k: v for k, v in mgpi.items() if k != "confusion"},
         "baselines": steps.run(3, "baselines", lambda: job.baselines(demo_set, mgpi["confusion"])),
-        "rollout": steps.run(4, "rollout", lambda: job.rollouts(checkpoint, mgpi["test_layouts"])),
-        "kpm_map": steps.run(5, "kpm_map", lambda: job.kpm_map(checkpoint)),
-        "groups": steps.run(6, "groups", lambda: _identify_groups(checkpoint, train_fold, test_fold, config,
+    }
+    payload["dagger"] = steps.run(4, "dagger", lambda: job.dagger(checkpoint))
+    payload["closed_loop"] = steps.run(
+        5, "rollout", lambda: job.rollouts(checkpoint, payload["dagger"]["checkpoint"], mgpi["test_layouts"]))
+    payload |= {
+        "kpm_map": steps.run(6, "kpm_map", lambda: job.kpm_map(checkpoint)),
+        "groups": steps.run(7, "groups", lambda: _identify_groups(checkpoint, train_fold, test_fold, config,
                                                                   job.out, job.data_dir),
                             extra_key={"data_dir": job.data_dir}),
     }

@@ -11,10 +11,75 @@ def _f(value: Any, spec: str = ".3f") -> str:
     return "–" if value is None else format(value, spec)
 
 
+#: (row, key) of the closed-loop table; TVs are against the expert's run of the same seed.
+CLOSED_LOOP_ROWS = (
+    ("one-talker fraction of group-steps", "one_talker_fraction"),
+    ("several-talkers fraction", "several_talkers_fraction"),
+    ("no-talker fraction", "no_talker_fraction"),
+    ("action-frequency TV", "action_frequency_tv"),
+    ("transition-matrix TV", "transition_tv"),
+    ("turn-length TV", "turn_length_tv"),
+    ("response-delay TV", "response_delay_tv"),
+    ("group-size TV (over time)", "group_size_tv"),
+    ("mean turn length (steps)", "mean_turn_length"),
+    ("mean response delay (steps)", "mean_response_delay"),
+    ("moves per episode", "moves_per_episode"),
+    ("joins per episode", "joins_per_episode"),
+    ("mean expert reward", "mean_expert_reward"),
+)
+#: The goal of issue 11: within this of the expert's own value.
+GOAL = 0.05
+
+
+def _pm(row: dict[str, Any], key: str) -> str:
+    mean, std = row.get(key), row["std"].get(key)
+    return "–" if mean is None else f"{mean:.3f} ± {std:.3f}"
+
+
+def _goal_lines(cl: dict[str, Any]) -> list[str]:
+    """Whether DAgger (and BC) are within GOAL of the expert, and DAgger better than BC."""
+    e, bc, dg = cl["expert"], cl["bc"], cl["dagger"]
+    keys = ("one_talker_fraction", "several_talkers_fraction", "no_talker_fraction")
+
+    def gap(row: dict[str, Any], key: str) -> float:
+        return abs(row[key] - e[key]) if row.get(key) is not None and e.get(key) is not None else float("inf")
+
+    gaps = {name: [gap(row, k) for k in keys] + [row.get("action_frequency_tv") or float("inf")]
+            for name, row in (("bc", bc), ("dagger", dg))}
+    within = all(v <= GOAL for v in gaps["dagger"])
+    better = all(d < b for d, b in zip(gaps["dagger"], gaps["bc"]))
+    return [f"Goal (DAgger's one-, several- and no-talker fractions within {GOAL} of the expert's and its "
+            f"action-frequency TV <= {GOAL}): **{'reached' if within else 'not reached'}** "
+            f"(largest gap {max(gaps['dagger']):.3f}; BC's {max(gaps['bc']):.3f}). DAgger closer to the expert "
+            f"than BC on each of the four: **{'yes' if better else 'no'}**."]
+
+
+def _closed_loop_lines(p: dict[str, Any]) -> list[str]:
+    cl, d = p["closed_loop"], p["dagger"]
+    c = {**p["config"]["train"], **p["config"]}
+    lines = [
+        f"{cl['episodes']} episode(s) of {cl['steps']} steps per seed on held-out layouts {cl['layouts']}, seeds "
+        f"{cl['seeds']}, the same env seeds for all; the policies sample from their softmax, each guest from its "
+        f"own observation. BC is the MGpi run above; DAgger ran {len(d['rounds']) - 1} round(s) from it "
+        f"(beta {', '.join(format(r['beta'], '.3g') for r in d['rounds'][1:])}; "
+        f"{c['dagger_epochs']} epoch(s) of {c['dagger_samples'] or 'every'} samples per round, "
+        f"{'soft' if c['dagger_soft_labels'] else 'hard'} labels). Mean ± std over the seeds; the TVs are against "
+        "the expert's run of the same seed (the expert's own row: the expert run again with other seeds).",
+        "",
+        "| statistic | expert | BC | DAgger |",
+        "|---|---|---|---|",
+    ]
+    lines += [f"| {name} | {_pm(cl['expert'], key)} | {_pm(cl['bc'], key)} | {_pm(cl['dagger'], key)} |"
+              for name, key in CLOSED_LOOP_ROWS]
+    lines += ["", *_goal_lines(cl), "",
+              "![Expert (left), BC and DAgger, same layout and seed](rollout.gif)"]
+    return lines
+
+
 def render_report(p: dict[str, Any]) -> str:
     """``report.md`` from the payload of :func:`run_quickstart`."""
     c = {**p["config"]["train"], **p["config"]}  # the job's options and its training options
-    m, b, r, k, g = p["mgpi"], p["baselines"], p["rollout"], p["kpm_map"], p["groups"]
+    m, b, k, g = p["mgpi"], p["baselines"], p["kpm_map"], p["groups"]
     lines = [
         "# MGpi quick start report",
         "",
@@ -44,32 +109,9 @@ def render_report(p: dict[str, Any]) -> str:
         "",
         "![Confusion matrix of MGpi on held-out layouts](confusion.png)",
         "",
-        "## Closed-loop rollout: learned policy vs expert",
+        "## Closed loop: expert, behaviour cloning and DAgger",
         "",
-        f"{c['rollout_episodes']} episode(s) of {c['rollout_steps']} steps on held-out layouts "
-        f"{r['expert']['layouts']}, same env seeds for both; the learned policy samples from its softmax, "
-        "each agent from its own observation.",
-        "",
-        "| statistic | expert | learned |",
-        "|---|---|---|",
-    ]
-    rows = [("mean expert reward", "mean_expert_reward"), ("one-talker fraction of group-steps", "one_talker_fraction"),
-            ("no-talker fraction", "no_talker_fraction"), ("several-talkers fraction", "many_talkers_fraction"),
-            ("mean turn length (steps)", "mean_turn_length"), ("mean response delay (steps)", "mean_response_delay"),
-            ("moves per episode", "moves_per_episode"), ("joins per episode", "joins_per_episode")]
-    e, learned = r["expert"], r["learned"]
-    for name, key in rows:
-        lines.append(f"| {name} | {_f(e.get(key))} | {_f(learned.get(key))} |")
-    for i, name in enumerate(e["action_names"]):
-        lines.append(f"| frequency of {name} | {_f(e['action_frequencies'][i])} | "
-                     f"{_f(learned['action_frequencies'][i])} |")
-    d = r["distance"]
-    lines += [
-        "",
-        f"Total variation between the action frequencies: **{_f(d['action_tv'], '.4f')}**; mean row-wise total "
-        f"variation between the transition matrices: **{_f(d['transition_tv'], '.4f')}**.",
-        "",
-        "![Expert (left) and learned policy (right), same layout and seed](rollout.gif)",
+        *_closed_loop_lines(p),
         "",
         "## Learned social attention (KPM gate)",
         "",

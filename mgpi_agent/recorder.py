@@ -27,7 +27,7 @@ from social_party_env.core.params import WorldParams
 from social_party_env.core.world import World
 from social_party_env.layouts.layout import Layout
 
-__all__ = ["Recording", "agent_names", "episode_generators", "record_episode"]
+__all__ = ["Recording", "agent_names", "episode_generators", "mixture_generator", "record_episode"]
 
 #: ``{agent: observation} -> {agent: action}``, as ``env.step`` takes them.
 Policy = Callable[[Mapping[str, Any]], Mapping[str, int]]
@@ -37,6 +37,12 @@ def episode_generators(seed: int) -> tuple[np.random.Generator, np.random.Genera
     """The env's seed split: (layout, world, expert) generators of ``reset(seed=seed)``."""
     layout_seq, world_seq, expert_seq = np.random.SeedSequence(seed).spawn(3)
     return tuple(np.random.default_rng(s) for s in (layout_seq, world_seq, expert_seq))
+
+
+def mixture_generator(seed: int) -> np.random.Generator:
+    """The generator of the beta-mixture's coin flips: a fourth child of the episode's seed,
+    so the env's three streams (and hence the expert's episode) are unchanged by it."""
+    return np.random.default_rng(np.random.SeedSequence(seed).spawn(4)[3])
 
 
 def agent_names(n: int) -> list[str]:
@@ -60,6 +66,9 @@ class Recording:
     """``(T, n, A)`` float64, the expert's distribution of ``actions[t+1]`` at step ``t``."""
     rewards: np.ndarray
     """``(T, n)`` float64, the env's ``reward="expert"``: the expert's probability of the action taken."""
+    expert_actions: np.ndarray
+    """``(T, n)`` int64, the expert's sampled action at step ``t`` (``infos[a]["expert_action"]``):
+    the hard label of the state, whoever acted (equal to ``actions[1:]`` when the expert acts)."""
 
 
 class _Buffers:
@@ -72,6 +81,7 @@ class _Buffers:
         self.group_ids = np.empty((steps + 1, n), dtype=np.int64)
         self.expert_probs = np.empty((steps, n, n_actions))
         self.rewards = np.empty((steps, n))
+        self.expert_actions = np.empty((steps, n), dtype=np.int64)
         # float32, as the env stores its history (observations equal bit for bit)
         self.positions32 = np.zeros((steps + 1, n, 2), dtype=np.float32)
         self.gazes32 = np.zeros((steps + 1, n, 2), dtype=np.float32)
@@ -112,6 +122,7 @@ def record_episode(
     policy: Policy | None = None,
     observation_layout: ObservationLayout | None = None,
     on_step: Callable[[World], None] | None = None,
+    expert_share: float = 0.0,
 ) -> Recording:
     """Run one episode of ``steps`` steps from ``layout`` and record it.
 
@@ -124,10 +135,16 @@ def record_episode(
             ``infos[a]["expert_action"]``), else a callable on the env's flat observations.
         observation_layout: J/H/A of the observations given to ``policy``.
         on_step: called with the world at step 0 and after every step (e.g. to draw frames).
+        expert_share: DAgger's beta: with a ``policy``, each person at each step takes the
+            expert's sampled action with this probability and the policy's otherwise (coin
+            flips from :func:`mixture_generator`; 0: the policy alone, 1: the expert alone).
     """
     if policy is not None and observation_layout is None:
         raise ValueError("a policy needs the observation_layout (J, H, A) of its observations")
+    if not 0.0 <= float(expert_share) <= 1.0:
+        raise ValueError(f"expert_share (beta) must be in [0, 1], got {expert_share!r}")
     _, world_rng, expert_rng = episode_generators(seed)
+    coin_rng = mixture_generator(seed)
     world = world_rules.initial(layout, params, world_rng)
     people = world.n_people
     buffers = _Buffers(steps, people, params.n_actions)
@@ -141,7 +158,10 @@ def record_episode(
             joint = expert_actions
         else:
             chosen = _joint(policy(buffers.observations(t, observation_layout)), people, params.n_actions)
+            if expert_share > 0:
+                chosen = np.where(coin_rng.random(people) < expert_share, expert_actions[:people], chosen)
             joint = world_rules.complete_actions(world, chosen, expert_actions)
+        buffers.expert_actions[t] = expert_actions[:people]
         buffers.expert_probs[t] = probs[:people]
         buffers.rewards[t] = probs[np.arange(people), joint[:people]]
         world = world_rules.transition(world, joint, params, world_rng)
@@ -149,4 +169,4 @@ def record_episode(
         if on_step is not None:
             on_step(world_rules.visible_world(world))
     return Recording(buffers.positions, buffers.gazes, buffers.actions, buffers.group_ids,
-                     buffers.expert_probs, buffers.rewards)
+                     buffers.expert_probs, buffers.rewards, buffers.expert_actions)

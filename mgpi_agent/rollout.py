@@ -53,7 +53,8 @@ from social_party_env.core.actions import SCENARIO_ACTIONS, TALKING_ACTIONS, Act
 from social_party_env.core.observation import ObservationLayout
 from social_party_env.core.params import WorldParams
 
-__all__ = ["EXPERT", "add_rollout", "compare", "rollout", "stats_distance", "trajectory_stats"]
+__all__ = ["EXPERT", "add_rollout", "closed_loop", "closed_loop_lines", "compare", "rollout", "stats_distance",
+           "total_variation", "trajectory_stats"]
 
 EXPERT = "expert"
 _TALKING = np.array([a in TALKING_ACTIONS for a in Action])
@@ -108,6 +109,8 @@ def _episode_counts(actions: np.ndarray, group_ids: np.ndarray, n_actions: int) 
     _, a_start, a_end = complete_runs(_ADDRESSING[actions])
     moving = actions == Action.MOVING
     moves = int((moving[1:] & ~moving[:-1]).sum())
+    # every participant's group size at every step (0: moving), for the group-size distribution
+    member_size = np.where(participant, size[rows, gids], 0)
     joins = int((group_ids[1:] != group_ids[:-1]).sum())
     return {
         "freq": freq,
@@ -119,11 +122,44 @@ def _episode_counts(actions: np.ndarray, group_ids: np.ndarray, n_actions: int) 
         "response_delays": (a_end - a_start).astype(np.int64),
         "moves": moves,
         "joins": joins,
+        "member_size": member_size,
     }
 
 
 def _mean(values: np.ndarray) -> float | None:
     return float(values.mean()) if values.size else None
+
+
+#: Run lengths of this many steps or more share the last bin of a length histogram.
+LONGEST_BIN = 60
+#: The group-size distribution is kept per this many equal parts of an episode (over time).
+TIME_BINS = 4
+
+
+def _histogram(lengths: np.ndarray) -> list[int]:
+    """Counts of run lengths 0 .. LONGEST_BIN (the last bin: that long or longer)."""
+    return np.bincount(np.minimum(lengths, LONGEST_BIN), minlength=LONGEST_BIN + 1).tolist()
+
+
+def _group_size_distribution(member_sizes: Sequence[np.ndarray]) -> list[list[float]]:
+    """Per time bin (``TIME_BINS`` equal parts of the episodes), the share of (step, person)
+    samples in a group of size s = 0 (moving), 1 (alone), 2, ..."""
+    largest = max(int(m.max()) if m.size else 0 for m in member_sizes)
+    out = np.zeros((TIME_BINS, largest + 1))
+    for sizes in member_sizes:
+        for part, chunk in enumerate(np.array_split(sizes, TIME_BINS, axis=0)):
+            out[part] += np.bincount(chunk.reshape(-1), minlength=largest + 1)
+    return (out / np.maximum(out.sum(axis=1, keepdims=True), 1)).tolist()
+
+
+def total_variation(p: Sequence[float], q: Sequence[float]) -> float | None:
+    """TV between two histograms or distributions (normalised here; zero-padded to one length)."""
+    a, b = np.asarray(p, dtype=float), np.asarray(q, dtype=float)
+    n = max(a.size, b.size)
+    a, b = np.pad(a, (0, n - a.size)), np.pad(b, (0, n - b.size))
+    if a.sum() == 0 or b.sum() == 0:
+        return None
+    return 0.5 * float(np.abs(a / a.sum() - b / b.sum()).sum())
 
 
 def trajectory_stats(
@@ -146,6 +182,7 @@ def trajectory_stats(
     turns = np.concatenate([c["turns"] for c in counts])
     delays = np.concatenate([c["response_delays"] for c in counts])
     names = [a.name.lower() for a in SCENARIO_ACTIONS["dynamic"][:n_actions]]
+    sizes = _group_size_distribution([c["member_size"] for c in counts])
     stats: dict[str, Any] = {
         "episodes": len(episodes),
         "samples": int(freq.sum()),
@@ -156,10 +193,14 @@ def trajectory_stats(
         "one_talker_fraction": one / group_steps if group_steps else None,
         "no_talker_fraction": none / group_steps if group_steps else None,
         "many_talkers_fraction": (group_steps - one - none) / group_steps if group_steps else None,
+        "several_talkers_fraction": (group_steps - one - none) / group_steps if group_steps else None,
         "turns": int(turns.size),
         "mean_turn_length": _mean(turns),
+        "turn_length_counts": _histogram(turns),
         "addressing_runs": int(delays.size),
         "mean_response_delay": _mean(delays),
+        "response_delay_counts": _histogram(delays),
+        "group_size_distribution": sizes,
         "moves_per_episode": float(np.mean([c["moves"] for c in counts])),
         "joins_per_episode": float(np.mean([c["joins"] for c in counts])),
         "transition_counts": transitions.tolist(),
@@ -171,8 +212,9 @@ def trajectory_stats(
 
 
 def stats_distance(a: Mapping[str, Any], b: Mapping[str, Any]) -> dict[str, Any]:
-    """Total variation between two stats' action frequencies and mean row-wise TV of their
-    transition matrices (over the actions both ever leave)."""
+    """Total variation between two stats' action frequencies, turn-length and response-delay
+    histograms, group-size distributions (mean over the time bins), and the mean row-wise
+    TV of their transition matrices (over the actions both ever leave)."""
     p, q = np.asarray(a["action_frequencies"]), np.asarray(b["action_frequencies"])
     if p.shape != q.shape:
         raise ValueError(f"stats of different action sets: {p.size} vs {q.size} actions")
@@ -180,8 +222,13 @@ def stats_distance(a: Mapping[str, Any], b: Mapping[str, Any]) -> dict[str, Any]
     ta, tb = np.asarray(a["transitions"]), np.asarray(b["transitions"])
     both = (np.asarray(a["transition_counts"]).sum(axis=1) > 0) & (np.asarray(b["transition_counts"]).sum(axis=1) > 0)
     rows = 0.5 * np.abs(ta - tb).sum(axis=1)
+    sizes = [total_variation(x, y) for x, y in zip(a["group_size_distribution"], b["group_size_distribution"])]
+    sizes = [v for v in sizes if v is not None]
     return {
         "action_tv": tv,
+        "turn_length_tv": total_variation(a["turn_length_counts"], b["turn_length_counts"]),
+        "response_delay_tv": total_variation(a["response_delay_counts"], b["response_delay_counts"]),
+        "group_size_tv": float(np.mean(sizes)) if sizes else None,
         "transition_tv": float(rows[both].mean()) if both.any() else None,
         "transition_tv_per_action": [float(r) if k else None for r, k in zip(rows, both)],
         "transition_rows_compared": int(both.sum()),
@@ -435,6 +482,105 @@ def json_ready(result: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
+# --------------------------------------------------------------------------- several seeds
+
+#: The rows of a closed-loop table: (name, key in the stats, or in the distance to the expert).
+TABLE_ROWS = (
+    ("one-talker fraction", "one_talker_fraction", "stats"),
+    ("several-talkers fraction", "several_talkers_fraction", "stats"),
+    ("no-talker fraction", "no_talker_fraction", "stats"),
+    ("action-frequency TV", "action_tv", "distance"),
+    ("transition-matrix TV", "transition_tv", "distance"),
+    ("turn-length TV", "turn_length_tv", "distance"),
+    ("response-delay TV", "response_delay_tv", "distance"),
+    ("group-size TV (over time)", "group_size_tv", "distance"),
+    ("mean turn length (steps)", "mean_turn_length", "stats"),
+    ("mean response delay (steps)", "mean_response_delay", "stats"),
+    ("moves per episode", "moves_per_episode", "stats"),
+    ("joins per episode", "joins_per_episode", "stats"),
+    ("mean expert reward", "mean_expert_reward", "stats"),
+)
+#: The names a table uses for the distances (``action_tv`` is ``action_frequency_tv`` there).
+_TABLE_KEY = {"action_tv": "action_frequency_tv"}
+#: The expert's own row is a second, independent expert run (its sampling noise) against the reference.
+EXPERT_REPEAT_OFFSET = 1_000_003
+
+
+def _table_row(stats: Mapping[str, Any], distance: Mapping[str, Any]) -> dict[str, float | None]:
+    source = {"stats": stats, "distance": distance}
+    return {_TABLE_KEY.get(key, key): source[where].get(key) for _, key, where in TABLE_ROWS}
+
+
+def _mean_std(rows: Sequence[Mapping[str, float | None]]) -> tuple[dict[str, float | None], dict[str, float | None]]:
+    mean: dict[str, float | None] = {}
+    std: dict[str, float | None] = {}
+    for key in rows[0]:
+        values = np.array([r[key] for r in rows if r[key] is not None], dtype=float)
+        mean[key] = float(values.mean()) if values.size else None
+        std[key] = float(values.std()) if values.size else None
+    return mean, std
+
+
+def closed_loop(
+    policies: Mapping[str, Any],
+    env_kwargs: Mapping[str, Any],
+    episodes: int = 2,
+    seeds: Sequence[int] = (0, 1, 2),
+    *,
+    layouts: Sequence[int] | None = None,
+    device: str = "cpu",
+    progress: bool = False,
+) -> dict[str, Any]:
+    """The expert and each policy side by side, every statistic as mean and std over ``seeds``.
+
+    For each seed the expert's reference run (episodes ``episode_seed(seed, i)`` on
+    ``layouts``) is what every distance is taken against; each policy (a checkpoint path
+    or an :class:`MGpiPolicy`, sampling) runs the same layouts and env seeds; the
+    ``expert`` row is the expert run again with other seeds (``seed +``
+    :data:`EXPERT_REPEAT_OFFSET`), so its distances are the expert's own sampling noise.
+
+    Returns:
+        ``{"seeds", "episodes", "layouts", "policies": {name: {statistic: mean, ...,
+        "std": {statistic: std}, "per_seed": [...]}}}``, ``expert`` first.
+    """
+    if not seeds:
+        raise ValueError("closed_loop needs at least one seed")
+    loaded = {name: p if not isinstance(p, (str, os.PathLike)) else
+              MGpiPolicy.from_checkpoint(p, device=device, sample=True) for name, p in policies.items()}
+    rows: dict[str, list[dict[str, Any]]] = {"expert": [], **{name: [] for name in loaded}}
+    common = {"episodes": episodes, "layouts": layouts, "progress": progress}
+    chosen: list[int] = []
+    for seed in seeds:
+        reference = rollout(EXPERT, env_kwargs, seed=seed, label=f"expert seed {seed}", **common)
+        chosen = reference["layouts"]
+        again = rollout(EXPERT, env_kwargs, seed=seed + EXPERT_REPEAT_OFFSET, **common)
+        rows["expert"].append(_table_row(again, stats_distance(reference, again)))
+        for name, policy in loaded.items():
+            stats = rollout(policy, env_kwargs, seed=seed, label=f"{name} seed {seed}", **common)
+            rows[name].append(_table_row(stats, stats_distance(reference, stats)))
+    out: dict[str, Any] = {"seeds": [int(s) for s in seeds], "episodes": episodes, "layouts": chosen,
+                           "policies": {}}
+    for name, per_seed in rows.items():
+        mean, std = _mean_std(per_seed)
+        out["policies"][name] = {**mean, "std": std, "per_seed": per_seed}
+    return out
+
+
+def closed_loop_lines(result: Mapping[str, Any]) -> list[str]:
+    """A Markdown table of :func:`closed_loop`'s result: mean +/- std over its seeds."""
+    names = list(result["policies"])
+    lines = ["| statistic | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    for label, key, _ in TABLE_ROWS:
+        key = _TABLE_KEY.get(key, key)
+        cells = []
+        for name in names:
+            row = result["policies"][name]
+            mean, std = row.get(key), row["std"].get(key)
+            cells.append("–" if mean is None else f"{mean:.3f} ± {std:.3f}")
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return lines
+
+
 # --------------------------------------------------------------------------- command
 
 
@@ -446,7 +592,14 @@ def add_rollout(subparsers: argparse._SubParsersAction) -> None:
         "scripted expert on the same layouts and seeds; print conversation statistics of both and "
         "their distances (total variation of action frequencies, mean row-wise TV of transitions).",
     )
-    parser.add_argument("--checkpoint", required=True, help="checkpoint.pt of a training run")
+    parser.add_argument("--checkpoint", default=None, help="checkpoint.pt of a training run (one policy vs the expert)")
+    parser.add_argument("--policy", action="append", default=[], metavar="NAME=CHECKPOINT",
+                        help="a policy of the side-by-side table (repeat: --policy bc=A.pt --policy dagger=B.pt); "
+                        "with --seeds every statistic is mean +/- std over the seeds")
+    parser.add_argument("--seeds", type=_cli.csv_ints, default=None,
+                        help="root seeds of the side-by-side table (default: --seed alone)")
+    parser.add_argument("--layout-indices", type=_cli.csv_ints, default=None,
+                        help="layout index of each episode, e.g. held-out layouts (default: evenly spaced)")
     parser.add_argument("--episodes", type=int, default=2, help="episodes of each policy")
     parser.add_argument("--steps", type=int, default=600, help="steps per episode (max_cycles)")
     parser.add_argument("--scenario", choices=("static", "dynamic"), default=None,
@@ -466,18 +619,57 @@ def add_rollout(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run_rollout)
 
 
+def _named_policies(values: Sequence[str]) -> dict[str, str]:
+    policies: dict[str, str] = {}
+    for value in values:
+        name, sep, path = value.partition("=")
+        if not sep or not name or not path:
+            raise ValueError(f"--policy {value!r}: expected NAME=CHECKPOINT (e.g. bc=runs/mgpi/checkpoint.pt)")
+        if name == EXPERT or name in policies:
+            raise ValueError(f"--policy {value!r}: the name {name!r} is taken (the expert, or given twice)")
+        if not Path(path).is_file():
+            raise FileNotFoundError(f"--policy {name}: no checkpoint file at {path}")
+        policies[name] = path
+    return policies
+
+
+def _run_table(args: argparse.Namespace, kwargs: dict[str, Any]) -> int:
+    policies = _named_policies(args.policy)
+    first = load_run(next(iter(policies.values())))
+    kwargs.setdefault("scenario", first.spec.scenario)
+    seeds = args.seeds if args.seeds else (args.seed,)
+    layouts = args.layout_indices
+    if layouts is not None:
+        layouts = [layouts[i % len(layouts)] for i in range(args.episodes)]
+    result = closed_loop(policies, kwargs, episodes=args.episodes, seeds=seeds, layouts=layouts,
+                         device=args.device, progress=not args.no_progress)
+    print(f"{args.episodes} episode(s) of {args.steps} steps per seed, seeds {list(seeds)}, layouts "
+          f"{result['layouts']} ({kwargs['scenario']}); TVs against the expert's run of the same seed")
+    print("\n".join(closed_loop_lines(result)))
+    _cli.report_json(args, result)
+    return 0
+
+
 def run_rollout(args: argparse.Namespace) -> int:
     if args.episodes < 1 or args.steps < 1:
         raise ValueError("--episodes and --steps must be >= 1")
+    if (args.checkpoint is None) == (not args.policy):
+        raise ValueError("give either --checkpoint (one policy vs the expert) or --policy NAME=CHECKPOINT (a table)")
     kwargs: dict[str, Any] = {"max_cycles": args.steps, "layouts": args.layouts}
     if args.data_dir is not None:
         kwargs["data_dir"] = args.data_dir
     for key, value in (("scenario", args.scenario), ("n_neighbours", args.neighbours), ("history", args.history)):
         if value is not None:
             kwargs[key] = value
+    if args.policy:
+        return _run_table(args, kwargs)
     if not Path(args.checkpoint).is_file():
         raise FileNotFoundError(f"no checkpoint file at {args.checkpoint}")
-    result = compare(args.checkpoint, kwargs, episodes=args.episodes, seed=args.seed, sample=not args.greedy,
+    layouts = args.layout_indices
+    if layouts is not None:
+        layouts = [layouts[i % len(layouts)] for i in range(args.episodes)]
+    result = compare(args.checkpoint, kwargs, episodes=args.episodes, seed=args.seed, layouts=layouts,
+                     sample=not args.greedy,
                      device=args.device, video=args.video, video_steps=args.video_steps, fps=args.fps,
                      progress=not args.no_progress)
     print("\n".join(summary_lines(result)))

@@ -1,8 +1,10 @@
 """Behaviour cloning of the scripted expert (the paper's Sec. 4 "Imitation Learning").
 
 One plain loop: Adam on the categorical cross-entropy between the network's action
-distribution and the expert's demonstrated next action, over shuffled mini-batches of
-observation windows built on the device (:class:`mgpi_agent.data.WindowDataset`).
+distribution and the expert's demonstrated next action (or, with ``soft_labels``, the
+expert's whole distribution at that state), over shuffled mini-batches of observation
+windows built on the device (:class:`mgpi_agent.data.WindowDataset`). A run may start
+from another run's weights (``warm_start``: DAgger's rounds, :mod:`mgpi_agent.dagger`).
 
 With an ``out_dir`` every epoch ends with an atomic checkpoint (weights, model config,
 the run's spec and identity -- see :mod:`mgpi_agent.run` --, this config, optimizer
@@ -148,6 +150,15 @@ def _resume(path: Path, config: TrainConfig, identity: dict[str, Any], state: _S
     return done, [dict(row) for row in extra["epoch_log"]]
 
 
+def _load_weights(path: Path, state: _State) -> None:
+    """Start ``state.model`` from the weights of the checkpoint at ``path`` (same network)."""
+    saved_model, saved_config, _ = load_checkpoint(path)
+    if saved_config.to_dict() != state.model_config.to_dict():
+        raise ValueError(f"warm start {path}: its model {saved_config.to_dict()} is not this run's "
+                         f"{state.model_config.to_dict()}")
+    state.model.load_state_dict(saved_model.state_dict())
+
+
 def _windows_per_epoch(config: TrainConfig, dataset: WindowDataset) -> int:
     n_windows = dataset.windows.shape[0]
     if config.samples_per_epoch is None:
@@ -168,10 +179,12 @@ def _train_epoch(state: _State, dataset: WindowDataset, config: TrainConfig, epo
     for batch in dataset.window_batches(config.batch_size, windows=order):
         logits = batch.logits(state.model)
         target = batch.real_target
-        loss = F.cross_entropy(logits, target, weight=state.class_weights)
+        # soft labels: F.cross_entropy with class probabilities as the target
+        label = batch.real_expert_probs if config.soft_labels else target
+        loss = F.cross_entropy(logits, label, weight=state.class_weights)
         if config.mirror:  # the mirrored copy of every sample, in the same step
             mirrored = dataclasses.replace(batch, observation=augment.mirrored(batch.observation))
-            loss = 0.5 * (loss + F.cross_entropy(mirrored.logits(state.model), target, weight=state.class_weights))
+            loss = 0.5 * (loss + F.cross_entropy(mirrored.logits(state.model), label, weight=state.class_weights))
         state.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         state.optimizer.step()
@@ -227,6 +240,7 @@ def train(
     demos: DemoSet | str | os.PathLike[str],
     fold: int | None = None,
     on_epoch_end: Callable[[dict[str, float]], None] | None = None,
+    warm_start: str | os.PathLike[str] | None = None,
 ) -> TrainResult:
     """Train ``config.architecture`` on the demonstrations of ``config.scenario``.
 
@@ -237,6 +251,8 @@ def train(
             :func:`~mgpi_agent.data.two_fold_split` (seed ``config.split_seed``) and
             tests on the other (``TrainResult.test_metrics``).
         on_epoch_end: called with each epoch's log row, after its checkpoint is written.
+        warm_start: a checkpoint of the same architecture whose weights the run starts
+            from (its path is part of the run's identity; the optimizer starts fresh).
 
     Raises:
         ValueError: bad config, J/H/scenario that do not fit the demonstrations, an
@@ -246,6 +262,8 @@ def train(
     train_set, test_set = _split(config, whole, fold)
     check_windows(config, train_set)
     identity = run_identity(config, whole, fold)
+    if warm_start is not None:
+        identity["warm_start"] = str(warm_start)
     device = resolve_device(config.device)
     train_set = augment.with_input_noise(train_set, config.position_noise_m, config.gaze_noise, config.seed)
     dataset = WindowDataset(train_set, config.n_neighbours, config.history, device)
@@ -253,6 +271,8 @@ def train(
     if config.class_balanced:
         weights = augment.balanced_class_weights(augment.training_targets(train_set), dataset.n_actions)
         state.class_weights = torch.from_numpy(weights).to(device)
+    if warm_start is not None:
+        _load_weights(Path(warm_start), state)
     out = _run_folder(config)
     start_epoch, epoch_log = 0, []
     if out is not None and (out / CHECKPOINT_NAME).exists():

@@ -1,0 +1,316 @@
+"""DAgger (Ross, Gordon and Bagnell, 2011) on the scripted expert: ``mgpi dagger``.
+
+Behaviour cloning trains on the expert's states and is then tested on its own; the
+policy's small mistakes take it to states the expert never visits, where it was never
+taught. This env can label any state: the world is defined for any joint action and
+the expert gives its ``action_probs`` everywhere. So, for rounds ``k = 1 .. K``:
+
+1. roll out the mixture ``beta_k * expert + (1 - beta_k) * policy_{k-1}`` (every guest
+   decentrally from its own observation, sampling from its softmax; each guest at each
+   step takes the expert's sampled action with probability ``beta_k = beta_decay ** k``)
+   on the training layouts, recording every visited state with the expert's
+   distribution and sampled action there (:func:`mgpi_agent.recorder.record_episode`);
+2. aggregate: the demonstrations plus every round so far;
+3. retrain, warm-started from ``policy_{k-1}``, for ``round_epochs`` epochs.
+
+Round 0 is behaviour cloning (``beta_0 = 1``: the demonstrations alone), trained here
+or given (``initial_checkpoint``, e.g. the main job's MGpi run).
+
+A DAgger folder holds ``dagger.json`` (the config and the demonstrations it extends)
+and one folder per round: ``round_KK/data`` -- episode files and a manifest of the
+demonstration format (:mod:`mgpi_agent.demonstrations`, with the expert's sampled
+actions as ``expert_actions``), so ``load_demonstrations`` reads a round like any
+demonstrations --, ``round_KK/run`` (a training run) and ``round_KK/round.json``
+(written last: a round with it is finished). Running again with the same folder and
+options resumes: finished rounds are reused, an unfinished round's episode files are
+kept if they are the planned ones and its training resumes from its checkpoint.
+Episode ``i`` of round ``k`` is seeded from ``SeedSequence([seed, k, i])``, the policy's
+sampling from the same seed, so a round is reproducible.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from mgpi_agent import _cli
+from mgpi_agent.config import SMALL, TrainConfig
+from mgpi_agent.data import two_fold_split
+from mgpi_agent.demonstrations import (
+    FORMAT,
+    FORMAT_VERSION,
+    MANIFEST,
+    DemoSet,
+    finished_episode,
+    folder_lock,
+    load_demonstrations,
+    write_episode,
+)
+from mgpi_agent.policy import MGpiPolicy
+from mgpi_agent.recorder import record_episode
+from mgpi_agent.train import train
+from social_party_env._io import write_json
+from social_party_env.core.params import WorldParams
+
+__all__ = ["DaggerConfig", "add_dagger", "beta", "dagger", "record_round", "round_seed"]
+
+CONFIG_NAME = "dagger.json"
+ROUND_NAME = "round.json"
+
+
+@dataclass(frozen=True)
+class DaggerConfig:
+    """DAgger's options; ``train`` trains round 0 (behaviour cloning) and every retraining."""
+
+    train: TrainConfig = SMALL
+    """Training options (model, J, H, scenario, seed, batch, soft labels, device)."""
+
+    rounds: int = 3
+    """K, rounds of roll out, label, aggregate, retrain after behaviour cloning."""
+
+    beta_decay: float = 0.5
+    """Round k rolls out the expert with probability beta_decay**k per guest and step (0: the policy alone)."""
+
+    round_epochs: int = 2
+    """Epochs of each round's retraining (warm-started from the previous round's weights)."""
+
+    episodes_per_round: int | None = None
+    """Episodes recorded per round, cycling over the training layouts (unset: one per training layout)."""
+
+    steps: int | None = None
+    """Steps per recorded episode (unset: the demonstrations' steps)."""
+
+    fold: int | None = 0
+    """Train on this fold of the two-fold split by layout, test on the other (unset: every layout)."""
+
+    rollout_device: str = "cpu"
+    """Torch device of the policy while recording (a few rows per step: the CPU is faster)."""
+
+    def __post_init__(self) -> None:
+        for name in ("rounds", "round_epochs"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < (0 if name == "rounds" else 1):
+                raise ValueError(f"DaggerConfig.{name} must be an integer >= {0 if name == 'rounds' else 1}, "
+                                 f"got {value!r}")
+        if not 0.0 <= self.beta_decay <= 1.0:
+            raise ValueError(f"DaggerConfig.beta_decay must be in [0, 1], got {self.beta_decay!r}")
+        for name in ("episodes_per_round", "steps"):
+            value = getattr(self, name)
+            if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+                raise ValueError(f"DaggerConfig.{name} must be unset or an integer >= 1, got {value!r}")
+        if self.fold not in (None, 0, 1):
+            raise ValueError(f"DaggerConfig.fold must be unset, 0 or 1, got {self.fold!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def beta(config: DaggerConfig, round_index: int) -> float:
+    """``beta_k``: the expert's share of the mixture in round ``k`` (1 in round 0)."""
+    return float(config.beta_decay ** round_index)
+
+
+def round_seed(seed: int, round_index: int, episode: int) -> int:
+    """The env seed of episode ``episode`` of round ``round_index``."""
+    return int(np.random.SeedSequence([int(seed), int(round_index), int(episode)]).generate_state(1, np.uint64)[0])
+
+
+# --------------------------------------------------------------------------- recording
+
+
+def _training_layouts(config: DaggerConfig, demo_set: DemoSet) -> list[tuple[str, int]]:
+    """The layouts DAgger may visit: those of the training fold (never the held-out ones)."""
+    episodes = demo_set.episodes if config.fold is None else two_fold_split(demo_set, config.train.split_seed)[
+        config.fold].episodes
+    return sorted({e.layout_key for e in episodes})
+
+
+def plan_round(config: DaggerConfig, demo_set: DemoSet, round_index: int) -> list[dict[str, Any]]:
+    """The episodes of round ``round_index``, as rows of a demonstration manifest."""
+    layouts = _training_layouts(config, demo_set)
+    count = config.episodes_per_round or len(layouts)
+    plan = []
+    for i in range(count):
+        source, index = layouts[i % len(layouts)]
+        episode = round_index * 100_000 + i  # unique over the demonstrations and every round
+        plan.append({"episode": episode, "scenario": config.train.scenario, "layout_source": source,
+                     "layout_index": index, "seed": round_seed(config.train.seed, round_index, i),
+                     "rules": demo_set.rules, "file": f"ep{episode:07d}_{config.train.scenario}_{source}_{index:05d}.npz"})
+    return plan
+
+
+def _steps(config: DaggerConfig, demo_set: DemoSet) -> int:
+    return config.steps or min(e.steps for e in demo_set.episodes)
+
+
+def record_round(config: DaggerConfig, demo_set: DemoSet, round_index: int, checkpoint: str | os.PathLike[str],
+                 folder: Path, data_dir: str | None = None, progress: bool = False) -> DemoSet:
+    """Record round ``round_index`` into ``folder`` (resumable) and return its episodes.
+
+    The policy of ``checkpoint`` drives every guest, mixed with the expert at
+    ``beta(config, round_index)``; every visited state keeps the expert's probabilities
+    and sampled action.
+    """
+    from social_party_env.layouts import make_layout_source
+
+    steps = _steps(config, demo_set)
+    plan = plan_round(config, demo_set, round_index)
+    folder.mkdir(parents=True, exist_ok=True)
+    manifest = {"format": FORMAT, "format_version": FORMAT_VERSION, "episodes": plan,
+                "config": {"steps": steps, "dagger_round": round_index, "beta": beta(config, round_index),
+                           "policy": str(checkpoint), "scenarios": [config.train.scenario], "rules": demo_set.rules,
+                           "seed": config.train.seed}}
+    policy = MGpiPolicy.from_checkpoint(checkpoint, device=config.rollout_device, sample=True)
+    params = WorldParams(scenario=config.train.scenario, rules=demo_set.rules)
+    sources: dict[str, Any] = {}
+    with folder_lock(folder):
+        write_json(folder / MANIFEST, manifest)
+        for item in tqdm(plan, desc=f"dagger round {round_index}", unit="episode", disable=not progress):
+            path = folder / item["file"]
+            if finished_episode(path, item, steps):
+                continue
+            name = item["layout_source"]
+            if name not in sources:
+                sources[name] = make_layout_source(name, data_dir=data_dir)
+            policy.reset(item["seed"] % (2**63))
+            recording = record_episode(sources[name][item["layout_index"]], params, item["seed"], steps, policy,
+                                       policy.layout, expert_share=beta(config, round_index))
+            write_episode(path, recording, item, params.n_actions, expert_actions=True)
+    return load_demonstrations(folder)
+
+
+# --------------------------------------------------------------------------- rounds
+
+
+def _round_config(config: DaggerConfig, out: Path, round_index: int, epochs: int) -> TrainConfig:
+    return dataclasses.replace(config.train, epochs=epochs, out_dir=str(out / f"round_{round_index:02d}" / "run"))
+
+
+def _check_folder(out: Path, config: DaggerConfig, demos: str, initial: str | None) -> None:
+    """Write ``dagger.json``, or refuse a folder of another DAgger run."""
+    values = json.loads(json.dumps(config.to_dict()))
+    for name in ("progress", "device", "out_dir", "checkpoint_every"):  # they do not change the rounds
+        values["train"].pop(name)
+    values.pop("rollout_device")
+    wanted = {"config": values, "demos": demos, "initial_checkpoint": initial}
+    path = out / CONFIG_NAME
+    if path.is_file():
+        saved = json.loads(path.read_text())
+        changed = sorted(k for k in set(saved) | set(wanted) if saved.get(k) != wanted.get(k))
+        if changed:
+            raise ValueError(f"{out} holds another DAgger run ({', '.join(changed)} differ: "
+                             f"{json.dumps({k: saved.get(k) for k in changed})} there): use another --out")
+    else:
+        write_json(path, wanted)
+
+
+def _round_summary(round_index: int, beta_k: float, run: Any, data: DemoSet | None, aggregate: DemoSet) -> dict:
+    return {"round": round_index, "beta": beta_k, "checkpoint": run.checkpoint,
+            "recorded_episodes": 0 if data is None else len(data), "aggregate_episodes": len(aggregate),
+            "aggregate_samples": aggregate.n_samples,
+            "test": None if run.test_metrics is None else {
+                k: run.test_metrics[k] for k in ("map", "cross_entropy", "accuracy", "gap_to_expert")}}
+
+
+def _read_round(path: Path) -> dict[str, Any] | None:
+    try:
+        return json.loads(path.read_text()) if path.is_file() else None
+    except json.JSONDecodeError:
+        return None
+
+
+def dagger(config: DaggerConfig, demos: str | os.PathLike[str], out_dir: str | os.PathLike[str],
+           initial_checkpoint: str | os.PathLike[str] | None = None, data_dir: str | None = None,
+           on_round: Any = None) -> list[dict[str, Any]]:
+    """Run (or resume) ``config.rounds`` DAgger rounds in ``out_dir``; one summary per round, 0 .. K.
+
+    Args:
+        config: the rounds and their training.
+        demos: the demonstration folder (round 0's data, aggregated into every round).
+        out_dir: the DAgger folder.
+        initial_checkpoint: round 0's policy (behaviour cloning, of the same model, J,
+            H and scenario); unset: trained here for ``config.train.epochs`` epochs.
+        data_dir: folder of the data-set layouts (for layout sources other than procedural).
+        on_round: called with each round's summary as it finishes (or is reused).
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    demo_set = load_demonstrations(demos, scenario=config.train.scenario)
+    _check_folder(out, config, str(demos), None if initial_checkpoint is None else str(initial_checkpoint))
+    summaries: list[dict[str, Any]] = []
+    aggregate = demo_set
+    checkpoint = None if initial_checkpoint is None else str(initial_checkpoint)
+    for k in range(config.rounds + 1):
+        folder = out / f"round_{k:02d}"
+        saved = _read_round(folder / ROUND_NAME)
+        if k == 0 and checkpoint is not None:
+            summary = {"round": 0, "beta": 1.0, "checkpoint": checkpoint, "recorded_episodes": 0,
+                       "aggregate_episodes": len(demo_set), "aggregate_samples": demo_set.n_samples, "test": None}
+        elif k == 0:
+            run = train(_round_config(config, out, 0, config.train.epochs), demo_set, fold=config.fold)
+            summary = _round_summary(0, 1.0, run, None, demo_set)
+        else:
+            data = record_round(config, demo_set, k, checkpoint, folder / "data", data_dir, config.train.progress)
+            aggregate = DemoSet(aggregate.episodes + data.episodes, demo_set.config, demo_set.path)
+            if saved is not None and Path(saved.get("checkpoint") or "").is_file():
+                summary = saved
+            else:
+                run = train(_round_config(config, out, k, config.round_epochs), aggregate, fold=config.fold,
+                            warm_start=checkpoint)
+                summary = _round_summary(k, beta(config, k), run, data, aggregate)
+        if k > 0 or initial_checkpoint is None:
+            write_json(folder / ROUND_NAME, summary)
+        checkpoint = summary["checkpoint"]
+        summaries.append(summary)
+        if on_round is not None:
+            on_round(summary)
+    return summaries
+
+
+# --------------------------------------------------------------------------- command
+
+
+def add_dagger(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "dagger", formatter_class=_cli.Formatter,
+        help="DAgger on the expert: roll out, label with the expert, aggregate, retrain (resumable)",
+        description="Behaviour cloning (or --initial-checkpoint), then K rounds: roll out the beta-mixture of "
+        "the expert and the current policy on the training layouts, label every visited state with the "
+        "expert's action probabilities, aggregate with the demonstrations and earlier rounds, retrain "
+        "warm-started. Rerunning with the same --out resumes. Option defaults shown are the small preset's.",
+    )
+    parser.add_argument("--demos", required=True, help="demonstration folder (from `mgpi simulate`)")
+    parser.add_argument("--out", required=True, help="DAgger folder (dagger.json, round_KK/)")
+    parser.add_argument("--initial-checkpoint", default=None,
+                        help="round 0's policy (a behaviour-cloning checkpoint); default: train it here")
+    parser.add_argument("--data-dir", default=None, help="folder of the data sets (default: $SOCIAL_PARTY_DATA)")
+    _cli.add_options(parser, DaggerConfig, DaggerConfig(), exclude=("train.out_dir",))
+    _cli.add_json_option(parser)
+    parser.set_defaults(func=run_dagger)
+
+
+def run_dagger(args: argparse.Namespace) -> int:
+    config = _cli.from_args(args, DaggerConfig())
+    if args.initial_checkpoint is not None and not Path(args.initial_checkpoint).is_file():
+        raise FileNotFoundError(f"no checkpoint file at {args.initial_checkpoint}")
+    summaries = dagger(config, args.demos, args.out, args.initial_checkpoint, args.data_dir)
+    for s in summaries:
+        test = s["test"] or {}
+        print(f"round {s['round']}: beta {s['beta']:.3f}  {s['aggregate_episodes']} episodes  "
+              f"test CE {test.get('cross_entropy', float('nan')):.4f}  {s['checkpoint']}")
+    _cli.report_json(args, {"config": config.to_dict(), "rounds": summaries})
+    return 0
+
+
+def round_checkpoints(summaries: Sequence[dict[str, Any]]) -> list[str]:
+    """The checkpoint of every round, 0 .. K."""
+    return [s["checkpoint"] for s in summaries]
