@@ -48,13 +48,13 @@ import numpy as np
 from mgpi_agent import _cli
 from mgpi_agent.config import SMALL, TrainConfig
 from mgpi_agent.config import TINY as TINY_TRAINING
+from mgpi_agent.dagger import DaggerConfig, dagger
 from mgpi_agent.data import two_fold_split
 from mgpi_agent.demonstrations import DemoConfig, DemoSet, load_demonstrations, simulate
 from mgpi_agent.kpm_map import load_gate, save_kpm_map
 from mgpi_agent.metrics import save_confusion_png
-from mgpi_agent.quickstart_report import render_report
-from mgpi_agent.dagger import DaggerConfig, dagger
 from mgpi_agent.policy import MGpiPolicy
+from mgpi_agent.quickstart_report import render_report
 from mgpi_agent.rollout import EXPERT, closed_loop, closed_loop_lines, rollout
 from mgpi_agent.run import load_run
 from mgpi_agent.train import train

@@ -581,6 +581,47 @@ def closed_loop_lines(result: Mapping[str, Any]) -> list[str]:
     return lines
 
 
+#: The statistics a figure of :func:`save_table_figure` draws.
+FIGURE_KEYS = ("one_talker_fraction", "several_talkers_fraction", "no_talker_fraction", "action_frequency_tv",
+               "transition_tv", "turn_length_tv")
+
+
+def save_table_figure(result: Mapping[str, Any], path: str | os.PathLike[str], title: str = "") -> Path:
+    """A PNG of :func:`closed_loop`'s statistics against its policies in order (e.g. DAgger
+    rounds 0 .. K), mean +/- std over the seeds, with the expert's mean and std as a band."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from social_party_env._io import atomic_write
+
+    names = [n for n in result["policies"] if n != EXPERT]
+    expert = result["policies"][EXPERT]
+    figure, axes = plt.subplots(2, 3, figsize=(11, 6), constrained_layout=True)
+    x = np.arange(len(names))
+    for axis, key in zip(axes.ravel(), FIGURE_KEYS):
+        rows = [result["policies"][n] for n in names]
+        mean = np.array([np.nan if r.get(key) is None else r[key] for r in rows], dtype=float)
+        std = np.array([np.nan if r["std"].get(key) is None else r["std"][key] for r in rows], dtype=float)
+        axis.errorbar(x, mean, yerr=std, marker="o", capsize=3, label="learned")
+        if expert.get(key) is not None:
+            e, es = expert[key], expert["std"][key]
+            axis.axhspan(e - es, e + es, color="tab:green", alpha=0.2)
+            axis.axhline(e, color="tab:green", linestyle="--", label="expert")
+        axis.set_title(key.replace("_", " "))
+        axis.set_xticks(x, names, rotation=30)
+        axis.set_ylim(bottom=0)
+    axes[0, 0].legend()
+    if title:
+        figure.suptitle(title)
+    path = Path(path)
+    with atomic_write(path) as handle:
+        figure.savefig(handle, format="png", dpi=90)
+    plt.close(figure)
+    return path
+
+
 # --------------------------------------------------------------------------- command
 
 
@@ -598,6 +639,8 @@ def add_rollout(subparsers: argparse._SubParsersAction) -> None:
                         "with --seeds every statistic is mean +/- std over the seeds")
     parser.add_argument("--seeds", type=_cli.csv_ints, default=None,
                         help="root seeds of the side-by-side table (default: --seed alone)")
+    parser.add_argument("--figure", default=None, metavar="PNG",
+                        help="with --policy: draw the statistics against the policies in order (e.g. DAgger rounds)")
     parser.add_argument("--layout-indices", type=_cli.csv_ints, default=None,
                         help="layout index of each episode, e.g. held-out layouts (default: evenly spaced)")
     parser.add_argument("--episodes", type=int, default=2, help="episodes of each policy")
@@ -646,6 +689,9 @@ def _run_table(args: argparse.Namespace, kwargs: dict[str, Any]) -> int:
     print(f"{args.episodes} episode(s) of {args.steps} steps per seed, seeds {list(seeds)}, layouts "
           f"{result['layouts']} ({kwargs['scenario']}); TVs against the expert's run of the same seed")
     print("\n".join(closed_loop_lines(result)))
+    if args.figure:
+        title = f"{kwargs['scenario']} scenario, seeds {list(seeds)}"
+        print(f"figure: {save_table_figure(result, args.figure, title)}")
     _cli.report_json(args, result)
     return 0
 

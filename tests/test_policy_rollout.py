@@ -10,10 +10,17 @@ import pytest
 import torch
 
 from mgpi_agent.cli import main
-from mgpi_agent.demonstrations import DemoConfig, simulate
+from mgpi_agent.demonstrations import DemoConfig, load_demonstrations, simulate
 from mgpi_agent.models import ModelConfig, build_model, save_checkpoint
 from mgpi_agent.policy import MGpiPolicy
-from mgpi_agent.rollout import EXPERT, rollout, stats_distance, trajectory_stats
+from mgpi_agent.rollout import (
+    EXPERT,
+    closed_loop,
+    closed_loop_lines,
+    rollout,
+    stats_distance,
+    trajectory_stats,
+)
 from mgpi_agent.run import RunSpec
 from mgpi_agent.train import TrainConfig, train
 from social_party_env import Action, social_party_v0
@@ -118,6 +125,33 @@ def test_expert_vs_expert_is_distance_zero() -> None:
     assert other["layouts"] == a["layouts"] and other["seeds"] != a["seeds"]
 
 
+def test_expert_statistics_are_the_demonstrations(tmp_path: Path) -> None:
+    """The rollout statistics of the expert are those of its demonstrations (same layouts, seeds)."""
+    config = DemoConfig(layouts=(("procedural", 3),), scenarios=("dynamic",), steps=60, seed=5)
+    demos = load_demonstrations(simulate(config, tmp_path / "demos", progress=False))
+    stats = rollout(EXPERT, {"scenario": "dynamic", "max_cycles": 60}, episodes=3, seed=5,
+                    layouts=[e.layout_index for e in demos.episodes])
+    recorded = trajectory_stats([{"actions": e.actions, "group_ids": e.group_ids} for e in demos.episodes], 7)
+    for key in ("action_counts", "one_talker_fraction", "several_talkers_fraction", "no_talker_fraction",
+                "turn_length_counts", "response_delay_counts", "group_size_distribution", "moves_per_episode",
+                "joins_per_episode", "transition_counts"):
+        assert stats[key] == recorded[key], key
+    distance = stats_distance(stats, recorded)
+    assert all(distance[k] == 0.0 for k in ("action_tv", "turn_length_tv", "response_delay_tv", "group_size_tv"))
+    sizes = np.asarray(stats["group_size_distribution"])
+    assert sizes.shape[0] == 4 and np.allclose(sizes.sum(axis=1), 1.0)
+
+
+def test_closed_loop_table_has_mean_and_std_over_seeds(tiny_checkpoint: Path) -> None:
+    result = closed_loop({"bc": tiny_checkpoint}, {"scenario": "static", "max_cycles": 20}, episodes=1, seeds=(0, 1))
+    assert list(result["policies"]) == ["expert", "bc"]
+    for row in result["policies"].values():
+        assert len(row["per_seed"]) == 2 and row["std"]["one_talker_fraction"] >= 0.0
+        values = [r["action_frequency_tv"] for r in row["per_seed"]]
+        assert row["action_frequency_tv"] == pytest.approx(np.mean(values))
+    assert "| one-talker fraction |" in "\n".join(closed_loop_lines(result))
+
+
 def test_trajectory_stats_on_a_hand_made_conversation() -> None:
     # agent 0 speaks 3 steps, weakly addresses agent 1 for 2 steps, who responds then speaks
     actions = np.array([[1, 0, 0, 0, 4, 4, 1, 1],
@@ -128,6 +162,8 @@ def test_trajectory_stats_on_a_hand_made_conversation() -> None:
     assert stats["mean_response_delay"] == 2.0
     assert stats["one_talker_fraction"] == 1.0
     assert stats["action_counts"] == [4, 7, 0, 0, 2, 1]
+    assert stats["turn_length_counts"][3] == 1 and sum(stats["turn_length_counts"]) == 1
+    assert stats["response_delay_counts"][2] == 1
 
 
 def test_kpm_map_command_writes_a_png(tiny_checkpoint: Path, tmp_path: Path) -> None:
@@ -162,7 +198,12 @@ def test_run_tiny_writes_the_report(tmp_path: Path) -> None:
     for name in ("kpm_map.png", "rollout.gif", "confusion.png"):
         assert (out / name).is_file()
     assert set(payload["baselines"]) >= {"sso", "eqpool"}
-    assert 0.0 <= payload["rollout"]["distance"]["action_tv"] <= 1.0
+    for name in ("expert", "bc", "dagger"):
+        row = payload["closed_loop"][name]
+        for key in ("one_talker_fraction", "several_talkers_fraction", "no_talker_fraction", "action_frequency_tv"):
+            assert 0.0 <= row[key] <= 1.0, (name, key)
+    assert len(payload["dagger"]["rounds"]) == 2  # BC and one DAgger round
+    assert "| statistic | expert | BC | DAgger |" in report
     assert 0.0 <= payload["groups"]["kpm_gate"]["f1_t1"] <= 1.0
     # a second run reuses every finished step
     assert main(["run", "--tiny", "--out", str(out), "--no-progress"]) == 0

@@ -1,0 +1,141 @@
+"""DAgger: the mixture rollouts, the expert's labels of the visited states, resuming, and
+that it beats behaviour cloning in closed loop on a small case."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from mgpi_agent.config import TrainConfig
+from mgpi_agent.dagger import DaggerConfig, dagger, plan_round, record_round
+from mgpi_agent.demonstrations import DemoConfig, load_demonstrations, simulate
+from mgpi_agent.policy import MGpiPolicy
+from mgpi_agent.recorder import episode_generators, record_episode
+from mgpi_agent.rollout import rollout
+from mgpi_agent.train import train
+from social_party_env.core import expert as expert_rules
+from social_party_env.core import world as world_rules
+from social_party_env.core.params import WorldParams
+from social_party_env.layouts import make_layout_source
+
+TINY = TrainConfig(epochs=1, batch_size=256, hidden_size=16, samples_per_epoch=600, device="cpu", progress=False)
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # tiny batches: one thread is faster, and deterministic
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="module")
+def tiny_demos(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("dagger")
+    return simulate(DemoConfig(layouts=(("procedural", 4),), scenarios=("static",), steps=30), root / "demos",
+                    progress=False)
+
+
+@pytest.fixture(scope="module")
+def bc_checkpoint(tiny_demos: Path, tmp_path_factory: pytest.TempPathFactory) -> str:
+    config = dataclasses.replace(TINY, out_dir=str(tmp_path_factory.mktemp("bc") / "run"))
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        return train(config, tiny_demos, fold=0).checkpoint
+    finally:
+        torch.set_num_threads(threads)
+
+
+def test_labels_of_a_round_are_the_expert_action_probs_of_the_recorded_worlds(
+        tiny_demos: Path, bc_checkpoint: str, tmp_path: Path) -> None:
+    config = DaggerConfig(train=TINY, rounds=1, steps=25)
+    demo_set = load_demonstrations(tiny_demos)
+    data = record_round(config, demo_set, 1, bc_checkpoint, tmp_path / "round")
+    source = make_layout_source("procedural")
+    params = WorldParams(scenario="static", rules=demo_set.rules)
+    assert len(data) == len(plan_round(config, demo_set, 1)) == 2  # one per training layout
+    took_other = 0
+    for episode in data.episodes:
+        # replay the world from the recorded actions, consuming the env's generators as the env does
+        _, world_rng, expert_rng = episode_generators(episode.seed)
+        world = world_rules.initial(source[episode.layout_index], params, world_rng)
+        for t in range(episode.steps):
+            np.testing.assert_allclose(world.positions[: episode.n_agents], episode.positions[t], atol=1e-5)
+            probs = expert_rules.action_probs(world, params)
+            expert_actions = expert_rules.sample_actions(probs, expert_rng)
+            np.testing.assert_allclose(episode.expert_probs[t], probs[: episode.n_agents], atol=1e-6)
+            np.testing.assert_array_equal(episode.labels[t], expert_actions[: episode.n_agents])
+            joint = world_rules.complete_actions(world, episode.actions[t + 1], expert_actions)
+            world = world_rules.transition(world, joint, params, world_rng)
+        took_other += int((episode.actions[1:] != episode.labels).sum())
+    assert took_other > 0  # the policy acted: the labels are not the actions taken
+
+
+def test_full_expert_share_is_the_expert_episode(bc_checkpoint: str) -> None:
+    layout = make_layout_source("procedural")[2]
+    params = WorldParams(scenario="static")
+    policy = MGpiPolicy.from_checkpoint(bc_checkpoint)
+    mixed = record_episode(layout, params, 11, 20, policy, policy.layout, expert_share=1.0)
+    expert = record_episode(layout, params, 11, 20)
+    np.testing.assert_array_equal(mixed.actions, expert.actions)
+    np.testing.assert_array_equal(mixed.positions, expert.positions)
+    np.testing.assert_array_equal(expert.expert_actions, expert.actions[1:])
+    with pytest.raises(ValueError, match="expert_share"):
+        record_episode(layout, params, 11, 5, policy, policy.layout, expert_share=1.5)
+
+
+def test_a_round_resumes(tiny_demos: Path, bc_checkpoint: str, tmp_path: Path) -> None:
+    config = DaggerConfig(train=TINY, rounds=1, steps=25, round_epochs=1)
+    whole = dagger(config, tiny_demos, tmp_path / "whole", initial_checkpoint=bc_checkpoint)
+    # interrupted: one episode file truncated, the other missing, the round's training not done
+    cut = tmp_path / "cut"
+    dagger(config, tiny_demos, cut, initial_checkpoint=bc_checkpoint)
+    files = sorted((cut / "round_01" / "data").glob("*.npz"))
+    files[0].write_bytes(files[0].read_bytes()[:100])
+    files[1].unlink()
+    (cut / "round_01" / "round.json").unlink()
+    for name in ("checkpoint.pt", "result.json"):
+        (cut / "round_01" / "run" / name).unlink()
+    resumed = dagger(config, tiny_demos, cut, initial_checkpoint=bc_checkpoint)
+    for a, b in zip(sorted((tmp_path / "whole" / "round_01" / "data").glob("*.npz")), files):
+        assert a.read_bytes() == b.read_bytes()
+    assert [r["test"] for r in resumed] == [r["test"] for r in whole]
+    a = torch.load(whole[1]["checkpoint"], weights_only=False)["state_dict"]
+    b = torch.load(resumed[1]["checkpoint"], weights_only=False)["state_dict"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    # a finished round is reused, and another config is refused
+    assert dagger(config, tiny_demos, cut, initial_checkpoint=bc_checkpoint) == resumed
+    with pytest.raises(ValueError, match="another DAgger run"):
+        dagger(dataclasses.replace(config, beta_decay=0.3), tiny_demos, cut, initial_checkpoint=bc_checkpoint)
+
+
+def test_soft_labels_train_on_the_expert_distribution(tiny_demos: Path) -> None:
+    hard = train(TINY, tiny_demos)
+    soft = train(dataclasses.replace(TINY, soft_labels=True), tiny_demos)
+    assert hard.identity["soft_labels"] is False and soft.identity["soft_labels"] is True
+    assert soft.epoch_log[0]["loss"] != hard.epoch_log[0]["loss"]
+
+
+def test_dagger_beats_behaviour_cloning_in_closed_loop(tmp_path: Path) -> None:
+    """A small case (fixed seeds, not timed): after two rounds DAgger's one-talker fraction on the
+    held-out layouts beats that of behaviour cloning trained for as many epochs on the demonstrations."""
+    demos = simulate(DemoConfig(layouts=(("procedural", 4),), scenarios=("static",), steps=60), tmp_path / "demos",
+                     progress=False)
+    small = TrainConfig(epochs=2, batch_size=256, hidden_size=16, learning_rate=5e-3, samples_per_epoch=3000,
+                        device="cpu", progress=False)
+    config = DaggerConfig(train=small, rounds=2, round_epochs=2, steps=60)
+    rounds = dagger(config, demos, tmp_path / "dagger")
+    epochs = small.epochs + config.rounds * config.round_epochs
+    bc = train(dataclasses.replace(small, epochs=epochs, out_dir=str(tmp_path / "bc")), demos, fold=0)
+    held_out = [3333, 9999]  # fold 1 of the split of these four layouts
+    assert not {e.layout_index for e in load_demonstrations(tmp_path / "dagger" / "round_02" / "data")} & set(held_out)
+    env = {"scenario": "static", "max_cycles": 100}
+    one_talker = {name: rollout(MGpiPolicy.from_checkpoint(path), env, episodes=2, seed=0,
+                                layouts=held_out)["one_talker_fraction"]
+                  for name, path in (("bc", bc.checkpoint), ("dagger", rounds[-1]["checkpoint"]))}
+    assert one_talker["dagger"] > one_talker["bc"] + 0.05, one_talker
