@@ -15,6 +15,7 @@ nav:
   - Fidelity to the paper: fidelity.md
   - Layouts: layouts.md
   - The learner: learner.md
+  - Closed loop and DAgger: closed_loop.md
   - Group identification: groups.md
   - Integrations: integrations.md
   - Performance: performance.md

@@ -84,7 +84,7 @@ class QuickstartConfig:
     baselines: tuple[str, ...] = ("sso", "eqpool")
     """Baseline architectures."""
 
-    dagger_rounds: int = 2
+    dagger_rounds: int = 3
     """DAgger rounds after behaviour cloning (0: no DAgger stage beyond the BC policy)."""
 
     dagger_beta_decay: float = 0.5
@@ -93,7 +93,7 @@ class QuickstartConfig:
     dagger_epochs: int = 1
     """Epochs of each DAgger round's retraining."""
 
-    dagger_samples: int | None = 25_000
+    dagger_samples: int | None = 40_000
     """Samples of each DAgger epoch (unset: the whole aggregate)."""
 
     dagger_steps: int = 150

@@ -25,9 +25,17 @@ the frequencies and included in runs):
   to the action taken;
 - ``transitions``: the ``(A, A)`` row-normalised matrix of ``action[t] -> action[t+1]``.
 
+- ``turn_length_counts`` / ``response_delay_counts``: histograms of those runs' lengths
+  (the last bin: :data:`LONGEST_BIN` steps or more);
+- ``group_size_distribution``: per quarter of the episodes (:data:`TIME_BINS`), the share
+  of (step, person) samples in a group of size 0 (moving), 1 (alone), 2, ...
+
 Runs cut by the start or the end of an episode are left out. Distances of
-:func:`stats_distance`: total variation of the action frequencies, and the mean
-row-wise total variation of the transition matrices over the actions both visit.
+:func:`stats_distance`: total variation of the action frequencies, of the turn-length and
+response-delay histograms and of the group-size distributions (mean over the quarters),
+and the mean row-wise total variation of the transition matrices over the actions both
+visit. :func:`closed_loop` runs the expert and several policies over several seeds and
+gives every statistic as mean and std (``mgpi rollout --policy NAME=CKPT --seeds ...``).
 """
 
 from __future__ import annotations
