@@ -57,6 +57,7 @@ from mgpi_agent.demonstrations import (
 )
 from mgpi_agent.policy import MGpiPolicy
 from mgpi_agent.recorder import record_episode
+from mgpi_agent.run import load_run
 from mgpi_agent.train import train
 from social_party_env._io import write_json
 from social_party_env.core.params import WorldParams
@@ -213,6 +214,19 @@ def _check_folder(out: Path, config: DaggerConfig, demos: str, initial: str | No
         write_json(path, wanted)
 
 
+def _check_initial(path: str, config: DaggerConfig, rules: str) -> None:
+    """``ValueError`` unless the given round-0 policy is the model, J, H, scenario and rule set of ``config``."""
+    run = load_run(path)
+    t = config.train
+    wanted = {"architecture": t.architecture, "hidden_size": t.hidden_size, "J": t.n_neighbours, "H": t.history,
+              "scenario": t.scenario, "rules": rules}
+    found = {"architecture": run.model_config.architecture, "hidden_size": run.model_config.hidden_size,
+             "J": run.n_neighbours, "H": run.history, "scenario": run.spec.scenario, "rules": run.spec.rules}
+    wrong = [f"{k} {found[k]!r} (this DAgger run: {wanted[k]!r})" for k in wanted if found[k] != wanted[k]]
+    if wrong:
+        raise ValueError(f"--initial-checkpoint {path} is another model: {', '.join(wrong)}")
+
+
 def _round_summary(round_index: int, beta_k: float, run: Any, data: DemoSet | None, aggregate: DemoSet) -> dict:
     return {"round": round_index, "beta": beta_k, "checkpoint": run.checkpoint,
             "recorded_episodes": 0 if data is None else len(data), "aggregate_episodes": len(aggregate),
@@ -249,6 +263,8 @@ def dagger(config: DaggerConfig, demos: str | os.PathLike[str], out_dir: str | o
     summaries: list[dict[str, Any]] = []
     aggregate = demo_set
     checkpoint = None if initial_checkpoint is None else str(initial_checkpoint)
+    if checkpoint is not None:
+        _check_initial(checkpoint, config, demo_set.rules)
     for k in range(config.rounds + 1):
         folder = out / f"round_{k:02d}"
         saved = _read_round(folder / ROUND_NAME)

@@ -139,3 +139,10 @@ def test_dagger_beats_behaviour_cloning_in_closed_loop(tmp_path: Path) -> None:
                                 layouts=held_out)["one_talker_fraction"]
                   for name, path in (("bc", bc.checkpoint), ("dagger", rounds[-1]["checkpoint"]))}
     assert one_talker["dagger"] > one_talker["bc"] + 0.05, one_talker
+
+
+def test_an_initial_checkpoint_of_another_model_is_refused(tiny_demos: Path, bc_checkpoint: str,
+                                                           tmp_path: Path) -> None:
+    config = DaggerConfig(train=dataclasses.replace(TINY, n_neighbours=4), rounds=1)
+    with pytest.raises(ValueError, match=r"J 12 \(this DAgger run: 4\)"):
+        dagger(config, tiny_demos, tmp_path / "d", initial_checkpoint=bc_checkpoint)
