@@ -11,7 +11,9 @@ the expert gives its ``action_probs`` everywhere. So, for rounds ``k = 1 .. K``:
    on the training layouts, recording every visited state with the expert's
    distribution and sampled action there (:func:`mgpi_agent.recorder.record_episode`);
 2. aggregate: the demonstrations plus every round so far;
-3. retrain, warm-started from ``policy_{k-1}``, for ``round_epochs`` epochs.
+3. retrain, warm-started from ``policy_{k-1}``, for ``round_epochs`` epochs (on the
+   training fold's demonstrations and the rounds; the last round is also tested on the
+   held-out fold's demonstrations).
 
 Round 0 is behaviour cloning (``beta_0 = 1``: the demonstrations alone), trained here
 or given (``initial_checkpoint``, e.g. the main job's MGpi run).
@@ -55,6 +57,7 @@ from mgpi_agent.demonstrations import (
     load_demonstrations,
     write_episode,
 )
+from mgpi_agent.metrics import evaluate
 from mgpi_agent.policy import MGpiPolicy
 from mgpi_agent.recorder import record_episode
 from mgpi_agent.run import load_run
@@ -227,12 +230,32 @@ def _check_initial(path: str, config: DaggerConfig, rules: str) -> None:
         raise ValueError(f"--initial-checkpoint {path} is another model: {', '.join(wrong)}")
 
 
-def _round_summary(round_index: int, beta_k: float, run: Any, data: DemoSet | None, aggregate: DemoSet) -> dict:
-    return {"round": round_index, "beta": beta_k, "checkpoint": run.checkpoint,
+def _round_summary(round_index: int, beta_k: float, checkpoint: str, data: DemoSet | None, aggregate: DemoSet,
+                   test: dict[str, Any] | None) -> dict[str, Any]:
+    return {"round": round_index, "beta": beta_k, "checkpoint": checkpoint,
             "recorded_episodes": 0 if data is None else len(data), "aggregate_episodes": len(aggregate),
             "aggregate_samples": aggregate.n_samples,
-            "test": None if run.test_metrics is None else {
-                k: run.test_metrics[k] for k in ("map", "cross_entropy", "accuracy", "gap_to_expert")}}
+            "test": None if test is None else {k: test[k] for k in ("map", "cross_entropy", "accuracy", "gap_to_expert")}}
+
+
+def _folds(config: DaggerConfig, demo_set: DemoSet) -> tuple[DemoSet, DemoSet | None]:
+    """(the demonstrations DAgger trains on, the held-out ones or ``None``)."""
+    if config.fold is None:
+        return demo_set, None
+    folds = two_fold_split(demo_set, config.train.split_seed)
+    return folds[config.fold], folds[1 - config.fold]
+
+
+def _retrain(config: DaggerConfig, out: Path, k: int, aggregate: DemoSet, warm_start: str,
+             held_out: DemoSet | None) -> tuple[str, dict[str, Any] | None]:
+    """Round ``k``'s training on ``aggregate``; tested on ``held_out`` in the last round only (time)."""
+    run = train(_round_config(config, out, k, config.round_epochs), aggregate, warm_start=warm_start)
+    test = None
+    if held_out is not None and k == config.rounds:
+        t = config.train
+        test = evaluate(run.model, held_out, t.n_neighbours, t.history, batch_size=t.batch_size,
+                        device=next(run.model.parameters()).device)
+    return run.checkpoint, test
 
 
 def _read_round(path: Path) -> dict[str, Any] | None:
@@ -261,7 +284,7 @@ def dagger(config: DaggerConfig, demos: str | os.PathLike[str], out_dir: str | o
     demo_set = load_demonstrations(demos, scenario=config.train.scenario)
     _check_folder(out, config, str(demos), None if initial_checkpoint is None else str(initial_checkpoint))
     summaries: list[dict[str, Any]] = []
-    aggregate = demo_set
+    aggregate, held_out = _folds(config, demo_set)
     checkpoint = None if initial_checkpoint is None else str(initial_checkpoint)
     if checkpoint is not None:
         _check_initial(checkpoint, config, demo_set.rules)
@@ -273,16 +296,15 @@ def dagger(config: DaggerConfig, demos: str | os.PathLike[str], out_dir: str | o
                        "aggregate_episodes": len(demo_set), "aggregate_samples": demo_set.n_samples, "test": None}
         elif k == 0:
             run = train(_round_config(config, out, 0, config.train.epochs), demo_set, fold=config.fold)
-            summary = _round_summary(0, 1.0, run, None, demo_set)
+            summary = _round_summary(0, 1.0, run.checkpoint, None, aggregate, run.test_metrics)
         else:
             data = record_round(config, demo_set, k, checkpoint, folder / "data", data_dir, config.train.progress)
             aggregate = DemoSet(aggregate.episodes + data.episodes, demo_set.config, demo_set.path)
             if saved is not None and Path(saved.get("checkpoint") or "").is_file():
                 summary = saved
             else:
-                run = train(_round_config(config, out, k, config.round_epochs), aggregate, fold=config.fold,
-                            warm_start=checkpoint)
-                summary = _round_summary(k, beta(config, k), run, data, aggregate)
+                trained, test = _retrain(config, out, k, aggregate, checkpoint, held_out)
+                summary = _round_summary(k, beta(config, k), trained, data, aggregate, test)
         if k > 0 or initial_checkpoint is None:
             write_json(folder / ROUND_NAME, summary)
         checkpoint = summary["checkpoint"]
