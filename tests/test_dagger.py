@@ -146,3 +146,23 @@ def test_an_initial_checkpoint_of_another_model_is_refused(tiny_demos: Path, bc_
     config = DaggerConfig(train=dataclasses.replace(TINY, n_neighbours=4), rounds=1)
     with pytest.raises(ValueError, match=r"J 12 \(this DAgger run: 4\)"):
         dagger(config, tiny_demos, tmp_path / "d", initial_checkpoint=bc_checkpoint)
+
+
+def test_dagger_and_table_commands(tiny_demos: Path, bc_checkpoint: str, tmp_path: Path,
+                                   capsys: pytest.CaptureFixture) -> None:
+    from mgpi_agent.cli import main
+
+    out = tmp_path / "dagger"
+    assert main(["dagger", "--demos", str(tiny_demos), "--out", str(out), "--initial-checkpoint", bc_checkpoint,
+                 "--rounds", "1", "--round-epochs", "1", "--hidden-size", "16", "--batch-size", "256",
+                 "--samples-per-epoch", "600", "--steps", "20", "--no-progress", "--json",
+                 str(tmp_path / "d.json")]) == 0
+    assert (out / "round_01" / "round.json").is_file()
+    figure = tmp_path / "rounds.png"
+    assert main(["rollout", "--policy", f"round0={bc_checkpoint}", "--policy",
+                 f"round1={out / 'round_01' / 'run' / 'checkpoint.pt'}", "--seeds", "0,1", "--episodes", "1",
+                 "--steps", "15", "--layout-indices", "3333", "--figure", str(figure), "--no-progress"]) == 0
+    assert "| statistic | expert | round0 | round1 |" in capsys.readouterr().out
+    assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert main(["rollout", "--policy", "nonsense", "--no-progress"]) == 2
+    assert "NAME=CHECKPOINT" in capsys.readouterr().err
