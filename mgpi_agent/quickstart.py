@@ -120,6 +120,9 @@ class QuickstartConfig:
     def __post_init__(self) -> None:
         if self.n_layouts < 2:
             raise ValueError("--layouts must be >= 2 (half are held out)")
+        for name in ("rollout_episodes", "rollout_seeds", "rollout_steps", "dagger_steps"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
 
     def to_dict(self) -> dict[str, Any]:
         values = dataclasses.asdict(self)
