@@ -328,10 +328,6 @@ def episode_arrays(recording: Recording, expert_actions: bool = False) -> dict[s
     return arrays
 
 
-def write_episode(path: Path, recording: Recording, item: Mapping[str, Any], n_actions: int,
-                  expert_actions: bool = False) -> None:
-    """Write one planned episode ``item`` (a row of :func:`plan_episodes`' form) atomically."""
-    _write_npz(path, {**episode_arrays(recording, expert_actions), **_episode_metadata(item, n_actions)})
 
 
 def _episode_metadata(item: Mapping[str, Any], n_actions: int) -> dict[str, np.ndarray]:
@@ -387,7 +383,7 @@ def _check_manifest(out: Path, config: DemoConfig) -> None:
         )
 
 
-def finished_episode(path: Path, item: Mapping[str, Any], steps: int) -> bool:
+def _finished(path: Path, item: Mapping[str, Any], steps: int) -> bool:
     """The episode file exists, reads, and is the planned episode (else it is simulated again)."""
     if not path.is_file():
         return False
@@ -429,7 +425,7 @@ def simulate(
         plan = plan_episodes(config)
         write_json(out / MANIFEST, {"format": FORMAT, "format_version": FORMAT_VERSION,
                                     "config": config.to_manifest(), "episodes": plan})
-        todo = [item for item in plan if not finished_episode(out / item["file"], item, config.steps)]
+        todo = [item for item in plan if not _finished(out / item["file"], item, config.steps)]
         sources: dict[str, Any] = {}
         bar = tqdm(total=len(plan), initial=len(plan) - len(todo), desc="simulate", unit="episode",
                    disable=not progress)
@@ -439,10 +435,22 @@ def simulate(
                 sources[name] = make_layout_source(name, data_dir=config.data_dir)
             params = WorldParams(scenario=item["scenario"], rules=item["rules"])
             recording = record_episode(sources[name][item["layout_index"]], params, item["seed"], config.steps)
-            write_episode(out / item["file"], recording, item, params.n_actions)
+            _write_npz(out / item["file"], {**episode_arrays(recording), **_episode_metadata(item, params.n_actions)})
             bar.update(1)
         bar.close()
     return out
+
+
+def write_episode(path: Path, recording: Recording, item: Mapping[str, Any], n_actions: int,
+                  expert_actions: bool = False) -> None:
+    """Write one planned episode ``item`` (a row of :func:`plan_episodes`' form) atomically
+    (with ``expert_actions``: the expert's labels too, for episodes another policy drove)."""
+    _write_npz(path, {**episode_arrays(recording, expert_actions), **_episode_metadata(item, n_actions)})
+
+
+def finished_episode(path: Path, item: Mapping[str, Any], steps: int) -> bool:
+    """The planned episode ``item`` is on disk at ``path``, readable (else record it again)."""
+    return _finished(path, item, steps)
 
 
 # --------------------------------------------------------------------------- loading
