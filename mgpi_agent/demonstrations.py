@@ -353,6 +353,18 @@ def _write_npz(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
                 np.lib.format.write_array(member, np.asarray(value), allow_pickle=False)
 
 
+def write_episode(path: Path, recording: Recording, item: Mapping[str, Any], n_actions: int,
+                  expert_actions: bool = False) -> None:
+    """Write one planned episode ``item`` (a row of :func:`plan_episodes`' form) atomically
+    (with ``expert_actions``: the expert's labels too, for episodes another policy drove)."""
+    _write_npz(path, {**episode_arrays(recording, expert_actions), **_episode_metadata(item, n_actions)})
+
+
+def finished_episode(path: Path, item: Mapping[str, Any], steps: int) -> bool:
+    """The planned episode ``item`` is on disk at ``path``, readable (else record it again)."""
+    return _finished(path, item, steps)
+
+
 @contextlib.contextmanager
 def folder_lock(folder: Path) -> Iterator[None]:
     """Hold ``folder``'s write lock, or fail at once if another process holds it."""
@@ -439,18 +451,6 @@ def simulate(
             bar.update(1)
         bar.close()
     return out
-
-
-def write_episode(path: Path, recording: Recording, item: Mapping[str, Any], n_actions: int,
-                  expert_actions: bool = False) -> None:
-    """Write one planned episode ``item`` (a row of :func:`plan_episodes`' form) atomically
-    (with ``expert_actions``: the expert's labels too, for episodes another policy drove)."""
-    _write_npz(path, {**episode_arrays(recording, expert_actions), **_episode_metadata(item, n_actions)})
-
-
-def finished_episode(path: Path, item: Mapping[str, Any], steps: int) -> bool:
-    """The planned episode ``item`` is on disk at ``path``, readable (else record it again)."""
-    return _finished(path, item, steps)
 
 
 # --------------------------------------------------------------------------- loading
