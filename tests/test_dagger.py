@@ -51,29 +51,31 @@ def bc_checkpoint(tiny_demos: Path, tmp_path_factory: pytest.TempPathFactory) ->
         torch.set_num_threads(threads)
 
 
+def _check_labels(episode) -> int:
+    """Replay ``episode``'s world from its recorded actions (consuming the env's generators as the
+    env does) and check its labels are the expert's at every state; return how often the action
+    taken was not the expert's."""
+    params = WorldParams(scenario=episode.scenario, rules=episode.rules)
+    _, world_rng, expert_rng = episode_generators(episode.seed)
+    world = world_rules.initial(make_layout_source("procedural")[episode.layout_index], params, world_rng)
+    for t in range(episode.steps):
+        np.testing.assert_allclose(world.positions[: episode.n_agents], episode.positions[t], atol=1e-5)
+        probs = expert_rules.action_probs(world, params)
+        expert_actions = expert_rules.sample_actions(probs, expert_rng)
+        np.testing.assert_allclose(episode.expert_probs[t], probs[: episode.n_agents], atol=1e-6)
+        np.testing.assert_array_equal(episode.labels[t], expert_actions[: episode.n_agents])
+        joint = world_rules.complete_actions(world, episode.actions[t + 1], expert_actions)
+        world = world_rules.transition(world, joint, params, world_rng)
+    return int((episode.actions[1:] != episode.labels).sum())
+
+
 def test_labels_of_a_round_are_the_expert_action_probs_of_the_recorded_worlds(
         tiny_demos: Path, bc_checkpoint: str, tmp_path: Path) -> None:
     config = DaggerConfig(train=TINY, rounds=1, steps=25)
     demo_set = load_demonstrations(tiny_demos)
     data = record_round(config, demo_set, 1, bc_checkpoint, tmp_path / "round")
-    source = make_layout_source("procedural")
-    params = WorldParams(scenario="static", rules=demo_set.rules)
     assert len(data) == len(plan_round(config, demo_set, 1)) == 2  # one per training layout
-    took_other = 0
-    for episode in data.episodes:
-        # replay the world from the recorded actions, consuming the env's generators as the env does
-        _, world_rng, expert_rng = episode_generators(episode.seed)
-        world = world_rules.initial(source[episode.layout_index], params, world_rng)
-        for t in range(episode.steps):
-            np.testing.assert_allclose(world.positions[: episode.n_agents], episode.positions[t], atol=1e-5)
-            probs = expert_rules.action_probs(world, params)
-            expert_actions = expert_rules.sample_actions(probs, expert_rng)
-            np.testing.assert_allclose(episode.expert_probs[t], probs[: episode.n_agents], atol=1e-6)
-            np.testing.assert_array_equal(episode.labels[t], expert_actions[: episode.n_agents])
-            joint = world_rules.complete_actions(world, episode.actions[t + 1], expert_actions)
-            world = world_rules.transition(world, joint, params, world_rng)
-        took_other += int((episode.actions[1:] != episode.labels).sum())
-    assert took_other > 0  # the policy acted: the labels are not the actions taken
+    assert sum(_check_labels(episode) for episode in data.episodes) > 0  # the policy acted: labels differ
 
 
 def test_full_expert_share_is_the_expert_episode(bc_checkpoint: str) -> None:
@@ -166,3 +168,18 @@ def test_dagger_and_table_commands(tiny_demos: Path, bc_checkpoint: str, tmp_pat
     assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert main(["rollout", "--policy", "nonsense", "--no-progress"]) == 2
     assert "NAME=CHECKPOINT" in capsys.readouterr().err
+
+
+def test_a_baseline_in_the_dynamic_scenario(tmp_path: Path) -> None:
+    """DAgger for another architecture (SSO) and the dynamic scenario, round 0 trained here."""
+    demos = simulate(DemoConfig(layouts=(("procedural", 4),), scenarios=("dynamic",), steps=30), tmp_path / "demos",
+                     progress=False)
+    config = DaggerConfig(train=dataclasses.replace(TINY, architecture="sso", scenario="dynamic"), rounds=1,
+                          round_epochs=1)
+    rounds = dagger(config, demos, tmp_path / "dagger")
+    assert [r["round"] for r in rounds] == [0, 1] and rounds[1]["test"] is not None
+    data = load_demonstrations(tmp_path / "dagger" / "round_01" / "data")
+    assert {e.scenario for e in data.episodes} == {"dynamic"}
+    for episode in data.episodes:
+        assert episode.expert_actions is not None and episode.expert_probs.shape[-1] == 7
+        _check_labels(episode)
