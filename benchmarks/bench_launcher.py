@@ -108,6 +108,7 @@ def paper_samples(data_dir: str | None) -> int | None:
 def time_cell(demos: Path, architecture: str, samples: int) -> tuple[float, float]:
     """(training samples/s, evaluation samples/s) of ``architecture`` at J=12, H=15, one thread."""
     from mgpi_agent.evaluate import evaluate
+
     from mgpi_agent.train import TrainConfig, train
 
     config = TrainConfig(architecture=architecture, n_neighbours=12, history=15, epochs=1,

@@ -31,7 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
-from social_party_env.core import expert, world as world_rules
+from social_party_env.core import expert
+from social_party_env.core import world as world_rules
 from social_party_env.core.actions import SCENARIO_ACTIONS
 from social_party_env.core.params import WorldParams
 from social_party_env.layouts import make_layout_source
@@ -136,9 +137,9 @@ def main(argv: list[str] | None = None) -> None:
     print(f"{args.scenario}, procedural layouts 0..{args.layouts - 1}, {args.steps} steps\n")
     print("| | " + " | ".join(names) + " |")
     print("|---|" + "---|" * n_actions)
-    for label, share, run in rows:
+    for label, share, _ in rows:
         print(f"| {label}, share | " + " | ".join(f"{s:.3f}" for s in share) + " |")
-    for label, share, run in rows:
+    for label, _, run in rows:
         print(f"| {label}, run length | " + " | ".join(f"{r:.1f}" for r in run) + " |")
     if args.authors is not None:
         reference = rows[0][1]
