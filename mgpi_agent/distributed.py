@@ -126,12 +126,13 @@ def train_epoch(
         batch = dataset.window_batch(mine)
         logits, summed, norm = objective(model, batch)
         target = batch.real_target
-        global_norm = _reduce_sum([weight * norm], dataset.device)[0]
+        global_norm, global_count = _reduce_sum([weight * norm, weight * target.numel()], dataset.device)
         optimizer.zero_grad(set_to_none=True)
         (summed * (weight * world / global_norm)).backward()
         optimizer.step()
         if weight:
-            total_loss += float(summed.detach())
+            # as one process logs it: the step's mean objective times the step's samples
+            total_loss += float(summed.detach()) * global_count / global_norm
             correct += int((logits.detach().argmax(dim=-1) == target).sum())
             seen += target.numel()
             probs.append(torch.softmax(logits.detach(), dim=-1).cpu())

@@ -190,7 +190,7 @@ def test_two_gloo_processes_train_like_one(demos: Path, tmp_path: Path) -> None:
     done = subprocess.run(command, env=env, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
     one, two = (json.loads((tmp_path / run / "result.json").read_text()) for run in ("one", "two"))
-    for a, b in zip(one["history"], two["history"], strict=True):
+    for a, b in zip(one["epoch_log"], two["epoch_log"], strict=True):
         assert a["samples"] == b["samples"]
         assert a["loss"] == pytest.approx(b["loss"], rel=1e-5)
         assert a["accuracy"] == pytest.approx(b["accuracy"], abs=1e-3)
