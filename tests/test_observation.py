@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hand_reference import reference_observation
 
 from social_party_env import social_party_v0
 from social_party_env.core.observation import (
@@ -73,7 +74,9 @@ def test_numpy_and_torch_give_the_same_observations() -> None:
 
 @pytest.mark.parametrize("scenario", ["static", "dynamic"])
 def test_env_observations_equal_recorded_history(scenario: str) -> None:
-    env = social_party_v0.parallel_env(scenario=scenario, max_cycles=40, history=6, n_neighbours=5)
+    """What the env hands each agent, against the loop reference on the recorded trajectory."""
+    H, J = 6, 5
+    env = social_party_v0.parallel_env(scenario=scenario, max_cycles=40, history=H, n_neighbours=J)
     obs, infos = env.reset(seed=4)
     seen = [obs]
     while env.agents:
@@ -81,15 +84,18 @@ def test_env_observations_equal_recorded_history(scenario: str) -> None:
         obs, _, _, _, infos = env.step({a: infos[a]["expert_action"] for a in agents})
         seen.append(obs)
     traj = env.trajectory()
-    layout = ObservationLayout(5, 6, env.n_actions)
-    times = np.arange(len(seen))
-    windows = window_times(times, 6)
+    layout = ObservationLayout(J, H, env.n_actions)
     n = traj["actions"].shape[1]
-    recorded = observe(
-        traj["positions"][windows], traj["gazes"][windows], traj["actions"][windows],
-        np.ones((len(times), n), bool), n_neighbours=5, n_actions=env.n_actions,
-    )
-    flat = layout.flatten(recorded)
-    for t, obs_t in enumerate(seen):
-        for i, agent in enumerate(sorted(obs_t, key=lambda s: int(s.split("_")[1]))):
-            np.testing.assert_array_equal(flat[t, i], obs_t[agent])
+    present = np.ones(n, bool)
+    moved = 0
+    for t in range(0, len(seen), 3):
+        for agent, flat in seen[t].items():
+            m = int(agent.split("_")[1])
+            want = reference_observation(
+                traj["positions"], traj["gazes"], traj["actions"], present, t, m, J, H, env.n_actions
+            )
+            got = layout.split(flat)
+            for name in ("rel_gaze", "rel_pos", "neighbour_actions", "own_actions", "mask"):
+                np.testing.assert_allclose(getattr(got, name), want[name], atol=1e-5, err_msg=f"{name} t={t}")
+            moved += int(np.abs(np.diff(want["rel_gaze"], axis=1)).max() > 1e-3)
+    assert moved > 0  # the gazes turn during the episode, so the history is not constant

@@ -1,0 +1,118 @@
+"""Mutation testing of the core modules with mutmut (a dev tool, not part of CI).
+
+Each module is mutated alone, in its own scratch copy of the repository, and every
+mutant runs only the fast tests that concern that module, so one module's score
+can be measured in minutes on one core:
+
+    pip install -e ".[mutation]"
+    nice -n 15 python tools/mutation.py observation metric --workdir /tmp/mutation
+
+The per-module survivors are listed in ``<workdir>/<module>/survivors.txt``
+(``mutmut show NAME`` inside ``<workdir>/<module>`` prints a mutant's diff) and the
+scores in ``<workdir>/scores.txt``; docs/testing.md records the last run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+# module name -> (file to mutate, the fast tests that exercise it)
+MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
+    "observation": (
+        "social_party_env/core/observation.py",
+        ("tests/test_observation.py", "tests/test_observation_hand.py"),
+    ),
+    "metric": ("mgpi_agent/groups/metric.py", ("tests/test_group_metric.py", "tests/test_metrics_hand.py")),
+    "networks": ("mgpi_agent/models/networks.py", ("tests/test_models.py", "tests/test_model_paths.py")),
+    "data": ("mgpi_agent/data.py", ("tests/test_windows.py", "tests/test_models.py")),
+    "evaluate": ("mgpi_agent/evaluate.py", ("tests/test_metrics_hand.py",)),
+    "rollout": ("mgpi_agent/rollout.py", ("tests/test_metrics_hand.py", "tests/test_policy_rollout.py")),
+    "world": ("social_party_env/core/world.py", ("tests/test_rules.py", "tests/test_world_hand.py")),
+    "expert": ("social_party_env/core/expert.py", ("tests/test_rules.py",)),
+}
+PACKAGES = ("social_party_env", "mgpi_agent")
+
+
+def prepare(name: str, workdir: Path) -> Path:
+    """A scratch copy of the packages and tests, with a setup.cfg for this module."""
+    target, tests = MODULES[name]
+    scratch = workdir / name
+    if scratch.exists():
+        shutil.rmtree(scratch)
+    scratch.mkdir(parents=True)
+    ignore = shutil.ignore_patterns("__pycache__", "*.pyc")
+    for folder in (*PACKAGES, "tests"):
+        shutil.copytree(REPO / folder, scratch / folder, ignore=ignore)
+    # no [tool.mutmut] in pyproject.toml, so mutmut reads setup.cfg
+    shutil.copy2(REPO / "pyproject.toml", scratch / "pyproject.toml")
+    present = [t for t in tests if (REPO / t).exists()]
+    lines = [
+        "[mutmut]",
+        "source_paths =\n    " + "\n    ".join(f"{p}/" for p in PACKAGES),
+        f"only_mutate = {target}",
+        "pytest_add_cli_args_test_selection =\n    " + "\n    ".join(present),
+        "pytest_add_cli_args =\n    -p\n    no:cacheprovider\n    -m\n    not slow",
+        "process_isolation = forkserver",
+        "",
+    ]
+    (scratch / "setup.cfg").write_text("\n".join(lines))
+    return scratch
+
+
+def score(scratch: Path) -> tuple[dict[str, int], list[str]]:
+    """Counts per mutmut status and the names of the surviving mutants."""
+    out = subprocess.run(
+        [sys.executable, "-m", "mutmut", "results", "--all", "true"],
+        cwd=scratch, capture_output=True, text=True, check=True,
+    ).stdout
+    counts: dict[str, int] = {}
+    survivors = []
+    for line in out.splitlines():
+        if ":" not in line:
+            continue
+        mutant, status = (s.strip() for s in line.rsplit(":", 1))
+        counts[status] = counts.get(status, 0) + 1
+        if status == "survived":
+            survivors.append(mutant)
+    return counts, survivors
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("modules", nargs="*", default=list(MODULES), help=f"any of {', '.join(MODULES)}")
+    parser.add_argument("--workdir", type=Path, default=Path("/tmp/social-party-mutation"))
+    parser.add_argument("--max-children", type=int, default=1, help="parallel mutants (default 1 core)")
+    args = parser.parse_args(argv)
+    unknown = sorted(set(args.modules) - set(MODULES))
+    if unknown:
+        parser.error(f"unknown module(s) {unknown}; choose from {sorted(MODULES)}")
+    env = {**os.environ, "PYTHONPATH": "", "MPLBACKEND": "Agg"}
+    env.pop("SOCIAL_PARTY_DATA", None)  # the data-set tests are not fast
+    for name in args.modules:
+        scratch = prepare(name, args.workdir)
+        print(f"== {name}: mutating {MODULES[name][0]} in {scratch}", flush=True)
+        with open(scratch / "mutmut.log", "w") as log:  # mutmut's progress display
+            subprocess.run(
+                [sys.executable, "-m", "mutmut", "run", "--max-children", str(args.max_children)],
+                cwd=scratch, env=env, stdout=log, stderr=subprocess.STDOUT, check=False,
+            )
+        counts, survivors = score(scratch)
+        (scratch / "survivors.txt").write_text("".join(f"{s}\n" for s in survivors))
+        total = sum(counts.values())
+        killed = counts.get("killed", 0) + counts.get("timeout", 0)
+        line = f"{name}: {killed}/{total} killed ({100 * killed / max(total, 1):.1f} %), {counts}"
+        print(line, flush=True)
+        with open(args.workdir / "scores.txt", "a") as f:
+            f.write(line + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
