@@ -174,34 +174,59 @@ def pairs() -> tuple[DemoSet, DemoSet]:
     return DemoSet(tuple(episodes[:6])), DemoSet(tuple(episodes[6:]))
 
 
+PAIR_J, PAIR_H = 2, 8  # each agent sees its partner (slot 0) and one person of another pair (slot 1)
+
+
 @pytest.fixture(scope="module")
-def pair_runs(pairs: tuple[DemoSet, DemoSet]) -> dict[str, tuple[list[dict[str, float]], dict]]:
+def pair_runs(pairs: tuple[DemoSet, DemoSet]) -> dict[str, tuple[list[dict[str, float]], dict, torch.nn.Module]]:
     train_set, test_set = pairs
     runs = {}
     for arch in ("mgpi", "sso"):
-        config = TrainConfig(architecture=arch, n_neighbours=1, history=8, hidden_size=16,
+        config = TrainConfig(architecture=arch, n_neighbours=PAIR_J, history=PAIR_H, hidden_size=16,
                              batch_size=512, epochs=5, learning_rate=1e-2, progress=False)
         result = train(config, train_set)
-        runs[arch] = (result.history, evaluate(result.model, test_set, 1, 8))
+        runs[arch] = (result.history, evaluate(result.model, test_set, PAIR_J, PAIR_H), result.model)
     return runs
 
 
 def test_training_lowers_the_loss_well_below_uniform(pair_runs: dict) -> None:
     uniform = math.log(6)
-    for history, test in pair_runs.values():
+    for history, test, _ in pair_runs.values():
         assert history[-1]["loss"] < 0.5 * uniform
         assert test["cross_entropy"] < 0.5 * uniform
         assert history[-1]["loss"] < history[0]["loss"]
 
 
 def test_mgpi_beats_sso_when_neighbours_matter(pair_runs: dict) -> None:
+    """MGpi closes a good part of SSO's gap to the expert, thanks to the partner's history.
+
+    Planting either bug below made this fail (checked by hand, see docs/testing.md):
+    the gate's output ignored (MGpi closes 17 % of the gap instead of 39 %), or the
+    neighbours' action histories replaced by the observer's own (11 %).
+    """
     mgpi, sso = pair_runs["mgpi"][1], pair_runs["sso"][1]
-    assert mgpi["cross_entropy"] < sso["cross_entropy"] - 0.03
+    floor = sso["expert_cross_entropy"]
+    closed = (sso["cross_entropy"] - mgpi["cross_entropy"]) / (sso["cross_entropy"] - floor)
+    assert closed > 0.25, f"MGpi closes only {closed:.0%} of SSO's gap to the expert"
     assert mgpi["map"] > sso["map"]
 
 
+def test_the_trained_gate_picks_the_partner_over_the_stranger(pairs: tuple[DemoSet, DemoSet], pair_runs: dict) -> None:
+    """The gate is trained through the pooling: the partner in front weighs far more than a
+    person of another pair (with the gate's output ignored, or the partner's history
+    unavailable, both stay near their initial weight)."""
+    model = pair_runs["mgpi"][2]
+    dataset = WindowDataset(pairs[1], PAIR_J, PAIR_H)
+    batch = dataset.window_batch(torch.arange(len(dataset.windows)))
+    obs = batch.observation
+    with torch.no_grad():
+        gate = model.kpm_gate(obs.rel_gaze[..., -1, :], obs.rel_pos[..., -1, :])[batch.valid]  # (S, 2)
+    partner, stranger = float(gate[:, 0].mean()), float(gate[:, 1].mean())
+    assert partner - stranger > 0.5, f"gate: partner {partner:.2f}, stranger {stranger:.2f}"
+
+
 def test_expert_cross_entropy_is_the_floor(pair_runs: dict) -> None:
-    for _, test in pair_runs.values():
+    for _, test, _ in pair_runs.values():
         assert test["expert_cross_entropy"] <= test["cross_entropy"]
         assert test["gap_to_expert"] >= 0
         assert np.asarray(test["confusion"]).sum() == test["n_samples"]
@@ -290,8 +315,22 @@ def test_cli_train_and_evaluate_write_json(tiny_demos: Path, tmp_path: Path) -> 
     assert cli_main(["train", "--demos", str(tmp_path / "nowhere"), "--out", str(run)]) == 2
 
 
+def markdown_rows(markdown: str, title: str) -> dict[str, list[str]]:
+    """The rows of the Markdown table whose header starts with ``| title |``: name -> cells."""
+    lines = markdown.splitlines()
+    start = next(k for k, line in enumerate(lines) if line.startswith(f"| {title} |"))
+    rows = {}
+    for line in lines[start + 2:]:
+        if not line.startswith("|"):
+            break
+        name, *cells = (c.strip() for c in line.strip("|").split("|"))
+        rows[name] = cells
+    return rows
+
+
 def test_tables_write_markdown_with_the_papers_numbers(tiny_demos: Path, tmp_path: Path) -> None:
-    from mgpi_agent.evaluate import TablesConfig, tables
+    from mgpi_agent.evaluate import TABLE_NAMES, TablesConfig, tables
+    from mgpi_agent.paper import paper_value
 
     config = TablesConfig(
         scenarios=("static",), architectures=("sso", "mgpi"), neighbours=(2,), appendix_histories=(),
@@ -300,9 +339,23 @@ def test_tables_write_markdown_with_the_papers_numbers(tiny_demos: Path, tmp_pat
     payload = tables(tiny_demos, config, tmp_path)
     markdown = (tmp_path / "tables.md").read_text()
     assert markdown == payload["markdown"]
+    assert json.loads((tmp_path / "tables.json").read_text())["runs"] == payload["runs"]
     assert "## Table 1: static scenario, H=15" in markdown
-    assert "(0.88)" in markdown and "(0.76)" in markdown  # paper's MGpi / SSO mAP at J=2
-    assert "Expert (floor)" in markdown
     assert {(r["architecture"], r["n_neighbours"]) for r in payload["runs"]} == {("sso", 2), ("mgpi", 2)}
+    run = {r["architecture"]: r for r in payload["runs"]}
+    names = {arch: TABLE_NAMES[arch] for arch in ("sso", "mgpi")}
+    for title, metric in (("Model (mAP)", "map"), ("Model (cross-entropy)", "cross_entropy")):
+        rows = markdown_rows(markdown, title)
+        for arch, name in names.items():
+            # our measured number, then the paper's in parentheses
+            ours = f"{run[arch][metric]:.2f}"
+            assert rows[name] == [f"{ours} ({paper_value('static', metric, arch, 2, 15):.2f})"], (title, name)
+            assert 0 < run[arch][metric] < (1 if metric == "map" else 10)
+    floor = np.mean([run[a]["expert_cross_entropy"] for a in names])
+    assert markdown_rows(markdown, "Model (cross-entropy)")["Expert (floor)"] == [f"{floor:.2f}"]
+    gaps = markdown_rows(markdown, "Model (gap to expert CE)")
+    for arch, name in names.items():
+        assert gaps[name] == [f"{run[arch]['gap_to_expert']:.2f}"]
+        assert run[arch]["gap_to_expert"] == pytest.approx(run[arch]["cross_entropy"] - run[arch]["expert_cross_entropy"])
     again = tables(tiny_demos, config, tmp_path)  # every run is reused
     assert again["runs"] == payload["runs"]
