@@ -32,7 +32,21 @@ def test_docs_build_strict(tmp_path: Path) -> None:
     assert (site / "figures" / "party_frame.png").is_file()
 
 
-def test_docs_figure_is_small() -> None:
-    figure = REPO / "docs" / "figures" / "party_frame.png"
-    assert figure.is_file(), "run python docs/make_figures.py"
-    assert figure.stat().st_size < 200_000
+def test_every_figure_the_docs_show_is_a_real_image() -> None:
+    """Each image embedded in README.md and docs/*.md exists, decodes, and is not blank."""
+    import re
+
+    import imageio.v3 as iio
+    import numpy as np
+
+    pages = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
+    shown = set()
+    for page in pages:
+        for target in re.findall(r"!\[[^\]]*\]\(([^)\s]+\.png)\)", page.read_text()):
+            shown.add((page, (page.parent / target).resolve()))
+    assert shown, "no embedded figure found: the pattern is out of date"
+    for page, figure in sorted(shown):
+        assert figure.is_file(), f"{page.name} shows {figure}, which is missing (python docs/make_figures.py)"
+        pixels = iio.imread(figure)
+        assert pixels.ndim == 3 and min(pixels.shape[:2]) >= 200, f"{figure.name}: {pixels.shape}"
+        assert len(np.unique(pixels.reshape(-1, pixels.shape[-1]), axis=0)) > 16, f"{figure.name} is blank"

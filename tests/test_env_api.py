@@ -16,7 +16,7 @@ from pettingzoo.test import (
 )
 
 from social_party_env import Layout, social_party_v0
-from tests.conftest import data_dir
+from tests.conftest import data_dir, with_dataset_sources
 
 SCENARIOS = ["static", "dynamic"]
 
@@ -32,7 +32,7 @@ def small_layouts() -> list[Layout]:
     return [a, b]
 
 
-LAYOUT_SOURCES = ["procedural", "custom"] + (["synthetic", "coffee_break", "cocktail_party"] if data_dir() else [])
+LAYOUT_SOURCES = with_dataset_sources(["procedural", "custom"])  # data-set cases skip without the data
 
 
 def make(source: str, **kwargs):

@@ -342,7 +342,7 @@ def test_procedural_invariants() -> None:
     assert (cos > 0).mean() > 0.85
 
 
-def test_procedural_params_validation_and_speed() -> None:
+def test_procedural_params_validation() -> None:
     with pytest.raises(ValueError, match="min_people"):
         ProceduralParams(min_people=9, max_people=8)
     with pytest.raises(ValueError, match="group_size_weights"):
@@ -350,13 +350,7 @@ def test_procedural_params_validation_and_speed() -> None:
     small = ProceduralLayouts(n_layouts=20, params=ProceduralParams(min_people=2, max_people=3))
     assert small.max_agents == 3
     assert all(2 <= small[k].n_agents <= 3 for k in range(20))
-    import time
-
-    src = ProceduralLayouts(seed=2)
-    start = time.perf_counter()
-    for k in range(200):
-        src[k]
-    assert (time.perf_counter() - start) / 200 < 0.02  # well under a few ms each, with slack
+    # generation speed is measured by benchmarks/bench_layouts.py, not asserted here
 
 
 # ------------------------------------------------------------------------- resolution

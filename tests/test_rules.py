@@ -139,8 +139,12 @@ def test_lone_person_is_distracted_and_listeners_look_at_the_speaker() -> None:
     for _ in range(30):
         world = world_rules.transition(world, expert.Expert().act(world, params, rng), params, rng)
     # then wait until the current speaker has held the floor for a few steps
-    while not ((world.actions[:3] == Action.SPEAKING) & (world.steps_in_action[:3] >= 4)).any():
+    for _ in range(500):  # bounded: a broken rule fails here instead of hanging the suite
+        if ((world.actions[:3] == Action.SPEAKING) & (world.steps_in_action[:3] >= 4)).any():
+            break
         world = world_rules.transition(world, expert.Expert().act(world, params, rng), params, rng)
+    else:
+        pytest.fail("no speaker held the floor for 4 steps within 500 steps")
     assert world.actions[3] == Action.DISTRACTED
     speaker = int(np.flatnonzero(world.actions[:3] == Action.SPEAKING)[0])
     for listener in np.flatnonzero(world.actions[:3] == Action.LISTENING):
