@@ -23,26 +23,55 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 
-# module name -> (file to mutate, the fast tests that exercise it)
-MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
+# module name -> (file to mutate, the fast tests that exercise it, the functions scored: None = all)
+MODULES: dict[str, tuple[str, tuple[str, ...], tuple[str, ...] | None]] = {
     "observation": (
         "social_party_env/core/observation.py",
         ("tests/test_observation.py", "tests/test_observation_hand.py"),
+        None,
     ),
-    "metric": ("mgpi_agent/groups/metric.py", ("tests/test_group_metric.py", "tests/test_metrics_hand.py")),
-    "networks": ("mgpi_agent/models/networks.py", ("tests/test_models.py", "tests/test_model_paths.py")),
-    "data": ("mgpi_agent/data.py", ("tests/test_windows.py", "tests/test_models.py")),
-    "evaluate": ("mgpi_agent/evaluate.py", ("tests/test_metrics_hand.py",)),
-    "rollout": ("mgpi_agent/rollout.py", ("tests/test_metrics_hand.py", "tests/test_policy_rollout.py")),
-    "world": ("social_party_env/core/world.py", ("tests/test_rules.py", "tests/test_world_hand.py")),
-    "expert": ("social_party_env/core/expert.py", ("tests/test_rules.py",)),
+    "metric": (
+        "mgpi_agent/groups/metric.py",
+        ("tests/test_group_metric.py",),
+        None,
+    ),
+    "networks": (
+        "mgpi_agent/models/networks.py",
+        ("tests/test_models.py", "tests/test_model_paths.py"),
+        None,
+    ),
+    "data": (
+        "mgpi_agent/data.py",
+        (
+            "tests/test_windows.py",
+            "tests/test_learner.py::test_windows_equal_the_env_observations",
+            "tests/test_learner.py::test_two_fold_split_is_by_layout_and_balanced",
+        ),
+        None,
+    ),
+    "evaluate": (
+        "mgpi_agent/evaluate.py",
+        ("tests/test_metrics_hand.py",),
+        ("classification_metrics",),
+    ),
+    "rollout": (
+        "mgpi_agent/rollout.py",
+        ("tests/test_metrics_hand.py",),
+        ("_runs", "_episode_counts", "_mean", "trajectory_stats", "stats_distance"),
+    ),
+    "world": (
+        "social_party_env/core/world.py",
+        ("tests/test_rules.py", "tests/test_observation_hand.py"),
+        None,
+    ),
+    "expert": ("social_party_env/core/expert.py", ("tests/test_rules.py",), None),
 }
 PACKAGES = ("social_party_env", "mgpi_agent")
 
 
 def prepare(name: str, workdir: Path) -> Path:
     """A scratch copy of the packages and tests, with a setup.cfg for this module."""
-    target, tests = MODULES[name]
+    target, tests, _ = MODULES[name]
     scratch = workdir / name
     if scratch.exists():
         shutil.rmtree(scratch)
@@ -52,7 +81,7 @@ def prepare(name: str, workdir: Path) -> Path:
         shutil.copytree(REPO / folder, scratch / folder, ignore=ignore)
     # no [tool.mutmut] in pyproject.toml, so mutmut reads setup.cfg
     shutil.copy2(REPO / "pyproject.toml", scratch / "pyproject.toml")
-    present = [t for t in tests if (REPO / t).exists()]
+    present = [t for t in tests if (REPO / t.split("::")[0]).exists()]
     lines = [
         "[mutmut]",
         "source_paths =\n    " + "\n    ".join(f"{p}/" for p in PACKAGES),
@@ -66,8 +95,14 @@ def prepare(name: str, workdir: Path) -> Path:
     return scratch
 
 
-def score(scratch: Path) -> tuple[dict[str, int], list[str]]:
-    """Counts per mutmut status and the names of the surviving mutants."""
+def function_of(mutant: str) -> str:
+    """``pkg.mod.x_func__mutmut_3`` or ``pkg.mod.xǁClassǁmethod__mutmut_3`` -> ``func`` / ``method``."""
+    mangled = mutant.rsplit(".", 1)[-1].rsplit("__mutmut_", 1)[0]
+    return mangled.split("ǁ")[-1] if "ǁ" in mangled else mangled[2:]
+
+
+def score(scratch: Path, functions: tuple[str, ...] | None) -> tuple[dict[str, int], list[str]]:
+    """Counts per mutmut status and the names of the surviving mutants (of ``functions``)."""
     out = subprocess.run(
         [sys.executable, "-m", "mutmut", "results", "--all", "true"],
         cwd=scratch, capture_output=True, text=True, check=True,
@@ -78,9 +113,11 @@ def score(scratch: Path) -> tuple[dict[str, int], list[str]]:
         if ":" not in line:
             continue
         mutant, status = (s.strip() for s in line.rsplit(":", 1))
+        if functions is not None and function_of(mutant) not in functions:
+            continue
         counts[status] = counts.get(status, 0) + 1
-        if status == "survived":
-            survivors.append(mutant)
+        if status in ("survived", "no tests"):
+            survivors.append(f"{mutant}: {status}")
     return counts, survivors
 
 
@@ -103,11 +140,12 @@ def main(argv: list[str] | None = None) -> int:
                 [sys.executable, "-m", "mutmut", "run", "--max-children", str(args.max_children)],
                 cwd=scratch, env=env, stdout=log, stderr=subprocess.STDOUT, check=False,
             )
-        counts, survivors = score(scratch)
+        counts, survivors = score(scratch, MODULES[name][2])
         (scratch / "survivors.txt").write_text("".join(f"{s}\n" for s in survivors))
         total = sum(counts.values())
         killed = counts.get("killed", 0) + counts.get("timeout", 0)
         line = f"{name}: {killed}/{total} killed ({100 * killed / max(total, 1):.1f} %), {counts}"
+        (scratch / "score.txt").write_text(line + "\n")
         print(line, flush=True)
         with open(args.workdir / "scores.txt", "a") as f:
             f.write(line + "\n")
