@@ -135,3 +135,43 @@ def test_stats_distance_refuses_different_action_sets() -> None:
     b = {"action_frequencies": [1.0, 0.0, 0.0], "transitions": [[0] * 3] * 3, "transition_counts": [[0] * 3] * 3}
     with pytest.raises(ValueError, match="2 vs 3 actions"):
         stats_distance(a, b)
+
+
+# --------------------------------------------------------------------------- group detection F1
+
+
+def test_group_scores_by_hand() -> None:
+    from mgpi_agent.groups.metric import (
+        GroupScores,
+        frame_precision_recall,
+        match_matrix,
+        score_datasets,
+        score_frames,
+    )
+
+    # three detected pairs, one true pair: P = 1/3, R = 1
+    assert frame_precision_recall([[1, 2], [3, 4], [5, 6]], [[1, 2]]) == pytest.approx((1 / 3, 1.0))
+    assert frame_precision_recall([[1, 2]], [[1, 2], [3, 4], [5, 6]]) == pytest.approx((1.0, 1 / 3))
+    # nothing matches: P = R = 0 and F1 is 0, not a division by zero
+    none = score_frames([[[1, 2]]], [[[3, 4]]])
+    assert (none.precision, none.recall, none.f1) == (0.0, 0.0, 0.0)
+    # 2 of 3 shared: a match at T = 2/3 only, passed down by score_frames and score_datasets
+    detected, truth = [[[1, 2, 9]]], [[[1, 2, 3]]]
+    assert score_frames(detected, truth, 2 / 3).f1 == 1.0 and score_frames(detected, truth).f1 == 0.0
+    both = score_datasets({"a": detected, "b": [[[1, 2]], [[5, 6]]]}, {"a": truth, "b": [[[1, 2]], [[7, 8]]]}, 2 / 3)
+    # b: frame 1 (1, 1), frame 2 (0, 0) -> P = R = F1 = 0.5; a: 1, 1, 1
+    assert both.per_dataset["b"].precision == 0.5 and both.per_dataset["a"].f1 == 1.0
+    assert (both.mean.precision, both.mean.recall, both.mean.f1, both.mean.n_frames) == (0.75, 0.75, 0.75, 3)
+    empty = match_matrix([], [frozenset({1, 2})], 1.0)
+    assert empty.shape == (0, 1) and empty.dtype == bool
+    assert GroupScores(0.5, 0.25, 1 / 3, 2).as_row() == ("0.500", "0.250", "0.333")
+    assert GroupScores(0.5, 0.25, 1 / 3, 2).as_row(1) == ("0.5", "0.2", "0.3")
+
+
+def test_group_scores_refuse_empty_inputs() -> None:
+    from mgpi_agent.groups.metric import score_datasets, score_frames
+
+    with pytest.raises(ValueError, match="score_frames needs at least one frame"):
+        score_frames([], [])
+    with pytest.raises(ValueError, match="score_datasets needs at least one data set"):
+        score_datasets({}, {})

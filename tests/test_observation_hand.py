@@ -175,3 +175,36 @@ def test_gaze_exactly_opposite_its_target_turns_a_quarter() -> None:
     after = transition(replace(world, gazes=gazes), world.actions, params, np.random.default_rng(1))
     np.testing.assert_allclose(np.abs(after.gazes[1]), [0.0, 1.0], atol=1e-12)
     assert np.isfinite(after.gazes).all()
+
+
+@pytest.mark.parametrize("xp", ["numpy", "torch"])
+def test_many_exact_ties_rank_by_slot(xp: str) -> None:
+    """64 people on a 3 x 3 grid of spots: most distances tie exactly, and an unstable
+    sort (NumPy's default, torch's) would rank them in some other order."""
+    rng = np.random.default_rng(0)
+    N = 64
+    positions = rng.integers(0, 3, size=(1, 1, N, 2)).astype(float)
+    gazes = np.tile([0.0, 1.0], (1, 1, N, 1))
+    actions = np.zeros((1, 1, N), dtype=np.int64)
+    arrays = (positions, gazes, actions, np.ones((1, N), bool))
+    if xp == "torch":
+        torch = pytest.importorskip("torch")
+        arrays = tuple(torch.as_tensor(a) for a in arrays)
+    _, neighbours = observe_with_neighbours(*arrays, n_neighbours=N - 1, n_actions=2)
+    sq = ((positions[0, 0] - positions[0, 0, 0]) ** 2).sum(-1)
+    want = sorted(range(1, N), key=lambda n: (sq[n], n))
+    assert as_numpy(neighbours)[0, 0].tolist() == want
+
+
+def test_split_is_the_inverse_of_flatten_for_any_batch_shape() -> None:
+    from social_party_env.core import ObservationLayout
+
+    obs = observe(*hand_window(), n_neighbours=4, n_actions=A)  # leading dims (1, 3)
+    layout = ObservationLayout(4, 3, A)
+    flat = layout.flatten(obs)
+    assert flat.shape == (1, 3, layout.size)
+    for index in ((), (0,), (0, 1)):
+        for got, field in zip(layout.split(flat[index]), obs):
+            np.testing.assert_array_equal(got, field[index])
+    with pytest.raises(ValueError, match=rf"flat observation has {layout.size - 1} features, expected {layout.size} for J=4, H=3, A={A}"):
+        layout.split(flat[..., :-1])

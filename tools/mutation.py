@@ -32,7 +32,7 @@ MODULES: dict[str, tuple[str, tuple[str, ...], tuple[str, ...] | None]] = {
     ),
     "metric": (
         "mgpi_agent/groups/metric.py",
-        ("tests/test_group_metric.py",),
+        ("tests/test_group_metric.py", "tests/test_metrics_hand.py"),
         None,
     ),
     "networks": (
