@@ -71,7 +71,6 @@ PACKAGES = ("social_party_env", "mgpi_agent")
 
 def prepare(name: str, workdir: Path) -> Path:
     """A scratch copy of the packages and tests, with a setup.cfg for this module."""
-    target, tests, _ = MODULES[name]
     scratch = workdir / name
     if scratch.exists():
         shutil.rmtree(scratch)
@@ -81,6 +80,13 @@ def prepare(name: str, workdir: Path) -> Path:
         shutil.copytree(REPO / folder, scratch / folder, ignore=ignore)
     # no [tool.mutmut] in pyproject.toml, so mutmut reads setup.cfg
     shutil.copy2(REPO / "pyproject.toml", scratch / "pyproject.toml")
+    write_setup_cfg(name, scratch)
+    return scratch
+
+
+def write_setup_cfg(name: str, scratch: Path) -> None:
+    """mutmut's configuration for ``name``: what to mutate, and the tests to run."""
+    target, tests, _ = MODULES[name]
     present = [t for t in tests if (REPO / t.split("::")[0]).exists()]
     lines = [
         "[mutmut]",
@@ -92,7 +98,6 @@ def prepare(name: str, workdir: Path) -> Path:
         "",
     ]
     (scratch / "setup.cfg").write_text("\n".join(lines))
-    return scratch
 
 
 def function_of(mutant: str) -> str:
@@ -126,6 +131,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("modules", nargs="*", default=list(MODULES), help=f"any of {', '.join(MODULES)}")
     parser.add_argument("--workdir", type=Path, default=Path("/tmp/social-party-mutation"))
     parser.add_argument("--max-children", type=int, default=1, help="parallel mutants (default 1 core)")
+    parser.add_argument(
+        "--rerun-survivors", action="store_true",
+        help="keep each module's last run, copy the current tests in and run only its survivors again",
+    )
     args = parser.parse_args(argv)
     unknown = sorted(set(args.modules) - set(MODULES))
     if unknown:
@@ -133,11 +142,24 @@ def main(argv: list[str] | None = None) -> int:
     env = {**os.environ, "PYTHONPATH": "", "MPLBACKEND": "Agg"}
     env.pop("SOCIAL_PARTY_DATA", None)  # the data-set tests are not fast
     for name in args.modules:
-        scratch = prepare(name, args.workdir)
-        print(f"== {name}: mutating {MODULES[name][0]} in {scratch}", flush=True)
-        with open(scratch / "mutmut.log", "w") as log:  # mutmut's progress display
+        scratch = args.workdir / name
+        names: list[str] = []
+        if args.rerun_survivors:
+            if not (scratch / "survivors.txt").is_file():
+                parser.error(f"no earlier run of {name} in {scratch}: run it without --rerun-survivors first")
+            shutil.rmtree(scratch / "tests")
+            shutil.copytree(REPO / "tests", scratch / "tests", ignore=shutil.ignore_patterns("__pycache__"))
+            write_setup_cfg(name, scratch)
+            names = [line.split(":")[0] for line in (scratch / "survivors.txt").read_text().splitlines()]
+            names = [n for n in names if n]
+            if not names:
+                continue
+        else:
+            scratch = prepare(name, args.workdir)
+        print(f"== {name}: mutating {MODULES[name][0]} in {scratch} ({len(names) or 'all'} mutants)", flush=True)
+        with open(scratch / "mutmut.log", "a" if names else "w") as log:  # mutmut's progress display
             subprocess.run(
-                [sys.executable, "-m", "mutmut", "run", "--max-children", str(args.max_children)],
+                [sys.executable, "-m", "mutmut", "run", "--max-children", str(args.max_children), *names],
                 cwd=scratch, env=env, stdout=log, stderr=subprocess.STDOUT, check=False,
             )
         counts, survivors = score(scratch, MODULES[name][2])
