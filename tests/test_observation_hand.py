@@ -208,3 +208,20 @@ def test_split_is_the_inverse_of_flatten_for_any_batch_shape() -> None:
             np.testing.assert_array_equal(got, field[index])
     with pytest.raises(ValueError, match=rf"flat observation has {layout.size - 1} features, expected {layout.size} for J=4, H=3, A={A}"):
         layout.split(flat[..., :-1])
+
+
+def test_observe_on_a_cuda_device_stays_there_and_agrees() -> None:
+    """Every array observe() makes is made on its inputs' device (runs only with a GPU)."""
+    torch = pytest.importorskip("torch")
+    if not torch.cuda.is_available():
+        pytest.skip("no CUDA device")
+    present = np.array([[True, False, True]])
+    on_cpu = observe_with_neighbours(POSITIONS[None], GAZES[None], ACTIONS[None], present, n_neighbours=4, n_actions=A)
+    arrays = (torch.as_tensor(a, device="cuda") for a in (POSITIONS[None], GAZES[None], ACTIONS[None], present))
+    obs, neighbours = observe_with_neighbours(*arrays, n_neighbours=4, n_actions=A)
+    for got, want in zip((*obs, neighbours), (*on_cpu[0], on_cpu[1])):
+        assert got.device.type == "cuda"
+        np.testing.assert_allclose(got.cpu().numpy(), want, atol=1e-6)
+    from social_party_env.core import window_times
+
+    assert window_times(torch.tensor([0, 2], device="cuda"), 3).device.type == "cuda"
