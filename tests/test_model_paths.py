@@ -135,3 +135,53 @@ def test_kpm_gate_is_the_written_out_formula() -> None:
     for row in range(2):
         x = torch.cat([rel_gaze[row], rel_pos[row]])
         torch.testing.assert_close(got[row], torch.clamp(mlp(model.gate, x)[0] / 6 + 0.5, 0, 1))
+
+
+def test_shared_path_refuses_windows_that_do_not_match() -> None:
+    model = model_for("mgpi")
+    obs, index, _ = windows(3)
+    with pytest.raises(ValueError, match=r"neighbour_index needs window batches: own_actions \(W, N, H, A\)"):
+        model(obs, neighbour_index=index[:1])  # 4-D observations, but the index of one window of two
+
+
+def test_social_pooling_averages_per_cell_and_drops_the_off_grid() -> None:
+    """Hand-placed neighbours (2 x 2 grid of 1 m cells): two share cell (0, 0), one is in
+    cell (1, 1), one is 5 m away (off the grid), one slot is padding."""
+    model = model_for("socpool")
+    H = 2
+    rel_pos = torch.zeros(1, 5, H, 2, dtype=torch.float64)
+    rel_pos[0, :, -1] = torch.tensor([[-0.5, -0.5], [-0.2, -0.9], [0.5, 0.5], [5.0, 0.0], [0.0, 0.0]])
+    rel_pos[0, :, 0] = torch.tensor([[0.3, 0.1], [-0.4, 0.2], [1.0, 0.0], [2.0, 2.0], [0.0, 0.0]])
+    rel_gaze = torch.zeros_like(rel_pos)
+    rel_gaze[..., 0] = 1.0
+    rel_gaze[0, 1, :, :] = torch.tensor([0.0, 1.0], dtype=torch.float64)
+    neighbour_actions = torch.nn.functional.one_hot(torch.tensor([[[1, 2], [3, 0], [4, 4], [5, 6], [0, 0]]]), A).double()
+    own_actions = torch.nn.functional.one_hot(torch.tensor([[2, 3]]), A).double()
+    mask = torch.tensor([[1.0, 1.0, 1.0, 1.0, 0.0]], dtype=torch.float64)
+    obs = type(windows(1)[0])(rel_gaze, rel_pos, neighbour_actions, own_actions, mask)
+    with torch.no_grad():
+        torch.testing.assert_close(model(obs)[0], reference_logits(model, obs_with_window(obs), 0, 0))
+
+
+def obs_with_window(obs):
+    """Sample observations ``(B, ...)`` as one window ``(1, B, ...)`` for :func:`reference_logits`."""
+    return type(obs)(*(field[None] for field in obs))
+
+
+def test_flop_count_by_hand() -> None:
+    from mgpi_agent.models import count_flops_per_sample
+
+    # h = 2, A = 3, H = 4: GRU(I) = H * 3h * (I + h) = 24 (I + 2): GRU(4) = 144, GRU(3) = 120;
+    # J = 2: Social-STM 2 * (144 + 120) = 528; gate 2 * (4 * 5 + 5) = 50; Self-STM 120;
+    # policy P_in * 7 + 7 * 3 with P_in = 2h (+ h with a Self-STM), or 3^2 * 2h (+ h) for socpool
+    multiply_adds = {
+        "mgpi": 528 + 50 + 120 + 6 * 7 + 21,
+        "nso": 528 + 50 + 4 * 7 + 21,
+        "sso": 120 + 2 * 7 + 21,
+        "eqpool": 528 + 120 + 6 * 7 + 21,
+        "socpool": 528 + 120 + 38 * 7 + 21,
+    }
+    for architecture, count in multiply_adds.items():
+        config = ModelConfig(architecture, n_actions=3, hidden_size=2, gate_hidden_size=5, policy_hidden_size=7,
+                             socpool_grid=3)
+        assert count_flops_per_sample(config, n_neighbours=2, history=4) == 2 * count, architecture
