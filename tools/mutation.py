@@ -66,6 +66,9 @@ MODULES: dict[str, tuple[str, tuple[str, ...], tuple[str, ...] | None]] = {
     ),
     "expert": ("social_party_env/core/expert.py", ("tests/test_rules.py",), None),
 }
+# extra pytest arguments per module: the networks' training tests take seconds per mutant
+# and test nothing the per-neighbour reference tests miss
+PYTEST_ARGS: dict[str, tuple[str, ...]] = {"networks": ("-k", "not learns_a_target")}
 PACKAGES = ("social_party_env", "mgpi_agent")
 
 
@@ -93,7 +96,7 @@ def write_setup_cfg(name: str, scratch: Path) -> None:
         "source_paths =\n    " + "\n    ".join(f"{p}/" for p in PACKAGES),
         f"only_mutate = {target}",
         "pytest_add_cli_args_test_selection =\n    " + "\n    ".join(present),
-        "pytest_add_cli_args =\n    -p\n    no:cacheprovider\n    -m\n    not slow",
+        "pytest_add_cli_args =\n    " + "\n    ".join(("-p", "no:cacheprovider", "-m", "not slow", *PYTEST_ARGS.get(name, ()))),
         "process_isolation = forkserver",
         "",
     ]

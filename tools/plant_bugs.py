@@ -83,8 +83,12 @@ def run(bug: str, train_set: DemoSet, test_set: DemoSet) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("bugs", nargs="*", default=["none", "gate", "own"], choices=["none", "gate", "own"])
+    parser.add_argument("bugs", nargs="*", help="none, gate and/or own (default: all three)")
     args = parser.parse_args(argv)
+    args.bugs = args.bugs or ["none", "gate", "own"]
+    unknown = sorted(set(args.bugs) - {"none", "gate", "own"})
+    if unknown:
+        parser.error(f"unknown bug(s) {unknown}: choose from none, gate, own")
     train_set, test_set = pairs()
     print("| bug | MGpi CE | SSO CE | expert CE | gap closed (> 25 %) | gate partner - stranger (> 0.5) |")
     print("|---|---|---|---|---|---|")
