@@ -171,7 +171,7 @@ def test_group_scores_by_hand() -> None:
 def test_group_scores_refuse_empty_inputs() -> None:
     from mgpi_agent.groups.metric import score_datasets, score_frames
 
-    with pytest.raises(ValueError, match="score_frames needs at least one frame"):
+    with pytest.raises(ValueError, match=r"^score_frames needs at least one frame$"):
         score_frames([], [])
-    with pytest.raises(ValueError, match="score_datasets needs at least one data set"):
+    with pytest.raises(ValueError, match=r"^score_datasets needs at least one data set$"):
         score_datasets({}, {})

@@ -109,8 +109,15 @@ def function_of(mutant: str) -> str:
     return mangled.split("ǁ")[-1] if "ǁ" in mangled else mangled[2:]
 
 
-def score(scratch: Path, functions: tuple[str, ...] | None) -> tuple[dict[str, int], list[str]]:
-    """Counts per mutmut status and the names of the surviving mutants (of ``functions``)."""
+def score(
+    scratch: Path, functions: tuple[str, ...] | None, rerun: list[str] | None = None
+) -> tuple[dict[str, int], list[str]]:
+    """Counts per mutmut status and the names of the surviving mutants (of ``functions``).
+
+    After a rerun of the survivors only (``rerun``), mutmut reports the other mutants as
+    "not checked": they were killed by the earlier run, by tests that are still there
+    (tests are only ever added), so they count as killed.
+    """
     out = subprocess.run(
         [sys.executable, "-m", "mutmut", "results", "--all", "true"],
         cwd=scratch, capture_output=True, text=True, check=True,
@@ -123,6 +130,8 @@ def score(scratch: Path, functions: tuple[str, ...] | None) -> tuple[dict[str, i
         mutant, status = (s.strip() for s in line.rsplit(":", 1))
         if functions is not None and function_of(mutant) not in functions:
             continue
+        if rerun is not None and status == "not checked" and mutant not in rerun:
+            status = "killed"
         counts[status] = counts.get(status, 0) + 1
         if status in ("survived", "no tests"):
             survivors.append(f"{mutant}: {status}")
@@ -165,7 +174,7 @@ def main(argv: list[str] | None = None) -> int:
                 [sys.executable, "-m", "mutmut", "run", "--max-children", str(args.max_children), *names],
                 cwd=scratch, env=env, stdout=log, stderr=subprocess.STDOUT, check=False,
             )
-        counts, survivors = score(scratch, MODULES[name][2])
+        counts, survivors = score(scratch, MODULES[name][2], names or None)
         (scratch / "survivors.txt").write_text("".join(f"{s}\n" for s in survivors))
         total = sum(counts.values())
         killed = counts.get("killed", 0) + counts.get("timeout", 0)
