@@ -17,6 +17,7 @@ nav:
   - Group identification: groups.md
   - Integrations: integrations.md
   - Performance: performance.md
+  - Testing: testing.md
   - Results: results.md
   - API reference: api.md
 

@@ -114,3 +114,81 @@ def test_same_seed_same_demonstrations_other_seed_other(tmp_path: Path) -> None:
         np.testing.assert_array_equal(x, y)
     assert any(x.shape != z.shape or not np.array_equal(x, z) for x, z in zip(a[2::4], c[2::4]))  # actions differ
     assert any(not np.array_equal(x, z) for x, z in zip(a[1::4], c[1::4]))  # and so do the gazes
+
+
+# --------------------------------------------------------------------------- dataset plumbing
+
+
+def test_dataset_sizes_and_batches(recorded) -> None:
+    dataset = WindowDataset(DemoSet(tuple(ep for ep, _ in recorded)), J, H)
+    assert len(dataset) == STEPS * (9 + 10)
+    assert dataset.mean_people == pytest.approx(9.5)  # 12 windows of 9 people, 12 of 10
+    assert dataset.windows_per_batch(19) == 2 and dataset.windows_per_batch(1) == 1
+    sizes = [b.size for b in dataset.window_batches(19)]
+    assert sizes == [18] * 6 + [20] * 6  # 2 windows (of 9, then of 10 people) per batch
+    drawn = torch.cat([b.index for b in dataset.batches(50, generator=torch.Generator().manual_seed(1))])
+    assert sorted(drawn.tolist()) == list(range(len(dataset))) and drawn.tolist() != sorted(drawn.tolist())
+    assert [b.size for b in dataset.batches(100)] == [100, 100, 28]
+    assert torch.cat([b.index for b in dataset.batches(100)]).tolist() == list(range(len(dataset)))
+    some = torch.tensor([5, 0])
+    assert dataset.window_batch(some).index.tolist() == [5, 0]
+
+
+def test_batch_logits_are_the_models_on_real_slots(recorded) -> None:
+    from mgpi_agent.models import ModelConfig, build_model
+
+    dataset = WindowDataset(DemoSet(tuple(ep for ep, _ in recorded)), J, H)
+    torch.manual_seed(0)
+    model = build_model(ModelConfig("mgpi", n_actions=dataset.n_actions, hidden_size=4)).eval()
+    windows = dataset.window_batch(torch.tensor([11, 12, 13]))  # the last of episode 0, two of episode 1
+    samples = dataset.batch(torch.arange(11 * 9, 12 * 9))  # episode 0, t = 11
+    with torch.no_grad():
+        logits = windows.logits(model)
+        torch.testing.assert_close(logits[:9], samples.logits(model), atol=1e-5, rtol=1e-5)
+    assert logits.shape == (9 + 10 + 10, dataset.n_actions) == (windows.size, dataset.n_actions)
+
+
+def fake_episode(source: str, layout: int, scenario: str = "static", n: int = 2, steps: int = 3) -> Episode:
+    return Episode(
+        positions=np.zeros((steps + 1, n, 2), np.float32), gazes=np.ones((steps + 1, n, 2), np.float32),
+        actions=np.zeros((steps + 1, n), np.int8), group_ids=np.zeros((steps + 1, n), np.int16),
+        expert_probs=np.full((steps, n, 6), 1 / 6, np.float32), scenario=scenario, layout_source=source,
+        layout_index=layout, seed=0, n_actions=6 if scenario == "static" else 7,
+    )
+
+
+def test_two_fold_split_by_hand() -> None:
+    from mgpi_agent.data import episode_layouts, two_fold_split
+
+    # source a: 3 layouts (both scenarios each), source b: 2 layouts
+    episodes = [fake_episode("a", k, s) for k in (0, 1, 2) for s in ("static", "dynamic")]
+    episodes += [fake_episode("b", k) for k in (7, 9)]
+    first, second = two_fold_split(DemoSet(tuple(episodes)), seed=3)
+    layouts = [episode_layouts(fold.episodes) for fold in (first, second)]
+    assert not layouts[0] & layouts[1] and len(first) + len(second) == len(episodes)
+    # a's odd layout goes to the fold with fewer layouts so far (fold 0, both empty); then b splits 1/1
+    assert [sum(src == "a" for src, _ in lay) for lay in layouts] == [2, 1]
+    assert [sum(src == "b" for src, _ in lay) for lay in layouts] == [1, 1]
+    for fold in (first, second):  # both scenarios of a layout stay together
+        for key in episode_layouts(fold.episodes):
+            assert sum(e.layout_key == key for e in fold) == (2 if key[0] == "a" else 1)
+    assert two_fold_split(DemoSet(tuple(episodes)), seed=3)[0].episodes == first.episodes
+    seeds = {tuple(sorted(episode_layouts(two_fold_split(DemoSet(tuple(episodes)), seed=s)[0].episodes))) for s in range(8)}
+    assert len(seeds) > 1  # the seed decides which layouts go where
+    # with two odd sources the second odd layout goes to the other fold: 3 + 2 layouts each
+    odd = episodes + [fake_episode("c", k) for k in (0, 1, 2)]
+    sizes = [len(episode_layouts(f.episodes)) for f in two_fold_split(DemoSet(tuple(odd)), seed=0)]
+    assert sizes == [4, 4]
+    with pytest.raises(ValueError, match="cannot split layout source 'b' into two folds: it has only 1 layout"):
+        two_fold_split(DemoSet((fake_episode("b", 7),)))
+
+
+def test_dataset_refuses_bad_inputs() -> None:
+    with pytest.raises(ValueError, match="^cannot build a WindowDataset from an empty demonstration set$"):
+        WindowDataset(DemoSet(()), J, H)
+    mixed = DemoSet((fake_episode("a", 0, "static"), fake_episode("a", 0, "dynamic")))
+    with pytest.raises(ValueError, match=r"mix scenarios \['dynamic', 'static'\] \(A = \[6, 7\]\): select one scenario"):
+        WindowDataset(mixed, J, H)
+    for bad_j, bad_h in ((0, 4), (3, 0)):
+        with pytest.raises(ValueError, match=f"need n_neighbours >= 1 and history >= 1, got J={bad_j}, H={bad_h}"):
+            WindowDataset(DemoSet((fake_episode("a", 0),)), bad_j, bad_h)
