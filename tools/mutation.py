@@ -151,7 +151,9 @@ def main(argv: list[str] | None = None) -> int:
     unknown = sorted(set(args.modules) - set(MODULES))
     if unknown:
         parser.error(f"unknown module(s) {unknown}; choose from {sorted(MODULES)}")
-    env = {**os.environ, "PYTHONPATH": "", "MPLBACKEND": "Agg"}
+    # one thread per process: --max-children is then the number of cores used
+    threads = {name: "1" for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
+    env = {**os.environ, **threads, "PYTHONPATH": "", "MPLBACKEND": "Agg"}
     env.pop("SOCIAL_PARTY_DATA", None)  # the data-set tests are not fast
     for name in args.modules:
         scratch = args.workdir / name
