@@ -130,6 +130,10 @@ def test_dataset_sizes_and_batches(recorded) -> None:
     assert sorted(drawn.tolist()) == list(range(len(dataset))) and drawn.tolist() != sorted(drawn.tolist())
     assert [b.size for b in dataset.batches(100)] == [100, 100, 28]
     assert torch.cat([b.index for b in dataset.batches(100)]).tolist() == list(range(len(dataset)))
+    # the order comes from the generator alone: the same seed gives the same order
+    for draw in (dataset.batches, dataset.window_batches):
+        orders = [torch.cat([b.index for b in draw(50, generator=torch.Generator().manual_seed(7))]) for _ in "ab"]
+        assert orders[0].tolist() == orders[1].tolist()
     some = torch.tensor([5, 0])
     assert dataset.window_batch(some).index.tolist() == [5, 0]
 
@@ -173,6 +177,14 @@ def test_two_fold_split_by_hand() -> None:
         for key in episode_layouts(fold.episodes):
             assert sum(e.layout_key == key for e in fold) == (2 if key[0] == "a" else 1)
     assert two_fold_split(DemoSet(tuple(episodes)), seed=3)[0].episodes == first.episodes
+    described = DemoSet(tuple(episodes), {"seed": 5}, "/demos")
+    folds = two_fold_split(described)
+    assert all(fold.config == {"seed": 5} and fold.path == "/demos" for fold in folds)
+    def keys(split):
+        return [episode_layouts(fold.episodes) for fold in split]
+
+    assert keys(folds) == keys(two_fold_split(described, seed=0))  # the default seed is 0
+    assert keys(folds) != keys(two_fold_split(described, seed=1))
     seeds = {tuple(sorted(episode_layouts(two_fold_split(DemoSet(tuple(episodes)), seed=s)[0].episodes))) for s in range(8)}
     assert len(seeds) > 1  # the seed decides which layouts go where
     # with two odd sources the second odd layout goes to the other fold: 3 + 2 layouts each
