@@ -14,6 +14,8 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
+from hand_reference import reference_observation  # noqa: E402
+
 from mgpi_agent.data import WindowDataset  # noqa: E402
 from mgpi_agent.demonstrations import DemoConfig, DemoSet, Episode, load_demonstrations, simulate  # noqa: E402
 from social_party_env import social_party_v0  # noqa: E402
@@ -74,6 +76,17 @@ def test_window_batches_equal_the_env_field_by_field(recorded) -> None:
             np.testing.assert_array_equal(batch.expert_probs[row, slot].numpy(), episode.expert_probs[t, slot])
             checked += 1
     assert checked == sum(ep.steps * ep.n_agents for ep in episodes)
+    # padded slots hold finite numbers too: NaN there would poison the gradients
+    assert all(bool(torch.isfinite(field).all()) for field in batch.observation)
+    assert batch.expert_probs.dtype == torch.float32 and batch.observation.rel_pos.dtype == torch.float32
+    # the neighbours the shared path gathers are the ranked neighbours, -1 for padding
+    for row in (0, 11, 12, 23):
+        k, t = dataset.windows[row].tolist()
+        episode = recorded[k][0]
+        for slot in range(episode.n_agents):
+            want = reference_observation(episode.positions, episode.gazes, episode.actions,
+                                         np.ones(episode.n_agents, bool), t, slot, J, H, dataset.n_actions)
+            assert batch.neighbour_index[row, slot].tolist() == want["neighbours"]
     # the real samples, in window order, are the dataset's samples
     assert batch.size == len(dataset)
 
@@ -136,6 +149,26 @@ def test_dataset_sizes_and_batches(recorded) -> None:
         assert orders[0].tolist() == orders[1].tolist()
     some = torch.tensor([5, 0])
     assert dataset.window_batch(some).index.tolist() == [5, 0]
+
+
+def test_dataset_attributes(recorded) -> None:
+    one = WindowDataset(DemoSet((recorded[1][0],)), 1, 1)  # J = H = 1 is allowed
+    assert (one.scenario, one.n_actions, one.episodes) == ("dynamic", 7, (("procedural", 1, 1),))
+    assert one.device == torch.device("cpu") and one.positions.dtype == torch.float32
+    assert one.positions.shape == (1, STEPS + 1, 10, 2) and one.expert_probs.shape == (1, STEPS, 10, 7)
+
+
+def test_window_batches_ask_the_model_for_the_shared_path(recorded) -> None:
+    dataset = WindowDataset(DemoSet(tuple(ep for ep, _ in recorded)), J, H)
+    batch = dataset.window_batch(torch.tensor([0, 20]))
+    seen = {}
+
+    def model(observation, neighbour_index=None):
+        seen["neighbour_index"] = neighbour_index
+        return torch.zeros(*observation.mask.shape[:2], dataset.n_actions)
+
+    assert batch.logits(model).shape == (9 + 10, dataset.n_actions)
+    assert seen["neighbour_index"] is batch.neighbour_index and batch.neighbour_index.shape == (2, 10, J)
 
 
 def test_batch_logits_are_the_models_on_real_slots(recorded) -> None:
