@@ -45,6 +45,23 @@ def test_classification_metrics_by_hand() -> None:
     assert got["gap_to_expert"] == pytest.approx(got["cross_entropy"] - expert_ce)
 
 
+def test_classification_metrics_types_and_empty_input() -> None:
+    pytest.importorskip("sklearn")
+    import warnings
+
+    from mgpi_agent.evaluate import classification_metrics
+
+    # targets read back from JSON are floats: they are still action indices
+    got = classification_metrics(PROBS, [0.0, 1.0, 0.0, 2.0], 4)
+    assert got["accuracy"] == pytest.approx(0.5)
+    assert all(type(count) is int for row in got["confusion"] for count in row)  # JSON-ready counts
+    with warnings.catch_warnings():  # the mean of no sample
+        warnings.simplefilter("ignore", RuntimeWarning)
+        empty = classification_metrics(np.zeros((0, 3)), np.zeros(0), 3)
+    assert math.isnan(empty["map"]) and empty["average_precision"] == [None, None, None]
+    assert empty["n_samples"] == 0 and empty["confusion"] == [[0] * 3] * 3
+
+
 def test_zero_probability_of_the_target_is_finite() -> None:
     pytest.importorskip("sklearn")
     from mgpi_agent.evaluate import classification_metrics
