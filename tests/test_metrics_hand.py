@@ -54,6 +54,8 @@ def test_classification_metrics_types_and_empty_input() -> None:
     # targets read back from JSON are floats: they are still action indices
     got = classification_metrics(PROBS, [0.0, 1.0, 0.0, 2.0], 4)
     assert got["accuracy"] == pytest.approx(0.5)
+    # the first three: arg-max 0, 0, 1 against 0, 1, 0 (0.5 above is also 1 - 0.5)
+    assert classification_metrics(PROBS[:3], TARGETS[:3], 4)["accuracy"] == pytest.approx(1 / 3)
     assert all(type(count) is int for row in got["confusion"] for count in row)  # JSON-ready counts
     with warnings.catch_warnings():  # the mean of no sample
         warnings.simplefilter("ignore", RuntimeWarning)
