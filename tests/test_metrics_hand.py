@@ -145,6 +145,11 @@ def test_stats_distance_by_hand() -> None:
     assert got["transition_tv_per_action"] == [1.0, 0.0, None]
     assert got["transition_rows_compared"] == 2
     assert stats_distance(a, a)["action_tv"] == 0 and stats_distance(a, a)["transition_tv"] == 0
+    # one-step rows count; a row left in only one of the two is not compared
+    c = {**a, "transition_counts": [[1, 0, 0], [1, 1, 0], [0, 0, 0]]}
+    d = {**b, "transitions": [[0, 1, 0], [0, 0, 0], [0, 0, 1]], "transition_counts": [[0, 1, 0], [0, 0, 0], [0, 0, 1]]}
+    one = stats_distance(c, d)
+    assert (one["transition_tv"], one["transition_tv_per_action"], one["transition_rows_compared"]) == (1.0, [1.0, None, None], 1)
     never = {**a, "transition_counts": [[0] * 3] * 3}
     assert stats_distance(never, b)["transition_tv"] is None
 
