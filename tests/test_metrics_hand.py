@@ -89,6 +89,8 @@ def test_trajectory_stats_by_hand() -> None:
     stats = trajectory_stats([{"actions": CONVERSATION, "group_ids": np.zeros_like(CONVERSATION)}], 7)
     assert stats["samples"] == 18  # steps 1..6 of 3 people
     assert stats["action_counts"] == [4, 9, 2, 2, 0, 1, 0]
+    counts = stats["action_counts"] + [c for row in stats["transition_counts"] for c in row]
+    assert all(type(c) is int for c in counts)  # JSON-ready counts, not 4.0
     np.testing.assert_allclose(stats["action_frequencies"], np.array([4, 9, 2, 2, 0, 1, 0]) / 18)
     # talkers per step 1..6: 1, 1, 1, 1, 2 (addresser and responder), 1
     assert stats["group_steps"] == 6
