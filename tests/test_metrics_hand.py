@@ -104,6 +104,34 @@ def test_trajectory_stats_by_hand() -> None:
     np.testing.assert_allclose(stats["transitions"][S], [0.5, 0.25, 0, 0.25, 0, 0, 0])
     assert stats["transition_counts"][SA] == [0, 1, 0, 1, 0, 0, 0]
     assert stats["transitions"][M] == [0.0] * 7  # never left: a zero row, not NaN
+    assert stats["transitions"][R] == [1.0, 0, 0, 0, 0, 0, 0]  # left once, to SPEAKING
+    assert stats["action_names"] == ["speaking", "listening", "distracted", "strongly_addressing",
+                                     "weakly_addressing", "responding", "moving"]
+    as_floats = trajectory_stats([{"actions": CONVERSATION.astype(float), "group_ids": np.zeros((7, 3))}], 7)
+    assert as_floats == stats  # values read back from JSON are floats
+
+
+def test_moves_joins_and_runs_cut_by_the_start() -> None:
+    actions = np.array(
+        [
+            [D, M, L, L],  # walks from step 1, joins group 1 at step 2
+            [M, M, M, M],  # already walking at step 0: not a move started here
+            [D, D, D, M],  # starts walking at step 3
+            [S, SA, SA, L],  # a turn cut by the start, handed over; then addressing for 2 steps
+        ]
+    ).T
+    groups = np.array([[0, 0, 1, 1], [1, 1, 1, 1], [2, 2, 2, 2], [3, 3, 3, 3]]).T
+    stats = trajectory_stats([{"actions": actions, "group_ids": groups}], 7)
+    assert stats["action_counts"] == [0, 3, 2, 2, 0, 0, 5]
+    assert (stats["moves_per_episode"], stats["joins_per_episode"]) == (2.0, 1.0)
+    assert (stats["turns"], stats["mean_turn_length"]) == (0, None)
+    assert (stats["addressing_runs"], stats["mean_response_delay"]) == (1, 2.0)
+    # nobody ever has another participant in their group: no step is scored
+    assert stats["group_steps"] == 0
+    assert stats["one_talker_fraction"] is None and stats["no_talker_fraction"] is None
+    assert stats["many_talkers_fraction"] is None
+    static = trajectory_stats([{"actions": np.array([[L], [S]]), "group_ids": np.zeros((2, 1))}], 6)
+    assert static["action_frequencies"] == [1.0, 0, 0, 0, 0, 0] and len(static["action_names"]) == 6
 
 
 def test_moves_joins_and_groups_too_small_to_score() -> None:
@@ -125,7 +153,7 @@ def test_moves_joins_and_groups_too_small_to_score() -> None:
 
 
 def test_trajectory_stats_needs_an_episode() -> None:
-    with pytest.raises(ValueError, match="at least one episode"):
+    with pytest.raises(ValueError, match="^trajectory_stats needs at least one episode$"):
         trajectory_stats([], 7)
 
 
