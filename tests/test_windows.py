@@ -154,7 +154,8 @@ def test_dataset_sizes_and_batches(recorded) -> None:
 def test_dataset_attributes(recorded) -> None:
     one = WindowDataset(DemoSet((recorded[1][0],)), 1, 1)  # J = H = 1 is allowed
     assert (one.scenario, one.n_actions, one.episodes) == ("dynamic", 7, (("procedural", 1, 1),))
-    assert one.device == torch.device("cpu") and one.positions.dtype == torch.float32
+    assert one.device == torch.device("cpu")
+    assert one.positions.dtype == one.gazes.dtype == one.expert_probs.dtype == torch.float32
     assert one.positions.shape == (1, STEPS + 1, 10, 2) and one.expert_probs.shape == (1, STEPS, 10, 7)
 
 
