@@ -61,18 +61,21 @@ def pairs() -> tuple[DemoSet, DemoSet]:
     return DemoSet(tuple(episodes[:6])), DemoSet(tuple(episodes[6:]))
 
 
-def run(bug: str, train_set: DemoSet, test_set: DemoSet) -> str:
+def run(bug: str, train_set: DemoSet, test_set: DemoSet, J: int = PAIR_J) -> str:
     Policy.kpm_gate = gate_ignored if bug == "gate" else REAL_GATE
     Policy._shared_conversational_messages = own_history if bug == "own" else REAL_SHARED
     results = {}
     for arch in ("mgpi", "sso"):
-        config = TrainConfig(architecture=arch, n_neighbours=PAIR_J, history=PAIR_H, hidden_size=16,
+        config = TrainConfig(architecture=arch, n_neighbours=J, history=PAIR_H, hidden_size=16,
                              batch_size=512, epochs=5, learning_rate=1e-2, progress=False)
         model = train(config, train_set).model
-        results[arch] = (evaluate(model, test_set, PAIR_J, PAIR_H), model)
+        results[arch] = (evaluate(model, test_set, J, PAIR_H), model)
     (mgpi, model), (sso, _) = results["mgpi"], results["sso"]
     closed = (sso["cross_entropy"] - mgpi["cross_entropy"]) / (sso["cross_entropy"] - sso["expert_cross_entropy"])
-    dataset = WindowDataset(test_set, PAIR_J, PAIR_H)
+    if J < 2:  # no stranger among the neighbours
+        return (f"| {bug} | {mgpi['cross_entropy']:.4f} | {sso['cross_entropy']:.4f} | "
+                f"{sso['expert_cross_entropy']:.4f} | {closed:.1%} | – |")
+    dataset = WindowDataset(test_set, J, PAIR_H)
     batch = dataset.window_batch(torch.arange(len(dataset.windows)))
     with torch.no_grad():  # the gate as trained, whatever the forward pass did with it
         gate = REAL_GATE(model, batch.observation.rel_gaze[..., -1, :], batch.observation.rel_pos[..., -1, :])[batch.valid]
@@ -84,6 +87,7 @@ def run(bug: str, train_set: DemoSet, test_set: DemoSet) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("bugs", nargs="*", help="none, gate and/or own (default: all three)")
+    parser.add_argument("--neighbours", type=int, default=PAIR_J, help=f"J (the tests: {PAIR_J})")
     args = parser.parse_args(argv)
     args.bugs = args.bugs or ["none", "gate", "own"]
     unknown = sorted(set(args.bugs) - {"none", "gate", "own"})
@@ -93,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     print("| bug | MGpi CE | SSO CE | expert CE | gap closed (> 25 %) | gate partner - stranger (> 0.5) |")
     print("|---|---|---|---|---|---|")
     for bug in args.bugs:
-        print(run(bug, train_set, test_set), flush=True)
+        print(run(bug, train_set, test_set, args.neighbours), flush=True)
     return 0
 
 
