@@ -140,7 +140,7 @@ def test_kpm_gate_is_the_written_out_formula() -> None:
 def test_shared_path_refuses_windows_that_do_not_match() -> None:
     model = model_for("mgpi")
     obs, index, _ = windows(3)
-    with pytest.raises(ValueError, match=r"neighbour_index needs window batches: own_actions \(W, N, H, A\)"):
+    with pytest.raises(ValueError, match=r"^neighbour_index needs window batches: own_actions \(W, N, H, A\) and "):
         model(obs, neighbour_index=index[:1])  # 4-D observations, but the index of one window of two
 
 
@@ -185,3 +185,28 @@ def test_flop_count_by_hand() -> None:
         config = ModelConfig(architecture, n_actions=3, hidden_size=2, gate_hidden_size=5, policy_hidden_size=7,
                              socpool_grid=3)
         assert count_flops_per_sample(config, n_neighbours=2, history=4) == 2 * count, architecture
+
+
+@pytest.mark.parametrize("architecture", sorted(ARCHITECTURES))
+def test_a_single_neighbour_alone_in_the_batch(architecture: str) -> None:
+    """One observer with one real neighbour (the batch's only neighbour row): the mean over
+    real neighbours divides by 1, and that one row is encoded."""
+    model = model_for(architecture)
+    rng = np.random.default_rng(3)
+    positions = torch.as_tensor(rng.normal(size=(1, 3, 2, 2)))
+    gazes = torch.nn.functional.normalize(torch.as_tensor(rng.normal(size=(1, 3, 2, 2))), dim=-1)
+    actions = torch.as_tensor(rng.integers(0, A, size=(1, 3, 2)))
+    obs = observe_with_neighbours(positions, gazes, actions, torch.ones(1, 2, dtype=torch.bool),
+                                  n_neighbours=3, n_actions=A, observers=torch.tensor([[0]]))[0]
+    obs = type(obs)(*(field.double() for field in obs))
+    assert obs.mask.sum() == 1
+    with torch.no_grad():
+        torch.testing.assert_close(model(obs)[0, 0], reference_logits(model, obs, 0, 0), atol=1e-10, rtol=1e-10)
+
+
+def test_unused_modules_are_none_and_the_gate_error_names_the_gated() -> None:
+    sso = model_for("sso")
+    assert sso.nonverbal_encoder is None and sso.conversational_encoder is None and sso.gate is None
+    assert model_for("nso").self_encoder is None
+    with pytest.raises(Exception, match=r"^architecture 'sso' has no KPM gate; only \['mgpi', 'nso'\] have one$"):
+        sso.kpm_gate(torch.zeros(1, 2), torch.zeros(1, 2))
