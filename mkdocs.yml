@@ -20,6 +20,7 @@ nav:
   - Integrations: integrations.md
   - Performance: performance.md
   - Scaling out: scale.md
+  - Testing: testing.md
   - Results: results.md
   - Architecture: architecture.md
   - API reference: api.md
