@@ -45,7 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from social_party_env import social_party_v0
-from social_party_env.files import atomic_path, write_text_atomic
+from social_party_env.files import atomic_path, write_text
 from social_party_env.scoring import Policy, expert_policy, mean_expert_reward, random_policy
 from social_party_env.wrappers import pad_agents_v0
 
@@ -183,7 +183,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, float]:
     with atomic_path(args.out / "sb3_ppo_reward.png") as temporary:  # never half a figure
         fig.savefig(temporary, dpi=100, format="png")
     plt.close(fig)
-    write_text_atomic(
+    write_text(
         args.out / "sb3_ppo_results.json",
         json.dumps({**results, "curve": callback.curve, "args": {k: str(v) for k, v in vars(args).items()}}, indent=1)
     )

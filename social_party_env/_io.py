@@ -22,7 +22,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
 
-__all__ = ["FILE_MODE", "atomic_write", "remove_stale_temporaries", "write_json", "write_text"]
+__all__ = ["FILE_MODE", "atomic_path", "atomic_write", "remove_stale_temporaries", "write_json", "write_text"]
 
 #: Permissions of every file written (owner read/write, everyone read).
 FILE_MODE = 0o644
@@ -45,15 +45,41 @@ def remove_stale_temporaries(path: str | os.PathLike[str]) -> list[Path]:
     removed = []
     if not path.parent.is_dir():
         return removed
-    for candidate in path.parent.glob(f".{path.name}.*{_SUFFIX}"):
-        parts = candidate.name[len(path.name) + 2 : -len(_SUFFIX)].split(".")
-        if len(parts) != 2 or not parts[0].isdigit():
+    for candidate in path.parent.glob(f".{path.name}.*{_SUFFIX}*"):
+        # .NAME.PID.RANDOM.tmp, or .NAME.PID.RANDOM.tmp.SUFFIX from atomic_path
+        parts = candidate.name[len(path.name) + 2 :].split(".")
+        if len(parts) < 3 or not parts[0].isdigit() or parts[2] != _SUFFIX[1:]:
             continue
         pid = int(parts[0])
         if pid != os.getpid() and not _process_alive(pid):
             candidate.unlink(missing_ok=True)
             removed.append(candidate)
     return removed
+
+
+def _temporary_for(path: Path, suffix: str = "") -> Path:
+    """A new temporary file next to ``path`` (the stale ones of killed runs removed first)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    remove_stale_temporaries(path)
+    descriptor, name = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}.", suffix=_SUFFIX + suffix, dir=path.parent)
+    os.close(descriptor)
+    return Path(name)
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
+    """A temporary path next to ``path`` for writers that want a file name (matplotlib,
+    imageio); on a clean exit the file replaces ``path`` (mode 0644), on an exception it
+    is removed and ``path`` is left as it was. The temporary name ends with ``path``'s
+    suffix, so writers that pick a format from the name still work."""
+    path = Path(path)
+    temporary = _temporary_for(path, path.suffix)
+    try:
+        yield temporary
+        os.chmod(temporary, FILE_MODE)
+        os.replace(temporary, path)
+    finally:
+        temporary.unlink(missing_ok=True)
 
 
 @contextlib.contextmanager
@@ -67,15 +93,10 @@ def atomic_write(path: str | os.PathLike[str], mode: str = "wb", encoding: str |
     if mode not in ("wb", "w"):
         raise ValueError(f"atomic_write mode must be 'wb' or 'w', got {mode!r}")
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    remove_stale_temporaries(path)
-    descriptor, temporary_name = tempfile.mkstemp(
-        prefix=f".{path.name}.{os.getpid()}.", suffix=_SUFFIX, dir=path.parent
-    )
-    temporary = Path(temporary_name)
+    temporary = _temporary_for(path)
     try:
         text = {"encoding": encoding or "utf-8"} if mode == "w" else {}
-        with os.fdopen(descriptor, mode, **text) as handle:
+        with open(temporary, mode, **text) as handle:
             os.fchmod(handle.fileno(), FILE_MODE)
             yield handle
             handle.flush()

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from social_party_env.files import atomic_path
+from social_party_env._io import atomic_path
 
 
 def _check_frames(frames: Sequence[np.ndarray]) -> np.ndarray:

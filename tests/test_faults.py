@@ -346,15 +346,13 @@ def test_statistics_help_shows_defaults(capsys) -> None:
 def test_result_files_are_atomic_with_ordinary_permissions(tmp_path: Path) -> None:
     import stat
 
-    from social_party_env.files import atomic_path, write_text_atomic
+    from social_party_env.files import FILE_MODE, atomic_path, write_text
     from social_party_env.video import save_video
 
-    umask = os.umask(0)
-    os.umask(umask)
-    written = [write_text_atomic(tmp_path / "a.json", "{}"),
+    written = [write_text(tmp_path / "a.json", "{}"),
                save_video([np.zeros((16, 16, 3), np.uint8)] * 2, tmp_path / "b.gif")]
     for path in written:
-        assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~umask  # as open() would, not mkstemp's 0600
+        assert stat.S_IMODE(path.stat().st_mode) == FILE_MODE == 0o644  # not mkstemp's 0600
     with pytest.raises(RuntimeError, match="killed"):
         with atomic_path(tmp_path / "a.json") as temporary:
             temporary.write_text("half a fi")

@@ -65,12 +65,26 @@ def test_back_to_back_is_not_a_group() -> None:
     assert paper(positions, orientations).tolist() == [0, 1]
     # the same two people turned to face each other are a group
     assert paper(positions, orientations + np.pi).tolist() == [0, 0]
-    # the default detector (average linkage, a lenient threshold that suits noisy real
-    # orientations) keeps two conversing pairs standing back to back apart
-    pairs = np.array([[-0.8, 0.0], [0.0, 0.0], [0.7, 0.0], [1.5, 0.0]])
-    assert detect_groups(pairs, np.array([0.0, np.pi, 0.0, np.pi])).tolist() == [0, 0, 1, 1]
     assert detect_groups(positions, orientations + np.pi).tolist() == [0, 0]
     assert detect_groups(positions + [[0.0, 0.0], [1.5, 0.0]], orientations).tolist() == [0, 1]
+
+
+BACK_TO_BACK_PAIRS = np.array([[-0.8, 0.0], [0.0, 0.0], [0.7, 0.0], [1.5, 0.0]]), np.array([0.0, np.pi, 0.0, np.pi])
+
+
+def test_the_attentive_gate_keeps_back_to_back_pairs_apart() -> None:
+    from mgpi_agent.groups.gate import ATTENTIVE_GATE_PATH, NumpyKPMGate
+
+    # average linkage with a lenient threshold (it suits noisy real orientations) keeps two
+    # conversing pairs standing back to back apart, with v0.1's gate
+    gate = NumpyKPMGate.load(ATTENTIVE_GATE_PATH)
+    assert detect_groups(*BACK_TO_BACK_PAIRS, gate=gate).tolist() == [0, 0, 1, 1]
+
+
+@pytest.mark.xfail(strict=True, reason="the gate trained under the paper's rules merges two conversing pairs "
+                   "standing back to back (docs/groups.md: its gaze cue is weaker); v0.1's gate does not")
+def test_the_default_gate_keeps_back_to_back_pairs_apart() -> None:
+    assert detect_groups(*BACK_TO_BACK_PAIRS).tolist() == [0, 0, 1, 1]
 
 
 # --------------------------------------------------------------------------- bad input

@@ -27,7 +27,7 @@ TARGETS = np.array([0, 1, 0, 2])  # action 3 never demonstrated
 
 def test_classification_metrics_by_hand() -> None:
     pytest.importorskip("sklearn")
-    from mgpi_agent.evaluate import classification_metrics
+    from mgpi_agent.metrics import classification_metrics
 
     expert = np.array([[0.5, 0.5, 0, 0], [0.25, 0.75, 0, 0], [1, 0, 0, 0], [0, 0, 1, 0]])
     got = classification_metrics(PROBS, TARGETS, 4, expert_probs=expert)
@@ -49,7 +49,7 @@ def test_classification_metrics_types_and_empty_input() -> None:
     pytest.importorskip("sklearn")
     import warnings
 
-    from mgpi_agent.evaluate import classification_metrics
+    from mgpi_agent.metrics import classification_metrics
 
     # targets read back from JSON are floats: they are still action indices
     got = classification_metrics(PROBS, [0.0, 1.0, 0.0, 2.0], 4)
@@ -66,7 +66,7 @@ def test_classification_metrics_types_and_empty_input() -> None:
 
 def test_zero_probability_of_the_target_is_finite() -> None:
     pytest.importorskip("sklearn")
-    from mgpi_agent.evaluate import classification_metrics
+    from mgpi_agent.metrics import classification_metrics
 
     got = classification_metrics(np.array([[1.0, 0.0], [0.5, 0.5]]), np.array([1, 1]), 2)
     assert got["cross_entropy"] == pytest.approx((-math.log(1e-12) - math.log(0.5)) / 2)
@@ -162,14 +162,21 @@ def test_stats_distance_by_hand() -> None:
         "action_frequencies": [0.5, 0.5, 0.0],
         "transitions": [[1, 0, 0], [0.5, 0.5, 0], [0, 0, 0]],
         "transition_counts": [[2, 0, 0], [1, 1, 0], [0, 0, 0]],
+        "turn_length_counts": [0, 2, 2], "response_delay_counts": [1, 0],
+        "group_size_distribution": [[1.0, 0.0], [0.5, 0.5]],
     }
     b = {
         "action_frequencies": [0.25, 0.25, 0.5],
         "transitions": [[0, 1, 0], [0.5, 0.5, 0], [0, 0, 1]],
         "transition_counts": [[0, 3, 0], [2, 2, 0], [0, 0, 1]],
+        "turn_length_counts": [0, 4, 0], "response_delay_counts": [1, 0],
+        "group_size_distribution": [[0.0, 1.0], [0.5, 0.5]],
     }
     got = stats_distance(a, b)
     assert got["action_tv"] == pytest.approx(0.5)
+    # turn lengths 50/50 against all at the first: TV 0.5; delays equal; group sizes (1 + 0) / 2
+    assert got["turn_length_tv"] == pytest.approx(0.5) and got["response_delay_tv"] == 0
+    assert got["group_size_tv"] == pytest.approx(0.5)
     # rows 0 (TV 1) and 1 (TV 0) are compared; row 2 is never left in a
     assert got["transition_tv"] == pytest.approx(0.5)
     assert got["transition_tv_per_action"] == [1.0, 0.0, None]

@@ -142,9 +142,12 @@ def test_random_windows_equal_the_loop_reference(seed: int) -> None:
 
 
 def three_in_a_group(scenario: str):
-    """Speaker 0 at the origin, listeners 1 at (2, 0) and 2 at (0, 2), none looking at anyone."""
+    """Speaker 0 at the origin, listeners 1 at (2, 0) and 2 at (0, 2), none looking at anyone.
+
+    The attentive rules, whose listeners look at the speaker (the paper's keep their own
+    look-at points: tests/test_rules_paper.py)."""
     layout = Layout(positions=[[0, 0], [2, 0], [0, 2]], orientations=[0.0, np.pi / 2, 0.0], group_ids=[0, 0, 0])
-    params = WorldParams(scenario=scenario)
+    params = WorldParams(scenario=scenario, rules="attentive")
     world = initial(layout, params, np.random.default_rng(0))
     actions = np.array([Action.SPEAKING, Action.LISTENING, Action.LISTENING], dtype=np.int64)
     world = replace(world, actions=actions, steps_in_action=np.array([3, 5, 5]))

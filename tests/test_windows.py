@@ -27,7 +27,7 @@ J, H, STEPS = 3, 4, 12
 def record(env, layout: int, seed: int, episode: int):
     """Run the expert; return an :class:`Episode` and what the env showed at each step."""
     observations, infos = env.reset(seed=seed, options={"layout": layout})
-    world = env.world
+    world = env.people  # the people: invisible partners are no agents
     slots = {a: int(a.split("_")[1]) for a in env.agents}
     positions, gazes, actions = [world.positions], [world.gazes], [world.actions]
     probs, shown = [], []
@@ -35,9 +35,9 @@ def record(env, layout: int, seed: int, episode: int):
         shown.append({slots[a]: observations[a] for a in env.agents})
         probs.append(env.expert_action_probs())
         observations, _, _, _, infos = env.step({a: infos[a]["expert_action"] for a in env.agents})
-        positions.append(env.world.positions)
-        gazes.append(env.world.gazes)
-        actions.append(env.world.actions)
+        positions.append(env.people.positions)
+        gazes.append(env.people.gazes)
+        actions.append(env.people.actions)
     arrays = {
         "positions": np.array(positions, np.float32), "gazes": np.array(gazes, np.float32),
         "actions": np.array(actions, np.int8), "group_ids": np.zeros((STEPS + 1, world.n_agents), np.int16),

@@ -23,11 +23,11 @@ import torch
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests"))
 
+from mgpi_agent.evaluate import evaluate  # noqa: E402
 from test_learner import PAIR_H, PAIR_J, pair_layouts  # noqa: E402
 
 from mgpi_agent.data import WindowDataset  # noqa: E402
 from mgpi_agent.demonstrations import DemoSet, Episode, run_episode  # noqa: E402
-from mgpi_agent.evaluate import evaluate  # noqa: E402
 from mgpi_agent.models import networks  # noqa: E402
 from mgpi_agent.train import TrainConfig, train  # noqa: E402
 from social_party_env import social_party_v0  # noqa: E402

@@ -39,6 +39,7 @@ from mgpi_agent._cli import csv_ints as _csv_ints
 from mgpi_agent._cli import csv_strs as _csv_strs
 from mgpi_agent._cli import report_json as _report
 from mgpi_agent.launch import add_launch_options, launch_config
+from social_party_env._io import write_text
 
 __all__ = ["add_groups", "read_scene", "train_default_out"]
 
@@ -278,7 +279,7 @@ def run_table(args: argparse.Namespace) -> int:
     results["command"] = "mgpi " + shlex.join(sys.argv[1:]) if sys.argv else ""
     print(results["markdown"])
     if args.markdown:
-        Path(args.markdown).write_text(results["markdown"])
+        write_text(args.markdown, results["markdown"])
     _report(args, results)
     return 0
 

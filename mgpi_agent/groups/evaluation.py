@@ -66,6 +66,7 @@ from mgpi_agent.groups.metric import (
     GroupScores,
     score_frames,
 )
+from social_party_env._io import atomic_path
 
 __all__ = [
     "DATASET_LABELS",
@@ -485,7 +486,7 @@ def plot_over_time(over_time: OverTime, path: str | os.PathLike[str], title: str
     ax.set_title(title or f"Group identification over time, {over_time.n_episodes} dynamic episodes")
     fig.tight_layout()
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
+    with atomic_path(path) as temporary:
+        fig.savefig(temporary)
     plt.close(fig)
     return path

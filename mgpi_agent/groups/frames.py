@@ -25,12 +25,13 @@ from __future__ import annotations
 import csv
 import io
 import os
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from social_party_env._io import write_text
 
 __all__ = [
     "GROUPS_CSV",
@@ -215,17 +216,6 @@ def read_csv_folder(
     return frames
 
 
-def _write_text_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    descriptor, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(descriptor, "w", encoding="utf-8", newline="") as handle:
-            handle.write(text)
-        os.replace(temporary, path)
-    finally:
-        Path(temporary).unlink(missing_ok=True)
-
-
 def mat_to_csv(
     path: str | os.PathLike[str], out: str | os.PathLike[str], orientation: str | None = None
 ) -> tuple[Path, Path]:
@@ -246,8 +236,8 @@ def mat_to_csv(
             for pid in members:
                 groups_writer.writerow([k, g, pid])
     out = Path(out)
-    _write_text_atomic(out / PEOPLE_CSV, people.getvalue())
-    _write_text_atomic(out / GROUPS_CSV, groups.getvalue())
+    write_text(out / PEOPLE_CSV, people.getvalue())
+    write_text(out / GROUPS_CSV, groups.getvalue())
     return out / PEOPLE_CSV, out / GROUPS_CSV
 
 

@@ -10,13 +10,14 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from social_party_env._io import write_text
 
 GATE_FILE_FORMAT = "social-party-kpm-gate"
 GATE_FILE_VERSION = 1
@@ -97,15 +98,7 @@ class NumpyKPMGate:
             "output_bias": self.output_bias.tolist(),
             "metadata": self.metadata,
         }
-        path.parent.mkdir(parents=True, exist_ok=True)
-        handle, temp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(handle, "w") as file:
-                json.dump(payload, file, indent=1)
-            os.replace(temp, path)
-        except BaseException:
-            Path(temp).unlink(missing_ok=True)
-            raise
+        write_text(path, json.dumps(payload, indent=1))
         return path
 
     @classmethod
@@ -133,8 +126,12 @@ class NumpyKPMGate:
             raise ValueError(f"{path}: gate file lacks field {error}") from error
 
 
-#: Where the shipped default gate lives (trained by ``mgpi groups train-default``).
+#: Where the shipped default gate lives (trained by ``mgpi groups train-default`` under the
+#: paper's rules, the default).
 DEFAULT_GATE_PATH = Path(__file__).resolve().parents[1] / "weights" / "kpm_gate_default.json"
+#: Version 0.1's shipped gate, trained the same way under the ``attentive`` rules (kept: it
+#: scores higher on the real sets, docs/groups.md); ``NumpyKPMGate.load(ATTENTIVE_GATE_PATH)``.
+ATTENTIVE_GATE_PATH = DEFAULT_GATE_PATH.with_name("kpm_gate_attentive.json")
 
 
 @lru_cache(maxsize=1)

@@ -50,6 +50,7 @@ from mgpi_agent.demonstrations import (
 )
 from mgpi_agent.groups import evaluation as ev
 from mgpi_agent.groups.gate import NumpyKPMGate
+from social_party_env._io import write_text
 
 __all__ = [
     "PAPER_TABLE3",
@@ -457,7 +458,7 @@ def _write_results(run: _Run, over_time: dict[str, Any] | None) -> dict[str, Any
                "n_eps_frames": len(run.eps_frames)}
     results["markdown"] = render_table(results)
     write_json_atomic(run.work / "results.json", results)
-    (run.work / "table.md").write_text(results["markdown"])
+    write_text(run.work / "table.md", results["markdown"])
     return results
 
 

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -40,6 +39,7 @@ import numpy as np
 from mgpi_agent.groups.detector import validate_frame
 from mgpi_agent.groups.frames import Frame
 from mgpi_agent.groups.gate import NumpyKPMGate
+from social_party_env._io import atomic_write
 from social_party_env.core.observation import pairwise_relative
 
 __all__ = [
@@ -175,15 +175,9 @@ class TrainingRun:
     def save(self, model: Any, optimiser: Any, epoch: int) -> None:
         import torch
 
-        self.folder.mkdir(parents=True, exist_ok=True)
-        handle, temporary = tempfile.mkstemp(dir=self.folder, prefix=".checkpoint.", suffix=".tmp")
-        os.close(handle)
-        try:
+        with atomic_write(self.checkpoint) as handle:
             torch.save({"model": model.state_dict(), "optimiser": optimiser.state_dict(),
-                        "epoch": epoch, "history": self.history}, temporary)
-            os.replace(temporary, self.checkpoint)
-        finally:
-            Path(temporary).unlink(missing_ok=True)
+                        "epoch": epoch, "history": self.history}, handle)
         with open(self.folder / "train.log", "a", encoding="utf-8") as handle_log:
             handle_log.write(json.dumps(self.history[-1]) + "\n")
 
