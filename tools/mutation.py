@@ -49,22 +49,28 @@ MODULES: dict[str, tuple[str, tuple[str, ...], tuple[str, ...] | None]] = {
         ),
         None,
     ),
-    "evaluate": (
-        "mgpi_agent/evaluate.py",
+    "metrics": (
+        "mgpi_agent/metrics.py",
         ("tests/test_metrics_hand.py",),
-        ("classification_metrics",),
+        ("classification_metrics", "mean_recall"),
     ),
     "rollout": (
         "mgpi_agent/rollout.py",
         ("tests/test_metrics_hand.py",),
         ("_runs", "_episode_counts", "_mean", "trajectory_stats", "stats_distance"),
     ),
-    "world": (
-        "social_party_env/core/world.py",
+    "paper": ("social_party_env/core/paper.py", ("tests/test_rules_paper.py",), None),
+    "attentive": (
+        "social_party_env/core/attentive.py",
         ("tests/test_rules.py", "tests/test_observation_hand.py"),
         None,
     ),
-    "expert": ("social_party_env/core/expert.py", ("tests/test_rules.py",), None),
+    "state": (
+        "social_party_env/core/state.py",
+        ("tests/test_rules_paper.py", "tests/test_rules.py", "tests/test_observation_hand.py"),
+        None,
+    ),
+    "expert": ("social_party_env/core/expert.py", ("tests/test_rules_paper.py", "tests/test_rules.py"), None),
 }
 # extra pytest arguments per module: the networks' training tests take seconds per mutant
 # and test nothing the per-neighbour reference tests miss
