@@ -57,6 +57,14 @@ from mgpi_agent.demonstrations import (
     load_demonstrations,
     write_episode,
 )
+from mgpi_agent.launch import (
+    GridError,
+    Task,
+    add_launch_options,
+    launch_config,
+    run_tasks,
+    stderr_log,
+)
 from mgpi_agent.metrics import evaluate
 from mgpi_agent.policy import MGpiPolicy
 from mgpi_agent.recorder import record_episode
@@ -331,15 +339,45 @@ def add_dagger(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--initial-checkpoint", default=None,
                         help="round 0's policy (a behaviour-cloning checkpoint); default: train it here")
     parser.add_argument("--data-dir", default=None, help="folder of the data sets (default: $SOCIAL_PARTY_DATA)")
+    parser.add_argument("--seeds", type=_cli.csv_ints, default=None,
+                        help="a seed sweep: one DAgger per training seed, in OUT/seedS, each an independent "
+                        "task of the launcher (default: the one run of --seed, in OUT)")
     _cli.add_options(parser, DaggerConfig, DaggerConfig(), exclude=("train.out_dir",))
+    add_launch_options(parser)
     _cli.add_json_option(parser)
     parser.set_defaults(func=run_dagger)
+
+
+def _dagger_task(config: DaggerConfig, demos: str, out: str, initial: str | None,
+                 data_dir: str | None) -> list[dict[str, Any]]:
+    return dagger(config, demos, out, initial, data_dir)
+
+
+def _seed_sweep(args: argparse.Namespace, config: DaggerConfig) -> dict[str, list[dict[str, Any]]]:
+    """One DAgger per seed of ``args.seeds`` through the launcher; ``{seedS: summaries}``."""
+    tasks = [
+        Task(f"seed{seed}", _dagger_task,
+             (dataclasses.replace(config, train=dataclasses.replace(config.train, seed=seed)), str(args.demos),
+              str(Path(args.out) / f"seed{seed}"), args.initial_checkpoint, args.data_dir))
+        for seed in args.seeds
+    ]
+    outcomes = run_tasks(tasks, launch_config(args), stderr_log)
+    failures = {key: outcome.error for key, outcome in outcomes.items() if not outcome.ok}
+    if failures:
+        raise GridError("DAgger seeds", failures)
+    return {key: outcome.value for key, outcome in outcomes.items()}
 
 
 def run_dagger(args: argparse.Namespace) -> int:
     config = _cli.from_args(args, DaggerConfig())
     if args.initial_checkpoint is not None and not Path(args.initial_checkpoint).is_file():
         raise FileNotFoundError(f"no checkpoint file at {args.initial_checkpoint}")
+    if args.seeds is not None:
+        sweep = _seed_sweep(args, config)
+        for key, summaries in sweep.items():
+            print(f"{key}: {len(summaries) - 1} rounds, last {summaries[-1]['checkpoint']}")
+        _cli.report_json(args, {"config": config.to_dict(), "seeds": sweep})
+        return 0
     summaries = dagger(config, args.demos, args.out, args.initial_checkpoint, args.data_dir)
     for s in summaries:
         test = s["test"] or {}

@@ -4,6 +4,7 @@ that it beats behaviour cloning in closed loop on a small case."""
 from __future__ import annotations
 
 import dataclasses
+import json
 from pathlib import Path
 
 import numpy as np
@@ -183,3 +184,22 @@ def test_a_baseline_in_the_dynamic_scenario(tmp_path: Path) -> None:
     for episode in data.episodes:
         assert episode.expert_actions is not None and episode.expert_probs.shape[-1] == 7
         _check_labels(episode)
+
+
+def test_a_seed_sweep_runs_each_seed_as_its_own_task(tiny_demos: Path, bc_checkpoint: str, tmp_path: Path) -> None:
+    """`mgpi dagger --seeds` through the launcher's pool: each seed's rounds equal a single run of that seed."""
+    from mgpi_agent.cli import main
+
+    options = ["--demos", str(tiny_demos), "--initial-checkpoint", bc_checkpoint, "--rounds", "1",
+               "--round-epochs", "1", "--hidden-size", "16", "--batch-size", "256", "--samples-per-epoch", "600",
+               "--steps", "20", "--no-progress"]
+    sweep = tmp_path / "sweep"
+    assert main(["dagger", *options, "--out", str(sweep), "--seeds", "0,1", "--workers", "2",
+                 "--json", str(tmp_path / "sweep.json")]) == 0
+    report = json.loads((tmp_path / "sweep.json").read_text())["seeds"]
+    assert sorted(report) == ["seed0", "seed1"]
+    assert main(["dagger", *options, "--out", str(tmp_path / "one"), "--seed", "1"]) == 0
+    single = json.loads((tmp_path / "one" / "round_01" / "round.json").read_text())
+    swept = json.loads((sweep / "seed1" / "round_01" / "round.json").read_text())
+    assert swept["test"] == single["test"] and swept["recorded_episodes"] == single["recorded_episodes"]
+    assert report["seed0"][1]["test"] != report["seed1"][1]["test"]  # the seeds differ
