@@ -343,3 +343,115 @@ def test_rules_argument_is_checked() -> None:
         social_party_v0.parallel_env(rules="authors")
     with pytest.raises(ValueError, match="params.rules"):
         social_party_v0.parallel_env(params=WorldParams(rules="attentive"), rules="paper")
+
+
+# --- the world's start and bookkeeping, on small hand-made layouts ---------------------------
+
+
+def test_initial_world_under_the_paper_rules() -> None:
+    layout = Layout([[0, 0], [1, 0], [0.5, 1], [6, 0], [7, 0], [12, 12]], [0.0, np.pi, -np.pi / 2, 0.0, np.pi, 1.0],
+                    [0, 0, 0, 1, 1, 2])
+    for params in (STATIC, DYNAMIC):
+        for seed in range(20):
+            world = world_rules.initial(layout, params, np.random.default_rng(seed))
+            assert world.n_agents == 7 and world.n_people == 6 and world.t == 0
+            np.testing.assert_array_equal(world.visible, [True] * 6 + [False])
+            np.testing.assert_array_equal(world.group_ids, [0, 0, 0, 1, 1, 2, 2])
+            for group in (0, 1, 2):  # exactly one speaker per group, the invisible partner's included
+                members = world.group_ids == group
+                assert (world.actions[members] == SP).sum() == 1
+                assert set(world.actions[members]) <= {SP, LI}
+            speaker = world.actions == SP
+            if params.scenario == "static":  # 0 .. 4 steps into the turn, as the authors' randint(0, 5)
+                assert set(world.steps_in_action[speaker]) <= {1, 2, 3, 4, 5}
+            else:
+                assert set(world.steps_in_action[speaker]) == {1}
+            assert (world.steps_in_action[~speaker] == 1).all()
+            assert set(world.turn_length) <= {10, 11} and set(world.response_delay) <= {4, 5}
+            assert (world.partner == -1).all() and (world.move_targets == -1).all() and (world.waiting_since == -1).all()
+            assert (world.respond_length == 1).all() and not world.newcomer.any() and (world.floor_changed_at == 0).all()
+            gazes = world.gazes
+            np.testing.assert_allclose(np.linalg.norm(gazes, axis=1), 1.0)
+            np.testing.assert_allclose(gazes[:6], layout.gazes)
+            np.testing.assert_allclose(world.home_gazes, gazes)
+            np.testing.assert_allclose(world.distraction_targets, world.positions + params.look_ahead_m * gazes)
+            offset = world.positions[6] - world.positions[5]  # the partner stands within one unit
+            assert (offset >= 0).all() and (offset <= params.look_ahead_m).all()
+    static_steps = {int(world_rules.initial(layout, STATIC, np.random.default_rng(s)).steps_in_action[0]) for s in range(60)}
+    assert len(static_steps) > 1  # drawn, not fixed
+
+
+def test_speaking_stretches_keep_their_length_static_and_redraw_it_dynamic() -> None:
+    after_address = dict(steps_in_action=[1, 3, 3], partner=[1, 0, -1], waiting_since=[-1, 9, -1],
+                         turn_length=[7, 7, 7])
+    world = hand_world([WA, LI, LI], **after_address)
+    static = world_rules.transition(world, np.array([SP, LI, LI]), STATIC, np.random.default_rng(0))
+    assert static.turn_length[0] == 7  # the same turn goes on
+    dynamic = world_rules.transition(world, np.array([SP, LI, LI]), DYNAMIC, np.random.default_rng(0))
+    assert dynamic.turn_length[0] in (10, 11)  # a fresh stretch
+    new_turn = hand_world([RE, SP, LI], steps_in_action=[1, 4, 3], turn_length=[7, 7, 7])
+    for params in (STATIC, DYNAMIC):
+        after = world_rules.transition(new_turn, np.array([SP, LI, LI]), params, np.random.default_rng(0))
+        assert after.turn_length[0] in (10, 11) and after.turn_length[1] == 7
+
+
+def test_a_hand_over_touches_only_its_own_group_and_keeps_newcomers_waiting() -> None:
+    positions = [[0, 0], [1, 0], [0.5, 1], [6, 0], [7, 0]]
+    world = hand_world([SP, RE, LI, WA, LI], groups=[0, 0, 0, 1, 1], positions=positions,
+                       partner=[1, 0, -1, 4, 3], waiting_since=[-1, 6, 8, -1, 9], floor_changed_at=[2] * 5)
+    after = world_rules.transition(world, np.array([LI, SP, LI, SP, LI]), STATIC, np.random.default_rng(0))
+    np.testing.assert_array_equal(after.partner, [-1, -1, -1, 4, 3])  # group 1's address goes on
+    np.testing.assert_array_equal(after.waiting_since, [-1, -1, 8, -1, 9])  # a newcomer (no partner) keeps waiting
+    np.testing.assert_array_equal(after.floor_changed_at, [11, 11, 11, 2, 2])
+    np.testing.assert_allclose(after.distraction_targets[3:], world.distraction_targets[3:])
+
+
+def test_links_to_someone_who_walked_off_are_dropped() -> None:
+    positions = [[0, 0], [1, 0], [0.5, 1], [6, 0], [7, 0]]
+    world = hand_world([SP, LI, LI, SP, LI], groups=[0, 0, 0, 1, 1], positions=positions,
+                       partner=[1, 0, -1, -1, -1], waiting_since=[-1, 9, -1, -1, -1])
+    after = world_rules.transition(world, np.array([SP, MO, LI, SP, LI]), DYNAMIC, np.random.default_rng(0))
+    assert after.partner[0] == -1 and after.partner[1] == -1
+    assert after.move_targets[1] == 1  # the only other group
+    np.testing.assert_allclose(after.distraction_targets[1], [6.5, 0.0])  # it looks at that group's centre
+
+
+def test_a_walk_stops_when_its_target_group_is_gone_and_ignores_invisible_partners() -> None:
+    positions = [[3.0, 0.0], [0.0, 0.3], [0.0, -0.3], [2.9, 0.0]]
+    gone = hand_world([MO, SP, LI, LI], groups=[1, 0, 0, 2], positions=positions, move_targets=[5, -1, -1, -1])
+    after = world_rules.transition(gone, np.array([MO, SP, LI, LI]), DYNAMIC, np.random.default_rng(0))
+    assert after.move_targets[0] == -1
+    np.testing.assert_allclose(after.positions[0], positions[0])
+    hidden = hand_world([MO, SP, LI, LI], groups=[1, 0, 0, 2], positions=positions, move_targets=[0, -1, -1, -1],
+                        visible=[True, True, True, False])
+    after = world_rules.transition(hidden, np.array([MO, SP, LI, LI]), DYNAMIC, np.random.default_rng(0))
+    np.testing.assert_allclose(after.positions[0], [3.0 - DYNAMIC.walk_speed, 0.0])  # no push from the partner
+
+
+def test_nobody_talks_applies_to_groups_of_two_or_more_only() -> None:
+    world = hand_world([LI, LI, LI], groups=[0, 0, 1], steps_in_action=[4, 2, 9])
+    p = probs(world)
+    np.testing.assert_allclose(p[:, SP], [1.0, 0.0, 0.0])  # the one alone (no partner here) does not
+
+
+class _FixedUniforms:
+    def __init__(self, values) -> None:
+        self.values = np.asarray(values, dtype=float)
+
+    def random(self, size: int) -> np.ndarray:
+        assert size == self.values.size
+        return self.values
+
+
+def test_sample_actions_is_the_inverse_cdf_of_each_row() -> None:
+    rows = np.array([[0.0, 1.0, 0.0], [0.5, 0.5, 0.0], [0.0, 0.0, 1.0], [0.5, 0.5, 0.0], [2.0, 2.0, 0.0]])
+    got = expert.sample_actions(rows, _FixedUniforms([0.0, 0.49, 0.999, 0.5, 0.6]))
+    np.testing.assert_array_equal(got, [1, 0, 2, 1, 1])  # the last row is unnormalised: 0.6 * 4 = 2.4
+    np.testing.assert_array_equal(expert.sample_actions(rows[:1], _FixedUniforms([1.0])), [2])  # clamped to A - 1
+
+
+def test_the_expert_object_gives_the_functions_answers() -> None:
+    world = hand_world([SP, LI, DI], steps_in_action=[10, 3, 3])
+    np.testing.assert_array_equal(expert.Expert().action_probs(world, STATIC), expert.action_probs(world, STATIC))
+    np.testing.assert_array_equal(expert.Expert().act(world, STATIC, np.random.default_rng(3)),
+                                  expert.sample_actions(expert.action_probs(world, STATIC), np.random.default_rng(3)))
