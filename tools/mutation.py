@@ -67,7 +67,7 @@ MODULES: dict[str, tuple[str, tuple[str, ...], tuple[str, ...] | None]] = {
     ),
     "state": (
         "social_party_env/core/state.py",
-        ("tests/test_rules_paper.py", "tests/test_rules.py", "tests/test_observation_hand.py"),
+        ("tests/test_rules_paper.py", "tests/test_observation_hand.py"),
         None,
     ),
     "expert": ("social_party_env/core/expert.py", ("tests/test_rules_paper.py", "tests/test_rules.py"), None),
