@@ -455,3 +455,81 @@ def test_the_expert_object_gives_the_functions_answers() -> None:
     np.testing.assert_array_equal(expert.Expert().action_probs(world, STATIC), expert.action_probs(world, STATIC))
     np.testing.assert_array_equal(expert.Expert().act(world, STATIC, np.random.default_rng(3)),
                                   expert.sample_actions(expert.action_probs(world, STATIC), np.random.default_rng(3)))
+
+
+# --- the shared state helpers (social_party_env.core.state) --------------------------------
+
+
+def test_group_view_the_holder_is_the_longest_talker_ties_to_the_lowest_slot() -> None:
+    from social_party_env.core.state import group_view
+
+    tie = group_view(hand_world([LI, SP, SP, LI], steps_in_action=[9, 4, 4, 9]))
+    np.testing.assert_array_equal(tie.holder, [1, 1, 1, 1])
+    longest = group_view(hand_world([LI, SP, WA, LI], steps_in_action=[9, 2, 7, 9]))
+    np.testing.assert_array_equal(longest.holder, [2, 2, 2, 2])
+    two_groups = group_view(hand_world([SP, LI, LI, RE], groups=[0, 0, 1, 1], steps_in_action=[1, 30, 30, 1]))
+    np.testing.assert_array_equal(two_groups.holder, [0, 0, 3, 3])
+    silent = group_view(hand_world([LI, LI, MO], groups=[0, 0, 0], steps_in_action=[3, 3, 50]))
+    np.testing.assert_array_equal(silent.holder, [-1, -1, -1])  # a mover is no participant, and no talker
+    np.testing.assert_array_equal(silent.participant, [True, True, False])
+    np.testing.assert_array_equal(silent.n_others, [1, 1, 0])
+    np.testing.assert_allclose(silent.centre_of_others[0], hand_world([LI, LI, MO]).positions[1])
+    np.testing.assert_allclose(silent.centre_of_others[2], hand_world([LI, LI, MO]).positions[2])  # alone: itself
+
+
+def test_duration_draws_by_hand() -> None:
+    from social_party_env.core.state import draw_duration, draw_whole_steps
+
+    class Normal:
+        def __init__(self, values) -> None:
+            self.values = np.asarray(values, dtype=float)
+
+        def standard_normal(self, size: int) -> np.ndarray:
+            assert size == self.values.size
+            return self.values
+
+    # relative (attentive): round(mean * (1 + noise * z)), at least 1
+    np.testing.assert_array_equal(draw_duration(10.0, 0.1, Normal([0.0, 1.0, -1.0, -20.0, 0.44]), 5), [10, 11, 9, 1, 10])
+    # absolute (paper): max(ceil(mean + sd * z), 1)
+    np.testing.assert_array_equal(draw_whole_steps(4.0, 0.1, Normal([0.0, 0.5, -0.5, -80.0]), 4), [4, 5, 4, 1])
+    assert draw_duration(10.0, 0.1, Normal([0.0]), 1).dtype == np.int64 == draw_whole_steps(4.0, 0.1, Normal([0.0]), 1).dtype
+
+
+def test_choose_among_and_pick_target_groups() -> None:
+    from social_party_env.core.state import choose_among, pick_target_groups
+
+    candidates = np.array([[True, False, True], [False, False, False], [False, True, False]])
+    picks = np.array([choose_among(candidates, np.random.default_rng(s)) for s in range(300)])
+    assert set(picks[:, 0]) == {0, 2} and set(picks[:, 1]) == {-1} and set(picks[:, 2]) == {1}
+    assert 100 < (picks[:, 0] == 0).sum() < 200  # uniform
+    # a mover of group 0 picks group 1 (four people) or group 2 (one) equally often
+    world = hand_world([MO, SP, LI, LI, LI, LI, SP], groups=[0, 0, 1, 1, 1, 1, 2])
+    targets = np.array([pick_target_groups(world, np.array([0]), np.random.default_rng(s))[0] for s in range(400)])
+    assert set(targets) == {1, 2} and 140 < (targets == 2).sum() < 260
+    alone = hand_world([MO, SP], groups=[0, 0])
+    assert pick_target_groups(alone, np.array([0]), np.random.default_rng(0)).tolist() == [-1]
+
+
+def test_unit_advance_steps_and_turn_gazes() -> None:
+    from social_party_env.core.state import advance_steps, turn_gazes, unit
+
+    fallback = np.array([[0.0, 1.0], [1.0, 0.0]])
+    np.testing.assert_allclose(unit(np.array([[3.0, 4.0], [0.0, 0.0]]), fallback), [[0.6, 0.8], [1.0, 0.0]])
+    world = hand_world([SP, LI, LI], steps_in_action=[4, 2, 7])
+    started, steps = advance_steps(world, np.array([SP, DI, LI]))
+    np.testing.assert_array_equal(started, [False, True, False])
+    np.testing.assert_array_equal(steps, [5, 1, 8])
+    gazes = np.array([[1.0, 0.0], [1.0, 0.0]])
+    positions = np.zeros((2, 2))
+    turned = turn_gazes(gazes, positions, np.array([[0.0, 1.0], [-1.0, 0.0]]), 0.5)
+    np.testing.assert_allclose(turned[0], np.array([0.5, 0.5]) / np.hypot(0.5, 0.5))
+    np.testing.assert_allclose(turned[1], [0.0, 1.0], atol=1e-12)  # exactly behind: a quarter turn
+
+
+def test_world_defaults_of_the_paper_fields() -> None:
+    world = hand_world([SP, LI])
+    assert world.visible.dtype == bool and world.visible.all() and world.n_people == 2
+    assert world.waiting_since.dtype == np.int64 and (world.waiting_since == -1).all()
+    assert world.floor_changed_at.dtype == np.int64 and (world.floor_changed_at == 0).all()
+    assert world.home_gazes.dtype == np.float64 and world.home_gazes is not world.gazes
+    np.testing.assert_array_equal(world.home_gazes, world.gazes)
