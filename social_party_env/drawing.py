@@ -382,35 +382,15 @@ class FrameRenderer:
             arrow.shrinkB = shrink * 1.05
 
     def _build_agents(self, n: int) -> None:
-        from matplotlib.collections import EllipseCollection, LineCollection, PathCollection
+        from matplotlib.collections import LineCollection, PathCollection
         from matplotlib.transforms import Affine2D
 
         ax = self._ax
         for artist in self._artists:
             artist.remove()
         zeros = np.zeros((n, 2))
-        self._bodies = EllipseCollection(
-            np.full(n, 2 * BODY_RADIUS_M),
-            np.full(n, 2 * BODY_RADIUS_M),
-            np.zeros(n),
-            units="xy",
-            offsets=zeros,
-            offset_transform=ax.transData,
-            edgecolors="#444444",
-            linewidths=1.0,
-            zorder=2,
-        )
-        self._heads = EllipseCollection(
-            np.full(n, 2 * HEAD_RADIUS_M),
-            np.full(n, 2 * HEAD_RADIUS_M),
-            np.zeros(n),
-            units="xy",
-            offsets=zeros,
-            offset_transform=ax.transData,
-            edgecolors="black",
-            linewidths=0.8,
-            zorder=4,
-        )
+        self._bodies = _discs(ax, n, BODY_RADIUS_M, edge="#444444", width=1.0, zorder=2)
+        self._heads = _discs(ax, n, HEAD_RADIUS_M, edge="black", width=0.8, zorder=4)
         self._gaze = ax.quiver(
             zeros[:, 0],
             zeros[:, 1],
@@ -560,3 +540,10 @@ def render_frame(
     return renderer.render(world, bounds=bounds).copy()
 
 
+def _discs(ax: Any, n: int, radius_m: float, edge: str, width: float, zorder: int) -> Any:
+    """``n`` discs of ``radius_m`` metres in data coordinates, placed later by ``set_offsets``."""
+    from matplotlib.collections import EllipseCollection  # matplotlib stays a lazy import
+
+    return EllipseCollection(np.full(n, 2 * radius_m), np.full(n, 2 * radius_m), np.zeros(n), units="xy",
+                             offsets=np.zeros((n, 2)), offset_transform=ax.transData, edgecolors=edge,
+                             linewidths=width, zorder=zorder)

@@ -184,7 +184,20 @@ class TrainingRun:
 
 def _fit(model: Any, batches: Callable[[np.random.Generator], Any], loss_fn: Callable[[Any], Any],
          epochs: int, seed: int, run: TrainingRun, learning_rate: float) -> None:
-    """Adam over ``batches(rng)`` (one epoch's mini-batches), resumable per epoch."""
+    """Adam over ``batches(rng)`` (one epoch's mini-batches), resumable per epoch, on one
+    torch thread (the small nets are faster so, and runs stay comparable)."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        _fit_epochs(model, batches, loss_fn, epochs, seed, run, learning_rate)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _fit_epochs(model: Any, batches: Callable[[np.random.Generator], Any], loss_fn: Callable[[Any], Any],
+                epochs: int, seed: int, run: TrainingRun, learning_rate: float) -> None:
     import torch
 
     optimiser = torch.optim.Adam(model.parameters(), lr=learning_rate)
@@ -254,12 +267,7 @@ def train_pair_gate(
         index = torch.from_numpy(picks)
         return torch.nn.functional.binary_cross_entropy_with_logits(net(x_t[index])[:, 0], y_t[index])
 
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        _fit(net, batches, loss, epochs, seed, TrainingRun(Path(folder), log), learning_rate)
-    finally:
-        torch.set_num_threads(threads)
+    _fit(net, batches, loss, epochs, seed, TrainingRun(Path(folder), log), learning_rate)
     first, _, second = net
 
     def array(t: Any) -> np.ndarray:
@@ -480,12 +488,7 @@ def train_context_scorer(
         aux = (bce(first, target, reduction="none") * pairs).sum() / pairs.sum()
         return main + 0.5 * aux
 
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        _fit(net, batches, loss, epochs, seed, TrainingRun(Path(folder), log), learning_rate)
-    finally:
-        torch.set_num_threads(threads)
+    _fit(net, batches, loss, epochs, seed, TrainingRun(Path(folder), log), learning_rate)
 
     def array(t: Any) -> np.ndarray:
         return t.detach().double().numpy()
