@@ -104,10 +104,6 @@ def _cell_cached(cell: TableCell, demos: DemoSet) -> bool:
     )
 
 
-def _train_table_cell(cell: TableCell, demos: DemoSet | str) -> dict[str, float]:
-    return cell.run(demos)
-
-
 def run_tables(
     demos: DemoSet | str | os.PathLike[str], config: Any, out_dir: str | os.PathLike[str],
     launch: LaunchConfig, log: Log = stderr_log,
@@ -131,7 +127,7 @@ def run_tables(
     log(f"{len(cells)} cells, {len(cells) - len(todo)} cached, {len(todo)} to run {launch.describe()}")
     if launch.in_process:  # the set is already loaded here
         shipped = demo_set
-    outcomes = run_tasks([Task(c.key, _train_table_cell, (c, shipped)) for c in todo], launch, log)
+    outcomes = run_tasks([Task(c.key, TableCell.run, (c, shipped)) for c in todo], launch, log)
     failures = {key: o.error for key, o in outcomes.items() if not o.ok}
     payload = tables(demo_set, config, out, skip_cells=frozenset(failures))
     payload["launch"] = {"launcher": launch.describe(), "submitted": [c.key for c in todo],
