@@ -50,10 +50,13 @@ from social_party_env.core.state import (
     SPEAKING,
     STRONGLY_ADDRESSING,
     WEAKLY_ADDRESSING,
+    FirstMatch,
+    PartyRandom,
     World,
     advance_steps,
     choose_among,
     draw_duration,
+    member_centres,
     pick_target_groups,
     turn_gazes,
     unit,
@@ -105,8 +108,8 @@ def initial(layout: Layout, params: WorldParams, rng: np.random.Generator) -> Wo
     return world
 
 
-def transition(world: World, actions: np.ndarray, params: WorldParams, rng: np.random.Generator) -> World:
-    """Apply a joint action (one valid action index per agent) and advance one step."""
+def transition(world: World, actions: np.ndarray, params: WorldParams, rng: PartyRandom) -> World:
+    """Apply a joint action ``(B, n)`` to a batch of parties and advance each one step."""
     new = np.asarray(actions, dtype=np.int64)
     started, steps = advance_steps(world, new)
     start_speaking = started & (new == SPEAKING)
@@ -120,60 +123,66 @@ def transition(world: World, actions: np.ndarray, params: WorldParams, rng: np.r
     }
     # the generator is drawn from in this order: turns, addressees, responses, distraction, moves
     if start_speaking.any():
-        memory["turn_length"][start_speaking] = draw_duration(
-            params.speak_steps, params.duration_noise, rng, int(start_speaking.sum()))
+        rows = np.nonzero(start_speaking)
+        memory["turn_length"][rows] = draw_duration(
+            params.speak_steps, params.duration_noise, rng.rows(rows[0]), rows[0].size)
     _address(world, new, params, rng, memory)
     _respond(world, new, started, params, rng, memory)
     _distract(world, new, started, params, rng, memory)
     move_targets = np.where(new == MOVING, world.move_targets, -1)
     start_moving = started & (new == MOVING)
     if start_moving.any():
-        move_targets[start_moving] = pick_target_groups(world, np.flatnonzero(start_moving), rng)
+        rows = np.nonzero(start_moving)
+        move_targets[rows] = pick_target_groups(world, rows, rng.rows(rows[0]))
     positions, group_ids, join_points = _walk(world, new, move_targets, params, memory["newcomer"])
     after = World(positions=positions, gazes=world.gazes, actions=new, group_ids=group_ids, steps_in_action=steps,
-                  move_targets=move_targets, t=world.t + 1, **memory)
+                  move_targets=move_targets, t=world.t + 1, in_party=world.in_party, **memory)
     turned = replace(after, gazes=_turn_gazes(after, join_points, params))
     turned.__dict__["view"] = after.view  # the view does not depend on gazes: keep it
     return turned
 
 
-def _address(world: World, new: np.ndarray, params: WorldParams, rng: np.random.Generator, memory: dict) -> None:
-    rows = np.flatnonzero(IS_ADDRESSING[new] & ~IS_ADDRESSING[world.actions])
+def _address(world: World, new: np.ndarray, params: WorldParams, rng: PartyRandom, memory: dict) -> None:
+    parties, rows = np.nonzero(IS_ADDRESSING[new] & ~IS_ADDRESSING[world.actions])
     if rows.size == 0:
         return
-    candidates = world.view.others[rows]
+    candidates = world.view.others[parties, rows]
     # whom to address: a newcomer first (it is welcomed as the next speaker), else for strong
     # addressing a distracted member (to draw them back), else anyone in the group
-    distracted = candidates & (world.actions == DISTRACTED)[None, :]
-    strong = (new[rows] == STRONGLY_ADDRESSING)[:, None]
+    distracted = candidates & (world.actions == DISTRACTED)[parties]
+    strong = (new[parties, rows] == STRONGLY_ADDRESSING)[:, None]
     preferred = np.where(strong & distracted.any(axis=1, keepdims=True), distracted, candidates)
-    fresh = candidates & memory["newcomer"][None, :]
+    fresh = candidates & memory["newcomer"][parties]
     preferred = np.where(fresh.any(axis=1, keepdims=True), fresh, preferred)
     partner = memory["partner"]
-    partner[rows] = choose_among(preferred, rng)
-    memory["response_delay"][rows] = draw_duration(params.response_delay_steps, params.duration_noise, rng, rows.size)
-    memory["newcomer"][partner[rows][partner[rows] >= 0]] = False
+    chosen = choose_among(preferred, rng.rows(parties))
+    partner[parties, rows] = chosen
+    memory["response_delay"][parties, rows] = draw_duration(
+        params.response_delay_steps, params.duration_noise, rng.rows(parties), rows.size)
+    memory["newcomer"][parties[chosen >= 0], chosen[chosen >= 0]] = False
 
 
-def _respond(world: World, new: np.ndarray, started: np.ndarray, params: WorldParams, rng: np.random.Generator,
+def _respond(world: World, new: np.ndarray, started: np.ndarray, params: WorldParams, rng: PartyRandom,
              memory: dict) -> None:
     partner = memory["partner"]
-    rows = np.flatnonzero(started & (new == RESPONDING))
+    parties, rows = np.nonzero(started & (new == RESPONDING))
     if rows.size:
         # the responder answers whoever in its group is addressing it
-        addresser = world.view.others[rows] & IS_ADDRESSING[world.actions][None, :] & (world.partner[None, :] == rows[:, None])
-        partner[rows] = np.where(addresser.any(axis=1), addresser.argmax(axis=1), -1)
-        memory["respond_length"][rows] = draw_duration(params.respond_steps, params.duration_noise, rng, rows.size)
+        addresser = (world.view.others[parties, rows] & IS_ADDRESSING[world.actions][parties]
+                     & (world.partner[parties] == rows[:, None]))
+        partner[parties, rows] = np.where(addresser.any(axis=1), addresser.argmax(axis=1), -1)
+        memory["respond_length"][parties, rows] = draw_duration(
+            params.respond_steps, params.duration_noise, rng.rows(parties), rows.size)
     partner[~(IS_ADDRESSING[new] | (new == RESPONDING))] = -1
 
 
-def _distract(world: World, new: np.ndarray, started: np.ndarray, params: WorldParams, rng: np.random.Generator,
+def _distract(world: World, new: np.ndarray, started: np.ndarray, params: WorldParams, rng: PartyRandom,
               memory: dict) -> None:
-    rows = np.flatnonzero(started & (new == DISTRACTED))
-    if rows.size == 0:
+    rows = np.nonzero(started & (new == DISTRACTED))
+    if rows[0].size == 0:
         return
     away = unit(world.positions[rows] - world.view.centre_of_others[rows], world.gazes[rows])
-    angle = np.arctan2(away[:, 1], away[:, 0]) + rng.uniform(-np.pi / 2, np.pi / 2, rows.size)
+    angle = np.arctan2(away[:, 1], away[:, 0]) + rng.rows(rows[0]).uniform(-np.pi / 2, np.pi / 2, rows[0].size)
     memory["distraction_targets"][rows] = world.positions[rows] + params.distraction_distance_m * np.stack(
         [np.cos(angle), np.sin(angle)], axis=1)
 
@@ -182,30 +191,34 @@ def _walk(world: World, new: np.ndarray, move_targets: np.ndarray, params: World
     """Movers step toward their joining spots and join on arrival; ``(positions, group_ids, join_points)``."""
     positions, group_ids = world.positions.copy(), world.group_ids.copy()
     join_points = positions.copy()
-    rows = np.flatnonzero(move_targets >= 0)
+    parties, rows = np.nonzero(move_targets >= 0)
     if rows.size == 0:
         return positions, group_ids, join_points
-    members = (group_ids[None, :] == move_targets[rows][:, None]) & (new != MOVING)[None, :]
+    members = (group_ids[parties] == move_targets[parties, rows][:, None]) & (new[parties] != MOVING)
     count = members.sum(axis=1)
-    move_targets[rows[count == 0]] = -1  # the target group walked away entirely: stop walking
-    rows, members, count = rows[count > 0], members[count > 0], count[count > 0]
+    gone = count == 0
+    move_targets[parties[gone], rows[gone]] = -1  # the target group walked away entirely: stop walking
+    parties, rows, members, count = parties[~gone], rows[~gone], members[~gone], count[~gone]
     if rows.size == 0:
         return positions, group_ids, join_points
-    centre = (members.astype(float) @ positions) / count[:, None]
-    spread = np.sqrt((members * ((positions[None, :, 0] - centre[:, :1]) ** 2 + (positions[None, :, 1] - centre[:, 1:]) ** 2)).sum(axis=1) / count)
+    around = positions[parties]  # (k, n, 2): each mover's room
+    centre = member_centres(members, positions, parties) / count[:, None]
+    spread = np.sqrt((members * ((around[:, :, 0] - centre[:, :1]) ** 2 + (around[:, :, 1] - centre[:, 1:]) ** 2)).sum(axis=1) / count)
     radius = np.where(count == 1, params.lone_join_distance_m, np.maximum(spread, params.min_join_radius_m))
-    target = centre + radius[:, None] * unit(positions[rows] - centre, world.gazes[rows])
-    to_target = target - positions[rows]
+    here = positions[parties, rows]
+    target = centre + radius[:, None] * unit(here - centre, world.gazes[parties, rows])
+    to_target = target - here
     distance = np.linalg.norm(to_target, axis=1)
     step = unit(to_target, np.zeros_like(to_target)) * np.minimum(distance, params.walk_speed)[:, None]
     # keep personal space: push away from anyone too close (the target's members included)
-    offsets = positions[rows][:, None, :] - positions[None, :, :]
+    offsets = here[:, None, :] - around
     gaps = np.linalg.norm(offsets, axis=2)
-    near = (gaps < params.personal_space) & (np.arange(world.n_agents)[None, :] != rows[:, None])
+    near = (gaps < params.personal_space) & (np.arange(world.n_agents)[None, :] != rows[:, None]) & world.in_party[parties]
     push = (near * (params.personal_space - gaps))[:, :, None] * unit(offsets, np.zeros_like(offsets))
-    positions[rows] = positions[rows] + step + 0.5 * push.sum(axis=1)
-    join_points[rows] = target
-    joined = rows[np.linalg.norm(target - positions[rows], axis=1) < params.arrive_distance_m]
+    positions[parties, rows] = here + step + 0.5 * push.sum(axis=1)
+    join_points[parties, rows] = target
+    arrived = np.linalg.norm(target - positions[parties, rows], axis=1) < params.arrive_distance_m
+    joined = (parties[arrived], rows[arrived])
     group_ids[joined] = move_targets[joined]
     move_targets[joined] = -1
     newcomer[joined] = True
@@ -213,7 +226,7 @@ def _walk(world: World, new: np.ndarray, move_targets: np.ndarray, params: World
 
 
 def gaze_targets(world: World, join_points: np.ndarray | None = None) -> np.ndarray:
-    """The point each agent looks toward under its current action (metres).
+    """The point each agent looks toward under its current action (metres), ``(B, n, 2)``.
 
     Listener: its group's floor holder (the group's centre when nobody talks).
     Speaker: the centre of the other members. Addresser / responder: its partner.
@@ -223,21 +236,25 @@ def gaze_targets(world: World, join_points: np.ndarray | None = None) -> np.ndar
     ahead = world.positions + world.gazes
     actions = world.actions
     has_others = view.n_others > 0
-    centre = np.where(has_others[:, None], view.centre_of_others, ahead)
-    holder_pos = np.where((view.holder >= 0)[:, None], world.positions[np.maximum(view.holder, 0)], centre)
+    centre = np.where(has_others[..., None], view.centre_of_others, ahead)
+
+    def position_of(slots: np.ndarray) -> np.ndarray:
+        return np.take_along_axis(world.positions, np.maximum(slots, 0)[..., None], axis=-2)
+
+    holder_pos = np.where((view.holder >= 0)[..., None], position_of(view.holder), centre)
     partner_ok = world.partner >= 0
-    partner_pos = np.where(partner_ok[:, None], world.positions[np.maximum(world.partner, 0)], centre)
+    partner_pos = np.where(partner_ok[..., None], position_of(world.partner), centre)
     targets = centre.copy()
-    targets = np.where((actions == LISTENING)[:, None], holder_pos, targets)
+    targets = np.where((actions == LISTENING)[..., None], holder_pos, targets)
     listening_self = (actions == LISTENING) & (view.holder == np.arange(world.n_agents))
-    targets = np.where(listening_self[:, None], centre, targets)
+    targets = np.where(listening_self[..., None], centre, targets)
     talking_to = IS_TALKING_TO_PARTNER[actions]
-    targets = np.where(talking_to[:, None], partner_pos, targets)
-    targets = np.where((actions == DISTRACTED)[:, None], world.distraction_targets, targets)
+    targets = np.where(talking_to[..., None], partner_pos, targets)
+    targets = np.where((actions == DISTRACTED)[..., None], world.distraction_targets, targets)
     moving = actions == MOVING
     if join_points is not None:
         walking = moving & (world.move_targets >= 0)
-        targets = np.where(walking[:, None], join_points, targets)
+        targets = np.where(walking[..., None], join_points, targets)
     return targets
 
 
@@ -245,24 +262,13 @@ def _turn_gazes(world: World, join_points: np.ndarray, params: WorldParams) -> n
     return turn_gazes(world.gazes, world.positions, gaze_targets(world, join_points), params.shift)
 
 
-
-
 def action_probs(world: World, params: WorldParams) -> np.ndarray:
-    """``(n_agents, n_actions)`` probability of each next action under the attentive rules."""
-    n, n_actions = world.n_agents, params.n_actions
+    """``(B, n, n_actions)`` probability of each next action under the attentive rules."""
+    n = world.n_agents
     view = world.view
     actions, steps, index = world.actions, world.steps_in_action, np.arange(n)
-    # primary (deterministic) choice; stochastic rules set an alternative and its probability
-    choice = np.full(n, LISTENING)
-    alternative = np.full(n, LISTENING)
-    p_alternative = np.zeros(n)
-    decided = np.zeros(n, dtype=bool)
-
-    def rule(where: np.ndarray, action: np.ndarray | int) -> None:
-        nonlocal decided
-        where = where & ~decided
-        choice[where] = action if np.isscalar(action) else np.asarray(action)[where]
-        decided |= where
+    rules = FirstMatch(actions.shape)
+    rule = rules.deterministic
 
     moving = actions == MOVING
     alone = view.n_others == 0
@@ -272,15 +278,20 @@ def action_probs(world: World, params: WorldParams) -> np.ndarray:
 
     holder = view.holder
     is_holder = holder == index
-    holder_action = np.where(holder >= 0, actions[np.maximum(holder, 0)], -1)
-    others_distracted = (view.others & (actions == DISTRACTED)[None, :]).any(axis=1)
+    holder_safe = np.maximum(holder, 0)
+
+    def of_holder(values: np.ndarray) -> np.ndarray:
+        return np.take_along_axis(values, holder_safe, axis=-1)
+
+    holder_action = np.where(holder >= 0, of_holder(actions), -1)
+    others_distracted = (view.others & (actions == DISTRACTED)[:, None, :]).any(axis=-1)
     address = np.where(others_distracted, STRONGLY_ADDRESSING, WEAKLY_ADDRESSING)
     speaking = actions == SPEAKING
     rule(is_holder & speaking & (steps < world.turn_length), SPEAKING)
     rule(is_holder & speaking, address)
     addressing = IS_ADDRESSING[actions]
     partner = world.partner
-    partner_ok = (partner >= 0) & view.others[index, np.maximum(partner, 0)]
+    partner_ok = (partner >= 0) & np.take_along_axis(view.others, np.maximum(partner, 0)[..., None], axis=-1)[..., 0]
     rule(is_holder & addressing & ~partner_ok, SPEAKING)
     rule(is_holder & addressing & (steps < world.response_delay), actions)
     rule(is_holder & addressing, LISTENING)
@@ -289,38 +300,28 @@ def action_probs(world: World, params: WorldParams) -> np.ndarray:
     rule(is_holder & responding, SPEAKING)
     rule(IS_TALKING[actions], LISTENING)  # talkers that do not hold the floor
 
-    holder_safe = np.maximum(holder, 0)
-    handing_over = (
+    holder_addresses_me = (
         (holder >= 0)
         & IS_ADDRESSING[np.maximum(holder_action, 0)] & (holder_action >= 0)
-        & (partner[holder_safe] == index)
-        & (steps[holder_safe] >= world.response_delay[holder_safe])
-        & partner_ok[holder_safe]
+        & (of_holder(partner) == index)
     )
+    handing_over = holder_addresses_me & (of_holder(steps) >= of_holder(world.response_delay)) & of_holder(partner_ok)
     rule(handing_over, RESPONDING)
     # nobody talks: the lowest slot of the group takes the floor
-    lowest = np.where(view.same_group, index[None, :], n).min(axis=1)
+    lowest = np.where(view.same_group, index, n).min(axis=-1)
     rule((holder < 0) & (lowest == index), SPEAKING)
 
     distracted = actions == DISTRACTED
     rule(distracted & (holder_action == STRONGLY_ADDRESSING), LISTENING)
-    can_leave = np.zeros(n, dtype=bool)
     if params.scenario == "dynamic":
         other_group_exists = (
-            (world.group_ids[None, :] != world.group_ids[:, None]) & view.participant[None, :]
-        ).any(axis=1)
-        can_leave = distracted & (view.n_others + 1 >= params.min_group_to_leave) & other_group_exists & ~decided
-        alternative[can_leave] = MOVING
-        p_alternative[can_leave] = params.p_move
+            (world.group_ids[:, None, :] != world.group_ids[:, :, None]) & view.participant[:, None, :]
+        ).any(axis=-1)
+        rules.alternative(distracted & (view.n_others + 1 >= params.min_group_to_leave) & other_group_exists,
+                          MOVING, params.p_move)
     rule(distracted, DISTRACTED)
 
-    addressee = (holder >= 0) & IS_ADDRESSING[np.maximum(holder_action, 0)] & (holder_action >= 0) & (partner[holder_safe] == index)
-    may_drift = ~decided & (actions == LISTENING) & (steps >= params.distraction_onset_steps) & ~addressee
-    alternative[may_drift] = DISTRACTED
-    p_alternative[may_drift] = params.p_distract
-    rule(np.ones(n, dtype=bool), LISTENING)
-
-    probs = np.zeros((n, n_actions))
-    probs[index, choice] += 1.0 - p_alternative
-    probs[index, alternative] += p_alternative
-    return probs
+    may_drift = (actions == LISTENING) & (steps >= params.distraction_onset_steps) & ~holder_addresses_me
+    rules.alternative(may_drift, DISTRACTED, params.p_distract)
+    rule(np.ones(actions.shape, dtype=bool), LISTENING)
+    return rules.probabilities(params.n_actions)

@@ -15,7 +15,7 @@ from typing import Protocol
 import numpy as np
 
 from social_party_env.core.params import WorldParams
-from social_party_env.core.state import World
+from social_party_env.core.state import World, as_batch
 from social_party_env.core.world import RULES
 
 
@@ -26,15 +26,27 @@ class ScriptedPolicy(Protocol):
 
 
 def action_probs(world: World, params: WorldParams) -> np.ndarray:
-    """``(n_agents, n_actions)`` probability of each next action under ``params.rules``."""
-    return RULES[params.rules].action_probs(world, params)
+    """``(n_agents, n_actions)`` probability of each next action under ``params.rules``
+    (``(B, n_agents, n_actions)`` for a batch of parties)."""
+    if world.batched:
+        return RULES[params.rules].action_probs(world, params)
+    return RULES[params.rules].action_probs(as_batch(world), params)[0]
 
 
-def sample_actions(probs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """One action per row of ``probs`` by inverse-CDF sampling (one uniform per agent)."""
-    cdf = np.cumsum(probs, axis=1)
-    u = rng.random(probs.shape[0])[:, None] * cdf[:, -1:]
-    return np.minimum((u >= cdf).sum(axis=1), probs.shape[1] - 1)
+def sample_actions(probs: np.ndarray, rng) -> np.ndarray:
+    """One action per row of ``probs`` by inverse-CDF sampling (one uniform per agent).
+
+    ``probs (n, A)`` with a generator, or ``(B, n, A)`` with a :class:`PartyRandom`: party
+    b draws one uniform per slot of its own, as it would alone (padding slots get 0)."""
+    if probs.ndim == 2:
+        u = rng.random(probs.shape[0])
+    else:
+        u = np.zeros(probs.shape[:2])
+        for b, generator in enumerate(rng.generators):
+            u[b, : rng.slots[b]] = generator.random(int(rng.slots[b]))
+    cdf = np.cumsum(probs, axis=-1)
+    u = u[..., None] * cdf[..., -1:]
+    return np.minimum((u >= cdf).sum(axis=-1), probs.shape[-1] - 1)
 
 
 class Expert:

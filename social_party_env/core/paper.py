@@ -71,10 +71,13 @@ from social_party_env.core.state import (
     SPEAKING,
     STRONGLY_ADDRESSING,
     WEAKLY_ADDRESSING,
+    FirstMatch,
+    PartyRandom,
     World,
     advance_steps,
     choose_among,
     draw_whole_steps,
+    member_centres,
     pick_target_groups,
     turn_gazes,
     unit,
@@ -132,8 +135,8 @@ def _with_invisible_partners(layout: Layout, params: WorldParams, rng: np.random
     )
 
 
-def transition(world: World, actions: np.ndarray, params: WorldParams, rng: np.random.Generator) -> World:
-    """Apply a joint action (one valid action index per slot) and advance one step."""
+def transition(world: World, actions: np.ndarray, params: WorldParams, rng: PartyRandom) -> World:
+    """Apply a joint action ``(B, n)`` to a batch of parties and advance each one step."""
     new = np.asarray(actions, dtype=np.int64)
     started, steps = advance_steps(world, new)
     t = world.t + 1
@@ -162,6 +165,7 @@ def transition(world: World, actions: np.ndarray, params: WorldParams, rng: np.r
         t=t,
         visible=world.visible,
         home_gazes=world.home_gazes,
+        in_party=world.in_party,
         **memory,
     )
 
@@ -173,102 +177,113 @@ def _draw_stretches(world, new, started, params, rng, memory) -> None:
     if params.scenario == "static":
         starts &= ~IS_ADDRESSING[world.actions]
     if starts.any():
-        memory["turn_length"][starts] = draw_whole_steps(params.speak_steps, params.duration_noise, rng, int(starts.sum()))
+        rows = np.nonzero(starts)
+        memory["turn_length"][rows] = draw_whole_steps(params.speak_steps, params.duration_noise, rng.rows(rows[0]), rows[0].size)
 
 
 def _start_addressing(world, new, t, params, rng, memory) -> None:
-    rows = np.flatnonzero(IS_ADDRESSING[new] & ~IS_ADDRESSING[world.actions])
+    parties, rows = np.nonzero(IS_ADDRESSING[new] & ~IS_ADDRESSING[world.actions])
     if rows.size == 0:
         return
-    others = world.view.others[rows]
-    pending = memory["partner"][rows]
-    keep = (pending >= 0) & others[np.arange(rows.size), np.maximum(pending, 0)]
-    chosen = np.where(keep, pending, choose_among(others, rng))
-    rows, chosen = rows[chosen >= 0], chosen[chosen >= 0]
-    memory["partner"][rows], memory["partner"][chosen] = chosen, rows
-    memory["waiting_since"][chosen] = t
-    memory["response_delay"][chosen] = draw_whole_steps(params.response_delay_steps, params.duration_noise, rng, chosen.size)
+    others = world.view.others[parties, rows]
+    pending = memory["partner"][parties, rows]
+    keep = (pending >= 0) & np.take_along_axis(others, np.maximum(pending, 0)[:, None], axis=1)[:, 0]
+    chosen = np.where(keep, pending, choose_among(others, rng.rows(parties)))
+    found = chosen >= 0
+    parties, rows, chosen = parties[found], rows[found], chosen[found]
+    memory["partner"][parties, rows], memory["partner"][parties, chosen] = chosen, rows
+    memory["waiting_since"][parties, chosen] = t[parties]
+    memory["response_delay"][parties, chosen] = draw_whole_steps(
+        params.response_delay_steps, params.duration_noise, rng.rows(parties), chosen.size)
     look = memory["distraction_targets"]
-    look[rows], look[chosen] = world.positions[chosen], world.positions[rows]
+    look[parties, rows], look[parties, chosen] = world.positions[parties, chosen], world.positions[parties, rows]
 
 
 def _hand_over(world, new, t, params, rng, memory) -> None:
-    rows = np.flatnonzero((world.actions == RESPONDING) & (new == SPEAKING))
+    parties, rows = np.nonzero((world.actions == RESPONDING) & (new == SPEAKING))
     look, partner, waiting = memory["distraction_targets"], memory["partner"], memory["waiting_since"]
-    for row in rows:  # one per group at most, under the rules
-        group = world.view.same_group[row]
-        waiting[group & (partner >= 0)] = -1  # other addressees are released; newcomers keep waiting
-        waiting[row] = -1
-        partner[group] = -1
-        memory["floor_changed_at"][group] = t
+    for b, row in zip(parties.tolist(), rows.tolist()):  # one per group at most, under the rules
+        group = world.view.same_group[b, row]
+        waiting[b, group & (partner[b] >= 0)] = -1  # other addressees are released; newcomers keep waiting
+        waiting[b, row] = -1
+        partner[b, group] = -1
+        memory["floor_changed_at"][b, group] = t[b]
+        generator = rng.party(b)
         if params.scenario == "static":
-            if rng.random() < params.p_keep_home_gaze:
-                look[group] = world.positions[group] + params.look_ahead_m * world.home_gazes[group]
+            if generator.random() < params.p_keep_home_gaze:
+                look[b, group] = world.positions[b, group] + params.look_ahead_m * world.home_gazes[b, group]
             else:
-                look[group] = world.positions[group] + params.look_ahead_m * rng.uniform(-1.0, 1.0, 2)
-        elif rng.random() < params.p_look_offset:
-            look[group] += rng.uniform(-params.look_offset_m, params.look_offset_m, 2)
+                look[b, group] = world.positions[b, group] + params.look_ahead_m * generator.uniform(-1.0, 1.0, 2)
+        elif generator.random() < params.p_look_offset:
+            look[b, group] += generator.uniform(-params.look_offset_m, params.look_offset_m, 2)
 
 
 def _walk(world, new, started, t, params, rng, memory):
     positions, group_ids = world.positions.copy(), world.group_ids.copy()
     move_targets = np.where(new == MOVING, world.move_targets, -1)
-    starting = np.flatnonzero(started & (new == MOVING))
-    if starting.size:
-        move_targets[starting] = pick_target_groups(world, starting, rng)
-    rows = np.flatnonzero(move_targets >= 0)
+    starting = started & (new == MOVING)
+    if starting.any():
+        rows = np.nonzero(starting)
+        move_targets[rows] = pick_target_groups(world, rows, rng.rows(rows[0]))
+    parties, rows = np.nonzero(move_targets >= 0)
     if rows.size == 0:
         return positions, group_ids, move_targets
-    members = (group_ids[None, :] == move_targets[rows][:, None]) & (new != MOVING)[None, :]
+    members = (group_ids[parties] == move_targets[parties, rows][:, None]) & (new[parties] != MOVING)
     count = members.sum(axis=1)
-    move_targets[rows[count == 0]] = -1  # the target group is gone: stop walking
-    rows, members, count = rows[count > 0], members[count > 0], count[count > 0]
-    centre = (members.astype(float) @ positions) / count[:, None]
-    fresh = np.isin(rows, starting)
-    memory["distraction_targets"][rows[fresh]] = centre[fresh]  # a new mover looks at its target
-    to_centre = centre - positions[rows]
+    gone = count == 0
+    move_targets[parties[gone], rows[gone]] = -1  # the target group is gone: stop walking
+    parties, rows, members, count = parties[~gone], rows[~gone], members[~gone], count[~gone]
+    centre = member_centres(members, positions, parties) / count[:, None]
+    fresh = starting[parties, rows]
+    memory["distraction_targets"][parties[fresh], rows[fresh]] = centre[fresh]  # a new mover looks at its target
+    to_centre = centre - positions[parties, rows]
     arrived = np.linalg.norm(to_centre, axis=1) <= params.join_distance_m
     walkers = ~arrived
-    offsets = positions[rows][:, None, :] - positions[None, :, :]
-    near = (np.linalg.norm(offsets, axis=2) < params.personal_space) & world.visible[None, :]
+    offsets = positions[parties, rows][:, None, :] - positions[parties]
+    near = (np.linalg.norm(offsets, axis=2) < params.personal_space) & world.visible[parties]
     near[np.arange(rows.size), rows] = False
     push = (near[:, :, None] * unit(offsets, np.zeros_like(offsets))).sum(axis=1)
     heading = unit(unit(to_centre, np.zeros_like(to_centre)) + push, np.zeros_like(to_centre))
-    positions[rows[walkers]] += params.walk_speed * heading[walkers]
-    _join(world, rows[arrived], members[arrived], move_targets, group_ids, t, params, rng, memory)
+    positions[parties[walkers], rows[walkers]] += params.walk_speed * heading[walkers]
+    _join(world, (parties[arrived], rows[arrived]), members[arrived], move_targets, group_ids, t, params, rng, memory)
     return positions, group_ids, move_targets
 
 
 def _join(world, joined, members, move_targets, group_ids, t, params, rng, memory) -> None:
-    if joined.size == 0:
+    parties, rows = joined
+    if rows.size == 0:
         return
     group_ids[joined] = move_targets[joined]
     move_targets[joined] = -1
     # welcomed: the newcomer waits its response delay from the next step, looking at the speaker
-    memory["waiting_since"][joined] = t + 1
-    memory["response_delay"][joined] = draw_whole_steps(params.response_delay_steps, params.duration_noise, rng, joined.size)
+    memory["waiting_since"][joined] = t[parties] + 1
+    memory["response_delay"][joined] = draw_whole_steps(
+        params.response_delay_steps, params.duration_noise, rng.rows(parties), rows.size)
     memory["partner"][joined] = -1
-    speaker = world.view.holder[members.argmax(axis=1)]
+    speaker = world.view.holder[parties, members.argmax(axis=1)]
     has_speaker = speaker >= 0
-    memory["distraction_targets"][joined[has_speaker]] = world.positions[speaker[has_speaker]]
+    memory["distraction_targets"][parties[has_speaker], rows[has_speaker]] = world.positions[
+        parties[has_speaker], speaker[has_speaker]]
 
 
 def _drop_broken_links(group_ids, new, memory) -> None:
     partner = memory["partner"]
-    linked = np.flatnonzero(partner >= 0)
-    other = partner[linked]
-    broken = (group_ids[other] != group_ids[linked]) | (new[other] == MOVING) | (new[linked] == MOVING)
-    partner[linked[broken]] = -1
+    parties, linked = np.nonzero(partner >= 0)
+    other = partner[parties, linked]
+    broken = ((group_ids[parties, other] != group_ids[parties, linked]) | (new[parties, other] == MOVING)
+              | (new[parties, linked] == MOVING))
+    partner[parties[broken], linked[broken]] = -1
 
 
 # --- the expert -----------------------------------------------------------------------------
 
 
 def action_probs(world: World, params: WorldParams) -> np.ndarray:
-    """``(n_agents, n_actions)`` probability of each next action under the paper's rules."""
+    """``(B, n, n_actions)`` probability of each next action under the paper's rules."""
     n = world.n_agents
-    rules = _Rules(n)
+    rules = FirstMatch(world.actions.shape)
     view, actions, steps, index = world.view, world.actions, world.steps_in_action, np.arange(n)
+    now = world.t[:, None]
     dynamic = params.scenario == "dynamic"
     moving = actions == MOVING
     rules.deterministic(moving & (world.move_targets >= 0), MOVING)
@@ -276,68 +291,39 @@ def action_probs(world: World, params: WorldParams) -> np.ndarray:
     responding = actions == RESPONDING
     rules.deterministic(responding, SPEAKING)
     talking = IS_TALKING[actions]
-    rules.deterministic(talking & (view.others & responding[None, :]).any(axis=1), LISTENING)
+    rules.deterministic(talking & (view.others & responding[:, None, :]).any(axis=-1), LISTENING)
     holder = view.holder
     is_holder = holder == index
-    others_distracted = (view.others & (actions == DISTRACTED)[None, :]).any(axis=1)
+    others_distracted = (view.others & (actions == DISTRACTED)[:, None, :]).any(axis=-1)
     address = np.where(others_distracted, STRONGLY_ADDRESSING, WEAKLY_ADDRESSING)
     speaking = actions == SPEAKING
     rules.deterministic(is_holder & speaking & (steps >= world.turn_length), address)
     rules.deterministic(is_holder & (speaking | IS_ADDRESSING[actions]), SPEAKING)
     rules.deterministic(talking, LISTENING)
     waiting = (world.waiting_since >= 0) & view.participant
-    rules.deterministic(waiting & (world.t + 1 - world.waiting_since >= world.response_delay), RESPONDING)
+    rules.deterministic(waiting & (now + 1 - world.waiting_since >= world.response_delay), RESPONDING)
     _nobody_talks(world, rules)
     distracted = actions == DISTRACTED
     if dynamic:
         rules.alternative(_may_leave(world, params) & distracted & ~waiting, MOVING, params.p_move)
     rules.deterministic(distracted, DISTRACTED)
     if dynamic:
-        onset = ~waiting & (world.t + 1 - world.floor_changed_at >= params.distraction_onset_steps)
+        onset = ~waiting & (now + 1 - world.floor_changed_at >= params.distraction_onset_steps)
     else:
         holder_safe = np.maximum(holder, 0)
-        onset = (holder >= 0) & (actions[holder_safe] == SPEAKING) & (steps[holder_safe] > params.distraction_onset_steps)
+        onset = ((holder >= 0) & (np.take_along_axis(actions, holder_safe, axis=-1) == SPEAKING)
+                 & (np.take_along_axis(steps, holder_safe, axis=-1) > params.distraction_onset_steps))
     rules.alternative(onset & (actions == LISTENING), DISTRACTED, params.p_distract)
-    rules.deterministic(np.ones(n, dtype=bool), LISTENING)
+    rules.deterministic(np.ones(actions.shape, dtype=bool), LISTENING)
     return rules.probabilities(params.n_actions)
 
 
-class _Rules:
-    """First match wins: a deterministic choice per agent, plus at most one alternative
-    action taken with some probability instead."""
-
-    def __init__(self, n: int) -> None:
-        self.choice = np.full(n, LISTENING)
-        self.alternative_action = np.full(n, LISTENING)
-        self.p_alternative = np.zeros(n)
-        self.decided = np.zeros(n, dtype=bool)
-        self.has_alternative = np.zeros(n, dtype=bool)
-
-    def deterministic(self, where: np.ndarray, action: np.ndarray | int) -> None:
-        where = where & ~self.decided
-        self.choice[where] = action if np.isscalar(action) else np.asarray(action)[where]
-        self.decided |= where
-
-    def alternative(self, where: np.ndarray, action: int, p: np.ndarray | float) -> None:
-        where = where & ~self.decided & ~self.has_alternative
-        self.alternative_action[where] = action
-        self.p_alternative[where] = p if np.isscalar(p) else np.asarray(p)[where]
-        self.has_alternative |= where
-
-    def probabilities(self, n_actions: int) -> np.ndarray:
-        index = np.arange(self.choice.size)
-        probs = np.zeros((self.choice.size, n_actions))
-        probs[index, self.choice] += 1.0 - self.p_alternative
-        probs[index, self.alternative_action] += self.p_alternative
-        return probs
-
-
-def _nobody_talks(world: World, rules: _Rules) -> None:
+def _nobody_talks(world: World, rules: FirstMatch) -> None:
     view, steps = world.view, world.steps_in_action
     silent = (view.holder < 0) & view.participant & (view.n_others > 0)
-    longest = np.where(view.same_group, steps[None, :], -1).max(axis=1)
+    longest = np.where(view.same_group, steps[:, None, :], -1).max(axis=-1)
     candidate = silent & (steps == longest)
-    tied = (view.same_group & (steps[None, :] == longest[:, None])).sum(axis=1)
+    tied = (view.same_group & (steps[:, None, :] == longest[:, :, None])).sum(axis=-1)
     rules.alternative(candidate & (tied > 1), SPEAKING, 1.0 / np.maximum(tied, 1))
     rules.deterministic(candidate & (tied == 1), SPEAKING)
     rules.deterministic(candidate, np.where(world.actions == DISTRACTED, DISTRACTED, LISTENING))
@@ -345,8 +331,8 @@ def _nobody_talks(world: World, rules: _Rules) -> None:
 
 def _may_leave(world: World, params: WorldParams) -> np.ndarray:
     view, groups = world.view, world.group_ids
-    same_id = groups[None, :] == groups[:, None]
-    someone_leaving = (same_id & (world.actions == MOVING)[None, :]).any(axis=1)
-    other_group = (~same_id & view.participant[None, :]).any(axis=1)
+    same_id = groups[:, None, :] == groups[:, :, None]
+    someone_leaving = (same_id & (world.actions == MOVING)[:, None, :]).any(axis=-1)
+    other_group = (~same_id & view.participant[:, None, :]).any(axis=-1)
     big_enough = view.n_others + 1 >= params.min_group_to_leave
     return world.visible & big_enough & ~someone_leaving & other_group

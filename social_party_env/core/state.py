@@ -1,10 +1,18 @@
 """The world's state (:class:`World`), who is with whom (:class:`GroupView`), and helpers
 shared by every rule set. Pure NumPy; nothing here mutates its inputs.
+
+**A batch of parties.** Every per-slot array of a :class:`World` may carry a leading
+batch axis: ``(B, n)`` for B parties padded to the same ``n`` slots (``in_party`` False
+for a padding slot), with ``t`` of shape ``(B,)``. The rule sets are written for such
+batches; a world of one party (``(n,)`` arrays, an int ``t``) goes through the same
+functions as a batch of one (:func:`as_batch`, :func:`party`). Random draws come from one
+generator per party (:class:`PartyRandom`), so party b's episode never depends on B or on
+the other parties: each party draws exactly what it would draw alone, in the same order.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from functools import cached_property
 from typing import NamedTuple
 
@@ -60,6 +68,10 @@ class World:
             Default: all 0.
         home_gazes: ``(n, 2)`` the layout's gazes, which the static ``"paper"`` listeners
             look back along at a turn change. Default: ``gazes``.
+        in_party: ``(n,)`` the slot holds someone (a person or an invisible partner); False
+            only for the padding slots of a batch of parties. Default: all.
+
+    In a batch every array gains a leading axis ``(B, ...)`` and ``t`` is ``(B,)``.
     """
 
     positions: np.ndarray
@@ -79,14 +91,16 @@ class World:
     waiting_since: np.ndarray = field(default=None)  # type: ignore[assignment]
     floor_changed_at: np.ndarray = field(default=None)  # type: ignore[assignment]
     home_gazes: np.ndarray = field(default=None)  # type: ignore[assignment]
+    in_party: np.ndarray = field(default=None)  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
-        n = int(self.actions.shape[0])
+        shape = self.actions.shape
         defaults = {
-            "visible": lambda: np.ones(n, dtype=bool),
-            "waiting_since": lambda: np.full(n, -1, dtype=np.int64),
-            "floor_changed_at": lambda: np.zeros(n, dtype=np.int64),
+            "visible": lambda: np.ones(shape, dtype=bool),
+            "waiting_since": lambda: np.full(shape, -1, dtype=np.int64),
+            "floor_changed_at": lambda: np.zeros(shape, dtype=np.int64),
             "home_gazes": lambda: np.asarray(self.gazes, dtype=np.float64).copy(),
+            "in_party": lambda: np.ones(shape, dtype=bool),
         }
         for name, make in defaults.items():
             if getattr(self, name) is None:
@@ -94,12 +108,19 @@ class World:
 
     @property
     def n_agents(self) -> int:
-        """Slots in the world, invisible partners included."""
-        return int(self.actions.shape[0])
+        """Slots in the world (of each party), invisible partners and padding included."""
+        return int(self.actions.shape[-1])
+
+    @property
+    def batched(self) -> bool:
+        """The arrays carry a leading batch axis (a batch of parties)."""
+        return self.actions.ndim == 2
 
     @cached_property
-    def n_people(self) -> int:
-        """The layout's people (the visible slots, which come first)."""
+    def n_people(self):
+        """The layout's people (the visible slots, which come first): an int, or ``(B,)``."""
+        if self.batched:
+            return np.count_nonzero(self.visible, axis=-1)
         return int(np.count_nonzero(self.visible))
 
     @cached_property
@@ -120,19 +141,21 @@ class GroupView(NamedTuple):
 
 
 def group_view(world: World) -> GroupView:
+    """Who is with whom in ``world`` (one party or a batch: leading axes are kept)."""
     n = world.n_agents
-    participant = world.actions != MOVING
-    same = (world.group_ids[:, None] == world.group_ids[None, :]) & participant[:, None] & participant[None, :]
+    participant = (world.actions != MOVING) & world.in_party
+    groups = world.group_ids
+    same = (groups[..., :, None] == groups[..., None, :]) & participant[..., :, None] & participant[..., None, :]
     others = same & ~np.eye(n, dtype=bool)
-    n_others = others.sum(axis=1)
+    n_others = others.sum(axis=-1)
     talking = IS_TALKING[world.actions] & participant
     # The floor holder is the group's talker who has talked longest (ties: lowest slot); the
     # expert sends every other talker back to listening, so with the expert it is unique.
     index = np.arange(n)
-    score = np.where(same & talking[None, :], world.steps_in_action[None, :] * (n + 1) + (n - index)[None, :], -1)
-    holder = np.where(score.max(axis=1) >= 0, score.argmax(axis=1), -1)
-    counts = np.maximum(n_others, 1)[:, None]
-    centre = np.where(n_others[:, None] > 0, (others.astype(float) @ world.positions) / counts, world.positions)
+    score = np.where(same & talking[..., None, :], world.steps_in_action[..., None, :] * (n + 1) + (n - index), -1)
+    holder = np.where(score.max(axis=-1) >= 0, score.argmax(axis=-1), -1)
+    counts = np.maximum(n_others, 1)[..., None]
+    centre = np.where(n_others[..., None] > 0, (others.astype(float) @ world.positions) / counts, world.positions)
     return GroupView(participant, same, others, n_others, holder, centre)
 
 
@@ -152,23 +175,82 @@ def unit(vectors: np.ndarray, fallback: np.ndarray) -> np.ndarray:
     return np.where(norm > _EPS, vectors / np.maximum(norm, _EPS), fallback)
 
 
-def choose_among(candidates: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """For each row of boolean ``candidates (k, n)`` one column uniformly, -1 for an empty row."""
+def choose_among(candidates: np.ndarray, rng) -> np.ndarray:
+    """For each row of boolean ``candidates (k, n)`` one column uniformly, -1 for an empty row.
+
+    ``rng``: a generator, or the :class:`RowDraws` of a batch's rows."""
     keys = np.where(candidates, rng.random(candidates.shape), -1.0)
     return np.where(candidates.any(axis=1), keys.argmax(axis=1), -1)
 
 
-def pick_target_groups(world: World, rows: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+def pick_target_groups(world: World, rows, rng) -> np.ndarray:
     """A group for each new mover in ``rows`` to walk to, uniformly among the other groups
     with participants (-1 if there is none): one candidate column per group, so that big
-    groups are not favoured."""
+    groups are not favoured.
+
+    ``rows``: slots of a one-party world (with a generator), or ``(parties, slots)`` of a
+    batch (with the rows' :class:`RowDraws`)."""
+    if not world.batched:
+        parties = np.zeros_like(rows)
+        return pick_target_groups(as_batch(world), (parties, rows), PartyRandom([rng], [world.n_agents]).rows(parties))
+    parties, slots = rows
     view = world.view
-    other_groups = (world.group_ids[None, :] != world.group_ids[rows][:, None]) & view.participant[None, :]
-    first_of_group = np.zeros(world.n_agents, dtype=bool)
-    _, first_index = np.unique(world.group_ids[view.participant], return_index=True)
-    first_of_group[np.flatnonzero(view.participant)[first_index]] = True
-    chosen = choose_among(other_groups & first_of_group[None, :], rng)
-    return np.where(chosen >= 0, world.group_ids[np.maximum(chosen, 0)], -1)
+    groups = world.group_ids[parties]
+    other_groups = (groups != world.group_ids[parties, slots][:, None]) & view.participant[parties]
+    # a participant is its group's first when no lower slot is a participant of the same group
+    lower = np.tri(world.n_agents, k=-1, dtype=bool)
+    first_of_group = view.participant & ~(view.same_group & lower).any(axis=-1)
+    chosen = choose_among(other_groups & first_of_group[parties], rng)
+    return np.where(chosen >= 0, np.take_along_axis(groups, np.maximum(chosen, 0)[:, None], axis=1)[:, 0], -1)
+
+
+class FirstMatch:
+    """An expert's ordered rules, first match wins: a deterministic choice per slot, plus at
+    most one alternative action taken with some probability instead. Any array shape."""
+
+    def __init__(self, shape: tuple[int, ...]) -> None:
+        self.choice = np.full(shape, LISTENING)
+        self.alternative_action = np.full(shape, LISTENING)
+        self.p_alternative = np.zeros(shape)
+        self.decided = np.zeros(shape, dtype=bool)
+        self.has_alternative = np.zeros(shape, dtype=bool)
+
+    def deterministic(self, where: np.ndarray, action: np.ndarray | int) -> None:
+        """Undecided slots in ``where`` take ``action`` (a scalar, or an array of the shape)."""
+        where = where & ~self.decided
+        self.choice[where] = action if np.isscalar(action) else np.asarray(action)[where]
+        self.decided |= where
+
+    def alternative(self, where: np.ndarray, action: int, p: np.ndarray | float) -> None:
+        """Undecided slots in ``where`` with no alternative yet take ``action`` with probability ``p``
+        instead of what a later rule decides."""
+        where = where & ~self.decided & ~self.has_alternative
+        self.alternative_action[where] = action
+        self.p_alternative[where] = p if np.isscalar(p) else np.asarray(p)[where]
+        self.has_alternative |= where
+
+    def probabilities(self, n_actions: int) -> np.ndarray:
+        return action_distribution(self.choice, self.alternative_action, self.p_alternative, n_actions)
+
+
+def member_centres(members: np.ndarray, positions: np.ndarray, parties: np.ndarray) -> np.ndarray:
+    """``(k, 2)`` sums of the positions of each row's members (``members (k, n)``, row r in
+    party ``parties[r]`` of ``positions (B, n, 2)``): one matrix product per party, the same
+    float sums a party alone computes, whatever else is in the batch."""
+    out = np.empty((members.shape[0], positions.shape[-1]))
+    for b in np.unique(parties):
+        rows = parties == b
+        out[rows] = members[rows].astype(float) @ positions[b]
+    return out
+
+
+def action_distribution(choice: np.ndarray, alternative: np.ndarray, p_alternative: np.ndarray,
+                        n_actions: int) -> np.ndarray:
+    """``(..., n_actions)``: ``choice`` with probability ``1 - p_alternative``, ``alternative``
+    with ``p_alternative`` (the two add up where they are the same action)."""
+    actions = np.arange(n_actions)
+    return ((choice[..., None] == actions) * (1.0 - p_alternative)[..., None]
+            + (alternative[..., None] == actions) * p_alternative[..., None])
 
 
 def advance_steps(world: World, new: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -182,5 +264,128 @@ def turn_gazes(gazes: np.ndarray, positions: np.ndarray, targets: np.ndarray, sh
     direction = unit(targets - positions, gazes)
     blended = shift * direction + (1.0 - shift) * gazes
     # exactly opposite target with shift 0.5: turn a quarter instead of dividing by zero
-    perpendicular = np.stack([-gazes[:, 1], gazes[:, 0]], axis=1)
+    perpendicular = np.stack([-gazes[..., 1], gazes[..., 0]], axis=-1)
     return unit(blended, perpendicular)
+
+
+# --- batches of parties ---------------------------------------------------------------------
+
+
+class RowDraws:
+    """Random draws for some rows of a batch, each row from its own party's generator.
+
+    ``parties`` (sorted, as ``np.nonzero`` gives them) says whose each row is; a draw of
+    ``k`` rows hands party b its own rows' share, drawn exactly as that party would draw
+    them alone (a ``(k, n)`` draw takes the party's own ``n`` slots; padding columns get 0).
+    Offers the ``Generator`` methods the rules use."""
+
+    def __init__(self, generators, slots: np.ndarray, parties: np.ndarray) -> None:
+        self._generators, self._slots = generators, slots
+        self._parties = np.asarray(parties)
+        cuts = np.flatnonzero(np.diff(self._parties)) + 1
+        self._runs = [(int(self._parties[start]), start, stop)
+                      for start, stop in zip(np.r_[0, cuts], np.r_[cuts, self._parties.size]) if stop > start]
+
+    def _check(self, rows: int) -> None:
+        if rows != self._parties.size:
+            raise ValueError(f"a draw of {rows} rows from RowDraws of {self._parties.size} rows")
+
+    def standard_normal(self, size: int) -> np.ndarray:
+        self._check(int(size))
+        out = np.empty(int(size))
+        for party, start, stop in self._runs:
+            out[start:stop] = self._generators[party].standard_normal(stop - start)
+        return out
+
+    def uniform(self, low: float, high: float, size: int) -> np.ndarray:
+        self._check(int(size))
+        out = np.empty(int(size))
+        for party, start, stop in self._runs:
+            out[start:stop] = self._generators[party].uniform(low, high, stop - start)
+        return out
+
+    def random(self, shape) -> np.ndarray:
+        shape = (shape,) if np.isscalar(shape) else tuple(shape)
+        self._check(shape[0])
+        out = np.zeros(shape)
+        for party, start, stop in self._runs:
+            if len(shape) == 1:
+                out[start:stop] = self._generators[party].random(stop - start)
+            else:
+                columns = int(self._slots[party])
+                out[start:stop, :columns] = self._generators[party].random((stop - start, columns))
+        return out
+
+
+class PartyRandom:
+    """One generator per party of a batch, and the slots each party occupies."""
+
+    def __init__(self, generators, slots) -> None:
+        self.generators = list(generators)
+        self.slots = np.asarray(slots, dtype=np.int64)
+
+    @classmethod
+    def of(cls, world: World, rng) -> PartyRandom:
+        """``rng``: a generator (one party) or one generator per party of the batch ``world``."""
+        if isinstance(rng, PartyRandom):
+            return rng
+        if isinstance(rng, np.random.Generator):
+            return cls([rng], [world.n_agents])
+        generators = list(rng)
+        if len(generators) != world.actions.shape[0]:
+            raise ValueError(f"a batch of {world.actions.shape[0]} parties needs as many generators, got {len(generators)}")
+        return cls(generators, world.in_party.sum(axis=-1))
+
+    def party(self, b: int) -> np.random.Generator:
+        return self.generators[b]
+
+    def rows(self, parties: np.ndarray) -> RowDraws:
+        return RowDraws(self.generators, self.slots, parties)
+
+
+ARRAY_FIELDS = tuple(f.name for f in fields(World) if f.name != "t")
+"""The :class:`World` fields that hold one entry per slot (all but ``t``)."""
+
+
+def as_batch(world: World) -> World:
+    """A one-party world as a batch of one (views, no copies; a computed view is kept)."""
+    if world.batched:
+        return world
+    arrays = {name: getattr(world, name)[None] for name in ARRAY_FIELDS}
+    batch = World(t=np.array([world.t], dtype=np.int64), **arrays)
+    if "view" in world.__dict__:
+        batch.__dict__["view"] = GroupView(*(part[None] for part in world.view))
+    return batch
+
+
+def party(world: World, b: int, slots: int | None = None) -> World:
+    """Party ``b`` of a batch as a one-party world of its first ``slots`` slots (default:
+    the slots in the party, ``in_party``): views into the batch's arrays."""
+    if slots is None:
+        slots = int(np.count_nonzero(world.in_party[b]))
+    arrays = {name: getattr(world, name)[b, :slots] for name in ARRAY_FIELDS}
+    one = World(t=int(world.t[b]), **arrays)
+    if "view" in world.__dict__ and slots == world.n_agents:
+        one.__dict__["view"] = GroupView(*(part[b] for part in world.view))
+    return one
+
+
+def pad_worlds(worlds, slots: int) -> World:
+    """One-party worlds stacked into a batch of ``slots`` slots each; padding slots are
+    inert (``in_party`` and ``visible`` False, LISTENING, group -1, in no one's group)."""
+    fill = {"gazes": 0.0, "home_gazes": 0.0, "actions": LISTENING, "group_ids": -1, "steps_in_action": 1,
+            "turn_length": 1, "response_delay": 1, "respond_length": 1, "partner": -1, "move_targets": -1,
+            "waiting_since": -1}
+    arrays = {}
+    for name in ARRAY_FIELDS:
+        parts = [getattr(w, name) for w in worlds]
+        first = np.asarray(parts[0])
+        out = np.full((len(parts), slots, *first.shape[1:]), fill.get(name, 0), dtype=first.dtype)
+        if name in ("gazes", "home_gazes"):
+            out[..., 0] = 1.0
+        for b, part in enumerate(parts):
+            if part.shape[0] > slots:
+                raise ValueError(f"party {b} has {part.shape[0]} slots, more than the batch's {slots}")
+            out[b, : part.shape[0]] = part
+        arrays[name] = out
+    return World(t=np.array([w.t for w in worlds], dtype=np.int64), **arrays)

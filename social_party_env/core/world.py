@@ -29,10 +29,14 @@ from social_party_env.core.state import (  # noqa: F401  (re-exported: the world
     STRONGLY_ADDRESSING,
     WEAKLY_ADDRESSING,
     GroupView,
+    PartyRandom,
     World,
+    as_batch,
     draw_duration,
     draw_whole_steps,
     group_view,
+    pad_worlds,
+    party,
     unit,
 )
 from social_party_env.layouts.layout import Layout
@@ -42,27 +46,49 @@ RULES = {"paper": paper, "attentive": attentive}
 
 
 def initial(layout: Layout, params: WorldParams, rng: np.random.Generator) -> World:
-    """World at step 0 from ``layout`` under ``params.rules``."""
+    """World of one party at step 0 from ``layout`` under ``params.rules``."""
     return RULES[params.rules].initial(layout, params, rng)
 
 
-def transition(world: World, actions: np.ndarray, params: WorldParams, rng: np.random.Generator) -> World:
+def initial_batch(layouts, params: WorldParams, rngs, slots: int) -> World:
+    """A batch of parties at step 0, party b from ``layouts[b]`` with generator ``rngs[b]``,
+    each padded to ``slots`` slots: party b is exactly ``initial(layouts[b], params, rngs[b])``."""
+    return pad_worlds([initial(layout, params, rng) for layout, rng in zip(layouts, rngs)], slots)
+
+
+def transition(world: World, actions: np.ndarray, params: WorldParams, rng) -> World:
     """Apply a joint action (one valid action index per slot, invisible partners included:
-    see :func:`complete_actions`) and advance one step under ``params.rules``."""
+    see :func:`complete_actions`) and advance one step under ``params.rules``.
+
+    One party (``rng`` a generator) or a batch (``(B, n)`` actions, one generator per
+    party): the same code, a party alone being a batch of one."""
     actions = np.asarray(actions)
-    if actions.shape != (world.n_agents,):
+    if actions.shape != world.actions.shape:
         raise ValueError(
-            f"transition() needs one action per world slot: shape ({world.n_agents},), got {actions.shape}"
-            + (" (use complete_actions() to add the invisible partners' actions)" if world.n_agents > world.n_people else "")
+            f"transition() needs one action per world slot: shape {world.actions.shape}, got {actions.shape}"
+            + (" (use complete_actions() to add the invisible partners' actions)"
+               if np.any(world.n_agents > world.n_people) else "")
         )
-    return RULES[params.rules].transition(world, actions, params, rng)
+    draws = PartyRandom.of(world, rng)
+    if world.batched:
+        return RULES[params.rules].transition(world, actions, params, draws)
+    after = RULES[params.rules].transition(as_batch(world), actions[None], params, draws)
+    return party(after, 0, world.n_agents)
 
 
 def complete_actions(world: World, people_actions: np.ndarray, expert_actions: np.ndarray) -> np.ndarray:
-    """The joint action of every slot: the people's own, the expert's for invisible partners."""
+    """The joint action of every slot: the people's own, the expert's for invisible partners.
+
+    A batch: ``people_actions (B, k)`` for the first ``k`` slots of each party (a person's
+    slot takes its action; a slot that is no person, the expert's); padding slots keep
+    their action."""
     full = np.asarray(expert_actions, dtype=np.int64).copy()
-    full[: world.n_people] = people_actions
-    return full
+    if not world.batched:
+        full[: world.n_people] = people_actions
+        return full
+    k = np.shape(people_actions)[1]
+    full[:, :k] = np.where(world.visible[:, :k], people_actions, full[:, :k])
+    return np.where(world.in_party, full, world.actions)
 
 
 def visible_world(world: World) -> World:
