@@ -57,6 +57,7 @@ from social_party_env.core.state import (
     choose_among,
     draw_duration,
     member_centres,
+    party_row_sums,
     pick_target_groups,
     turn_gazes,
     unit,
@@ -136,7 +137,7 @@ def transition(world: World, actions: np.ndarray, params: WorldParams, rng: Part
         move_targets[rows] = pick_target_groups(world, rows, rng.rows(rows[0]))
     positions, group_ids, join_points = _walk(world, new, move_targets, params, memory["newcomer"])
     after = World(positions=positions, gazes=world.gazes, actions=new, group_ids=group_ids, steps_in_action=steps,
-                  move_targets=move_targets, t=world.t + 1, in_party=world.in_party, **memory)
+                  move_targets=move_targets, t=world.t + 1, visible=world.visible, in_party=world.in_party, **memory)
     turned = replace(after, gazes=_turn_gazes(after, join_points, params))
     turned.__dict__["view"] = after.view  # the view does not depend on gazes: keep it
     return turned
@@ -202,8 +203,10 @@ def _walk(world: World, new: np.ndarray, move_targets: np.ndarray, params: World
     if rows.size == 0:
         return positions, group_ids, join_points
     around = positions[parties]  # (k, n, 2): each mover's room
-    centre = member_centres(members, positions, parties) / count[:, None]
-    spread = np.sqrt((members * ((around[:, :, 0] - centre[:, :1]) ** 2 + (around[:, :, 1] - centre[:, 1:]) ** 2)).sum(axis=1) / count)
+    slots = world.in_party.sum(axis=-1)
+    centre = member_centres(members, positions, parties, slots) / count[:, None]
+    squares = members * ((around[:, :, 0] - centre[:, :1]) ** 2 + (around[:, :, 1] - centre[:, 1:]) ** 2)
+    spread = np.sqrt(party_row_sums(squares, parties, slots) / count)
     radius = np.where(count == 1, params.lone_join_distance_m, np.maximum(spread, params.min_join_radius_m))
     here = positions[parties, rows]
     target = centre + radius[:, None] * unit(here - centre, world.gazes[parties, rows])

@@ -233,7 +233,8 @@ def _walk(world, new, started, t, params, rng, memory):
     gone = count == 0
     move_targets[parties[gone], rows[gone]] = -1  # the target group is gone: stop walking
     parties, rows, members, count = parties[~gone], rows[~gone], members[~gone], count[~gone]
-    centre = member_centres(members, positions, parties) / count[:, None]
+    slots = world.in_party.sum(axis=-1)
+    centre = member_centres(members, positions, parties, slots) / count[:, None]
     fresh = starting[parties, rows]
     memory["distraction_targets"][parties[fresh], rows[fresh]] = centre[fresh]  # a new mover looks at its target
     to_centre = centre - positions[parties, rows]

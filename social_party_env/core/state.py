@@ -155,8 +155,17 @@ def group_view(world: World) -> GroupView:
     score = np.where(same & talking[..., None, :], world.steps_in_action[..., None, :] * (n + 1) + (n - index), -1)
     holder = np.where(score.max(axis=-1) >= 0, score.argmax(axis=-1), -1)
     counts = np.maximum(n_others, 1)[..., None]
-    centre = np.where(n_others[..., None] > 0, (others.astype(float) @ world.positions) / counts, world.positions)
+    centre = np.where(n_others[..., None] > 0, _summed_positions(world, others) / counts, world.positions)
     return GroupView(participant, same, others, n_others, holder, centre)
+
+
+def _summed_positions(world: World, others: np.ndarray) -> np.ndarray:
+    if not world.batched:
+        return others.astype(float) @ world.positions
+    shape = others.shape
+    parties = np.repeat(np.arange(shape[0]), shape[1])
+    sums = member_centres(others.reshape(-1, shape[2]), world.positions, parties, world.in_party.sum(axis=-1))
+    return sums.reshape(shape[0], shape[1], -1)
 
 
 def draw_duration(mean: float, noise: float, rng: np.random.Generator, size: int) -> np.ndarray:
@@ -233,14 +242,33 @@ class FirstMatch:
         return action_distribution(self.choice, self.alternative_action, self.p_alternative, n_actions)
 
 
-def member_centres(members: np.ndarray, positions: np.ndarray, parties: np.ndarray) -> np.ndarray:
+def _party_runs(parties: np.ndarray):
+    """``(party, start, stop)`` of each run of equal entries of the sorted ``parties``."""
+    cuts = np.flatnonzero(np.diff(parties)) + 1
+    return [(int(parties[start]), start, stop)
+            for start, stop in zip(np.r_[0, cuts], np.r_[cuts, parties.size]) if stop > start]
+
+
+def member_centres(members: np.ndarray, positions: np.ndarray, parties: np.ndarray, slots: np.ndarray) -> np.ndarray:
     """``(k, 2)`` sums of the positions of each row's members (``members (k, n)``, row r in
-    party ``parties[r]`` of ``positions (B, n, 2)``): one matrix product per party, the same
-    float sums a party alone computes, whatever else is in the batch."""
-    out = np.empty((members.shape[0], positions.shape[-1]))
-    for b in np.unique(parties):
-        rows = parties == b
-        out[rows] = members[rows].astype(float) @ positions[b]
+    party ``parties[r]`` (sorted) of ``positions (B, n, 2)``, whose first ``slots[b]`` slots
+    are in the party).
+
+    One matrix product per party over its own slots: BLAS's sums (and NumPy's pairwise
+    ones) depend on the arrays' sizes, so this gives the float sums the party computes
+    alone, whatever else (and whatever padding) is in the batch."""
+    out = np.zeros((members.shape[0], positions.shape[-1]))
+    for b, start, stop in _party_runs(parties):
+        out[start:stop] = members[start:stop, : slots[b]].astype(float) @ positions[b, : slots[b]]
+    return out
+
+
+def party_row_sums(values: np.ndarray, parties: np.ndarray, slots: np.ndarray) -> np.ndarray:
+    """``(k,)`` each row of ``values (k, n)`` summed over its party's own slots (see
+    :func:`member_centres`: the sums a party alone computes)."""
+    out = np.zeros(values.shape[0])
+    for b, start, stop in _party_runs(parties):
+        out[start:stop] = values[start:stop, : slots[b]].sum(axis=1)
     return out
 
 
@@ -282,9 +310,7 @@ class RowDraws:
     def __init__(self, generators, slots: np.ndarray, parties: np.ndarray) -> None:
         self._generators, self._slots = generators, slots
         self._parties = np.asarray(parties)
-        cuts = np.flatnonzero(np.diff(self._parties)) + 1
-        self._runs = [(int(self._parties[start]), start, stop)
-                      for start, stop in zip(np.r_[0, cuts], np.r_[cuts, self._parties.size]) if stop > start]
+        self._runs = _party_runs(self._parties)
 
     def _check(self, rows: int) -> None:
         if rows != self._parties.size:
