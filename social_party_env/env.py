@@ -127,17 +127,7 @@ class SocialPartyEnv(ParallelEnv):
     def reset(self, seed: int | None = None, options: Mapping[str, Any] | None = None):
         if seed is not None:
             self._make_generators(_check_seed(seed))
-        options = dict(options or {})
-        if "layout" in options and options["layout"] is not None:
-            index = options["layout"]
-            if not isinstance(index, Integral) or not 0 <= int(index) < len(self.layout_source):
-                raise ValueError(
-                    f"options['layout']={index!r} is not a layout index of {self.layout_source.name!r} "
-                    f"(0 .. {len(self.layout_source) - 1})"
-                )
-            index = int(index)
-        else:
-            index = int(self._layout_rng.integers(len(self.layout_source)))
+        index = choose_layout(self.layout_source, self._layout_rng, options)
         self.layout_index = index
         self.layout = self.layout_source[index]
         _check_layout_span(self.layout)
@@ -248,11 +238,7 @@ class SocialPartyEnv(ParallelEnv):
         }
 
     def _make_generators(self, seed: int | None) -> None:
-        sequence = np.random.SeedSequence(seed)
-        layout_seq, world_seq, expert_seq = sequence.spawn(3)
-        self._layout_rng = np.random.default_rng(layout_seq)
-        self._world_rng = np.random.default_rng(world_seq)
-        self._expert_rng = np.random.default_rng(expert_seq)
+        self._layout_rng, self._world_rng, self._expert_rng = party_generators(seed)
 
     def _record(self, world: World) -> None:
         t, n = world.t, world.n_people
@@ -376,6 +362,24 @@ def _check_layout_span(layout: Any) -> None:
             f"{where} has a person {farthest:,.1f} m from the origin; state() holds coordinates up to "
             f"{STATE_BOUND_M:g} m: centre the layout"
         )
+
+
+def party_generators(seed: int | None) -> tuple[np.random.Generator, np.random.Generator, np.random.Generator]:
+    """A party's three generators from its seed: layouts, world, expert (in that order)."""
+    layout_seq, world_seq, expert_seq = np.random.SeedSequence(seed).spawn(3)
+    return np.random.default_rng(layout_seq), np.random.default_rng(world_seq), np.random.default_rng(expert_seq)
+
+
+def choose_layout(source: Any, rng: np.random.Generator, options: Mapping[str, Any] | None) -> int:
+    """The layout index of an episode: ``options["layout"]`` when given (checked), else drawn."""
+    index = dict(options or {}).get("layout")
+    if index is None:
+        return int(rng.integers(len(source)))
+    if not isinstance(index, Integral) or not 0 <= int(index) < len(source):
+        raise ValueError(
+            f"options['layout']={index!r} is not a layout index of {source.name!r} (0 .. {len(source) - 1})"
+        )
+    return int(index)
 
 
 def _check_int(name: str, value: Any, low: int, high: int) -> None:

@@ -99,9 +99,10 @@ from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 
 from social_party_env.core.params import WorldParams
 from social_party_env.env import SocialPartyEnv
+from social_party_env.vector import SocialPartyVectorEnv
 from social_party_env.wrappers import PadAgents, pad_agents_v0
 
-__all__ = ["env", "parallel_env", "raw_env", "metadata"]
+__all__ = ["env", "parallel_env", "raw_env", "vector_env", "metadata"]
 
 metadata = SocialPartyEnv.metadata
 
@@ -152,6 +153,21 @@ def parallel_env(
         params=params, render_mode=render_mode, rules=rules,
     )
     return pad_agents_v0(base) if pad_agents else base
+
+
+def vector_env(num_envs: int = 8, *, backend: str = "numpy", device: Any = None, **kwargs: Any) -> SocialPartyVectorEnv:
+    """``num_envs`` parties stepped as one batch (:mod:`social_party_env.vector`).
+
+    Arguments as for :func:`parallel_env` (but ``observation_format``, ``render_mode`` and
+    ``pad_agents``: the arrays are flat and every slot is listed), plus ``backend``
+    (``"numpy"`` or ``"torch"``) and ``device`` (torch: where the arrays live, e.g.
+    ``"cuda"``). ``reset(seed=s)`` seeds party b with ``s + b``: party b is then
+    ``parallel_env().reset(seed=s + b)``, step for step, bit for bit.
+    """
+    for name in ("observation_format", "render_mode", "pad_agents"):
+        if name in kwargs:
+            raise TypeError(f"vector_env() takes no {name!r}: its arrays are flat, every slot listed, nothing drawn")
+    return SocialPartyVectorEnv(num_envs=num_envs, backend=backend, device=device, **kwargs)
 
 
 def raw_env(**kwargs: Any):

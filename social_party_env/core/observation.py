@@ -170,10 +170,11 @@ def observe_with_neighbours(
     rel_gaze = rotate_into_frame(gazes_by_agent[b3, order], own_gaze)
     neighbour_actions = eye[actions_by_agent[b3, order]]
     own_actions = eye[actions_by_agent[b2, observers]]
-    if not every_slot_real:  # some candidate slots hold absent people: zero them
-        m5 = xp.astype(valid, rel_pos.dtype)[..., None, None]
-        rel_pos, rel_gaze = rel_pos * m5, rel_gaze * m5
-        neighbour_actions = neighbour_actions * xp.astype(valid, xp.float32)[..., None, None]
+    if not every_slot_real:  # some candidate slots hold absent people: zero them (+0.0, not -0.0)
+        real = valid[..., None, None]
+        rel_pos = xp.where(real, rel_pos, xp.zeros_like(rel_pos))
+        rel_gaze = xp.where(real, rel_gaze, xp.zeros_like(rel_gaze))
+        neighbour_actions = neighbour_actions * xp.astype(real, xp.float32)
     rel_pos, rel_gaze = xp.astype(rel_pos, xp.float32), xp.astype(rel_gaze, xp.float32)
     if k < J:  # fewer people than neighbour slots: zero padding
         def pad(field: Array) -> Array:

@@ -87,8 +87,8 @@ def complete_actions(world: World, people_actions: np.ndarray, expert_actions: n
     if not world.batched:
         full[: world.n_people] = people_actions
         return full
-    k = np.shape(people_actions)[1]
-    full[:, :k] = np.where(world.visible[:, :k], people_actions, full[:, :k])
+    k = min(np.shape(people_actions)[1], world.n_agents)
+    full[:, :k] = np.where(world.visible[:, :k], people_actions[:, :k], full[:, :k])
     return np.where(world.in_party, full, world.actions)
 
 

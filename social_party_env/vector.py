@@ -1,0 +1,264 @@
+"""Many parties stepped as one batch: :func:`social_party_v0.vector_env`.
+
+``B`` parties share one batched :class:`~social_party_env.core.state.World` (each padded
+to the same number of slots) and go through the same rule functions as a single party
+(:mod:`social_party_env.core.world`): party b of ``vector_env(num_envs=B).reset(seed=s)``
+is ``parallel_env().reset(seed=s + b)`` step for step, bit for bit, under the same
+actions. Every party keeps its own three generators (layouts, world, expert), so its
+episodes never depend on ``B`` or on the other parties.
+
+Arrays follow Gymnasium's vector conventions, with an agent axis: observations
+``(B, max_agents, obs_dim)``, actions ``(B, max_agents)`` integers, rewards, terminations
+and truncations ``(B, max_agents)``. Slot ``i`` of party b is ``guest_i`` of its party;
+slots with nobody in the scene are absent (``infos["present"]`` False): their actions are
+ignored, their observations and rewards are zeros. A party that ends restarts at once
+(same-step auto-reset, as Stable-Baselines3 and Gymnasium's ``SAME_STEP`` mode do): the
+arrays returned are the new episode's, and the last observation of the episode that
+ended is in ``infos["final_observation"]`` (rows where ``infos["_final_observation"]``).
+
+``backend="torch"`` returns torch tensors on ``device``: the observations, the bulk of the
+work, are computed there by the same array-API function as on NumPy
+(:func:`~social_party_env.core.observation.observe`); the rules, a few integers per slot,
+step on the CPU with NumPy, where the parties' generators draw.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+
+from social_party_env.core import expert as expert_rules
+from social_party_env.core import world as world_rules
+from social_party_env.core.observation import observe
+from social_party_env.core.state import PartyRandom, World, pad_worlds, party
+from social_party_env.env import (
+    SocialPartyEnv,
+    _check_int,
+    _check_layout_span,
+    _check_seed,
+    choose_layout,
+    party_generators,
+)
+
+BACKENDS = ("numpy", "torch")
+MAX_ENVS = 1 << 16
+
+
+class SocialPartyVectorEnv:
+    """``num_envs`` parties stepped as one batch (see the module docs)."""
+
+    metadata = {"name": "social_party_v0", "autoreset_mode": "same-step"}
+
+    def __init__(self, num_envs: int = 8, backend: str = "numpy", device: Any = None, **env_kwargs: Any) -> None:
+        _check_int("num_envs", num_envs, 1, MAX_ENVS)
+        if backend not in BACKENDS:
+            raise ValueError(f"unknown backend {backend!r}: expected one of {BACKENDS}")
+        if env_kwargs.get("observation_format", "flat") != "flat":
+            raise ValueError("vector_env gives flat observations (B, max_agents, obs_dim): leave observation_format out")
+        if env_kwargs.get("render_mode") is not None:
+            raise ValueError("vector_env does not render: draw a party with parallel_env(render_mode=...)")
+        self._template = SocialPartyEnv(**env_kwargs)  # validates every argument, as parallel_env does
+        self.num_envs = int(num_envs)
+        self.backend = backend
+        self.device = _torch_device(device) if backend == "torch" else None
+        self.params = self._template.params
+        self.layout_source = self._template.layout_source
+        self.observation_layout = self._template.observation_layout
+        self.n_actions = self._template.n_actions
+        self.max_cycles = self._template.max_cycles
+        self.reward_mode = self._template.reward_mode
+        self.max_agents = len(self._template.possible_agents)
+        self.possible_agents = list(self._template.possible_agents)
+        self.single_observation_space = self._template.observation_space(self.possible_agents[0])
+        self.single_action_space = self._template.action_space(self.possible_agents[0])
+        low = np.broadcast_to(self.single_observation_space.low, (self.num_envs, self.max_agents, self.observation_layout.size))
+        high = np.broadcast_to(self.single_observation_space.high, low.shape)
+        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self.action_space = spaces.MultiDiscrete(np.full((self.num_envs, self.max_agents), self.n_actions))
+        self.world: World | None = None
+        self._generators: list[tuple[np.random.Generator, ...]] = []
+
+    # --- Gymnasium-style API --------------------------------------------------------------
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        """Start every party: party b seeded with ``seed + b`` (``None``: fresh entropy)."""
+        if seed is not None:
+            seed = _check_seed(seed)
+            self._generators = [party_generators(seed + b) for b in range(self.num_envs)]
+        elif not self._generators:
+            self._generators = [party_generators(None) for _ in range(self.num_envs)]
+        H = self._template.history
+        self._history = {
+            "positions": np.zeros((self.num_envs, H, self.max_agents, 2), dtype=np.float32),
+            "gazes": np.zeros((self.num_envs, H, self.max_agents, 2), dtype=np.float32),
+            "actions": np.zeros((self.num_envs, H, self.max_agents), dtype=np.int64),
+        }
+        self.layout_indices = np.zeros(self.num_envs, dtype=np.int64)
+        worlds = [self._start_party(b, options) for b in range(self.num_envs)]
+        self.world = pad_worlds(worlds, max(w.n_agents for w in worlds))
+        self._refresh_expert()
+        return self._observations(), self._infos()
+
+    def step(self, actions: Any):
+        """Advance every party one step; ``actions (B, max_agents)`` integers (absent slots ignored)."""
+        if self.world is None:
+            raise RuntimeError("step() called before reset()")
+        people = self._checked_actions(actions)
+        taken = np.take_along_axis(self._expert_probs[:, : self.max_agents], people[..., None], axis=-1)[..., 0]
+        present = self._present()
+        rewards = np.where(present, taken, 0.0) if self.reward_mode == "expert" else np.zeros(present.shape)
+        joint = world_rules.complete_actions(self.world, people, self._expert_actions)
+        self.world = world_rules.transition(self.world, joint, self.params, [g[1] for g in self._generators])
+        self._record_step(self.world)
+        done = self.world.t >= self.max_cycles
+        infos: dict[str, Any] = {}
+        self._refresh_expert()  # every party draws its expert's next actions, as parallel_env does
+        if done.any():
+            infos["final_observation"] = self._observations()
+            infos["_final_observation"] = self._to_backend(done)
+            self._restart(np.flatnonzero(done))
+        truncations = np.broadcast_to(done[:, None], present.shape) & present
+        observations = self._observations()
+        infos.update(self._infos())
+        return (observations, self._to_backend(rewards, float_array=self.backend == "torch"),
+                self._to_backend(np.zeros(present.shape, dtype=bool)), self._to_backend(truncations), infos)
+
+    def close(self) -> None:
+        self.world = None
+
+    # --- parties ----------------------------------------------------------------------------
+
+    def _start_party(self, b: int, options: dict | None) -> World:
+        layout_rng, world_rng, _ = self._generators[b]
+        index = choose_layout(self.layout_source, layout_rng, options)
+        layout = self.layout_source[index]
+        _check_layout_span(layout)
+        self.layout_indices[b] = index
+        one = world_rules.initial(layout, self.params, world_rng)
+        self._fill_history(b, one)
+        return one
+
+    def _restart(self, parties: np.ndarray) -> None:
+        """Same-step auto-reset: new episodes for ``parties`` (and their expert's first
+        draws); the others keep their worlds and the expert actions already drawn."""
+        worlds = [party(self.world, b) for b in range(self.num_envs)]
+        for b in parties.tolist():
+            worlds[b] = self._start_party(b, None)
+        kept = self._expert_actions
+        self.world = pad_worlds(worlds, max(max(w.n_agents for w in worlds), self.world.n_agents))
+        self._refresh_expert(parties)
+        others = np.ones(self.num_envs, dtype=bool)
+        others[parties] = False
+        self._expert_actions[others] = _pad_slots(kept, self.world.n_agents)[others]
+
+    def _fill_history(self, b: int, one: World) -> None:
+        n = one.n_people
+        for name, values in (("positions", one.positions), ("gazes", one.gazes), ("actions", one.actions)):
+            buffer = self._history[name]
+            buffer[b] = 0
+            buffer[b, :, :n] = values[:n]  # before H steps exist the window repeats the first state
+
+    def _record_step(self, world: World) -> None:
+        M = self.max_agents
+        for name in ("positions", "gazes", "actions"):
+            buffer = self._history[name]
+            buffer[:, :-1] = buffer[:, 1:]  # oldest first: shift the window by one step
+            values = getattr(world, name)[:, :M]
+            buffer[:, -1, : values.shape[1]] = np.where(_expand(self._present()[:, : values.shape[1]], values), values, 0)
+
+    def _refresh_expert(self, parties: np.ndarray | None = None) -> None:
+        """The expert's distribution for the coming step, and its sampled actions: drawn by
+        every party, or by ``parties`` only (the others' entries are then left to the caller)."""
+        probs = expert_rules.action_probs(self.world, self.params)
+        self._expert_probs = _pad_slots(probs, self.max_agents)
+        rows = np.arange(self.num_envs) if parties is None else parties
+        draws = PartyRandom([self._generators[b][2] for b in rows.tolist()], self.world.in_party[rows].sum(axis=1))
+        actions = np.zeros(self.world.actions.shape, dtype=np.int64)
+        actions[rows] = expert_rules.sample_actions(probs[rows], draws)
+        self._expert_actions = actions
+
+    # --- arrays -----------------------------------------------------------------------------
+
+    def _present(self) -> np.ndarray:
+        return np.arange(self.max_agents) < np.asarray(self.world.n_people)[:, None]
+
+    def _checked_actions(self, actions: Any) -> np.ndarray:
+        array = np.asarray(actions.cpu() if hasattr(actions, "cpu") else actions)
+        if array.shape != (self.num_envs, self.max_agents):
+            raise ValueError(
+                f"step() takes actions of shape (num_envs, max_agents) = ({self.num_envs}, {self.max_agents}), "
+                f"got {array.shape}"
+            )
+        if array.dtype.kind not in "iu":
+            raise TypeError(f"actions must be integers in [0, {self.n_actions - 1}], got dtype {array.dtype}")
+        array = np.where(self._present(), array.astype(np.int64), 0)  # absent slots: ignored
+        bad = np.argwhere((array < 0) | (array >= self.n_actions))
+        if bad.size:
+            b, i = bad[0]
+            raise ValueError(
+                f"action {int(array[b, i])} of party {b}, slot {i} is out of range: the {self.params.scenario} "
+                f"scenario has actions 0 .. {self.n_actions - 1}"
+            )
+        return array
+
+    def _numpy_observations(self) -> np.ndarray:
+        return self._flat_observations(np, self._history, self._present())
+
+    def _observations(self):
+        if self.backend == "numpy":
+            return self._numpy_observations()
+        import torch
+
+        history = {name: torch.from_numpy(v).to(self.device) for name, v in self._history.items()}
+        present = torch.from_numpy(self._present()).to(self.device)
+        return self._flat_observations(torch, history, present)
+
+    def _flat_observations(self, xp: Any, history: dict, present: Any):
+        observation = observe(
+            history["positions"], history["gazes"], history["actions"], present,
+            n_neighbours=self._template.n_neighbours, n_actions=self.n_actions,
+        )
+        flat = self.observation_layout.flatten(observation)
+        return xp.where(present[..., None], flat, xp.zeros_like(flat))
+
+    def _infos(self) -> dict[str, Any]:
+        present = self._present()
+        groups = np.where(present, _pad_slots(self.world.group_ids, self.max_agents), -1)
+        expert_actions = np.where(present, _pad_slots(self._expert_actions, self.max_agents), 0)
+        return {
+            "present": self._to_backend(present),
+            "group_id": self._to_backend(groups),
+            "expert_action": self._to_backend(expert_actions),
+        }
+
+    def _to_backend(self, array: np.ndarray, float_array: bool = False):
+        if float_array:
+            array = np.asarray(array, dtype=np.float32)
+        if self.backend == "numpy":
+            return array
+        import torch
+
+        return torch.from_numpy(np.ascontiguousarray(array)).to(self.device)
+
+
+def _pad_slots(array: np.ndarray, slots: int) -> np.ndarray:
+    """The first ``slots`` slots of each party (zero-padded when the world has fewer)."""
+    if array.shape[1] >= slots:
+        return array[:, :slots]
+    out = np.zeros((array.shape[0], slots, *array.shape[2:]), dtype=array.dtype)
+    out[:, : array.shape[1]] = array
+    return out
+
+
+def _expand(mask: np.ndarray, like: np.ndarray) -> np.ndarray:
+    return mask.reshape(mask.shape + (1,) * (like.ndim - mask.ndim))
+
+
+def _torch_device(device: Any):
+    try:
+        import torch
+    except ImportError as error:
+        raise ImportError("vector_env(backend='torch') needs PyTorch: pip install torch") from error
+    return torch.device(device if device is not None else "cpu")
