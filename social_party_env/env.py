@@ -14,7 +14,7 @@ from pettingzoo import ParallelEnv
 from social_party_env.core import expert as expert_rules
 from social_party_env.core import world as world_rules
 from social_party_env.core.actions import n_actions as scenario_n_actions
-from social_party_env.core.observation import ObservationLayout, observe, window_times
+from social_party_env.core.observation import ObservationLayout, observe, observe_flat, window_times
 from social_party_env.core.params import WorldParams
 from social_party_env.core.world import World
 
@@ -249,20 +249,14 @@ class SocialPartyEnv(ParallelEnv):
     def _observations(self) -> dict[str, Any]:
         t = self.world.t
         times = window_times(np.array([t]), self.history)[0]
-        observation = observe(
-            self._positions[times][None],
-            self._gazes[times][None],
-            self._actions[times][None],
-            self._present,
-            n_neighbours=self.n_neighbours,
-            n_actions=self.n_actions,
-        )
+        window = (self._positions[times][None], self._gazes[times][None], self._actions[times][None], self._present)
         if self.observation_format == "dict":
+            observation = observe(*window, n_neighbours=self.n_neighbours, n_actions=self.n_actions)
             return {
                 a: {name: field[0, i] for name, field in observation._asdict().items()}
                 for i, a in enumerate(self.agents)
             }
-        flat = self.observation_layout.flatten(observation)[0]
+        flat = observe_flat(*window, self.observation_layout)[0]
         return dict(zip(self.agents, flat))
 
     def _infos(self) -> dict[str, dict[str, int]]:

@@ -31,7 +31,7 @@ from gymnasium import spaces
 
 from social_party_env.core import expert as expert_rules
 from social_party_env.core import world as world_rules
-from social_party_env.core.observation import observe
+from social_party_env.core.observation import observe_flat
 from social_party_env.core.state import PartyRandom, World, pad_worlds, party
 from social_party_env.env import (
     SocialPartyEnv,
@@ -204,7 +204,7 @@ class SocialPartyVectorEnv:
         return array
 
     def _numpy_observations(self) -> np.ndarray:
-        return self._flat_observations(np, self._history, self._present())
+        return self._flat_observations(self._history, self._present())
 
     def _observations(self):
         if self.backend == "numpy":
@@ -213,15 +213,12 @@ class SocialPartyVectorEnv:
 
         history = {name: torch.from_numpy(v).to(self.device) for name, v in self._history.items()}
         present = torch.from_numpy(self._present()).to(self.device)
-        return self._flat_observations(torch, history, present)
+        return self._flat_observations(history, present)
 
-    def _flat_observations(self, xp: Any, history: dict, present: Any):
-        observation = observe(
-            history["positions"], history["gazes"], history["actions"], present,
-            n_neighbours=self._template.n_neighbours, n_actions=self.n_actions,
-        )
-        flat = self.observation_layout.flatten(observation)
-        return xp.where(present[..., None], flat, xp.zeros_like(flat))
+    def _flat_observations(self, history: dict, present: Any):
+        flat = observe_flat(history["positions"], history["gazes"], history["actions"], present, self.observation_layout)
+        flat[~present] = 0  # absent slots observe nothing
+        return flat
 
     def _infos(self) -> dict[str, Any]:
         present = self._present()

@@ -82,6 +82,13 @@ def pairwise_relative(positions: Array, gazes: Array) -> tuple[Array, Array]:
     return rel_gaze, rel_pos
 
 
+def _contiguous(xp: Any, array: Array) -> Array:
+    """``array`` laid out contiguously (a copy only when it is not)."""
+    if xp is np:
+        return np.ascontiguousarray(array)
+    return array.contiguous() if hasattr(array, "contiguous") else array
+
+
 def window_times(times: Array, history: int) -> Array:
     """``(B,)`` current steps -> ``(B, H)`` steps ``t-H+1 .. t``, clamped at 0."""
     xp = _namespace(times)
@@ -103,6 +110,74 @@ def observe(
     return observe_with_neighbours(
         positions, gazes, actions, present, n_neighbours=n_neighbours, n_actions=n_actions, observers=observers
     )[0]
+
+
+def _unpadded_fields(
+    positions: Array,
+    gazes: Array,
+    actions: Array,
+    present: Array,
+    J: int,
+    n_actions: int,
+    observers: Array | None,
+) -> _Unpadded:
+    """Every field of :func:`observe_with_neighbours` before padding to ``J`` neighbours."""
+    xp = _namespace(positions, gazes, actions, present)
+    device = array_api_compat.device(positions)
+    B, H, N = actions.shape
+
+    def arange(n: int) -> Array:
+        return xp.arange(n, device=device)
+
+    if observers is None:
+        observers = arange(N)[None, :]  # broadcasts against the batch
+    batch = arange(B)
+
+    current = positions[:, H - 1]  # (B, N, 2)
+    observer_now = current[batch[:, None], observers]  # (B, M, 2)
+    sq_dist = xp.sum((current[:, None, :, :] - observer_now[:, :, None, :]) ** 2, axis=-1)
+    invalid = xp.logical_not(present)[:, None, :] | (arange(N)[None, None, :] == observers[..., None])
+    sq_dist = xp.where(invalid, xp.asarray(float("inf"), dtype=sq_dist.dtype, device=device), sq_dist)
+    k = max(0, min(J, N - 1))  # nobody is their own neighbour
+    order = xp.argsort(sq_dist, axis=-1, stable=True)[..., :k]  # (B, M, k), nearest first
+    # the candidates sort before the excluded (inf): the first `count` of each row are real
+    count = xp.sum(xp.astype(xp.logical_not(invalid), xp.int64), axis=-1)
+    valid = arange(k)[None, None, :] < count[..., None]
+    every_slot_real = bool(xp.all(valid))
+
+    # agent-major copies (small: the inputs), so that gathering a neighbour copies its whole
+    # history as one contiguous block; the one-hot actions too, before the gather multiplies them
+    positions_by_agent = _contiguous(xp, xp.permute_dims(positions, (0, 2, 1, 3)))  # (B, N, H, 2)
+    gazes_by_agent = _contiguous(xp, xp.permute_dims(gazes, (0, 2, 1, 3)))
+    eye = xp.eye(n_actions, dtype=xp.float32, device=device)
+    one_hot_by_agent = eye[xp.permute_dims(actions, (0, 2, 1))]  # (B, N, H, A)
+    b3 = batch[:, None, None]
+    b2 = batch[:, None]
+
+    own_pos = positions_by_agent[b2, observers][:, :, None]  # (B, M, 1, H, 2)
+    own_gaze = gazes_by_agent[b2, observers][:, :, None]
+    rel_pos = rotate_into_frame(positions_by_agent[b3, order] - own_pos, own_gaze)
+    rel_gaze = rotate_into_frame(gazes_by_agent[b3, order], own_gaze)
+    neighbour_actions = one_hot_by_agent[b3, order]
+    own_actions = one_hot_by_agent[b2, observers]
+    if not every_slot_real:  # some candidate slots hold absent people: zero them (+0.0, not -0.0)
+        real = valid[..., None, None]
+        rel_pos = xp.where(real, rel_pos, xp.zeros_like(rel_pos))
+        rel_gaze = xp.where(real, rel_gaze, xp.zeros_like(rel_gaze))
+        neighbour_actions = xp.where(real, neighbour_actions, xp.zeros_like(neighbour_actions))
+    rel_pos, rel_gaze = xp.astype(rel_pos, xp.float32, copy=False), xp.astype(rel_gaze, xp.float32, copy=False)
+    return _Unpadded(rel_gaze, rel_pos, neighbour_actions, own_actions, valid, order)
+
+
+class _Unpadded(NamedTuple):
+    """The fields over the ``k = min(J, N - 1)`` neighbour slots that can hold someone."""
+
+    rel_gaze: Array
+    rel_pos: Array
+    neighbour_actions: Array
+    own_actions: Array
+    valid: Array  # (B, M, k) bool
+    order: Array  # (B, M, k) neighbour slots, nearest first
 
 
 def observe_with_neighbours(
@@ -133,53 +208,15 @@ def observe_with_neighbours(
     """
     xp = _namespace(positions, gazes, actions, present)
     device = array_api_compat.device(positions)
-    B, H, N = actions.shape
     J = int(n_neighbours)
-
-    def arange(n: int) -> Array:
-        return xp.arange(n, device=device)
-
-    if observers is None:
-        observers = arange(N)[None, :]  # broadcasts against the batch
-    M = observers.shape[1]
-    batch = arange(B)
-
-    current = positions[:, H - 1]  # (B, N, 2)
-    observer_now = current[batch[:, None], observers]  # (B, M, 2)
-    sq_dist = xp.sum((current[:, None, :, :] - observer_now[:, :, None, :]) ** 2, axis=-1)
-    invalid = xp.logical_not(present)[:, None, :] | (arange(N)[None, None, :] == observers[..., None])
-    sq_dist = xp.where(invalid, xp.asarray(float("inf"), dtype=sq_dist.dtype, device=device), sq_dist)
-    k = max(0, min(J, N - 1))  # nobody is their own neighbour
-    order = xp.argsort(sq_dist, axis=-1, stable=True)[..., :k]  # (B, M, k), nearest first
-    # the candidates sort before the excluded (inf): the first `count` of each row are real
-    count = xp.sum(xp.astype(xp.logical_not(invalid), xp.int64), axis=-1)
-    valid = arange(k)[None, None, :] < count[..., None]
-    every_slot_real = bool(xp.all(valid))
-
-    # agent-major copies, so that gathering a neighbour copies its whole history at once
-    positions_by_agent = xp.permute_dims(positions, (0, 2, 1, 3))  # (B, N, H, 2)
-    gazes_by_agent = xp.permute_dims(gazes, (0, 2, 1, 3))
-    actions_by_agent = xp.permute_dims(actions, (0, 2, 1))  # (B, N, H)
-    b3 = batch[:, None, None]
-    b2 = batch[:, None]
-
-    own_pos = positions_by_agent[b2, observers][:, :, None]  # (B, M, 1, H, 2)
-    own_gaze = gazes_by_agent[b2, observers][:, :, None]
-    eye = xp.eye(n_actions, dtype=xp.float32, device=device)
-    rel_pos = rotate_into_frame(positions_by_agent[b3, order] - own_pos, own_gaze)
-    rel_gaze = rotate_into_frame(gazes_by_agent[b3, order], own_gaze)
-    neighbour_actions = eye[actions_by_agent[b3, order]]
-    own_actions = eye[actions_by_agent[b2, observers]]
-    if not every_slot_real:  # some candidate slots hold absent people: zero them (+0.0, not -0.0)
-        real = valid[..., None, None]
-        rel_pos = xp.where(real, rel_pos, xp.zeros_like(rel_pos))
-        rel_gaze = xp.where(real, rel_gaze, xp.zeros_like(rel_gaze))
-        neighbour_actions = neighbour_actions * xp.astype(real, xp.float32)
-    rel_pos, rel_gaze = xp.astype(rel_pos, xp.float32), xp.astype(rel_gaze, xp.float32)
+    fields = _unpadded_fields(positions, gazes, actions, present, J, n_actions, observers)
+    rel_gaze, rel_pos, neighbour_actions, own_actions, valid, order = fields
+    B, M, k = valid.shape
     if k < J:  # fewer people than neighbour slots: zero padding
         def pad(field: Array) -> Array:
-            shape = (*field.shape[:2], J - k, *field.shape[3:])
-            return xp.concat([field, xp.zeros(shape, dtype=field.dtype, device=device)], axis=2)
+            out = xp.zeros((*field.shape[:2], J, *field.shape[3:]), dtype=field.dtype, device=device)
+            out[:, :, :k] = field
+            return out
 
         rel_pos, rel_gaze, neighbour_actions = pad(rel_pos), pad(rel_gaze), pad(neighbour_actions)
         order = xp.concat([order, xp.zeros((B, M, J - k), dtype=order.dtype, device=device)], axis=-1)
@@ -187,6 +224,34 @@ def observe_with_neighbours(
     mask = xp.astype(valid, xp.float32)
     observation = Observation(rel_gaze, rel_pos, neighbour_actions, own_actions, mask)
     return observation, xp.where(valid, order, xp.asarray(-1, dtype=order.dtype, device=device))
+
+
+def observe_flat(
+    positions: Array,
+    gazes: Array,
+    actions: Array,
+    present: Array,
+    layout: ObservationLayout,
+    observers: Array | None = None,
+) -> Array:
+    """``layout.flatten(observe(...))`` written straight into one ``(B, M, size)`` float32
+    array (no padded copies, no concatenation): what the envs return, the same bits."""
+    xp = _namespace(positions, gazes, actions, present)
+    device = array_api_compat.device(positions)
+    fields = _unpadded_fields(positions, gazes, actions, present, layout.n_neighbours, layout.n_actions, observers)
+    B, M, k = fields.valid.shape
+    flat = xp.empty((B, M, layout.size), dtype=xp.float32, device=device)
+    for name in ("rel_gaze", "rel_pos", "neighbour_actions", "own_actions", "mask"):
+        # a field's first k neighbours are one contiguous run of each row: copy them as such,
+        # and zero the rest of the field (neighbour slots nobody can fill)
+        field = xp.astype(fields.valid, xp.float32) if name == "mask" else getattr(fields, name)
+        values = xp.reshape(field, (B, M, -1))
+        part = layout.slices[name]
+        middle = part.start + values.shape[-1]
+        flat[:, :, part.start : middle] = values
+        if middle < part.stop:
+            flat[:, :, middle : part.stop] = 0.0
+    return flat
 
 
 @dataclass(frozen=True)
