@@ -1,0 +1,107 @@
+"""``social_party_v0.vector_env``: many parties as one batch, each equal to its own parallel_env."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from social_party_env import social_party_v0
+
+BACKENDS = ["numpy", pytest.param("torch", marks=pytest.mark.filterwarnings("ignore"))]
+
+
+def _as_numpy(value):
+    return value.cpu().numpy() if hasattr(value, "cpu") else np.asarray(value)
+
+
+def _mixed_actions(rng, info, shape, n_actions):
+    random = rng.integers(0, n_actions, shape)
+    return np.where(rng.random(shape) < 0.7, _as_numpy(info["expert_action"]), random)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("rules,scenario", [("paper", "static"), ("paper", "dynamic"), ("attentive", "dynamic")])
+def test_party_b_is_parallel_env_seeded_s_plus_b_bit_for_bit(backend, rules, scenario) -> None:
+    if backend == "torch":
+        pytest.importorskip("torch")
+    B, seed, cycles = 3, 21, 25
+    vector = social_party_v0.vector_env(B, scenario=scenario, rules=rules, max_cycles=cycles, backend=backend)
+    observations, info = vector.reset(seed=seed)
+    singles = [social_party_v0.parallel_env(scenario=scenario, rules=rules, max_cycles=cycles) for _ in range(B)]
+    alone = [env.reset(seed=seed + b) for b, env in enumerate(singles)]
+    rng = np.random.default_rng(0)
+    finals = 0
+    for _ in range(2 * cycles + 5):  # across two auto-resets
+        for b, env in enumerate(singles):
+            obs_b, info_b = alone[b]
+            for k, agent in enumerate(env.agents):
+                np.testing.assert_array_equal(_as_numpy(observations[b, k]), obs_b[agent])
+                assert int(info["expert_action"][b, k]) == info_b[agent]["expert_action"]
+                assert int(info["group_id"][b, k]) == info_b[agent]["group_id"]
+            assert not _as_numpy(info["present"][b, len(env.agents):]).any()
+        actions = _mixed_actions(rng, info, (B, vector.max_agents), vector.n_actions)
+        observations, rewards, terminations, truncations, info = vector.step(actions)
+        for b, env in enumerate(singles):
+            obs_b, rew_b, _, trunc_b, info_b = env.step({a: int(actions[b, k]) for k, a in enumerate(env.agents)})
+            expected = np.array([rew_b[a] for a in rew_b])
+            got = _as_numpy(rewards[b, : expected.size])
+            np.testing.assert_array_equal(got, expected.astype(got.dtype))
+            assert _as_numpy(truncations[b, : expected.size]).tolist() == [trunc_b[a] for a in trunc_b]
+            if not env.agents:  # the party restarted in the batch; its final observation is kept
+                finals += 1
+                assert bool(info["_final_observation"][b])
+                for k, agent in enumerate(obs_b):
+                    np.testing.assert_array_equal(_as_numpy(info["final_observation"][b, k]), obs_b[agent])
+                obs_b, info_b = env.reset()
+            alone[b] = (obs_b, info_b)
+    assert finals == 2 * B
+
+
+def test_a_party_does_not_depend_on_the_batch_size_or_on_absent_slots() -> None:
+    small, large = social_party_v0.vector_env(2, max_cycles=30), social_party_v0.vector_env(5, max_cycles=30)
+    (obs_s, info_s), (obs_l, info_l) = small.reset(seed=4), large.reset(seed=4)
+    rng = np.random.default_rng(1)
+    for _ in range(40):
+        np.testing.assert_array_equal(obs_s, obs_l[:2])
+        actions = np.zeros((5, large.max_agents), dtype=np.int64)
+        actions[:2] = _mixed_actions(rng, info_s, (2, small.max_agents), small.n_actions)
+        # whatever absent slots are given changes nothing
+        absent = ~info_l["present"]
+        actions[absent] = rng.integers(0, large.n_actions, int(absent.sum()))
+        obs_s, rew_s, _, _, info_s = small.step(actions[:2])
+        obs_l, rew_l, _, _, info_l = large.step(actions)
+        np.testing.assert_array_equal(rew_s, rew_l[:2])
+        # rewards are the step's (the episode that acted); observations the coming step's
+        assert (rew_l[absent] == 0).all() and (obs_l[~info_l["present"]] == 0).all()
+
+
+def test_bad_actions_and_arguments_get_clear_errors() -> None:
+    vector = social_party_v0.vector_env(2)
+    with pytest.raises(RuntimeError, match="before reset"):
+        vector.step(np.zeros((2, vector.max_agents), dtype=np.int64))
+    vector.reset(seed=0)
+    with pytest.raises(ValueError, match=r"shape \(num_envs, max_agents\)"):
+        vector.step(np.zeros((2, 3), dtype=np.int64))
+    with pytest.raises(TypeError, match="integers"):
+        vector.step(np.zeros((2, vector.max_agents)))
+    bad = np.zeros((2, vector.max_agents), dtype=np.int64)
+    bad[1, 0] = 9
+    with pytest.raises(ValueError, match="party 1, slot 0 is out of range"):
+        vector.step(bad)
+    vector.step(np.zeros((2, vector.max_agents), dtype=np.int64))  # still usable
+    with pytest.raises(ValueError, match="num_envs"):
+        social_party_v0.vector_env(0)
+    with pytest.raises(ValueError, match="backend"):
+        social_party_v0.vector_env(2, backend="jax")
+    with pytest.raises(TypeError, match="render_mode"):
+        social_party_v0.vector_env(2, render_mode="rgb_array")
+
+
+def test_spaces_follow_gymnasium_vector_conventions() -> None:
+    vector = social_party_v0.vector_env(3, scenario="dynamic")
+    observations, info = vector.reset(seed=0)
+    assert vector.observation_space.shape == observations.shape == (3, vector.max_agents, vector.observation_layout.size)
+    assert vector.action_space.shape == (3, vector.max_agents) and vector.single_action_space.n == 7
+    assert observations.dtype == np.float32 and vector.observation_space.contains(observations)
+    assert set(info) == {"present", "group_id", "expert_action"}
+    assert info["present"].dtype == bool and info["present"].shape == (3, vector.max_agents)
