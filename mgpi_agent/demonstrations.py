@@ -51,7 +51,7 @@ import filelock
 import numpy as np
 from tqdm.auto import tqdm
 
-from mgpi_agent.recorder import Recording, record_episode
+from mgpi_agent.recorder import Recording, record_expert_episodes
 from social_party_env._io import atomic_write, write_json
 from social_party_env.core.params import RULE_SETS, WorldParams
 
@@ -458,13 +458,35 @@ def record_planned(config: DemoConfig, out: Path, items: Sequence[Mapping[str, A
     from social_party_env.layouts import make_layout_source
 
     sources: dict[str, Any] = {}
-    for item in tqdm(items, desc="simulate", unit="episode", disable=not progress):
-        name = item["layout_source"]
-        if name not in sources:
-            sources[name] = make_layout_source(name, data_dir=config.data_dir)
-        params = WorldParams(scenario=item["scenario"], rules=item["rules"])
-        recording = record_episode(sources[name][item["layout_index"]], params, item["seed"], config.steps)
-        _write_npz(out / item["file"], {**episode_arrays(recording), **_episode_metadata(item, params.n_actions)})
+    with tqdm(total=len(items), desc="simulate", unit="episode", disable=not progress) as bar:
+        for chunk in _batches(items):
+            for item in chunk:
+                name = item["layout_source"]
+                if name not in sources:
+                    sources[name] = make_layout_source(name, data_dir=config.data_dir)
+            params = WorldParams(scenario=chunk[0]["scenario"], rules=chunk[0]["rules"])
+            layouts = [sources[item["layout_source"]][item["layout_index"]] for item in chunk]
+            recordings = record_expert_episodes(layouts, params, [item["seed"] for item in chunk], config.steps)
+            for item, recording in zip(chunk, recordings):
+                _write_npz(out / item["file"], {**episode_arrays(recording), **_episode_metadata(item, params.n_actions)})
+            bar.update(len(chunk))
+
+
+#: Episodes stepped as one batch of parties when demonstrations are recorded: enough for
+#: NumPy's per-call overhead to vanish, few enough that a killed run loses little.
+SIMULATE_BATCH = 32
+
+
+def _batches(items: Sequence[Mapping[str, Any]]) -> list[list[Mapping[str, Any]]]:
+    """``items`` in order, cut into batches of one scenario and rule set, at most ``SIMULATE_BATCH`` each."""
+    batches: list[list[Mapping[str, Any]]] = []
+    for item in items:
+        key = (item["scenario"], item["rules"])
+        if batches and len(batches[-1]) < SIMULATE_BATCH and (batches[-1][0]["scenario"], batches[-1][0]["rules"]) == key:
+            batches[-1].append(item)
+        else:
+            batches.append([item])
+    return batches
 
 
 # --------------------------------------------------------------------------- loading

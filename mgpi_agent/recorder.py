@@ -24,10 +24,12 @@ from social_party_env.core import expert as expert_rules
 from social_party_env.core import world as world_rules
 from social_party_env.core.observation import ObservationLayout, observe, window_times
 from social_party_env.core.params import WorldParams
+from social_party_env.core.state import PartyRandom, pad_worlds
 from social_party_env.core.world import World
 from social_party_env.layouts.layout import Layout
 
-__all__ = ["Recording", "agent_names", "episode_generators", "mixture_generator", "record_episode"]
+__all__ = ["Recording", "agent_names", "episode_generators", "mixture_generator", "record_episode",
+           "record_expert_episodes"]
 
 #: ``{agent: observation} -> {agent: action}``, as ``env.step`` takes them.
 Policy = Callable[[Mapping[str, Any]], Mapping[str, int]]
@@ -143,6 +145,8 @@ def record_episode(
         raise ValueError("a policy needs the observation_layout (J, H, A) of its observations")
     if not 0.0 <= float(expert_share) <= 1.0:
         raise ValueError(f"expert_share (beta) must be in [0, 1], got {expert_share!r}")
+    if policy is None and on_step is None:
+        return record_expert_episodes([layout], params, [seed], steps)[0]
     _, world_rng, expert_rng = episode_generators(seed)
     coin_rng = mixture_generator(seed)
     world = world_rules.initial(layout, params, world_rng)
@@ -170,3 +174,53 @@ def record_episode(
             on_step(world_rules.visible_world(world))
     return Recording(buffers.positions, buffers.gazes, buffers.actions, buffers.group_ids,
                      buffers.expert_probs, buffers.rewards, buffers.expert_actions)
+
+
+def record_expert_episodes(layouts: list[Layout], params: WorldParams, seeds: list[int], steps: int) -> list[Recording]:
+    """The expert's episodes from ``layouts[i]`` with ``reset(seed=seeds[i])``, all stepped as
+    one batch of parties (the core's batch axis); episode i is exactly what
+    ``record_episode(layouts[i], params, seeds[i], steps)`` records alone."""
+    if len(layouts) != len(seeds):
+        raise ValueError(f"{len(layouts)} layouts but {len(seeds)} seeds: one seed per episode")
+    generators = [episode_generators(seed) for seed in seeds]
+    worlds = [world_rules.initial(layout, params, g[1]) for layout, g in zip(layouts, generators)]
+    people = [w.n_people for w in worlds]
+    batch = pad_worlds(worlds, max(w.n_agents for w in worlds))
+    world_rngs = [g[1] for g in generators]
+    expert_draws = PartyRandom([g[2] for g in generators], batch.in_party.sum(axis=1))
+    P, B = max(people), len(worlds)
+    buffers = _BatchBuffers(steps, B, P, params.n_actions)
+    buffers.record(batch)
+    rows = np.arange(B)[:, None]
+    for t in range(steps):
+        probs = expert_rules.action_probs(batch, params)
+        actions = expert_rules.sample_actions(probs, expert_draws)
+        buffers.expert_actions[:, t] = actions[:, :P]
+        buffers.expert_probs[:, t] = probs[:, :P]
+        buffers.rewards[:, t] = probs[rows, np.arange(P), actions[:, :P]]
+        batch = world_rules.transition(batch, actions, params, world_rngs)
+        buffers.record(batch)
+    return [buffers.recording(b, n) for b, n in enumerate(people)]
+
+
+class _BatchBuffers:
+    """A batch's episodes so far, people only (``(B, T+1, P, ...)``)."""
+
+    def __init__(self, steps: int, B: int, P: int, n_actions: int) -> None:
+        self.positions = np.empty((B, steps + 1, P, 2))
+        self.gazes = np.empty((B, steps + 1, P, 2))
+        self.actions = np.empty((B, steps + 1, P), dtype=np.int64)
+        self.group_ids = np.empty((B, steps + 1, P), dtype=np.int64)
+        self.expert_probs = np.empty((B, steps, P, n_actions))
+        self.rewards = np.empty((B, steps, P))
+        self.expert_actions = np.empty((B, steps, P), dtype=np.int64)
+
+    def record(self, batch: World) -> None:
+        P = self.actions.shape[2]
+        t = int(batch.t[0])  # one episode length for all: they started together
+        self.positions[:, t], self.gazes[:, t] = batch.positions[:, :P], batch.gazes[:, :P]
+        self.actions[:, t], self.group_ids[:, t] = batch.actions[:, :P], batch.group_ids[:, :P]
+
+    def recording(self, b: int, n: int) -> Recording:
+        return Recording(*(np.ascontiguousarray(getattr(self, name)[b, :, :n]) for name in (
+            "positions", "gazes", "actions", "group_ids", "expert_probs", "rewards", "expert_actions")))
