@@ -151,15 +151,21 @@ def _unpadded_fields(
     gazes_by_agent = _contiguous(xp, xp.permute_dims(gazes, (0, 2, 1, 3)))
     eye = xp.eye(n_actions, dtype=xp.float32, device=device)
     one_hot_by_agent = eye[xp.permute_dims(actions, (0, 2, 1))]  # (B, N, H, A)
-    b3 = batch[:, None, None]
-    b2 = batch[:, None]
+    # rows of (B * N) people: one `take` of whole histories (torch's multi-index gather is slow)
+    neighbour_rows = xp.reshape(batch[:, None, None] * N + order, (-1,))
+    own_rows = xp.reshape(batch[:, None] * N + observers, (-1,))
 
-    own_pos = positions_by_agent[b2, observers][:, :, None]  # (B, M, 1, H, 2)
-    own_gaze = gazes_by_agent[b2, observers][:, :, None]
-    rel_pos = rotate_into_frame(positions_by_agent[b3, order] - own_pos, own_gaze)
-    rel_gaze = rotate_into_frame(gazes_by_agent[b3, order], own_gaze)
-    neighbour_actions = one_hot_by_agent[b3, order]
-    own_actions = one_hot_by_agent[b2, observers]
+    def rows_of(by_agent: Array, rows: Array, shape: tuple[int, ...]) -> Array:
+        table = xp.reshape(by_agent, (B * N, -1))
+        return xp.reshape(xp.take(table, rows, axis=0), (*shape, *by_agent.shape[2:]))
+
+    M = observers.shape[1]
+    own_pos = rows_of(positions_by_agent, own_rows, (B, M))[:, :, None]  # (B, M, 1, H, 2)
+    own_gaze = rows_of(gazes_by_agent, own_rows, (B, M))[:, :, None]
+    rel_pos = rotate_into_frame(rows_of(positions_by_agent, neighbour_rows, (B, M, k)) - own_pos, own_gaze)
+    rel_gaze = rotate_into_frame(rows_of(gazes_by_agent, neighbour_rows, (B, M, k)), own_gaze)
+    neighbour_actions = rows_of(one_hot_by_agent, neighbour_rows, (B, M, k))
+    own_actions = rows_of(one_hot_by_agent, own_rows, (B, M))
     if not every_slot_real:  # some candidate slots hold absent people: zero them (+0.0, not -0.0)
         real = valid[..., None, None]
         rel_pos = xp.where(real, rel_pos, xp.zeros_like(rel_pos))
