@@ -25,6 +25,7 @@ Before ``H`` steps exist, the history is padded with the initial state
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any, NamedTuple
 
 import array_api_compat
@@ -273,7 +274,7 @@ class ObservationLayout:
     history: int
     n_actions: int
 
-    @property
+    @cached_property
     def shapes(self) -> dict[str, tuple[int, ...]]:
         J, H, A = self.n_neighbours, self.history, self.n_actions
         return {
@@ -284,7 +285,7 @@ class ObservationLayout:
             "mask": (J,),
         }
 
-    @property
+    @cached_property
     def slices(self) -> dict[str, slice]:
         out, start = {}, 0
         for name, shape in self.shapes.items():
@@ -293,7 +294,7 @@ class ObservationLayout:
             start += size
         return out
 
-    @property
+    @cached_property
     def size(self) -> int:
         return sum(int(np.prod(s)) for s in self.shapes.values())
 

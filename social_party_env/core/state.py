@@ -244,9 +244,13 @@ class FirstMatch:
 
 def _party_runs(parties: np.ndarray):
     """``(party, start, stop)`` of each run of equal entries of the sorted ``parties``."""
-    cuts = np.flatnonzero(np.diff(parties)) + 1
-    return [(int(parties[start]), start, stop)
-            for start, stop in zip(np.r_[0, cuts], np.r_[cuts, parties.size]) if stop > start]
+    if parties.size == 0:
+        return []
+    if parties[0] == parties[-1]:  # one party (always so for a party alone): no search
+        return [(int(parties[0]), 0, int(parties.size))]
+    cuts = np.flatnonzero(parties[1:] != parties[:-1]) + 1
+    starts, stops = [0, *cuts.tolist()], [*cuts.tolist(), int(parties.size)]
+    return [(int(parties[start]), start, stop) for start, stop in zip(starts, stops)]
 
 
 def member_centres(members: np.ndarray, positions: np.ndarray, parties: np.ndarray, slots: np.ndarray) -> np.ndarray:
