@@ -77,6 +77,13 @@ need one fixed set of agents (SuperSuit's vector envs, TorchRL, BenchMARL, Tians
 nobody in the scene gets zero observations and zero reward, its actions are ignored, and
 `infos[slot]["present"]` is 0 (1 for real people). It is `wrappers.pad_agents_v0(parallel_env())`.
 
+## Many parties at once
+
+`vector_env(num_envs=B, backend="numpy"|"torch", device=None, **arguments above)` steps B
+parties as one batch: arrays `(B, max_agents, ...)`, absent slots masked by
+`infos["present"]`, same-step auto-reset with `infos["final_observation"]`; party b of
+`reset(seed=s)` is `parallel_env().reset(seed=s + b)`, bit for bit (`docs/env.md`).
+
 ## Limits
 
 `max_cycles` <= 100,000 (`env.MAX_CYCLES`). A layout may span at most 25 m between its two

@@ -24,6 +24,7 @@ Before ``H`` steps exist, the history is padded with the initial state
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Any, NamedTuple
@@ -54,16 +55,19 @@ def _namespace(*arrays: Array):
     return array_api_compat.array_namespace(*arrays)
 
 
-def rotate_into_frame(vectors: Array, gaze: Array) -> Array:
+def rotate_into_frame(vectors: Array, gaze: Array, out: Array | None = None) -> Array:
     """Rotate ``vectors (..., 2)`` by minus the angle of unit ``gaze (..., 2)``.
 
     After the rotation the gaze itself lies along +x: this is R(phi) of the paper
-    with phi = -atan2(gaze).
+    with phi = -atan2(gaze). ``out``: an array of the result's shape to write into.
     """
-    xp = _namespace(vectors, gaze)
     c, s = gaze[..., 0], gaze[..., 1]
     x, y = vectors[..., 0], vectors[..., 1]
-    return xp.stack([c * x + s * y, c * y - s * x], axis=-1)
+    if out is None:
+        return _namespace(vectors, gaze).stack([c * x + s * y, c * y - s * x], axis=-1)
+    out[..., 0] = c * x + s * y
+    out[..., 1] = c * y - s * x
+    return out
 
 
 def pairwise_relative(positions: Array, gazes: Array) -> tuple[Array, Array]:
@@ -121,8 +125,10 @@ def _unpadded_fields(
     J: int,
     n_actions: int,
     observers: Array | None,
+    into: Callable[[str, tuple[int, ...]], Array] | None = None,
 ) -> _Unpadded:
-    """Every field of :func:`observe_with_neighbours` before padding to ``J`` neighbours."""
+    """Every field of :func:`observe_with_neighbours` before padding to ``J`` neighbours;
+    ``into(name, shape)``, if given, is where ``rel_pos`` and ``rel_gaze`` are written."""
     xp = _namespace(positions, gazes, actions, present)
     device = array_api_compat.device(positions)
     B, H, N = actions.shape
@@ -163,15 +169,18 @@ def _unpadded_fields(
     M = observers.shape[1]
     own_pos = rows_of(positions_by_agent, own_rows, (B, M))[:, :, None]  # (B, M, 1, H, 2)
     own_gaze = rows_of(gazes_by_agent, own_rows, (B, M))[:, :, None]
-    rel_pos = rotate_into_frame(rows_of(positions_by_agent, neighbour_rows, (B, M, k)) - own_pos, own_gaze)
-    rel_gaze = rotate_into_frame(rows_of(gazes_by_agent, neighbour_rows, (B, M, k)), own_gaze)
+    def destination(name: str) -> Array | None:
+        return None if into is None else into(name, (B, M, k, H, 2))
+
+    rel_pos = rotate_into_frame(rows_of(positions_by_agent, neighbour_rows, (B, M, k)) - own_pos, own_gaze,
+                                destination("rel_pos"))
+    rel_gaze = rotate_into_frame(rows_of(gazes_by_agent, neighbour_rows, (B, M, k)), own_gaze, destination("rel_gaze"))
     neighbour_actions = rows_of(one_hot_by_agent, neighbour_rows, (B, M, k))
     own_actions = rows_of(one_hot_by_agent, own_rows, (B, M))
     if not every_slot_real:  # some candidate slots hold absent people: zero them (+0.0, not -0.0)
-        real = valid[..., None, None]
-        rel_pos = xp.where(real, rel_pos, xp.zeros_like(rel_pos))
-        rel_gaze = xp.where(real, rel_gaze, xp.zeros_like(rel_gaze))
-        neighbour_actions = xp.where(real, neighbour_actions, xp.zeros_like(neighbour_actions))
+        absent = xp.logical_not(valid)
+        for field in (rel_pos, rel_gaze, neighbour_actions):
+            field[absent] = 0.0
     rel_pos, rel_gaze = xp.astype(rel_pos, xp.float32, copy=False), xp.astype(rel_gaze, xp.float32, copy=False)
     return _Unpadded(rel_gaze, rel_pos, neighbour_actions, own_actions, valid, order)
 
@@ -245,20 +254,38 @@ def observe_flat(
     array (no padded copies, no concatenation): what the envs return, the same bits."""
     xp = _namespace(positions, gazes, actions, present)
     device = array_api_compat.device(positions)
-    fields = _unpadded_fields(positions, gazes, actions, present, layout.n_neighbours, layout.n_actions, observers)
-    B, M, k = fields.valid.shape
+    B, N = present.shape
+    M = N if observers is None else observers.shape[1]
     flat = xp.empty((B, M, layout.size), dtype=xp.float32, device=device)
+
+    def into(name: str, shape: tuple[int, ...]) -> Array:  # the rotations write straight into `flat`
+        field = layout.slices[name]
+        return _field_view(flat[:, :, field.start : field.start + int(np.prod(shape[2:]))], shape)
+
+    fields = _unpadded_fields(positions, gazes, actions, present, layout.n_neighbours, layout.n_actions, observers, into)
+    k = fields.valid.shape[2]
     for name in ("rel_gaze", "rel_pos", "neighbour_actions", "own_actions", "mask"):
-        # a field's first k neighbours are one contiguous run of each row: copy them as such,
-        # and zero the rest of the field (neighbour slots nobody can fill)
-        field = xp.astype(fields.valid, xp.float32) if name == "mask" else getattr(fields, name)
-        values = xp.reshape(field, (B, M, -1))
+        # a field's first k neighbours are one contiguous run of each row: copy them as such
+        # (the rotated ones are there already), and zero the rest (slots nobody can fill)
         part = layout.slices[name]
-        middle = part.start + values.shape[-1]
-        flat[:, :, part.start : middle] = values
+        width = (part.stop - part.start) if name == "own_actions" else (part.stop - part.start) // layout.n_neighbours * k
+        middle = part.start + width
+        if name in ("neighbour_actions", "own_actions", "mask"):
+            field = xp.astype(fields.valid, xp.float32) if name == "mask" else getattr(fields, name)
+            flat[:, :, part.start : middle] = xp.reshape(field, (B, M, width))
         if middle < part.stop:
             flat[:, :, middle : part.stop] = 0.0
     return flat
+
+
+def _field_view(window: Array, shape: tuple[int, ...]) -> Array:
+    """``window`` (a slice of the last axis of a flat array) as a writable view of ``shape``
+    (never a copy)."""
+    if isinstance(window, np.ndarray):
+        view = window.view()
+        view.shape = shape  # raises instead of copying
+        return view
+    return window.view(shape)
 
 
 @dataclass(frozen=True)
