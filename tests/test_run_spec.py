@@ -68,6 +68,7 @@ def env_loop_arrays(item: dict, steps: int) -> dict[str, np.ndarray]:
 
 
 def test_demonstrations_are_byte_identical_to_the_env_step_loop(demos: Path, tmp_path: Path) -> None:
+    # simulate() steps each scenario's three episodes as one batch of parties
     for item in plan_episodes(DEMOS):
         reference = tmp_path / item["file"]
         _write_npz(reference, {**env_loop_arrays(item, DEMOS.steps), **_episode_metadata(item, 7 - (item["scenario"] == "static"))})

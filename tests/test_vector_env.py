@@ -105,3 +105,17 @@ def test_spaces_follow_gymnasium_vector_conventions() -> None:
     assert observations.dtype == np.float32 and vector.observation_space.contains(observations)
     assert set(info) == {"present", "group_id", "expert_action"}
     assert info["present"].dtype == bool and info["present"].shape == (3, vector.max_agents)
+
+
+def test_torch_cuda_backend_equals_numpy() -> None:
+    torch = pytest.importorskip("torch")
+    if not torch.cuda.is_available():
+        pytest.skip("no CUDA device on this machine")
+    numpy_env = social_party_v0.vector_env(4, scenario="dynamic", max_cycles=20)
+    cuda_env = social_party_v0.vector_env(4, scenario="dynamic", max_cycles=20, backend="torch", device="cuda")
+    (obs_n, info_n), (obs_c, info_c) = numpy_env.reset(seed=2), cuda_env.reset(seed=2)
+    for _ in range(30):
+        assert obs_c.device.type == "cuda"
+        np.testing.assert_array_equal(_as_numpy(obs_c), obs_n)
+        obs_n, _, _, _, info_n = numpy_env.step(info_n["expert_action"])
+        obs_c, _, _, _, info_c = cuda_env.step(info_c["expert_action"])
