@@ -57,6 +57,7 @@ from social_party_env.core.state import (
     choose_among,
     draw_duration,
     member_centres,
+    one_per_group,
     party_row_sums,
     pick_target_groups,
     turn_gazes,
@@ -76,12 +77,7 @@ def initial(layout: Layout, params: WorldParams, rng: np.random.Generator) -> Wo
     groups = layout.group_ids
     sizes = np.bincount(groups)[groups]
     # one speaker per multi-person group: the member with the smallest random key
-    key = rng.random(n)
-    order = np.lexsort((key, groups))
-    first = np.ones(n, dtype=bool)
-    first[1:] = groups[order][1:] != groups[order][:-1]
-    speaker = np.zeros(n, dtype=bool)
-    speaker[order[first]] = True
+    speaker = one_per_group(groups, rng)
     speaker &= sizes > 1
     actions = np.where(sizes > 1, np.where(speaker, SPEAKING, LISTENING), DISTRACTED)
     turn_length = draw_duration(params.speak_steps, params.duration_noise, rng, n)

@@ -78,6 +78,7 @@ from social_party_env.core.state import (
     choose_among,
     draw_whole_steps,
     member_centres,
+    one_per_group,
     pick_target_groups,
     turn_gazes,
     unit,
@@ -92,12 +93,7 @@ def initial(layout: Layout, params: WorldParams, rng: np.random.Generator) -> Wo
     one speaker per group, drawn uniformly; everyone else LISTENS."""
     positions, gazes, groups, visible = _with_invisible_partners(layout, params, rng)
     n = groups.size
-    key = rng.random(n)
-    order = np.lexsort((key, groups))
-    first = np.ones(n, dtype=bool)
-    first[1:] = groups[order][1:] != groups[order][:-1]
-    speaker = np.zeros(n, dtype=bool)
-    speaker[order[first]] = True
+    speaker = one_per_group(groups, rng)
     steps = np.ones(n, dtype=np.int64)
     if params.scenario == "static":  # the authors' static speaker starts 0 .. speak/2 - 1 steps in
         steps[speaker] += rng.integers(0, max(1, int(params.speak_steps // 2)), size=int(speaker.sum()))

@@ -192,6 +192,18 @@ def choose_among(candidates: np.ndarray, rng) -> np.ndarray:
     return np.where(candidates.any(axis=1), keys.argmax(axis=1), -1)
 
 
+def one_per_group(groups: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """``(n,)`` bool: one member of each group, drawn uniformly (one uniform per slot)."""
+    n = groups.size
+    key = rng.random(n)
+    order = np.lexsort((key, groups))
+    first = np.ones(n, dtype=bool)
+    first[1:] = groups[order][1:] != groups[order][:-1]
+    chosen = np.zeros(n, dtype=bool)
+    chosen[order[first]] = True
+    return chosen
+
+
 def pick_target_groups(world: World, rows, rng) -> np.ndarray:
     """A group for each new mover in ``rows`` to walk to, uniformly among the other groups
     with participants (-1 if there is none): one candidate column per group, so that big
