@@ -1,19 +1,15 @@
-"""Parameter-shared PPO (Stable-Baselines3) on ``social_party_v0`` through SuperSuit.
+"""Parameter-shared PPO (Stable-Baselines3) on ``social_party_v0``'s native vector env.
 
-Every guest is one "environment" of a SuperSuit vector env and all guests share one
+Every guest slot is one "environment" of an SB3 ``VecEnv`` and all guests share one
 policy network, trained on the env's default expert reward (the probability the
 scripted expert gives to the action taken). The pipeline is::
 
-    social_party_v0.parallel_env(...)            # scenes of 5-14 people
-      -> social_party_env.wrappers.pad_agents_v0  # always 14 agents: absent slots get zero
-                                                  #   obs, reward 0, infos["present"] = 0
-      -> supersuit.pettingzoo_env_to_vec_env_v1   # one vector slot per possible agent
-      -> supersuit.concat_vec_envs_v1(..., base_class="stable_baselines3")
-
-(SuperSuit's own ``black_death_v3`` cannot be used instead of ``pad_agents_v0``: it
-copies ``agents`` at reset, so it does not cover people absent from the start, and it
-ends an episode only when all agents are terminated *and* truncated, which never
-happens with this truncating env.)
+    social_party_env.sb3_vec_env.sb3_vec_env(num_parties, ...)
+      # social_party_v0.vector_env: the parties stepped as one batch, 14 slots each;
+      # SB3 env b * 14 + i is slot i of party b; absent slots get zero obs, reward 0
+      # and infos["present"] = False
+    PPO(..., rollout_buffer_class=PresentSlotsRolloutBuffer)
+      # absent slots' samples are left out of the losses and the advantage normalisation
 
 The script prints and plots (``<out>/sb3_ppo_reward.png``) the mean expert reward per
 present agent-step of the training rollouts, next to the random policy's and the
@@ -21,7 +17,10 @@ expert's own mean reward, and the trained (deterministic) policy's, all measured
 :func:`evaluate` on the same layouts and seeds.
 
 Measured on the 2-core CPU development machine (torch 2.13 CPU, SB3 2.9.2, SuperSuit 3.11),
-static scenario, procedural layouts, ``history=15``, ``max_cycles=200``::
+static scenario, procedural layouts, ``history=15``, ``max_cycles=200``, with the SuperSuit
+pipeline this example used before the vector env (``pad_agents_v0`` ->
+``pettingzoo_env_to_vec_env_v1`` -> ``concat_vec_envs_v1``) and the ``attentive`` rules of
+version 0.1::
 
     python examples/sb3_ppo.py --timesteps 200000 --out outputs/sb3_ppo
 
@@ -29,7 +28,7 @@ took 4 min 45 s wall clock (259 s of training, the rest imports and evaluation) 
 machine shared with other jobs (load average 5-7), and reached a mean expert reward per
 present agent-step of **0.644** for the trained greedy policy, against **0.170** for the
 random policy and **0.978** for the expert (8 evaluation episodes, seeds 10000-10007);
-the training rollouts' mean rose from 0.17 to about 0.65-0.70.
+the training rollouts' mean rose from 0.17 to about 0.65-0.70. Not rerun since.
 
 ``--tiny`` runs a few hundred steps on a reduced env (for the test suite only).
 """
@@ -47,25 +46,15 @@ import numpy as np
 from social_party_env import social_party_v0
 from social_party_env.files import atomic_path, write_text
 from social_party_env.scoring import Policy, expert_policy, mean_expert_reward, random_policy
-from social_party_env.wrappers import pad_agents_v0
 
 
-def make_env(scenario: str, history: int, max_cycles: int, layouts: object = "procedural"):
-    """The raw parallel env with the settings this example uses."""
-    return social_party_v0.parallel_env(
-        scenario=scenario, layouts=layouts, history=history, max_cycles=max_cycles
+def make_vec_env(scenario: str, n_envs: int, history: int, max_cycles: int):
+    """``n_envs`` parties as one SB3 ``VecEnv`` of ``n_envs * max_agents`` slots (no SuperSuit)."""
+    from social_party_env.sb3_vec_env import PartySlotsVecEnv
+
+    return PartySlotsVecEnv(
+        social_party_v0.vector_env(num_envs=n_envs, scenario=scenario, history=history, max_cycles=max_cycles)
     )
-
-
-def make_vec_env(scenario: str, n_envs: int, history: int, max_cycles: int, seed: int):
-    """``n_envs`` padded copies of the env, concatenated into one SB3 ``VecEnv``."""
-    import supersuit as ss
-
-    env = pad_agents_v0(make_env(scenario, history, max_cycles))
-    vec = ss.pettingzoo_env_to_vec_env_v1(env)
-    vec = ss.concat_vec_envs_v1(vec, n_envs, num_cpus=0, base_class="stable_baselines3")
-    vec.venv.reset(seed=seed)  # seeds every copy (seed + i); SB3's later resets continue those streams
-    return vec
 
 
 def evaluate(policy: Policy, scenario: str, seeds: Sequence[int], history: int, max_cycles: int) -> float:
@@ -80,7 +69,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument("--scenario", choices=("static", "dynamic"), default="static")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("outputs/sb3_ppo"))
-    parser.add_argument("--n-envs", type=int, default=4, help="scenes simulated side by side")
+    parser.add_argument("--n-envs", type=int, default=4, help="parties stepped side by side (14 slots each)")
     parser.add_argument("--history", type=int, default=15, help="H, steps of history observed")
     parser.add_argument("--max-cycles", type=int, default=200, help="steps per episode")
     parser.add_argument("--eval-episodes", type=int, default=8)
@@ -100,15 +89,14 @@ def main(argv: Sequence[str] | None = None) -> dict[str, float]:
     import matplotlib.pyplot as plt
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.utils import set_random_seed
+
+    from social_party_env.sb3_vec_env import PresentSlotsRolloutBuffer
 
     args = parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
-    # not PPO(seed=...): that calls VecEnv.seed(), which SuperSuit's ConcatVecEnv lacks
-    set_random_seed(args.seed)
     start = time.perf_counter()
 
-    vec = make_vec_env(args.scenario, args.n_envs, args.history, args.max_cycles, args.seed)
+    vec = make_vec_env(args.scenario, args.n_envs, args.history, args.max_cycles)
     n_actions = int(vec.action_space.n)
 
     class PresentReward(BaseCallback):
@@ -120,7 +108,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, float]:
             self._sum, self._count = 0.0, 0
 
         def _on_step(self) -> bool:
-            present = np.array([info.get("present", 1) for info in self.locals["infos"]], dtype=bool)
+            present = vec.last_step_present  # the slots that had a person in the step just taken
             self._sum += float(np.asarray(self.locals["rewards"])[present].sum())
             self._count += int(present.sum())
             return True
@@ -144,6 +132,9 @@ def main(argv: Sequence[str] | None = None) -> dict[str, float]:
         gae_lambda=0.9,
         ent_coef=0.0,
         policy_kwargs={"net_arch": [128, 128]},
+        rollout_buffer_class=PresentSlotsRolloutBuffer,  # absent slots out of the losses
+        rollout_buffer_kwargs={"vec_env": vec},
+        seed=args.seed,  # seeds torch, NumPy and the env (party b: seed + b at the first reset)
         device="cpu",
         verbose=0,
     )

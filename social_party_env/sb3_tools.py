@@ -12,18 +12,20 @@ of SB3's ``VecEnv`` contract do not hold there:
 :func:`supersuit_vec_env` builds the vector env with ``seed`` (applied at the next reset, as
 SB3 does), ``get_attr``, ``set_attr`` and ``env_method`` working slot by slot (each slot reads
 its copy of the party), and :func:`evaluate_present` scores a model over present slots only.
-Importing this module imports SuperSuit and SB3 (the ``sb3`` extra).
+Importing this module imports SuperSuit and SB3 (the ``sb3`` extra). The recommended path,
+without SuperSuit and faster, is :mod:`social_party_env.sb3_vec_env` (where
+:func:`evaluate_present` lives; it is re-exported here).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 import supersuit as ss
 from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
 
+from social_party_env.sb3_vec_env import evaluate_present
 from social_party_env.wrappers import PadAgents
 
 __all__ = ["PartyVecEnv", "evaluate_present", "supersuit_vec_env"]
@@ -87,45 +89,3 @@ def supersuit_vec_env(env: Any, n_copies: int = 1) -> PartyVecEnv:
     vec = ss.pettingzoo_env_to_vec_env_v1(env)
     vec = ss.concat_vec_envs_v1(vec, n_copies, num_cpus=0, base_class="gymnasium")
     return PartyVecEnv(vec)
-
-
-def evaluate_present(
-    model: Any,
-    vec_env: Any,
-    n_eval_episodes: int = 10,
-    deterministic: bool = True,
-    seed: int | None = None,
-) -> tuple[float, float]:
-    """SB3's ``evaluate_policy`` for padded parties: mean and std of present people's episode returns.
-
-    An episode here is one person's episode (SB3 also counts one per slot); slots whose
-    ``infos["present"]`` is 0 are left out. The loop runs until at least ``n_eval_episodes``
-    such episodes have ended. Divide by ``max_cycles`` for the mean reward per agent-step.
-    SuperSuit merges the next episode's reset infos into the infos of the step that ends an
-    episode, so presence is read when an episode starts, not when it ends.
-    """
-    if n_eval_episodes < 1:
-        raise ValueError(f"n_eval_episodes must be at least 1, got {n_eval_episodes}")
-    if seed is not None:
-        vec_env.seed(seed)
-    observations = vec_env.reset()
-    present = _presence(vec_env.reset_infos)
-    if not present.any():
-        raise ValueError("evaluate_present: no slot is present (infos lack 'present'?)")
-    returns = np.zeros(vec_env.num_envs)
-    finished: list[float] = []
-    while len(finished) < n_eval_episodes:
-        actions, _ = model.predict(observations, deterministic=deterministic)
-        observations, rewards, dones, infos = vec_env.step(actions)
-        returns += rewards
-        ended = np.flatnonzero(dones)
-        finished.extend(returns[i] for i in ended if present[i])
-        returns[ended] = 0.0
-        if ended.size:
-            present[ended] = _presence([infos[i] for i in ended])
-    values = np.asarray(finished, dtype=np.float64)
-    return float(values.mean()), float(values.std())
-
-
-def _presence(infos: Sequence[dict]) -> np.ndarray:
-    return np.array([bool(info.get("present", 0)) for info in infos], dtype=bool)
