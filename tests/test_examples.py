@@ -30,22 +30,43 @@ def _check(results: dict[str, float], out: Path, png: str, key: str = "ppo") -> 
 
 
 def test_sb3_ppo_tiny(tmp_path: Path) -> None:
-    pytest.importorskip("supersuit", reason="SuperSuit is not installed (pip install -e '.[sb3]')")
     pytest.importorskip("stable_baselines3", reason="Stable-Baselines3 is not installed (pip install -e '.[sb3]')")
-    results = _load("sb3_ppo").main(["--tiny", "--out", str(tmp_path)])
+    from social_party_env.sb3_vec_env import PartySlotsVecEnv
+
+    module = _load("sb3_ppo")
+    assert isinstance(module.make_vec_env("static", 1, 2, 5), PartySlotsVecEnv)  # the adapter, no SuperSuit
+    results = module.main(["--tiny", "--out", str(tmp_path)])
     _check(results, tmp_path, "sb3_ppo_reward.png")
 
 
 def test_torchrl_ppo_tiny(tmp_path: Path) -> None:
     pytest.importorskip("torchrl", reason="TorchRL is not installed (pip install -e '.[torchrl]')")
     pytest.importorskip("tensordict", reason="tensordict is not installed (pip install -e '.[torchrl]')")
-    results = _load("torchrl_ppo").main(["--tiny", "--out", str(tmp_path)])
+    from social_party_env.torchrl_env import SocialPartyTorchRLEnv
+
+    module = _load("torchrl_ppo")
+    assert isinstance(module.make_torchrl_env("static", 2, 2, 5, seed=0), SocialPartyTorchRLEnv)
+    results = module.main(["--tiny", "--out", str(tmp_path)])
     _check(results, tmp_path, "torchrl_ppo_reward.png")
+
+
+def test_torchrl_advantage_is_standardised_over_present_slots_only() -> None:
+    torch = pytest.importorskip("torch")
+    pytest.importorskip("tensordict", reason="tensordict is not installed (pip install -e '.[torchrl]')")
+    from tensordict import TensorDict
+
+    mask = torch.tensor([[True, True, False], [True, False, False]])
+    advantage = torch.tensor([[1.0, 2.0, 100.0], [3.0, -50.0, 7.0]]).unsqueeze(-1)
+    batch = TensorDict({"advantage": advantage, ("agents", "mask"): mask}, batch_size=[2])
+    _load("torchrl_ppo").masked_advantage(batch)
+    result = batch["advantage"].squeeze(-1)
+    assert torch.equal(result[~mask], torch.zeros(3))  # empty slots: no advantage at all
+    expected = torch.tensor([1.0, 2.0, 3.0])
+    torch.testing.assert_close(result[mask], (expected - expected.mean()) / expected.std())
 
 
 def test_evaluate_random_and_expert() -> None:
     """The evaluation helper alone: the expert beats random on the same seeds."""
-    pytest.importorskip("supersuit", reason="SuperSuit is not installed (pip install -e '.[sb3]')")
     module = _load("sb3_ppo")
     kwargs = {"scenario": "dynamic", "seeds": [0, 1], "history": 2, "max_cycles": 30}
     random = module.evaluate(module.random_policy(7, 0), **kwargs)

@@ -40,6 +40,20 @@ def test_tianshou_snippet(capsys: pytest.CaptureFixture[str]) -> None:
     assert "agent turns in the buffer" in capsys.readouterr().out
 
 
+def test_sb3_adapter_snippet(capsys: pytest.CaptureFixture[str]) -> None:
+    pytest.importorskip("stable_baselines3", reason="SB3 is not installed (pip install -e '.[sb3]')")
+    _run_as_script("sb3_vec_env.py")
+    out = capsys.readouterr().out
+    assert "[6, 6]" in out and "per present agent-step" in out
+
+
+def test_torchrl_adapter_snippet(capsys: pytest.CaptureFixture[str]) -> None:
+    pytest.importorskip("torchrl", reason="TorchRL is not installed (pip install -e '.[torchrl]')")
+    _run_as_script("torchrl_vector_env.py")
+    out = capsys.readouterr().out
+    assert "torch.Size([4, 60, 14, 1902])" in out and "4 episode ends" in out
+
+
 def test_sb3_snippet(capsys: pytest.CaptureFixture[str]) -> None:
     pytest.importorskip("stable_baselines3", reason="SB3 is not installed (pip install -e '.[sb3]')")
     pytest.importorskip("supersuit", reason="SuperSuit is not installed (pip install -e '.[sb3]')")
