@@ -1,8 +1,8 @@
 """TorchRL over the native vector env: ``B`` parties as one ``EnvBase`` with ``batch_size=[B]``.
 
-:class:`SocialPartyTorchRLEnv` steps :func:`social_party_v0.vector_env` (``backend="torch"``,
-on the env's device) and lays its arrays out as TorchRL's multi-agent envs do (VMAS's
-convention: one group, ``"agents"``, of ``max_agents`` slots):
+:class:`SocialPartyTorchRLEnv` steps :func:`social_party_v0.vector_env` and lays its arrays
+out as TorchRL's multi-agent envs do (VMAS's convention: one group, ``"agents"``, of
+``max_agents`` slots):
 
 * ``("agents", "observation")`` ``(B, M, obs_dim)`` float32; ``("agents", "action")``
   ``(B, M)`` integers (``categorical_actions=False``: ``(B, M, n_actions)`` one-hot);
@@ -24,6 +24,12 @@ the step that ends an episode, its ``info`` entries are -1 (group) and 0 (expert
 step follows that observation. Resetting a party whose episode is running is not possible
 with ``vector_env``; a full reset (no ``"_reset"``, or all parties) restarts them all, seeded
 by :meth:`set_seed` when one was given.
+
+Where the observations are computed: ``backend=None`` (the default) picks ``vector_env``'s
+NumPy backend for a CPU ``device`` (the faster one on a CPU; the tensors then share NumPy's
+memory) and its torch
+backend on any other device (CUDA), where the observations never leave the GPU. Either
+backend gives the same numbers bit for bit (``vector_env``'s own tests).
 """
 
 from __future__ import annotations
@@ -33,7 +39,7 @@ from typing import Any
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Bounded, Categorical, Composite, OneHot, Unbounded
+from torchrl.data import Categorical, Composite, OneHot, Unbounded
 from torchrl.envs import EnvBase
 
 from social_party_env.vector import SocialPartyVectorEnv
@@ -46,15 +52,25 @@ GROUP = "agents"
 class SocialPartyTorchRLEnv(EnvBase):
     """``num_envs`` parties as one TorchRL env (module docs); ``env_kwargs`` are ``vector_env``'s."""
 
-    def __init__(self, num_envs: int = 8, device: Any = "cpu", categorical_actions: bool = True, **env_kwargs: Any) -> None:
+    def __init__(
+        self,
+        num_envs: int = 8,
+        device: Any = "cpu",
+        categorical_actions: bool = True,
+        backend: str | None = None,
+        **env_kwargs: Any,
+    ) -> None:
         from social_party_env import social_party_v0
 
-        if "backend" in env_kwargs:
-            raise TypeError("SocialPartyTorchRLEnv always steps vector_env(backend='torch'): leave backend out")
+        device = torch.device(device)
+        if backend is None:  # on a CPU NumPy computes the observations faster; tensors share its memory
+            backend = "numpy" if device.type == "cpu" else "torch"
+        if backend == "numpy" and device.type != "cpu":
+            raise ValueError(f"backend='numpy' computes on the CPU: use backend='torch' for device={device}")
         self.vector_env: SocialPartyVectorEnv = social_party_v0.vector_env(
-            num_envs=num_envs, backend="torch", device=device, **env_kwargs
+            num_envs=num_envs, backend=backend, device=device if backend == "torch" else None, **env_kwargs
         )
-        super().__init__(device=self.vector_env.device, batch_size=torch.Size([self.vector_env.num_envs]))
+        super().__init__(device=device, batch_size=torch.Size([self.vector_env.num_envs]))
         self.categorical_actions = bool(categorical_actions)
         self.n_actions = self.vector_env.n_actions
         self.max_agents = self.vector_env.max_agents
@@ -66,9 +82,10 @@ class SocialPartyTorchRLEnv(EnvBase):
 
     def _make_specs(self) -> None:
         B, M = self.batch_size[0], self.max_agents
-        space = self.vector_env.single_observation_space
-        low = torch.as_tensor(np.broadcast_to(space.low, (B, M, *space.shape)).copy(), device=self.device)
-        high = torch.as_tensor(np.broadcast_to(space.high, (B, M, *space.shape)).copy(), device=self.device)
+        # Unbounded, not Bounded: TorchRL's Bounded stores (B, M, obs_dim) copies of the bounds
+        # (GBs at B = 4096); one slot's bounds are vector_env.single_observation_space's
+        observation = Unbounded(shape=(B, M, self.vector_env.observation_layout.size), dtype=torch.float32,
+                                device=self.device)
         if self.categorical_actions:
             action = Categorical(n=self.n_actions, shape=(B, M), dtype=torch.int64, device=self.device)
         else:
@@ -77,7 +94,7 @@ class SocialPartyTorchRLEnv(EnvBase):
         info = Composite(group_id=Unbounded(**integers), expert_action=Unbounded(**integers), shape=(B, M))
         self.observation_spec = Composite(
             {GROUP: Composite(
-                observation=Bounded(low=low, high=high, shape=low.shape, dtype=torch.float32, device=self.device),
+                observation=observation,
                 mask=Categorical(n=2, shape=(B, M), dtype=torch.bool, device=self.device),
                 info=info,
                 shape=(B, M),
@@ -104,7 +121,7 @@ class SocialPartyTorchRLEnv(EnvBase):
         if parties.all() and self._restarted.all() and self._seed is None and self._started is not None:
             pass  # every party already restarted (same-step auto-reset): hand the new episodes out
         elif parties.all():
-            observations, infos = self.vector_env.reset(seed=self._seed)
+            observations, infos = self._tensors(*self.vector_env.reset(seed=self._seed))
             self._seed = None
             self._started = self._agents(observations, infos)
         elif not self._restarted[parties].all():
@@ -123,7 +140,9 @@ class SocialPartyTorchRLEnv(EnvBase):
         if self._started is None:
             raise RuntimeError("step() called before reset()")
         mask_before = self._started.get("mask")  # the presence of the observation acted on
-        observations, rewards, _, truncations, infos = self.vector_env.step(actions)
+        observations, rewards, _, _, infos = self.vector_env.step(actions)
+        observations, infos = self._tensors(observations, infos)
+        rewards = torch.as_tensor(rewards, device=self.device).to(torch.float32)
         ended = infos.get("_final_observation")
         ended = torch.zeros(self.batch_size, dtype=torch.bool, device=self.device) if ended is None else ended
         self._started = self._agents(observations, infos)
@@ -151,6 +170,11 @@ class SocialPartyTorchRLEnv(EnvBase):
         if tensordict is None or "_reset" not in tensordict.keys():
             return np.ones(self.batch_size[0], dtype=bool)
         return tensordict.get("_reset").reshape(self.batch_size).cpu().numpy().astype(bool)
+
+    def _tensors(self, observations: Any, infos: dict[str, Any]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """The vector env's arrays as tensors on the env's device (NumPy ones without a copy on a CPU)."""
+        return (torch.as_tensor(observations, device=self.device),
+                {name: torch.as_tensor(value, device=self.device) for name, value in infos.items()})
 
     def _agents(self, observations: torch.Tensor, infos: dict[str, Any]) -> TensorDict:
         info = TensorDict(

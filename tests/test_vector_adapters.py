@@ -152,6 +152,7 @@ def test_torchrl_check_env_specs(torchrl_env, categorical: bool) -> None:
 
     env = torchrl_env(num_envs=3, categorical_actions=categorical, **SMALL)
     check_env_specs(env, seed=0)
+    assert env.vector_env.backend == "numpy"  # the default on a CPU
     assert env.batch_size == (3,)
     assert env.observation_spec["agents", "observation"].shape == (3, env.max_agents, env.vector_env.observation_layout.size)
     assert env.observation_spec["agents", "mask"].shape == (3, env.max_agents)
@@ -165,8 +166,10 @@ def _expert(td):
     return td
 
 
-def test_torchrl_rollout_masks_empty_slots_and_follows_the_vector_env(torchrl_env) -> None:
-    env = torchrl_env(num_envs=2, **SMALL)
+@pytest.mark.parametrize("backend", ["numpy", "torch"])
+def test_torchrl_rollout_masks_empty_slots_and_follows_the_vector_env(torchrl_env, backend: str) -> None:
+    env = torchrl_env(num_envs=2, backend=backend, **SMALL)
+    assert env.vector_env.backend == backend
     env.set_seed(11)
     steps = 2 * SMALL["max_cycles"] + 1
     rollout = env.rollout(steps, policy=_expert, break_when_any_done=False)
@@ -208,6 +211,8 @@ def test_torchrl_seeding_repeats_and_partial_reset_mid_episode_is_refused(torchr
     td = first.reset()
     with pytest.raises(RuntimeError, match="mid-episode"):
         first.reset(td.set("_reset", torch.tensor([[True], [False]])))
+    with pytest.raises(ValueError, match="backend='torch'"):
+        torchrl_env(num_envs=1, device="meta", backend="numpy")
 
 
 def test_torchrl_collector(torchrl_env) -> None:
