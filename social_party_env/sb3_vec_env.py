@@ -92,14 +92,20 @@ class PartySlotsVecEnv(VecEnv):
         return [int(seed) + index // self.max_agents for index in range(self.num_envs)]
 
     def step_async(self, actions: np.ndarray) -> None:
-        self._actions = np.asarray(actions)
+        actions = np.asarray(actions)
+        if actions.size != self.num_envs:
+            raise ValueError(
+                f"step() takes one action per slot, {self.num_envs} = {self.n_parties} parties x {self.max_agents} "
+                f"slots, got an array of shape {actions.shape}"
+            )
+        self._actions = actions
 
     def step_wait(self):
         if self._actions is None:
             raise RuntimeError("step_wait() called without step_async(actions)")
         actions = self._actions.reshape(self.n_parties, self.max_agents)
         self._actions = None
-        observations, rewards, _, _, infos = self.vector_env.step(actions.astype(np.int64, copy=False))
+        observations, rewards, _, _, infos = self.vector_env.step(actions)  # it checks dtype and range
         self.last_step_present = self._present
         slot_infos = self._slot_infos(infos)
         ended = infos.get("_final_observation", np.zeros(self.n_parties, dtype=bool))

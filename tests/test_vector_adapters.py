@@ -97,6 +97,11 @@ def test_sb3_attributes_methods_and_bad_input(sb3_vec_env) -> None:
     assert vec.vector_env.max_cycles == 3
     with pytest.raises(ValueError, match="share one vector env"):
         vec.set_attr("max_cycles", 5, indices=[0])
+    vec.reset()
+    with pytest.raises(ValueError, match="one action per slot"):
+        vec.step(np.zeros(5, dtype=np.int64))
+    with pytest.raises(TypeError, match="integers"):
+        vec.step(np.zeros(vec.num_envs))  # float actions: the vector env's own message
     assert vec.env_method("close", indices=[1, 2]) == [None, None]
     with pytest.raises(ValueError, match="backend='numpy'"):
         PartySlotsVecEnv(social_party_v0.vector_env(num_envs=1, backend="torch", **SMALL))
