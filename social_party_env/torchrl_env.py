@@ -147,7 +147,7 @@ class SocialPartyTorchRLEnv(EnvBase):
         ended = torch.zeros(self.batch_size, dtype=torch.bool, device=self.device) if ended is None else ended
         self._started = self._agents(observations, infos)
         self._restarted = ended.cpu().numpy().copy()
-        agents = self._started.clone()
+        agents = self._agents(observations, infos)  # its own TensorDicts over the same tensors (no copy)
         if ended.any():
             # the step ends these parties' episodes: "next" is their last observation
             final = infos["final_observation"]
