@@ -16,19 +16,17 @@ present agent-step of the training rollouts, next to the random policy's and the
 expert's own mean reward, and the trained (deterministic) policy's, all measured by
 :func:`evaluate` on the same layouts and seeds.
 
-Measured on the 2-core CPU development machine (torch 2.13 CPU, SB3 2.9.2, SuperSuit 3.11),
-static scenario, procedural layouts, ``history=15``, ``max_cycles=200``, with the SuperSuit
-pipeline this example used before the vector env (``pad_agents_v0`` ->
-``pettingzoo_env_to_vec_env_v1`` -> ``concat_vec_envs_v1``) and the ``attentive`` rules of
-version 0.1::
+Measured on the 2-core CPU development machine (torch 2.13 CPU, SB3 2.9.2), static
+scenario, procedural layouts, the default (paper) rules, ``history=15``, ``max_cycles=200``::
 
     python examples/sb3_ppo.py --timesteps 200000 --out outputs/sb3_ppo
 
-took 4 min 45 s wall clock (259 s of training, the rest imports and evaluation) with the
-machine shared with other jobs (load average 5-7), and reached a mean expert reward per
-present agent-step of **0.644** for the trained greedy policy, against **0.170** for the
-random policy and **0.978** for the expert (8 evaluation episodes, seeds 10000-10007);
-the training rollouts' mean rose from 0.17 to about 0.65-0.70. Not rerun since.
+took 11 min 14 s wall clock (640 s of training) under ``nice -n 10`` with the machine shared
+with other jobs (load average 7-11), and reached a mean expert reward per present agent-step
+of **0.542** for the trained greedy policy, against **0.169** for the random policy and
+**0.984** for the expert (8 evaluation episodes, seeds 10000-10007); the training rollouts'
+mean rose from 0.17 to a peak of 0.64. ``python benchmarks/bench_sb3_adapters.py`` times
+this path against the SuperSuit one it replaced.
 
 ``--tiny`` runs a few hundred steps on a reduced env (for the test suite only).
 """

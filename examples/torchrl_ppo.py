@@ -12,17 +12,17 @@ training curve (reward of present slots only), the advantage normalisation, and 
 and value losses (``ClipPPOLoss.loss_mask_key = ("agents", "mask")``).
 
 Measured on the 2-core CPU development machine (torch 2.13 CPU, TorchRL 0.15, tensordict 0.15),
-static scenario, procedural layouts, ``history=15``, ``max_cycles=200``, with the pipeline this
-example used before the vector env (``PettingZooWrapper`` over ``pad_agents_v0``, one party,
-a critic on ``state()``) and the ``attentive`` rules of version 0.1::
+static scenario, procedural layouts, the default (paper) rules, ``history=15``,
+``max_cycles=200``, 4 parties::
 
     python examples/torchrl_ppo.py --timesteps 200000 --out outputs/torchrl_ppo
 
-took 3 min 26 s wall clock (197 s of training: 23 batches of 600 env steps = 193 200
-agent-steps) with the machine shared with other jobs, and reached a mean expert reward per
-present agent-step of **0.642** for the trained greedy policy, against **0.170** for the
-random policy and **0.978** for the expert (8 evaluation episodes, seeds 10000-10007);
-the training batches' mean rose from 0.16 to about 0.72-0.75. Not rerun since.
+took 8 min 19 s wall clock (466 s of training: 23 batches of 600 party steps = 193 200
+agent-steps) under ``nice -n 10`` with the machine shared with other jobs (load average
+7-11), and reached a mean expert reward per present agent-step of **0.522** for the trained
+greedy policy, against **0.169** for the random policy and **0.984** for the expert
+(8 evaluation episodes, seeds 10000-10007); the training batches' mean rose from 0.17 to
+a peak of 0.70.
 
 ``--tiny`` runs a few dozen env steps on a reduced env (for the test suite only).
 """
