@@ -20,10 +20,11 @@ The vector env restarts a party in the same step its episode ends. TorchRL wants
 mask, from ``rollout`` or a collector) to give the new one; so the step returns the final
 observation, and ``reset`` hands out the new episode the vector env already started (no
 world is drawn twice, so party ``b`` runs the episodes of ``parallel_env(seed=s + b)``). On
-the step that ends an episode, its ``info`` entries are -1 (group) and 0 (expert action): no
-step follows that observation. Resetting a party whose episode is running is not possible
-with ``vector_env``; a full reset (no ``"_reset"``, or all parties) restarts them all, seeded
-by :meth:`set_seed` when one was given.
+the step that ends an episode, its ``info`` entries are the ended episode's
+(``infos["final_info"]``). A ``"_reset"`` of a party whose episode is running restarts that
+party (``vector_env.reset(options={"parties": mask})``: it continues its generators, as
+``parallel_env().reset()`` would); a full reset (no ``"_reset"``, or all parties) restarts
+them all, seeded by :meth:`set_seed` when one was given.
 
 Where the observations are computed: ``backend=None`` (the default) picks ``vector_env``'s
 NumPy backend for a CPU ``device`` (the faster one on a CPU; the tensors then share NumPy's
@@ -124,12 +125,10 @@ class SocialPartyTorchRLEnv(EnvBase):
             observations, infos = self._tensors(*self.vector_env.reset(seed=self._seed))
             self._seed = None
             self._started = self._agents(observations, infos)
-        elif not self._restarted[parties].all():
-            running = np.flatnonzero(parties & ~self._restarted).tolist()
-            raise RuntimeError(
-                f"reset of parties {running} mid-episode: vector_env restarts a party only when its episode "
-                "ends (reset without '_reset', or with every party, to restart them all)"
-            )
+        elif not self._restarted[parties].all():  # parties stopped mid-episode: restart them
+            running = parties & ~self._restarted
+            observations, infos = self._tensors(*self.vector_env.reset(options={"parties": running}))
+            self._started = self._agents(observations, infos)
         self._restarted[parties] = False
         return self._reset_output()
 
@@ -153,9 +152,10 @@ class SocialPartyTorchRLEnv(EnvBase):
             final = infos["final_observation"]
             agents.set("observation", torch.where(ended[:, None, None], final, observations))
             agents.set("mask", torch.where(ended[:, None], mask_before, agents.get("mask")))
-            for name, blank in (("group_id", -1), ("expert_action", 0)):
+            last = infos["final_info"]  # the ended episodes' groups and expert actions
+            for name in ("group_id", "expert_action"):
                 entry = agents.get(("info", name))
-                agents.set(("info", name), torch.where(ended[:, None], torch.full_like(entry, blank), entry))
+                agents.set(("info", name), torch.where(ended[:, None], last[name].to(entry.dtype), entry))
         agents.set("reward", rewards.unsqueeze(-1))
         done = ended.unsqueeze(-1)
         return TensorDict(
@@ -173,8 +173,12 @@ class SocialPartyTorchRLEnv(EnvBase):
 
     def _tensors(self, observations: Any, infos: dict[str, Any]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """The vector env's arrays as tensors on the env's device (NumPy ones without a copy on a CPU)."""
-        return (torch.as_tensor(observations, device=self.device),
-                {name: torch.as_tensor(value, device=self.device) for name, value in infos.items()})
+        def tensor(value: Any) -> Any:
+            if isinstance(value, dict):
+                return {name: tensor(v) for name, v in value.items()}
+            return torch.as_tensor(value, device=self.device)
+
+        return torch.as_tensor(observations, device=self.device), tensor(infos)
 
     def _agents(self, observations: torch.Tensor, infos: dict[str, Any]) -> TensorDict:
         info = TensorDict(

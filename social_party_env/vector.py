@@ -13,8 +13,10 @@ and truncations ``(B, max_agents)``. Slot ``i`` of party b is ``guest_i`` of its
 slots with nobody in the scene are absent (``infos["present"]`` False): their actions are
 ignored, their observations and rewards are zeros. A party that ends restarts at once
 (same-step auto-reset, as Stable-Baselines3 and Gymnasium's ``SAME_STEP`` mode do): the
-arrays returned are the new episode's, and the last observation of the episode that
-ended is in ``infos["final_observation"]`` (rows where ``infos["_final_observation"]``).
+arrays returned are the new episode's, and the last observation and infos of the episode
+that ended are ``infos["final_observation"]`` and ``infos["final_info"]`` (rows where
+``infos["_final_observation"]``). ``reset(options={"parties": mask})`` restarts some
+parties only.
 
 ``backend="torch"`` returns torch tensors on ``device``: the observations, the bulk of the
 work, are computed there by the same array-API function as on NumPy
@@ -24,6 +26,7 @@ step on the CPU with NumPy, where the parties' generators draw.
 
 from __future__ import annotations
 
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -73,17 +76,31 @@ class SocialPartyVectorEnv:
         self.possible_agents = list(self._template.possible_agents)
         self.single_observation_space = self._template.observation_space(self.possible_agents[0])
         self.single_action_space = self._template.action_space(self.possible_agents[0])
-        low = np.broadcast_to(self.single_observation_space.low, (self.num_envs, self.max_agents, self.observation_layout.size))
-        high = np.broadcast_to(self.single_observation_space.high, low.shape)
-        self.observation_space = spaces.Box(low, high, dtype=np.float32)
         self.action_space = spaces.MultiDiscrete(np.full((self.num_envs, self.max_agents), self.n_actions))
         self.world: World | None = None
         self._generators: list[tuple[np.random.Generator, ...]] = []
 
+    @cached_property
+    def observation_space(self) -> spaces.Box:
+        """The batched ``Box`` ``(B, max_agents, obs_dim)`` (built when first read: its bounds
+        are full arrays, 100 MB each at B = 1024)."""
+        shape = (self.num_envs, self.max_agents, self.observation_layout.size)
+        low = np.broadcast_to(self.single_observation_space.low, shape)
+        return spaces.Box(low, np.broadcast_to(self.single_observation_space.high, shape), dtype=np.float32)
+
     # --- Gymnasium-style API --------------------------------------------------------------
 
     def reset(self, seed: int | None = None, options: dict | None = None):
-        """Start every party: party b seeded with ``seed + b`` (``None``: fresh entropy)."""
+        """Start every party: party b seeded with ``seed + b`` (``None``: fresh entropy).
+
+        ``options={"parties": mask}`` (``(B,)`` bool, after a first reset) restarts only the
+        parties of ``mask``, each continuing its own generators (as ``parallel_env().reset()``
+        without a seed does; with ``seed``, party b of the mask is seeded with ``seed + b``);
+        the others go on where they are. ``options={"layout": k}`` starts every restarted
+        party from layout ``k``."""
+        options = dict(options or {})
+        if options.get("parties") is not None:
+            return self._reset_parties(np.asarray(options.pop("parties")), seed, options)
         if seed is not None:
             seed = _check_seed(seed)
             self._generators = [party_generators(seed + b) for b in range(self.num_envs)]
@@ -117,8 +134,9 @@ class SocialPartyVectorEnv:
         self._refresh_expert()  # every party draws its expert's next actions, as parallel_env does
         if done.any():
             infos["final_observation"] = self._observations()
-            infos["_final_observation"] = self._to_backend(done)
-            self._restart(np.flatnonzero(done))
+            infos["final_info"] = self._infos()
+            infos["_final_observation"] = infos["_final_info"] = self._to_backend(done)
+            self._restart(np.flatnonzero(done), None)
         truncations = np.broadcast_to(done[:, None], present.shape) & present
         observations = self._observations()
         infos.update(self._infos())
@@ -127,6 +145,21 @@ class SocialPartyVectorEnv:
 
     def close(self) -> None:
         self.world = None
+
+    def _reset_parties(self, mask: np.ndarray, seed: int | None, options: dict):
+        if self.world is None:
+            raise RuntimeError("reset(options={'parties': ...}) needs a first reset() of every party")
+        if mask.shape != (self.num_envs,) or mask.dtype != bool:
+            raise ValueError(f"options['parties'] must be a bool mask of shape ({self.num_envs},), got "
+                             f"{mask.dtype} {mask.shape}")
+        parties = np.flatnonzero(mask)
+        if seed is not None:
+            seed = _check_seed(seed)
+            for b in parties.tolist():
+                self._generators[b] = party_generators(seed + b)
+        if parties.size:
+            self._restart(parties, options)
+        return self._observations(), self._infos()
 
     # --- parties ----------------------------------------------------------------------------
 
@@ -140,12 +173,12 @@ class SocialPartyVectorEnv:
         self._fill_history(b, one)
         return one
 
-    def _restart(self, parties: np.ndarray) -> None:
-        """Same-step auto-reset: new episodes for ``parties`` (and their expert's first
-        draws); the others keep their worlds and the expert actions already drawn."""
+    def _restart(self, parties: np.ndarray, options: dict | None) -> None:
+        """New episodes for ``parties`` (and their expert's first draws); the others keep
+        their worlds and the expert actions already drawn."""
         worlds = [party(self.world, b) for b in range(self.num_envs)]
         for b in parties.tolist():
-            worlds[b] = self._start_party(b, None)
+            worlds[b] = self._start_party(b, options)
         kept = self._expert_actions
         self.world = pad_worlds(worlds, max(max(w.n_agents for w in worlds), self.world.n_agents))
         self._refresh_expert(parties)

@@ -204,7 +204,7 @@ def test_torchrl_rollout_masks_empty_slots_and_follows_the_vector_env(torchrl_en
     assert rollout["next", "agents", "reward"][mask].mean() > 0.8  # the expert earns its own reward
 
 
-def test_torchrl_seeding_repeats_and_partial_reset_mid_episode_is_refused(torchrl_env) -> None:
+def test_torchrl_seeding_repeats_and_partial_reset_mid_episode_restarts_that_party(torchrl_env) -> None:
     import torch
 
     first, second = torchrl_env(num_envs=2, **SMALL), torchrl_env(num_envs=2, **SMALL)
@@ -214,8 +214,10 @@ def test_torchrl_seeding_repeats_and_partial_reset_mid_episode_is_refused(torchr
     b = second.rollout(6, policy=_expert, break_when_any_done=False)
     assert torch.equal(a["next", "agents", "observation"], b["next", "agents", "observation"])
     td = first.reset()
-    with pytest.raises(RuntimeError, match="mid-episode"):
-        first.reset(td.set("_reset", torch.tensor([[True], [False]])))
+    first.rollout(3, policy=_expert, break_when_any_done=False, auto_reset=False, tensordict=td)
+    kept = first.vector_env.world.t.copy()
+    first.reset(td.set("_reset", torch.tensor([[True], [False]])))
+    assert first.vector_env.world.t.tolist() == [0, kept[1]]  # party 0 restarted, party 1 went on
     with pytest.raises(ValueError, match="backend='torch'"):
         torchrl_env(num_envs=1, device="meta", backend="numpy")
 

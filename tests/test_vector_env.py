@@ -119,3 +119,37 @@ def test_torch_cuda_backend_equals_numpy() -> None:
         np.testing.assert_array_equal(_as_numpy(obs_c), obs_n)
         obs_n, _, _, _, info_n = numpy_env.step(info_n["expert_action"])
         obs_c, _, _, _, info_c = cuda_env.step(info_c["expert_action"])
+
+
+def test_resetting_some_parties_restarts_them_as_parallel_env_reset_does() -> None:
+    vector = social_party_v0.vector_env(3, max_cycles=50)
+    observations, info = vector.reset(seed=8)
+    singles = [social_party_v0.parallel_env(max_cycles=50) for _ in range(3)]
+    alone = [env.reset(seed=8 + b) for b, env in enumerate(singles)]
+    for _ in range(7):
+        actions = _as_numpy(info["expert_action"])
+        observations, _, _, _, info = vector.step(actions)
+        alone = [env.step({a: int(actions[b, k]) for k, a in enumerate(env.agents)})[::4] for b, env in enumerate(singles)]
+    final_groups = info["group_id"].copy()
+    observations, info = vector.reset(options={"parties": np.array([False, True, False])})
+    alone[1] = singles[1].reset()  # party 1 restarts, continuing its generators
+    for _ in range(5):
+        for b, env in enumerate(singles):
+            for k, agent in enumerate(env.agents):
+                np.testing.assert_array_equal(observations[b, k], alone[b][0][agent])
+        actions = _as_numpy(info["expert_action"])
+        observations, _, _, _, info = vector.step(actions)
+        alone = [env.step({a: int(actions[b, k]) for k, a in enumerate(env.agents)})[::4] for b, env in enumerate(singles)]
+    assert final_groups.shape == info["group_id"].shape
+    with pytest.raises(ValueError, match="bool mask of shape"):
+        vector.reset(options={"parties": [1, 0]})
+
+
+def test_the_final_info_is_the_ended_episodes() -> None:
+    vector = social_party_v0.vector_env(2, max_cycles=5)
+    _, info = vector.reset(seed=3)
+    for _ in range(5):
+        before = info
+        _, _, _, truncations, info = vector.step(info["expert_action"])
+    assert truncations[before["present"]].all() and info["_final_info"].all()
+    np.testing.assert_array_equal(info["final_info"]["present"], before["present"])
