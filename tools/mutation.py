@@ -62,7 +62,7 @@ MODULES: dict[str, tuple[str, tuple[str, ...], tuple[str, ...] | None]] = {
     "paper": ("social_party_env/core/paper.py", ("tests/test_rules_paper.py",), None),
     "attentive": (
         "social_party_env/core/attentive.py",
-        ("tests/test_rules.py", "tests/test_observation_hand.py"),
+        ("tests/test_rules_attentive.py", "tests/test_rules.py", "tests/test_observation_hand.py"),
         None,
     ),
     "state": (
