@@ -504,3 +504,179 @@ def test_world_defaults_of_the_paper_fields() -> None:
     assert world.floor_changed_at.dtype == np.int64 and (world.floor_changed_at == 0).all()
     assert world.home_gazes.dtype == np.float64 and world.home_gazes is not world.gazes
     np.testing.assert_array_equal(world.home_gazes, world.gazes)
+
+
+# --- details the mutation run found untested (tools/mutation.py paper state) -------------------
+
+
+def test_initial_world_types_speaker_offsets_and_the_invisible_partners_draws() -> None:
+    layout = Layout([[0, 0], [1, 0], [0.5, 1], [6, 0], [7, 0], [12, 12]], [0.0, np.pi, -np.pi / 2, 0.0, np.pi, 1.0],
+                    [0, 0, 0, 1, 1, 2])
+    offsets, offsets_vary = set(), False
+    for seed in range(40):
+        world = world_rules.initial(layout, STATIC, np.random.default_rng(seed))
+        for name in ("actions", "steps_in_action", "respond_length", "partner", "move_targets", "group_ids"):
+            assert getattr(world, name).dtype == np.int64, name
+        assert world.newcomer.dtype == bool
+        # the partner's draws come first: its offset within a unit square, then its gaze's perturbation
+        draws = np.random.default_rng(seed)
+        offset, perturbation = draws.random(2), draws.random(2)
+        np.testing.assert_allclose(world.positions[6], layout.positions[5] + STATIC.look_ahead_m * offset, atol=1e-15)
+        gaze = layout.gazes[5] + perturbation
+        np.testing.assert_allclose(world.gazes[6], gaze / np.hypot(*gaze), atol=1e-12)
+        speaker_steps = world.steps_in_action[world.actions == SP]
+        offsets |= set(speaker_steps)
+        offsets_vary |= len(set(speaker_steps)) > 1
+    assert offsets == {1, 2, 3, 4, 5} and offsets_vary  # 0 .. 4 steps in, one draw per speaker
+    short = WorldParams(scenario="static", speak_steps=2.0)  # 2 // 2 = 1: no offset
+    for seed in range(20):
+        world = world_rules.initial(layout, short, np.random.default_rng(seed))
+        assert (world.steps_in_action == 1).all()
+
+
+def test_a_step_keeps_the_home_gazes_and_stores_int64_actions() -> None:
+    world = hand_world([SP, LI, LI], steps_in_action=[2, 3, 3], home_gazes=[[0.0, 1.0]] * 3)
+    world = replace(world, distraction_targets=world.positions + np.array([[0.0, 1.0]] * 3))
+    after = world_rules.transition(world, np.array([SP, LI, LI], dtype=np.int32), STATIC, np.random.default_rng(0))
+    assert not np.allclose(after.gazes, world.gazes)  # the gazes turned ...
+    np.testing.assert_array_equal(after.home_gazes, [[0.0, 1.0]] * 3)  # ... the home gazes did not
+    assert after.actions.dtype == np.int64
+
+
+def test_durations_drawn_in_one_step_are_one_draw_each() -> None:
+    noisy = WorldParams(scenario="dynamic", duration_noise=1.0)
+    two_hand_overs = hand_world([SP, RE, SP, RE], groups=[0, 0, 1, 1], steps_in_action=[4, 1, 4, 1])
+    two_addresses = hand_world([SP, LI, SP, LI], groups=[0, 0, 1, 1], steps_in_action=[10, 3, 10, 3])
+    positions = [[0, 0.3], [0, -0.3], [10, 0.3], [10, -0.3], [0.4, 0], [10.4, 0]]
+    two_arrivals = hand_world([SP, LI, SP, LI, MO, MO], groups=[0, 0, 1, 1, 2, 3], positions=positions,
+                              move_targets=[-1, -1, -1, -1, 0, 1])
+    turns, delays, welcomes = [], [], []
+    for seed in range(10):
+        after = world_rules.transition(two_hand_overs, np.array([LI, SP, LI, SP]), noisy, np.random.default_rng(seed))
+        turns.append(after.turn_length[1] != after.turn_length[3])
+        after = world_rules.transition(two_addresses, np.array([WA, LI, WA, LI]), noisy, np.random.default_rng(seed))
+        delays.append(after.response_delay[1] != after.response_delay[3])
+        after = world_rules.transition(two_arrivals, np.array([SP, LI, SP, LI, MO, MO]), noisy, np.random.default_rng(seed))
+        welcomes.append(after.response_delay[4] != after.response_delay[5])
+    assert any(turns) and any(delays) and any(welcomes)
+
+
+def test_addressing_keeps_a_pending_addressee_else_picks_one() -> None:
+    # the holder (slot 1) addresses again while slot 0 still waits for its turn
+    pending = hand_world([LI, SP, LI, LI], steps_in_action=[3, 10, 3, 3], partner=[1, 0, -1, -1],
+                         waiting_since=[9, -1, -1, -1])
+    fresh = hand_world([LI, SP, LI, LI], steps_in_action=[3, 10, 3, 3])
+    picked = set()
+    for seed in range(30):
+        after = world_rules.transition(pending, np.array([LI, WA, LI, LI]), STATIC, np.random.default_rng(seed))
+        assert after.partner[1] == 0 and after.partner[0] == 1
+        after = world_rules.transition(fresh, np.array([LI, WA, LI, LI]), STATIC, np.random.default_rng(seed))
+        picked.add(int(after.partner[1]))
+    assert picked == {0, 2, 3}
+
+
+def test_a_hand_over_releases_every_addressee_of_the_group() -> None:
+    # slot 1 takes the turn while slot 2, addressed by slot 0, still waits
+    world = hand_world([LI, RE, LI], steps_in_action=[3, 1, 3], partner=[2, -1, 0], waiting_since=[-1, -1, 8])
+    after = world_rules.transition(world, np.array([LI, SP, LI]), STATIC, np.random.default_rng(0))
+    assert (after.waiting_since == -1).all() and (after.partner == -1).all()
+
+
+def test_hand_over_look_points_follow_the_generator_stream() -> None:
+    handing = hand_world([SP, RE, LI], steps_in_action=[4, 1, 3])
+    for seed in range(5):
+        # static, a shared random direction: the stream is the new turn's length, the coin, the direction
+        draws = np.random.default_rng(seed)
+        draws.standard_normal(1), draws.random()
+        direction = draws.uniform(-1.0, 1.0, 2)
+        shared = WorldParams(scenario="static", p_keep_home_gaze=0.0)
+        after = world_rules.transition(handing, np.array([LI, SP, LI]), shared, np.random.default_rng(seed))
+        np.testing.assert_allclose(after.distraction_targets, handing.positions + shared.look_ahead_m * direction, atol=1e-15)
+        # dynamic, one shared offset: the new stretch's length, the coin, the offset
+        draws = np.random.default_rng(seed)
+        draws.standard_normal(1), draws.random()
+        offset = draws.uniform(-0.5, 0.5, 2)
+        moved = WorldParams(scenario="dynamic", p_look_offset=1.0)
+        after = world_rules.transition(handing, np.array([LI, SP, LI]), moved, np.random.default_rng(seed))
+        np.testing.assert_allclose(after.distraction_targets, handing.distraction_targets + offset, atol=1e-15)
+
+
+def test_walking_bookkeeping_stops_targets_boundaries_and_look_points() -> None:
+    # slot 0's target group is gone, slot 3 walks on (listed after it); non-movers have no target
+    positions = [[3.0, 0.0], [0.0, 0.3], [0.0, -0.3], [-3.0, 0.0]]
+    world = hand_world([MO, SP, LI, MO], groups=[1, 0, 0, 2], positions=positions, move_targets=[5, -1, -1, 0],
+                       distraction_targets=[[0, 0], [0, 0], [0, 0], [9.0, 9.0]])
+    after = world_rules.transition(world, np.array([MO, SP, LI, MO]), DYNAMIC, np.random.default_rng(0))
+    np.testing.assert_array_equal(after.move_targets, [-1, -1, -1, 0])
+    np.testing.assert_allclose(after.positions[3], [-3.0 + DYNAMIC.walk_speed, 0.0])
+    np.testing.assert_array_equal(after.distraction_targets[3], [9.0, 9.0])  # set when it set off, not each step
+    # joins at exactly join_distance_m (0.5 m) from the centre
+    edge = hand_world([MO, SP, LI], groups=[1, 0, 0], positions=[[0.5, 0.0], [0.0, 0.25], [0.0, -0.25]],
+                      move_targets=[0, -1, -1])
+    after = world_rules.transition(edge, np.array([MO, SP, LI]), DYNAMIC, np.random.default_rng(0))
+    assert after.group_ids[0] == 0
+    # someone exactly personal_space away does not push
+    spaced = WorldParams(scenario="dynamic", personal_space_m=0.25)
+    passing = hand_world([MO, SP, LI, LI], groups=[1, 0, 0, 2], positions=positions[:3] + [[3.0, 0.25]],
+                         move_targets=[0, -1, -1, -1])
+    after = world_rules.transition(passing, np.array([MO, SP, LI, LI]), spaced, np.random.default_rng(0))
+    np.testing.assert_allclose(after.positions[0], [3.0 - spaced.walk_speed, 0.0])
+
+
+def test_arrivals_are_welcomed_by_their_own_groups_speaker() -> None:
+    # two movers arrive at once: at group 0 (speaker: slot 0) and at group 1 (nobody talks)
+    positions = [[0, 0.3], [0, -0.3], [10, 0.3], [10, -0.3], [0.4, 0], [10.4, 0]]
+    world = hand_world([SP, LI, LI, LI, MO, MO], groups=[0, 0, 1, 1, 2, 3], positions=positions,
+                       move_targets=[-1, -1, -1, -1, 0, 1])
+    after = world_rules.transition(world, np.array([SP, LI, LI, LI, MO, MO]), DYNAMIC, np.random.default_rng(0))
+    np.testing.assert_array_equal(after.group_ids[4:], [0, 1])
+    np.testing.assert_array_equal(after.partner, -1)
+    np.testing.assert_array_equal(after.waiting_since[4:], [12, 12])
+    np.testing.assert_allclose(after.distraction_targets[4], positions[0])  # looks at the speaker
+    np.testing.assert_allclose(after.distraction_targets[5], world.distraction_targets[5])  # nobody to look at
+
+
+def test_the_expert_looks_at_each_group_on_its_own() -> None:
+    # a hand-over in group 0 does not silence group 1's speaker
+    world = hand_world([SP, RE, LI, SP, LI], groups=[0, 0, 0, 1, 1])
+    p = probs(world)
+    assert p[0, LI] == 1.0 and p[3, SP] == 1.0
+    # someone walking off from group 1 does not stop group 0's distracted member from leaving
+    positions = [[0, 0], [1, 0], [0.5, 1], [6, 0], [7, 0], [6.5, 1]]
+    leaving = hand_world([SP, LI, DI, SP, LI, MO], groups=[0, 0, 0, 1, 1, 1], positions=positions,
+                         move_targets=[-1] * 5 + [0])
+    np.testing.assert_allclose(probs(leaving, DYNAMIC)[2, MO], DYNAMIC.p_move)
+    # ... but with nobody else in the room but a walker, there is nowhere to go
+    nowhere = hand_world([SP, LI, DI, MO], groups=[0, 0, 0, 1], positions=positions[:4], move_targets=[-1, -1, -1, 0])
+    assert probs(nowhere, DYNAMIC)[2, MO] == 0.0
+
+
+def test_group_view_holder_centre_and_silent_groups() -> None:
+    from social_party_env.core.state import group_view
+
+    # the longest talker holds the floor even from the last slot against slot 0 one step behind
+    view = group_view(hand_world([SP, LI, LI, SP], steps_in_action=[5, 3, 3, 6]))
+    np.testing.assert_array_equal(view.holder, [3, 3, 3, 3])
+    view = group_view(hand_world([SP, LI, LI, LI], groups=[0, 0, 1, 1]))
+    np.testing.assert_array_equal(view.holder, [0, 0, -1, -1])  # group 1 is silent
+    view = group_view(hand_world([SP, LI, LI], positions=[[0, 0], [1, 0], [0, 1]]))
+    np.testing.assert_allclose(view.centre_of_others, [[0.5, 0.5], [0.0, 0.5], [0.5, 0.0]])
+
+
+def test_state_helpers_edge_cases() -> None:
+    from social_party_env.core.state import pick_target_groups, turn_gazes, unit
+
+    # unit over the last axis of a 3-D array; a length of exactly the threshold counts as zero
+    vectors = np.array([[[3.0, 4.0], [0.0, 0.0]], [[0.0, 2.0], [1e-9, 0.0]]])
+    fallback = np.broadcast_to([0.0, 1.0], vectors.shape)
+    np.testing.assert_allclose(unit(vectors, fallback), [[[0.6, 0.8], [0.0, 1.0]], [[0.0, 1.0], [0.0, 1.0]]])
+    # exactly behind: a quarter turn counter-clockwise, whatever the gaze
+    turned = turn_gazes(np.array([[0.0, 1.0]]), np.zeros((1, 2)), np.array([[0.0, -1.0]]), 0.5)
+    np.testing.assert_allclose(turned, [[-1.0, 0.0]], atol=1e-12)
+    # slot 0's group is a target like any other
+    world = hand_world([SP, SP, MO, LI, LI], groups=[0, 1, 2, 0, 1])
+    targets = {int(pick_target_groups(world, np.array([2]), np.random.default_rng(s))[0]) for s in range(40)}
+    assert targets == {0, 1}
+    # a World built from float32 gazes stores float64 home gazes
+    world = hand_world([SP, LI], gazes=np.array([[1.0, 0.0], [-1.0, 0.0]], dtype=np.float32))
+    assert world.home_gazes.dtype == np.float64

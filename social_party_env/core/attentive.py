@@ -9,7 +9,10 @@ DISTRACTED, and movers walk to a spot on the group's ring. Expert rules, for eac
 agent, first match wins:
 
 1. **Mover** (MOVING): keeps MOVING while walking; once arrived (or if its target
-   group is gone) it LISTENS, or is DISTRACTED if nobody else is in its group.
+   group is gone) it is DISTRACTED. (v0.1's rule meant it to LISTEN when others are in
+   its group, but a mover is nobody's group member in ``group_view``, so it always
+   counts as alone; kept as it is, as changing it would change every dynamic
+   demonstration. A newcomer is then addressed first, and responds.)
 2. **Alone** (no other participant in its group): DISTRACTED. A lone person does
    not start walking (only distracted members of groups of at least
    ``min_group_to_leave`` do), and no invisible partner is invented.
