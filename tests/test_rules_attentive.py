@@ -314,6 +314,9 @@ def test_a_new_distraction_point_lies_2_m_away_within_90_degrees_of_away_from_th
         np.testing.assert_allclose(after.distraction_targets[2:4], expected, atol=1e-12)
         # kept: the speaker's, the one who comes back, the one who stays distracted
         np.testing.assert_array_equal(after.distraction_targets[[0, 1, 4]], world.distraction_targets[[0, 1, 4]])
+        alone = step(world, [SP, LI, DI, LI, DI], seed=seed)  # one new distraction only
+        angle = math.atan2(1.0, -0.625) + np.random.default_rng(seed).uniform(-np.pi / 2, np.pi / 2)
+        np.testing.assert_allclose(alone.distraction_targets[2], [2 * math.cos(angle), 1 + 2 * math.sin(angle)], atol=1e-12)
 
 
 # --- the world: walking and joining ----------------------------------------------------------
