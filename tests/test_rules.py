@@ -1,6 +1,7 @@
 """The ``"attentive"`` rule set (the alternative to the paper's), measured on simulated episodes.
 
-The paper's rules (the default) are tested in ``test_rules_paper.py``."""
+Each of its rules on a hand-built world: ``test_rules_attentive.py``. The paper's rules
+(the default) are tested in ``test_rules_paper.py``."""
 
 from __future__ import annotations
 
