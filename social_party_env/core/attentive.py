@@ -60,9 +60,11 @@ from social_party_env.core.state import (
     choose_among,
     draw_duration,
     member_centres,
+    one_or_batch,
     one_per_group,
     party_row_sums,
     pick_target_groups,
+    transition_one_or_batch,
     turn_gazes,
     unit,
 )
@@ -108,8 +110,14 @@ def initial(layout: Layout, params: WorldParams, rng: np.random.Generator) -> Wo
     return world
 
 
-def transition(world: World, actions: np.ndarray, params: WorldParams, rng: PartyRandom) -> World:
-    """Apply a joint action ``(B, n)`` to a batch of parties and advance each one step."""
+def transition(world: World, actions: np.ndarray, params: WorldParams, rng) -> World:
+    """Apply a joint action (one valid action index per slot) and advance one step: one
+    party (``rng`` a generator) or a batch (``(B, n)`` actions, one generator per party)."""
+    return transition_one_or_batch(_transition, world, actions, params, rng)
+
+
+def _transition(world: World, actions: np.ndarray, params: WorldParams, rng: PartyRandom) -> World:
+    """:func:`transition` of a batch of parties."""
     new = np.asarray(actions, dtype=np.int64)
     started, steps = advance_steps(world, new)
     start_speaking = started & (new == SPEAKING)
@@ -228,12 +236,17 @@ def _walk(world: World, new: np.ndarray, move_targets: np.ndarray, params: World
 
 
 def gaze_targets(world: World, join_points: np.ndarray | None = None) -> np.ndarray:
-    """The point each agent looks toward under its current action (metres), ``(B, n, 2)``.
+    """The point each agent looks toward under its current action (metres), ``(n, 2)``
+    (``(B, n, 2)`` for a batch).
 
     Listener: its group's floor holder (the group's centre when nobody talks).
     Speaker: the centre of the other members. Addresser / responder: its partner.
     Distracted: its distraction point. Mover: its joining spot. Alone: straight ahead.
     """
+    return one_or_batch(_gaze_targets, world, join_points)
+
+
+def _gaze_targets(world: World, join_points: np.ndarray | None) -> np.ndarray:
     view = world.view
     ahead = world.positions + world.gazes
     actions = world.actions
@@ -261,11 +274,16 @@ def gaze_targets(world: World, join_points: np.ndarray | None = None) -> np.ndar
 
 
 def _turn_gazes(world: World, join_points: np.ndarray, params: WorldParams) -> np.ndarray:
-    return turn_gazes(world.gazes, world.positions, gaze_targets(world, join_points), params.shift)
+    return turn_gazes(world.gazes, world.positions, _gaze_targets(world, join_points), params.shift)
 
 
 def action_probs(world: World, params: WorldParams) -> np.ndarray:
-    """``(B, n, n_actions)`` probability of each next action under the attentive rules."""
+    """``(n, n_actions)`` probability of each next action under the attentive rules
+    (``(B, n, n_actions)`` for a batch of parties)."""
+    return one_or_batch(_action_probs, world, params)
+
+
+def _action_probs(world: World, params: WorldParams) -> np.ndarray:
     n = world.n_agents
     view = world.view
     actions, steps, index = world.actions, world.steps_in_action, np.arange(n)

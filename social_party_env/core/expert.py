@@ -15,7 +15,7 @@ from typing import Protocol
 import numpy as np
 
 from social_party_env.core.params import WorldParams
-from social_party_env.core.state import World, as_batch
+from social_party_env.core.state import World
 from social_party_env.core.world import RULES
 
 
@@ -28,9 +28,7 @@ class ScriptedPolicy(Protocol):
 def action_probs(world: World, params: WorldParams) -> np.ndarray:
     """``(n_agents, n_actions)`` probability of each next action under ``params.rules``
     (``(B, n_agents, n_actions)`` for a batch of parties)."""
-    if world.batched:
-        return RULES[params.rules].action_probs(world, params)
-    return RULES[params.rules].action_probs(as_batch(world), params)[0]
+    return RULES[params.rules].action_probs(world, params)
 
 
 def sample_actions(probs: np.ndarray, rng) -> np.ndarray:

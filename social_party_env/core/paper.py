@@ -78,8 +78,10 @@ from social_party_env.core.state import (
     choose_among,
     draw_whole_steps,
     member_centres,
+    one_or_batch,
     one_per_group,
     pick_target_groups,
+    transition_one_or_batch,
     turn_gazes,
     unit,
 )
@@ -131,8 +133,14 @@ def _with_invisible_partners(layout: Layout, params: WorldParams, rng: np.random
     )
 
 
-def transition(world: World, actions: np.ndarray, params: WorldParams, rng: PartyRandom) -> World:
-    """Apply a joint action ``(B, n)`` to a batch of parties and advance each one step."""
+def transition(world: World, actions: np.ndarray, params: WorldParams, rng) -> World:
+    """Apply a joint action (one valid action index per slot) and advance one step: one
+    party (``rng`` a generator) or a batch (``(B, n)`` actions, one generator per party)."""
+    return transition_one_or_batch(_transition, world, actions, params, rng)
+
+
+def _transition(world: World, actions: np.ndarray, params: WorldParams, rng: PartyRandom) -> World:
+    """:func:`transition` of a batch of parties."""
     new = np.asarray(actions, dtype=np.int64)
     started, steps = advance_steps(world, new)
     t = world.t + 1
@@ -276,7 +284,12 @@ def _drop_broken_links(group_ids, new, memory) -> None:
 
 
 def action_probs(world: World, params: WorldParams) -> np.ndarray:
-    """``(B, n, n_actions)`` probability of each next action under the paper's rules."""
+    """``(n, n_actions)`` probability of each next action under the paper's rules
+    (``(B, n, n_actions)`` for a batch of parties)."""
+    return one_or_batch(_action_probs, world, params)
+
+
+def _action_probs(world: World, params: WorldParams) -> np.ndarray:
     n = world.n_agents
     rules = FirstMatch(world.actions.shape)
     view, actions, steps, index = world.view, world.actions, world.steps_in_action, np.arange(n)

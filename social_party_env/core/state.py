@@ -412,6 +412,24 @@ def party(world: World, b: int, slots: int | None = None) -> World:
     return one
 
 
+def transition_one_or_batch(batch_transition, world: World, actions: np.ndarray, params, rng) -> World:
+    """Run a rule set's batched ``transition`` on a batch, or on one party as a batch of one
+    (``rng``: a generator for one party, one per party for a batch)."""
+    draws = PartyRandom.of(world, rng)
+    if world.batched:  # padding slots hold nobody: whatever they were given, they do nothing
+        return batch_transition(world, np.where(world.in_party, actions, world.actions), params, draws)
+    return party(batch_transition(as_batch(world), np.asarray(actions)[None], params, draws), 0, world.n_agents)
+
+
+def one_or_batch(batch_function, world: World, *args):
+    """Run a batched function of the world (``(B, n, ...)`` results) on a batch, or on one
+    party as a batch of one (its ``(n, ...)`` result); array arguments follow the world."""
+    if world.batched:
+        return batch_function(world, *args)
+    args = tuple(np.asarray(a)[None] if isinstance(a, np.ndarray) else a for a in args)
+    return batch_function(as_batch(world), *args)[0]
+
+
 def pad_worlds(worlds, slots: int) -> World:
     """One-party worlds stacked into a batch of ``slots`` slots each; padding slots are
     inert (``in_party`` and ``visible`` False, LISTENING, group -1, in no one's group)."""

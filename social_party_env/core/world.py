@@ -69,12 +69,7 @@ def transition(world: World, actions: np.ndarray, params: WorldParams, rng) -> W
             + (" (use complete_actions() to add the invisible partners' actions)"
                if np.any(world.n_agents > world.n_people) else "")
         )
-    draws = PartyRandom.of(world, rng)
-    if world.batched:  # padding slots hold nobody: whatever they were given, they do nothing
-        actions = np.where(world.in_party, actions, world.actions)
-        return RULES[params.rules].transition(world, actions, params, draws)
-    after = RULES[params.rules].transition(as_batch(world), actions[None], params, draws)
-    return party(after, 0, world.n_agents)
+    return RULES[params.rules].transition(world, actions, params, rng)
 
 
 def complete_actions(world: World, people_actions: np.ndarray, expert_actions: np.ndarray) -> np.ndarray:
