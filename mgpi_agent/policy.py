@@ -16,7 +16,9 @@ action distribution. The forward pass runs on ``num_threads`` torch CPU threads 
 600-step rollout 15 times slower here); torch's global setting is restored after
 each call. Actions are drawn from the softmax of the logits with the
 policy's own seeded :class:`torch.Generator` (``sample=True``), or are the arg-max
-(``sample=False``); agents are drawn in the order of the observation dict.
+(``sample=False``); agents are drawn in the order of the observation dict. ``temperature``
+divides the logits before sampling (1: the network's own distribution; below 1 sharper,
+toward the arg-max) -- a rollout option, never used in training.
 """
 
 from __future__ import annotations
@@ -75,9 +77,10 @@ class MGpiPolicy:
         seed: seed of the sampling generator (see :meth:`reset`).
         num_threads: torch CPU threads of the forward pass (``None``: torch's setting).
         scenario: the scenario it was trained on, when known (a run's spec, an env's).
+        temperature: sampling from ``softmax(logits / temperature)`` (> 0; 1: the network's).
 
     Raises:
-        ValueError: the layout's number of actions is not the model's.
+        ValueError: the layout's number of actions is not the model's, or the temperature is not > 0.
     """
 
     def __init__(
@@ -89,7 +92,11 @@ class MGpiPolicy:
         seed: int = 0,
         num_threads: int | None = 1,
         scenario: str | None = None,
+        temperature: float = 1.0,
     ) -> None:
+        if not float(temperature) > 0:
+            raise ValueError(f"the sampling temperature must be > 0, got {temperature!r}")
+        self.temperature = float(temperature)
         self.n_actions = int(model.config.n_actions)
         if layout.n_actions != self.n_actions:
             raise ValueError(
@@ -122,6 +129,7 @@ class MGpiPolicy:
         sample: bool = True,
         seed: int = 0,
         num_threads: int | None = 1,
+        temperature: float = 1.0,
     ) -> MGpiPolicy:
         """A policy of ``model`` for ``env`` (its J, H and action space), or for the J and H given."""
         n_actions = int(model.config.n_actions)
@@ -134,7 +142,7 @@ class MGpiPolicy:
         else:
             layout = ObservationLayout(int(n_neighbours), int(history), n_actions)
         return cls(model, layout, device=device, sample=sample, seed=seed, num_threads=num_threads,
-                   scenario=scenario)
+                   scenario=scenario, temperature=temperature)
 
     @classmethod
     def from_checkpoint(
@@ -146,6 +154,7 @@ class MGpiPolicy:
         sample: bool = True,
         seed: int = 0,
         num_threads: int | None = 1,
+        temperature: float = 1.0,
     ) -> MGpiPolicy:
         """Load ``checkpoint.pt`` (of ``mgpi train``) as a policy, through :func:`~mgpi_agent.run.load_run`.
 
@@ -164,7 +173,8 @@ class MGpiPolicy:
             except ValueError as error:
                 raise ValueError(f"checkpoint {path}: {error}") from None
         policy = cls.from_model(run.model, env, n_neighbours=run.n_neighbours, history=run.history,
-                                device=device, sample=sample, seed=seed, num_threads=num_threads)
+                                device=device, sample=sample, seed=seed, num_threads=num_threads,
+                                temperature=temperature)
         policy.scenario = run.spec.scenario
         policy.rules = run.spec.rules
         return policy
@@ -222,14 +232,15 @@ class MGpiPolicy:
             return {}
         logits = self.logits(observations)
         if self.sample:
-            probs = torch.softmax(logits, dim=-1)
+            probs = torch.softmax(logits / self.temperature, dim=-1)
             chosen = torch.multinomial(probs, 1, generator=self.generator)[:, 0]
         else:
             chosen = logits.argmax(dim=-1)
         return {agent: int(a) for agent, a in zip(observations, chosen.cpu().tolist())}
 
     def __repr__(self) -> str:
-        mode = "sample" if self.sample else "greedy"
+        mode = (f"sample at temperature {self.temperature:g}" if self.temperature != 1 else "sample") \
+            if self.sample else "greedy"
         return (
             f"MGpiPolicy({self.model.config.architecture}, A={self.n_actions}, J={self.layout.n_neighbours}, "
             f"H={self.layout.history}, {mode}, seed={self.seed})"

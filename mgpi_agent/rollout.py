@@ -401,6 +401,7 @@ def compare(
     *,
     layouts: Sequence[int] | None = None,
     sample: bool = True,
+    temperature: float = 1.0,
     device: str = "cpu",
     video: str | os.PathLike[str] | None = None,
     video_steps: int = 150,
@@ -412,7 +413,8 @@ def compare(
     Both run the same layouts and env seeds. ``env_kwargs`` default to the run's
     scenario, J and H (:func:`~mgpi_agent.run.load_run`). With ``video`` the first
     ``video_steps`` steps of episode 0 are written side by side (expert left, learned
-    right) as a GIF.
+    right) as a GIF. ``temperature``: the learned policy samples from
+    ``softmax(logits / temperature)`` (:class:`MGpiPolicy`; a path's policy only).
 
     Returns:
         ``{"learned": stats, "expert": stats, "distance": stats_distance, "video": path}``.
@@ -429,7 +431,8 @@ def compare(
         kwargs.setdefault("scenario", run.spec.scenario)
         layout = ObservationLayout(kwargs.get("n_neighbours", run.n_neighbours), kwargs.get("history", run.history),
                                    run.model_config.n_actions)
-        policy = MGpiPolicy(run.model, layout, device=device, sample=sample, seed=seed, scenario=run.spec.scenario)
+        policy = MGpiPolicy(run.model, layout, device=device, sample=sample, seed=seed, scenario=run.spec.scenario,
+                            temperature=temperature)
         source = str(checkpoint)
     kwargs.setdefault("n_neighbours", policy.layout.n_neighbours)
     kwargs.setdefault("history", policy.layout.history)
@@ -442,6 +445,7 @@ def compare(
         "checkpoint": source,
         "env_kwargs": {k: v for k, v in kwargs.items() if isinstance(v, (str, int, float, bool))},
         "sample": sample,
+        "temperature": policy.temperature if sample else None,
         "expert": expert,
         "learned": learned,
         "distance": stats_distance(expert, learned),
@@ -538,6 +542,7 @@ def closed_loop(
     layouts: Sequence[int] | None = None,
     device: str = "cpu",
     progress: bool = False,
+    temperature: float = 1.0,
 ) -> dict[str, Any]:
     """The expert and each policy side by side, every statistic as mean and std over ``seeds``.
 
@@ -546,6 +551,7 @@ def closed_loop(
     or an :class:`MGpiPolicy`, sampling) runs the same layouts and env seeds; the
     ``expert`` row is the expert run again with other seeds (``seed +``
     :data:`EXPERT_REPEAT_OFFSET`), so its distances are the expert's own sampling noise.
+    ``temperature``: the checkpoints' policies sample from ``softmax(logits / temperature)``.
 
     Returns:
         ``{"seeds", "episodes", "layouts", "policies": {name: {statistic: mean, ...,
@@ -554,7 +560,8 @@ def closed_loop(
     if not seeds:
         raise ValueError("closed_loop needs at least one seed")
     loaded = {name: p if not isinstance(p, (str, os.PathLike)) else
-              MGpiPolicy.from_checkpoint(p, device=device, sample=True) for name, p in policies.items()}
+              MGpiPolicy.from_checkpoint(p, device=device, sample=True, temperature=temperature)
+              for name, p in policies.items()}
     rows: dict[str, list[dict[str, Any]]] = {"expert": [], **{name: [] for name in loaded}}
     common = {"episodes": episodes, "layouts": layouts, "progress": progress}
     chosen: list[int] = []
@@ -567,7 +574,7 @@ def closed_loop(
             stats = rollout(policy, env_kwargs, seed=seed, label=f"{name} seed {seed}", **common)
             rows[name].append(_table_row(stats, stats_distance(reference, stats)))
     out: dict[str, Any] = {"seeds": [int(s) for s in seeds], "episodes": episodes, "layouts": chosen,
-                           "policies": {}}
+                           "temperature": float(temperature), "policies": {}}
     for name, per_seed in rows.items():
         mean, std = _mean_std(per_seed)
         out["policies"][name] = {**mean, "std": std, "per_seed": per_seed}
@@ -661,6 +668,8 @@ def add_rollout(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("-H", "--history", type=int, default=None, help="H (default: the training H)")
     parser.add_argument("--seed", type=int, default=0, help="root seed of the episodes and of sampling")
     parser.add_argument("--greedy", action="store_true", help="arg-max actions instead of sampling")
+    parser.add_argument("--temperature", type=float, default=1.0,
+                        help="sample from softmax(logits / T): below 1 sharper, toward --greedy (docs/closed_loop.md)")
     parser.add_argument("--device", default="cpu", help="torch device of the policy")
     parser.add_argument("--video", default=None, help="write expert | learned side by side (episode 0) to this .gif")
     parser.add_argument("--video-steps", type=int, default=150, help="steps of the video")
@@ -693,7 +702,7 @@ def _run_table(args: argparse.Namespace, kwargs: dict[str, Any]) -> int:
     if layouts is not None:
         layouts = [layouts[i % len(layouts)] for i in range(args.episodes)]
     result = closed_loop(policies, kwargs, episodes=args.episodes, seeds=seeds, layouts=layouts,
-                         device=args.device, progress=not args.no_progress)
+                         device=args.device, progress=not args.no_progress, temperature=args.temperature)
     print(f"{args.episodes} episode(s) of {args.steps} steps per seed, seeds {list(seeds)}, layouts "
           f"{result['layouts']} ({kwargs['scenario']}); TVs against the expert's run of the same seed")
     print("\n".join(closed_loop_lines(result)))
@@ -707,6 +716,8 @@ def _run_table(args: argparse.Namespace, kwargs: dict[str, Any]) -> int:
 def run_rollout(args: argparse.Namespace) -> int:
     if args.episodes < 1 or args.steps < 1:
         raise ValueError("--episodes and --steps must be >= 1")
+    if not args.temperature > 0:
+        raise ValueError(f"--temperature must be > 0, got {args.temperature}")
     if (args.checkpoint is None) == (not args.policy):
         raise ValueError("give either --checkpoint (one policy vs the expert) or --policy NAME=CHECKPOINT (a table)")
     kwargs: dict[str, Any] = {"max_cycles": args.steps, "layouts": args.layouts}
@@ -723,7 +734,7 @@ def run_rollout(args: argparse.Namespace) -> int:
     if layouts is not None:
         layouts = [layouts[i % len(layouts)] for i in range(args.episodes)]
     result = compare(args.checkpoint, kwargs, episodes=args.episodes, seed=args.seed, layouts=layouts,
-                     sample=not args.greedy,
+                     sample=not args.greedy, temperature=args.temperature,
                      device=args.device, video=args.video, video_steps=args.video_steps, fps=args.fps,
                      progress=not args.no_progress)
     print("\n".join(summary_lines(result)))

@@ -75,6 +75,19 @@ def test_policy_matches_the_model_greedy_and_sampled(tiny_checkpoint: Path) -> N
     assert sampler(observations) == first
 
 
+def test_sampling_temperature_divides_the_logits(tiny_checkpoint: Path) -> None:
+    env, observations = _observations()
+    logits = _model_logits(MGpiPolicy.from_checkpoint(tiny_checkpoint, env=env), env, observations)
+    sharp = MGpiPolicy.from_checkpoint(tiny_checkpoint, env=env, seed=3, temperature=0.5)
+    generator = torch.Generator().manual_seed(3)
+    expected = torch.multinomial(torch.softmax(logits / 0.5, dim=-1), 1, generator=generator)[:, 0]
+    assert sharp(observations) == dict(zip(observations, expected.tolist()))
+    assert "temperature 0.5" in repr(sharp)
+    for bad in (0.0, -1.0):
+        with pytest.raises(ValueError, match="temperature must be > 0"):
+            MGpiPolicy.from_checkpoint(tiny_checkpoint, env=env, temperature=bad)
+
+
 def test_policy_is_decentralised(tiny_checkpoint: Path) -> None:
     env, observations = _observations()
     policy = MGpiPolicy.from_checkpoint(tiny_checkpoint, env=env)

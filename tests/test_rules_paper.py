@@ -85,6 +85,19 @@ def test_addressee_responds_when_its_delay_is_over(waiting_action: int) -> None:
     assert probs(due)[0, SP] == 1.0  # the speaker keeps speaking through the wait
 
 
+def test_an_address_lapses_once_it_has_left_the_observation_window() -> None:
+    """Only under other policies: an addressee 15 steps (observable_steps) after being addressed
+    still responds; one step later the address is out of an H = 15 window and it listens."""
+    waiting = dict(partner=[1, 0, -1], waiting_since=[-1, 7, -1], response_delay=[4, 4, 4])
+    assert probs(hand_world([SP, LI, LI], t=21, **waiting))[1, RE] == 1.0  # waited 15 steps
+    lapsed = probs(hand_world([SP, LI, LI], t=22, **waiting))
+    assert lapsed[1, RE] == 0.0 and lapsed[1, LI] == 1.0
+    wider = replace(STATIC, observable_steps=30)
+    assert probs(hand_world([SP, LI, LI], t=22, **waiting), wider)[1, RE] == 1.0
+    with pytest.raises(ValueError, match="observable_steps"):
+        WorldParams(observable_steps=0)
+
+
 def test_responding_lasts_one_step_and_the_old_speaker_listens() -> None:
     world = hand_world([SP, RE, LI], steps_in_action=[4, 1, 3])
     p = probs(world)
@@ -133,6 +146,9 @@ def test_nobody_talks_the_longest_in_its_action_takes_the_floor_ties_at_random()
     assert p[0, LI] == 1.0 and p[2, DI] == 0.5
     alone_longest = hand_world([LI, LI, LI], steps_in_action=[3, 9, 7])
     np.testing.assert_allclose(probs(alone_longest)[:, SP], [0.0, 1.0, 0.0])
+    # time in action counts up to observable_steps (15): longer stretches tie
+    beyond_window = hand_world([LI, LI, LI], steps_in_action=[3, 40, 15])
+    np.testing.assert_allclose(probs(beyond_window)[:, SP], [0.0, 0.5, 0.5])
 
 
 def test_dynamic_who_may_walk_away() -> None:

@@ -41,11 +41,16 @@ the rule says so. Departures, each small and measured, are listed in
 5. **Addresser**: addressing lasts one step; then it SPEAKS again while the addressee
    waits.
 6. **Other talkers** (several in one group, possible under other policies): LISTEN.
-7. **Addressee whose wait is over** (listening or distracted): RESPONDS.
+7. **Addressee whose wait is over** (listening or distracted): RESPONDS -- within
+   ``observable_steps`` (15) steps of being addressed; later (never under these rules,
+   whose waits are 4-5 steps; possible under other policies) the address has lapsed and
+   the rules below apply.
 8. **Nobody talks** in the group (never under these rules; possible under other
-   policies): whoever has been in its current action longest takes the floor, ties
-   broken at random. This project's completion of the rules: it depends only on what an
-   agent observes of its own history, so a decentralised policy can follow it.
+   policies): whoever has been in its current action longest takes the floor, time
+   counted up to ``observable_steps``, ties broken at random. This project's completion
+   of the rules, like the lapse of rule 7: they depend only on what an agent observes in
+   an H = 15 window of its own and its neighbours' history, so a decentralised policy can
+   follow them.
 9. **Distracted member**: stays DISTRACTED until it is addressed (rule 7). Dynamic: a
    visible member of a group of at least ``min_group_to_leave`` participants that nobody
    else is leaving, not waiting, with another group in the room, starts MOVING with
@@ -286,8 +291,9 @@ def action_probs(world: World, params: WorldParams) -> np.ndarray:
     rules.deterministic(is_holder & (speaking | IS_ADDRESSING[actions]), SPEAKING)
     rules.deterministic(talking, LISTENING)
     waiting = (world.waiting_since >= 0) & view.participant
-    rules.deterministic(waiting & (world.t + 1 - world.waiting_since >= world.response_delay), RESPONDING)
-    _nobody_talks(world, rules)
+    waited = world.t + 1 - world.waiting_since
+    rules.deterministic(waiting & (waited >= world.response_delay) & (waited <= params.observable_steps), RESPONDING)
+    _nobody_talks(world, rules, params.observable_steps)
     distracted = actions == DISTRACTED
     if dynamic:
         rules.alternative(_may_leave(world, params) & distracted & ~waiting, MOVING, params.p_move)
@@ -332,8 +338,8 @@ class _Rules:
         return probs
 
 
-def _nobody_talks(world: World, rules: _Rules) -> None:
-    view, steps = world.view, world.steps_in_action
+def _nobody_talks(world: World, rules: _Rules, observable_steps: int) -> None:
+    view, steps = world.view, np.minimum(world.steps_in_action, observable_steps)
     silent = (view.holder < 0) & view.participant & (view.n_others > 0)
     longest = np.where(view.same_group, steps[None, :], -1).max(axis=1)
     candidate = silent & (steps == longest)

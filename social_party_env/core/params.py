@@ -88,6 +88,14 @@ class WorldParams:
     """Smallest distance from a group's centre at which a mover stands (metres)."""
     distraction_distance_m: float = 2.0
     """A distracted agent looks at a point this far away, away from its group (metres)."""
+    observable_steps: int = 15
+    """*paper*: how far back the rules that only other policies than the expert reach may look
+    (steps; the env's default history H): an addressee that has not responded this many steps
+    after being addressed no longer responds (the address has left its window), and when nobody
+    talks, time in the current action counts up to this many steps (longer ties, broken at
+    random). The expert never reaches either (its addressees wait 4-5 steps, and some member
+    always talks), so its episodes do not depend on it; a decentralised learner can only follow
+    rules of what it observes (docs/closed_loop.md)."""
 
     def __post_init__(self) -> None:
         n_actions(self.scenario)  # validates the scenario name
@@ -100,6 +108,9 @@ class WorldParams:
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"WorldParams.{name} must be in [0, 1], got {value!r}")
+        if isinstance(self.observable_steps, bool) or not isinstance(self.observable_steps, int) \
+                or self.observable_steps < 1:
+            raise ValueError(f"WorldParams.observable_steps must be an integer >= 1, got {self.observable_steps!r}")
         if self.gaze_shift is not None and not 0.0 < self.gaze_shift <= 1.0:
             raise ValueError(f"WorldParams.gaze_shift must be in (0, 1], got {self.gaze_shift!r}")
 
