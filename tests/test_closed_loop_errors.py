@@ -1,0 +1,76 @@
+"""tools/closed_loop_errors.py: its rules are the expert's, and its closed loop is ``mgpi rollout``'s."""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from mgpi_agent.demonstrations import DemoConfig, episode_seed, simulate
+from mgpi_agent.policy import MGpiPolicy
+from mgpi_agent.recorder import episode_generators
+from mgpi_agent.rollout import rollout
+from mgpi_agent.train import TrainConfig, train
+from social_party_env.core import expert as expert_rules
+from social_party_env.core import world as world_rules
+from social_party_env.core.actions import Action
+from social_party_env.core.params import WorldParams
+from social_party_env.layouts import make_layout_source
+
+TOOL = Path(__file__).resolve().parents[1] / "tools" / "closed_loop_errors.py"
+
+
+@pytest.fixture(scope="module")
+def tool():
+    spec = importlib.util.spec_from_file_location("closed_loop_errors", TOOL)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_each_rule_is_what_the_expert_does_there(tool) -> None:
+    """On the expert's own episode, every rule's name agrees with the expert's distribution,
+    and the rules only other policies reach never occur."""
+    params = WorldParams(scenario="static")
+    _, world_rng, expert_rng = episode_generators(episode_seed(0, 0))
+    world = world_rules.initial(make_layout_source("procedural")[4000], params, world_rng)
+    seen = set()
+    for _ in range(80):
+        probs = expert_rules.action_probs(world, params)
+        for rule, p in zip(tool.rule_of(world, params), probs):
+            seen.add(rule)
+            if rule == "speaker->address":
+                assert p[Action.STRONGLY_ADDRESSING] + p[Action.WEAKLY_ADDRESSING] == 1.0
+            if rule == "addressee->respond":
+                assert p[Action.RESPONDING] == 1.0
+            if rule in ("speaker->speak on", "responder->speak", "addresser->speak"):
+                assert p[Action.SPEAKING] == 1.0
+        world = world_rules.transition(world, expert_rules.sample_actions(probs, expert_rng), params, world_rng)
+    assert {"speaker->address", "addressee->respond", "listener"} <= seen
+    assert not seen & {"extra talker->listen", "nobody talks", "lapsed addressee"}
+
+
+def test_its_closed_loop_is_the_rollouts(tool, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    demos = simulate(DemoConfig(layouts=(("procedural", 2),), scenarios=("static",), steps=30), tmp_path / "demos",
+                     progress=False)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        checkpoint = train(TrainConfig(epochs=1, batch_size=256, hidden_size=16, samples_per_epoch=500, device="cpu",
+                                       out_dir=str(tmp_path / "run"), progress=False), demos).checkpoint
+        args = argparse.Namespace(checkpoint=checkpoint, layouts=[667, 4000], seeds=[3], steps=40, temperature=1.0,
+                                  greedy=False, expert_drives=False)
+        tool.run(args)
+        stats = rollout(MGpiPolicy.from_checkpoint(checkpoint), {"scenario": "static", "max_cycles": 40}, episodes=2,
+                        seed=3, layouts=[667, 4000])
+    finally:
+        torch.set_num_threads(threads)
+    printed = dict(re.findall(r"'(one|none|several)': ([0-9.]+)", capsys.readouterr().out.splitlines()[0]))
+    assert float(printed["one"]) == pytest.approx(stats["one_talker_fraction"], abs=1e-3)
+    assert float(printed.get("none", 0.0)) == pytest.approx(stats["no_talker_fraction"], abs=1e-3)
+    assert np.isclose(float(printed.get("several", 0.0)), stats["several_talkers_fraction"], atol=1e-3)
