@@ -27,8 +27,9 @@ again with the same ``DIR`` and options, so an interrupted run resumes):
 Wall time measured on this project's 2-core CPU (torch CPU, ``OMP_NUM_THREADS=1``), while
 other jobs shared the machine (load average about 4): ``mgpi run --out outputs/quickstart``
 took 197 s end to end (demonstrations 3 s, MGpi 98 s, baselines 67 s, rollout 9 s, KPM map
-0.2 s, groups 17 s) before the DAgger stage, which adds about 40 % (docs/closed_loop.md,
-"Time"). Rerunning it reuses the finished steps; ``mgpi run --tiny`` takes about 10 s.
+0.2 s, groups 17 s) before the DAgger stage; with it, at load average about 8, 618 s wall
+and 249 s of CPU time (docs/closed_loop.md, "Time"). Rerunning it reuses the finished
+steps; ``mgpi run --tiny`` takes about 10 s.
 """
 
 from __future__ import annotations
