@@ -207,13 +207,15 @@ def _round_config(config: DaggerConfig, out: Path, round_index: int, epochs: int
     return dataclasses.replace(config.train, epochs=epochs, out_dir=str(out / f"round_{round_index:02d}" / "run"))
 
 
-def _check_folder(out: Path, config: DaggerConfig, demos: str, initial: str | None) -> None:
+def _check_folder(out: Path, config: DaggerConfig, demos: str, initial: str | None, rules: str) -> None:
     """Write ``dagger.json``, or refuse a folder of another DAgger run."""
     values = json.loads(json.dumps(config.to_dict()))
     for name in ("progress", "device", "out_dir", "checkpoint_every"):  # they do not change the rounds
         values["train"].pop(name)
     values.pop("rollout_device")
-    wanted = {"config": values, "demos": demos, "initial_checkpoint": initial}
+    # the expert's constants label every recorded state: a folder labelled under others is another run
+    expert = dataclasses.asdict(WorldParams(scenario=config.train.scenario, rules=rules))
+    wanted = {"config": values, "demos": demos, "initial_checkpoint": initial, "expert": expert}
     path = out / CONFIG_NAME
     if path.is_file():
         saved = json.loads(path.read_text())
@@ -290,7 +292,8 @@ def dagger(config: DaggerConfig, demos: str | os.PathLike[str], out_dir: str | o
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     demo_set = load_demonstrations(demos, scenario=config.train.scenario)
-    _check_folder(out, config, str(demos), None if initial_checkpoint is None else str(initial_checkpoint))
+    _check_folder(out, config, str(demos), None if initial_checkpoint is None else str(initial_checkpoint),
+                  demo_set.rules)
     summaries: list[dict[str, Any]] = []
     aggregate, held_out = _folds(config, demo_set)
     checkpoint = None if initial_checkpoint is None else str(initial_checkpoint)
