@@ -11,7 +11,10 @@ frames of 6, 12, 20 and 50 people standing in small facing groups:
 - whole calls (validation, distances, clustering): the paper's detector (DBSCAN,
   NumPy backend), ``detect_groups`` with the gate's stored default detector, and
   with ``--context FILE`` the context scorer (average linkage), and the F-formation
-  linkage over the gate's distances (threshold 0.98, facing weight 0.4);
+  linkage over the gate's distances (threshold 0.98, facing weight 0.4), and the F-formation
+  detector (``detect_groups(..., method="fformation")``) on the frames as drawn and with their
+  orientations snapped to 4 directions (its quantisation-aware distances then average the
+  gate over 3 x 3 orientation errors);
 - references measured in the same run: a bare ``DBSCAN(metric="precomputed").fit``
   on the same matrices, and the pose-only baseline end to end, with ratios.
 
@@ -128,6 +131,7 @@ def bench_size(
     bare = DBSCAN(eps=args.eps, min_samples=2, metric="precomputed")
     pairs = [pairwise_relative(p, np.stack([np.cos(o), np.sin(o)], 1)) for p, o in frames]
     mats = [gate_distance_matrix(p, o, gate) for p, o in frames]
+    quantised = [(p, np.round(o / (np.pi / 2)) * (np.pi / 2)) for p, o in frames]
 
     def ms(fn: Callable[[int], object]) -> float:
         return per_frame_ms(fn, args.frames, args.batches)
@@ -143,6 +147,8 @@ def bench_size(
         ms(lambda k: detect_groups(*frames[k], gate)),
         ms(lambda k: detect_groups(*frames[k], context, 0.5, method="average")) if context else float("nan"),
         ms(lambda k: fformation_linkage(gate_distance_matrix(*frames[k], gate), *frames[k], 0.98, 0.4)),
+        ms(lambda k: detect_groups(*frames[k], gate, method="fformation")),
+        ms(lambda k: detect_groups(*quantised[k], gate, method="fformation")),
         ms(lambda k: bare.fit(mats[k])),
         ms(lambda k: pose_only(*frames[k])),
     ]
@@ -184,9 +190,10 @@ def main(argv: list[str] | None = None) -> None:
     print(
         "| people | distances | gate call | DBSCAN sklearn | DBSCAN numpy | average linkage "
         "| paper's detector (DBSCAN numpy) | default detect_groups | context scorer detect "
-        "| F-formation linkage detect | bare DBSCAN.fit | pose-only detect | default method |"
+        "| F-formation linkage detect | F-formation detect | F-formation detect, 4 directions "
+        "| bare DBSCAN.fit | pose-only detect | default method |"
     )
-    print("|" + "---|" * 13)
+    print("|" + "---|" * 15)
     for n in args.sizes:
         print(bench_size(n, [make_frame(n, rng) for _ in range(args.frames)], gate, args, context))
     print()

@@ -43,6 +43,10 @@ from social_party_env._io import write_text
 
 __all__ = ["add_groups", "read_scene", "train_default_out"]
 
+CLUSTERINGS = ("dbscan", "average", "fformation")
+"""``--method`` choices (:data:`mgpi_agent.groups.detector.METHODS`, not imported here: the
+parser stays light)."""
+
 
 # --------------------------------------------------------------------------- scene files
 
@@ -111,29 +115,39 @@ def _check_unique_ids(ids: list[Any], path: Path) -> None:
 # --------------------------------------------------------------------------- gates
 
 
-def _load_gate(spec: str) -> Any:
-    """``default`` -> the shipped gate, ``pose-only`` -> None, else a gate or context JSON file."""
+def _load_gate(spec: str, quantisation_aware: bool = False) -> Any:
+    """``default`` -> the shipped gate, ``pose-only`` -> None, else a gate or context JSON file;
+    ``quantisation_aware`` wraps a gate in :class:`~mgpi_agent.groups.fformation.QuantisationAwareGate`."""
     from mgpi_agent.groups.detector import resolve_default_gate
+    from mgpi_agent.groups.fformation import QuantisationAwareGate
     from mgpi_agent.groups.gate import NumpyKPMGate
     from mgpi_agent.groups.transfer import CONTEXT_FILE_FORMAT, ContextScorer
 
     if spec == "pose-only":
+        if quantisation_aware:
+            raise ValueError("--quantisation-aware needs a gate (the pose-only baseline has no orientations)")
         return None
-    if spec == "default":
-        return resolve_default_gate()
     path = Path(spec)
-    if path.is_file() and f'"{CONTEXT_FILE_FORMAT}"' in path.read_text()[:200]:
+    if spec != "default" and path.is_file() and f'"{CONTEXT_FILE_FORMAT}"' in path.read_text()[:200]:
+        if quantisation_aware:
+            raise ValueError(f"{spec}: --quantisation-aware applies to a KPM gate, not a context scorer")
         return ContextScorer.load(path)
-    return NumpyKPMGate.load(path)
+    gate = resolve_default_gate() if spec == "default" else NumpyKPMGate.load(path)
+    return QuantisationAwareGate(gate) if quantisation_aware else gate
 
 
 def _add_gate_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gate", default="default",
                         help="'default' (the shipped gate), 'pose-only', or a gate (or context scorer) "
                         "JSON file")
-    parser.add_argument("--method", choices=("dbscan", "average"), default=None,
-                        help="clustering: DBSCAN (the paper's) or average linkage; default: the gate's "
-                        "stored default detector (the shipped gate: average linkage), pose-only: dbscan")
+    parser.add_argument("--method", choices=CLUSTERINGS, default=None,
+                        help="clustering: DBSCAN (the paper's), average linkage, or fformation (average "
+                        "distances merging only into groups with an empty o-space, quantisation-aware "
+                        "gate distances); default: the gate's stored default detector (the shipped gate: "
+                        "average linkage), pose-only: dbscan")
+    parser.add_argument("--quantisation-aware", action="store_true",
+                        help="average the gate over the orientation error of frames whose orientations lie "
+                        "on a 4- or 8-direction grid (detected per frame; --method fformation always does)")
 
 
 # --------------------------------------------------------------------------- detect
@@ -143,7 +157,7 @@ def run_detect(args: argparse.Namespace) -> int:
     from mgpi_agent.groups.detector import DEFAULT_POSE_EPS, GroupDetector
 
     positions, orientations, ids = read_scene(args.scene)
-    gate = _load_gate(args.gate)
+    gate = _load_gate(args.gate, args.quantisation_aware)
     if gate is None:
         detector = GroupDetector.from_pose_only(args.eps if args.eps is not None else DEFAULT_POSE_EPS)
     else:
@@ -185,7 +199,7 @@ def _choose_eps(args: argparse.Namespace, gate: Any, real: dict[str, list[Any]],
     from mgpi_agent.groups.detector import stored_detector
     from mgpi_agent.groups.transfer import threshold_frames
 
-    fn = ev.pose_distances if gate is None else ev.gate_distances(gate)
+    fn = ev.pose_distances if gate is None else ev.gate_distances(gate, args.method)
     grid = ev.POSE_EPS_GRID if gate is None else ev.GATE_EPS_GRID
     method = args.method
     choice = args.protocol_eps
@@ -217,13 +231,14 @@ def run_score(args: argparse.Namespace) -> int:
     from mgpi_agent.groups import evaluation as ev
     from mgpi_agent.groups.detector import stored_detector
 
-    gate = _load_gate(args.gate)
+    gate = _load_gate(args.gate, args.quantisation_aware)
     args.method = "dbscan" if gate is None else stored_detector(gate, args.method)[0]
     real, labels = _scored_sets(args)
     info: dict[str, Any] = {"gate": args.gate, "method": args.method, "protocol_eps": args.protocol_eps,
+                            "quantisation_aware": args.quantisation_aware or args.method == "fformation",
                             "path": args.path, "scale": args.scale, "orientation": args.orientation}
     eps, choice = _choose_eps(args, gate, real, info)
-    fn = ev.pose_distances if gate is None else ev.gate_distances(gate)
+    fn = ev.pose_distances if gate is None else ev.gate_distances(gate, args.method)
     result = ev.score_real(fn, real, eps, method=args.method)
     label = " (UPPER BOUND: eps chosen on the scored frames)" if choice.startswith("best") else ""
     print(f"{args.gate}, {args.method}, threshold {choice}{label}: {json.dumps(result.eps)}")
@@ -506,7 +521,8 @@ def run_choose_threshold(args: argparse.Namespace) -> int:
     if not isinstance(gate, NumpyKPMGate):
         raise ValueError("choose-threshold stores the detector in a KPM gate file: --gate default or a gate JSON")
     frames = threshold_frames(args.threshold_scenes)
-    threshold, curve = ev.eps_on_simulated(ev.gate_distances(gate), frames, ev.GATE_EPS_GRID, method=args.method)
+    threshold, curve = ev.eps_on_simulated(ev.gate_distances(gate, args.method), frames, ev.GATE_EPS_GRID,
+                                           method=args.method)
     command = "mgpi " + shlex.join(sys.argv[1:]) if sys.argv[1:2] == ["groups"] else ""
     detector = {"method": args.method, "threshold": threshold, "simulated_f1": float(curve.max()),
                 "chosen_on": f"best F1 (T=1) on {len(frames)} held-out wide procedural scenes "
@@ -527,7 +543,7 @@ def _add_choose_threshold(actions: argparse._SubParsersAction) -> None:
         "detector (used by detect_groups and `groups detect` when no --eps/--method is given).",
     )
     choose.add_argument("--gate", default="default", help="'default' (the shipped gate) or a gate JSON file")
-    choose.add_argument("--method", choices=("dbscan", "average"), default="average", help="clustering")
+    choose.add_argument("--method", choices=CLUSTERINGS, default="average", help="clustering")
     choose.add_argument("--threshold-scenes", type=int, default=400, help="held-out wide scenes")
     choose.add_argument("--out", default=None, help="gate JSON file to write")
     choose.add_argument("--replace-shipped", action="store_true", help="rewrite the shipped default gate")

@@ -41,6 +41,7 @@ from sklearn.cluster import DBSCAN
 
 from social_party_env.core.observation import pairwise_relative
 
+from . import fformation
 from . import gate as gate_module
 from .metric import TOLERANCE_ALL, score_frames
 
@@ -73,11 +74,14 @@ DEFAULT_POSE_EPS: float = 0.2
 
 _GATE_RANGE_SLACK = 1e-6
 Backend = Literal["sklearn", "numpy"]
-Method = Literal["dbscan", "average"]
-METHODS: tuple[str, ...] = ("dbscan", "average")
+Method = Literal["dbscan", "average", "fformation"]
+METHODS: tuple[str, ...] = ("dbscan", "average", "fformation")
 """Clusterings of a distance matrix: DBSCAN (the paper's, ``min_samples`` neighbours within
-``eps``) and average-linkage agglomerative clustering cut where the mean distance between
-two clusters exceeds the threshold (every pair of people weighs in, not one chain)."""
+``eps``), average-linkage agglomerative clustering cut where the mean distance between
+two clusters exceeds the threshold (every pair of people weighs in, not one chain), and
+the F-formation agglomeration (:func:`~mgpi_agent.groups.fformation.fformation_cluster`:
+average distances, merging only into groups whose fitted o-space is empty; it needs the
+frame's positions and orientations, and its gate distances are quantisation-aware)."""
 
 
 @runtime_checkable
@@ -275,6 +279,8 @@ def cluster(
     *,
     backend: Backend = "sklearn",
     method: Method = "dbscan",
+    positions: np.ndarray | None = None,
+    orientations: np.ndarray | None = None,
 ) -> np.ndarray:
     """DBSCAN (or average linkage) on a precomputed distance matrix; every person gets a label.
 
@@ -288,7 +294,9 @@ def cluster(
             faster on the few-dozen-people frames of the data sets.
         method: ``"dbscan"`` (the paper's) or ``"average"``: average-linkage
             agglomerative clustering (SciPy), merging while the mean distance between
-            two clusters is at most ``eps`` (``min_samples`` and ``backend`` unused).
+            two clusters is at most ``eps`` (``min_samples`` and ``backend`` unused);
+            ``"fformation"``: :func:`~mgpi_agent.groups.fformation.fformation_cluster`
+            (needs ``positions`` and ``orientations``, the frame the matrix is of).
 
     Returns:
         ``(N,)`` int64 labels in ``0..k-1`` by order of first appearance; people
@@ -302,6 +310,13 @@ def cluster(
     if method == "average":
         merged = linkage(squareform(d, checks=False), method="average")
         return _relabel(fcluster(merged, t=e, criterion="distance").astype(np.int64))
+    if method == "fformation":
+        if positions is None or orientations is None:
+            raise ValueError("method='fformation' needs the frame's positions and orientations")
+        pos, ori = validate_frame(positions, orientations)
+        if pos.shape[0] != n:
+            raise ValueError(f"positions has {pos.shape[0]} people but distance_matrix is {n} x {n}")
+        return fformation.fformation_cluster(d, pos, ori, e)
     if method != "dbscan":
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     if backend == "sklearn":
@@ -366,7 +381,9 @@ def stored_detector(gate: object, method: str | None = None) -> tuple[str, float
     A gate may store a default detector (``metadata["default_detector"] = {"method",
     "threshold"}``, written by ``mgpi groups choose-threshold``); otherwise, or when
     ``method="dbscan"`` is asked for, DBSCAN with the gate's stored ``eps`` (the paper's
-    detector). Another method with no stored threshold gets :data:`DEFAULT_GATE_EPS`.
+    detector); ``"fformation"`` with no stored threshold gets the one chosen on wide simulated
+    scenes (:data:`~mgpi_agent.groups.fformation.FFORMATION_THRESHOLD`). Another method with
+    no stored threshold gets :data:`DEFAULT_GATE_EPS`.
     """
     metadata = getattr(gate, "metadata", None) or {}
     stored = metadata.get("default_detector") or {}
@@ -376,19 +393,25 @@ def stored_detector(gate: object, method: str | None = None) -> tuple[str, float
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     if stored.get("method") == method:
         return method, float(stored["threshold"])
+    if method == "fformation":
+        return method, fformation.FFORMATION_THRESHOLD
     return method, _default_eps(gate) if method == "dbscan" else DEFAULT_GATE_EPS
 
 
-def distance_function(gate: object) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+def distance_function(gate: object, method: str | None = None) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
     """``(positions, orientations) -> (N, N)`` distances of a gate or a frame scorer.
 
-    A :class:`GateFunction` gives :func:`gate_distance_matrix`; an object with a
+    A :class:`GateFunction` gives :func:`gate_distance_matrix` (with
+    ``method="fformation"``, the quantisation-aware distances of
+    :class:`~mgpi_agent.groups.fformation.QuantisationAwareGate`); an object with a
     ``distance_matrix(positions, orientations)`` method (a scorer that looks at the whole
     frame, e.g. :class:`~mgpi_agent.groups.transfer.ContextScorer`) is used as is.
     """
     frame_scorer = getattr(gate, "distance_matrix", None)
     if callable(frame_scorer):
         return frame_scorer
+    if method == "fformation":
+        return fformation.QuantisationAwareGate(gate).distance_matrix
 
     def distances(positions: np.ndarray, orientations: np.ndarray) -> np.ndarray:
         return gate_distance_matrix(positions, orientations, gate)  # type: ignore[arg-type]
@@ -416,9 +439,10 @@ def detect_groups(
         eps: the clustering threshold; ``None`` takes the one stored with the gate
             (:func:`stored_detector`).
         min_samples, backend: see :func:`cluster`.
-        method: ``"dbscan"`` (the paper's) or ``"average"``; ``None``: the gate's stored
-            default detector (the shipped gate: average linkage, its threshold chosen on
-            simulated scenes), else DBSCAN.
+        method: ``"dbscan"`` (the paper's), ``"average"`` or ``"fformation"`` (the
+            F-formation detector, :mod:`mgpi_agent.groups.fformation`); ``None``: the gate's
+            stored default detector (the shipped gate: average linkage, its threshold chosen
+            on simulated scenes), else DBSCAN.
 
     Returns:
         ``(N,)`` int64 labels (see :func:`cluster`).
@@ -436,7 +460,8 @@ def detect_groups(
     method, stored = stored_detector(gate, method)
     eps = stored if eps is None else eps
     _validate_eps(eps, min_samples)
-    return cluster(distance_function(gate)(pos, ori), eps, min_samples, backend=backend, method=method)
+    return cluster(distance_function(gate, method)(pos, ori), eps, min_samples, backend=backend,
+                   method=method, positions=pos, orientations=ori)
 
 
 class GroupDetector:
@@ -448,7 +473,7 @@ class GroupDetector:
             :class:`NoDefaultGateError` if none is installed).
         eps: clustering threshold; ``None``: the gate's stored one (:func:`stored_detector`).
         min_samples, backend: see :func:`cluster`.
-        method: ``"dbscan"`` or ``"average"``; ``None``: the gate's stored default.
+        method: ``"dbscan"``, ``"average"`` or ``"fformation"``; ``None``: the gate's stored default.
 
     Use :meth:`from_pose_only` for the paper's pose-only baseline and :meth:`paper` for
     the paper's detector (DBSCAN).
@@ -497,16 +522,19 @@ class GroupDetector:
         pos, ori = validate_frame(positions, orientations)
         if self.pose_only:
             return pose_distance_matrix(pos)
-        return distance_function(self.gate)(pos, ori)
+        return distance_function(self.gate, self.method)(pos, ori)
 
     def __call__(self, positions: np.ndarray, orientations: np.ndarray) -> np.ndarray:
         """``(N,)`` labels of one frame (see :func:`cluster`)."""
+        pos, ori = validate_frame(positions, orientations)
         return cluster(
-            self.distance_matrix(positions, orientations),
+            self.distance_matrix(pos, ori),
             self.eps,
             self.min_samples,
             backend=self.backend,
             method=self.method,
+            positions=pos,
+            orientations=ori,
         )
 
     def groups(
@@ -542,6 +570,7 @@ def sweep_thresholds(
     min_samples: int = 2,
     backend: Backend = "numpy",
     method: Method = "dbscan",
+    geometry: Sequence[tuple[np.ndarray, np.ndarray]] | None = None,
 ) -> np.ndarray:
     """F1 of each candidate radius (or linkage threshold) on the given frames.
 
@@ -556,6 +585,7 @@ def sweep_thresholds(
         tolerance: the metric's ``T``.
         person_ids: per frame, the ids of its rows.
         min_samples, backend, method: see :func:`cluster`.
+        geometry: per frame, its ``(positions, orientations)`` (``method="fformation"``).
     """
     cands = np.asarray(candidates, dtype=np.float64).reshape(-1)
     if cands.size == 0:
@@ -567,11 +597,13 @@ def sweep_thresholds(
         )
     matrices = [_validate_distance_matrix(d) for d in distance_matrices]
     ids = [None] * len(matrices) if person_ids is None else list(person_ids)
+    frames = [(None, None)] * len(matrices) if geometry is None else list(geometry)
     f1 = np.empty(cands.shape[0], dtype=np.float64)
     for k, eps in enumerate(cands):
         detected = [
-            labels_to_groups(cluster(d, eps, min_samples, backend=backend, method=method), i)
-            for d, i in zip(matrices, ids, strict=True)
+            labels_to_groups(cluster(d, eps, min_samples, backend=backend, method=method,
+                                     positions=g[0], orientations=g[1]), i)
+            for d, i, g in zip(matrices, ids, frames, strict=True)
         ]
         f1[k] = score_frames(detected, truth_groups, tolerance).f1
     return f1

@@ -49,6 +49,7 @@ from typing import Any
 
 import numpy as np
 
+from mgpi_agent.groups import fformation
 from mgpi_agent.groups.detector import (
     GateFunction,
     Method,
@@ -77,6 +78,7 @@ __all__ = [
     "Frame",
     "OverTime",
     "RealScores",
+    "choose_fformation",
     "eps_best_on_scored",
     "eps_best_per_set",
     "eps_cross_validated",
@@ -113,10 +115,10 @@ up to 0.8, since the best radius on Cocktail Party's small frames lies above 0.6
 DistanceFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 
-def gate_distances(gate: GateFunction) -> DistanceFn:
-    """The distance function of a gate or frame scorer
+def gate_distances(gate: GateFunction, method: str | None = None) -> DistanceFn:
+    """The distance function of a gate or frame scorer for a clustering ``method``
     (:func:`~mgpi_agent.groups.detector.distance_function`)."""
-    return distance_function(gate)
+    return distance_function(gate, method)
 
 
 def pose_distances(positions: np.ndarray, orientations: np.ndarray) -> np.ndarray:
@@ -265,7 +267,8 @@ def _matrices(distance_fn: DistanceFn, frames: Iterable[Frame]) -> list[np.ndarr
 def _detected(matrices: Sequence[np.ndarray], frames: Sequence[Frame], eps: float,
               method: Method = "dbscan") -> list[list[list]]:
     return [
-        labels_to_groups(cluster(d, eps, backend="numpy", method=method), f.person_ids)
+        labels_to_groups(cluster(d, eps, backend="numpy", method=method, positions=f.positions,
+                                 orientations=f.orientations), f.person_ids)
         for d, f in zip(matrices, frames, strict=True)
     ]
 
@@ -280,7 +283,8 @@ def sweep(
     """F1 of each candidate eps on the frames (precomputed matrices), by
     :func:`~mgpi_agent.groups.detector.sweep_thresholds`."""
     return sweep_thresholds(matrices, [f.truth for f in frames], candidates, tolerance,
-                            person_ids=[f.person_ids for f in frames], method=method)
+                            person_ids=[f.person_ids for f in frames], method=method,
+                            geometry=[(f.positions, f.orientations) for f in frames])
 
 
 def eps_on_simulated(
@@ -297,6 +301,32 @@ def eps_on_simulated(
     cands = np.asarray(candidates, dtype=np.float64)
     f1 = sweep(_matrices(distance_fn, frames), list(frames), cands, tolerance, method)
     return pick_threshold(cands, f1), f1
+
+
+def choose_fformation(
+    distance_fn: DistanceFn,
+    frames: Sequence[Frame],
+    candidates: Sequence[float] = GATE_EPS_GRID,
+    fractions: Sequence[float] | None = None,
+) -> tuple[float, float, np.ndarray]:
+    """The F-formation detector's two parameters, label-free: ``(fraction, threshold, f1)``,
+    the o-space fraction and merge threshold with the best F1 (T=1) on simulated
+    ``frames``; ``f1`` has shape ``(fractions, candidates)``. Ties go to the smaller
+    fraction, then to :func:`~mgpi_agent.groups.detector.pick_threshold`."""
+    fractions = fformation.OSPACE_FRACTIONS if fractions is None else tuple(fractions)
+    cands = np.asarray(candidates, dtype=np.float64)
+    matrices = _matrices(distance_fn, frames)
+    truth = [f.truth for f in frames]
+
+    def f1_of(fraction: float, threshold: float) -> float:
+        detected = [labels_to_groups(fformation.fformation_cluster(d, f.positions, f.orientations, threshold,
+                                                                   fraction), f.person_ids)
+                    for d, f in zip(matrices, frames, strict=True)]
+        return score_frames(detected, truth, TOLERANCE_ALL).f1
+
+    f1 = np.array([[f1_of(r, t) for t in cands] for r in fractions])
+    row = int(np.flatnonzero(np.isclose(f1.max(axis=1), f1.max(), rtol=0.0, atol=1e-12))[0])
+    return float(fractions[row]), pick_threshold(cands, f1[row]), f1
 
 
 def _curves(
