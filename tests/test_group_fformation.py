@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
+from mgpi_agent.cli import main
 from mgpi_agent.groups import GroupDetector, detect_groups
 from mgpi_agent.groups.detector import cluster, gate_distance_matrix, labels_to_groups
 from mgpi_agent.groups.fformation import (
@@ -190,3 +193,16 @@ def test_cluster_fformation_needs_the_frame():
         cluster(distance, 0.5, method="fformation")
     with pytest.raises(ValueError, match="3 people but distance_matrix is 2 x 2"):
         cluster(distance, 0.5, method="fformation", positions=np.zeros((3, 2)), orientations=np.zeros(3))
+
+
+def test_groups_detect_with_the_fformation_detector(tmp_path, capsys, gate):
+    scene = tmp_path / "scene.csv"
+    scene.write_text("id,x,y,orientation\na,0,0,0\nb,0.8,0,3.14159\nc,9,9,0\nd,9.8,9,3.14159\n")
+    assert main(["groups", "detect", str(scene), "--method", "fformation", "--json", str(tmp_path / "out.json")]) == 0
+    assert capsys.readouterr().out.splitlines() == ["group 0: a b", "group 1: c d"]
+    written = json.loads((tmp_path / "out.json").read_text())
+    assert written["method"] == "fformation" and written["eps"] == FFORMATION_THRESHOLD
+    assert main(["groups", "detect", str(scene), "--quantisation-aware", "--method", "average"]) == 0
+    assert capsys.readouterr().out.splitlines() == ["group 0: a b", "group 1: c d"]
+    assert main(["groups", "detect", str(scene), "--gate", "pose-only", "--quantisation-aware"]) == 2
+    assert "--quantisation-aware needs a gate" in capsys.readouterr().err

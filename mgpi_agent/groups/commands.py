@@ -521,10 +521,15 @@ def run_choose_threshold(args: argparse.Namespace) -> int:
     if not isinstance(gate, NumpyKPMGate):
         raise ValueError("choose-threshold stores the detector in a KPM gate file: --gate default or a gate JSON")
     frames = threshold_frames(args.threshold_scenes)
-    threshold, curve = ev.eps_on_simulated(ev.gate_distances(gate, args.method), frames, ev.GATE_EPS_GRID,
-                                           method=args.method)
+    extra: dict[str, Any] = {}
+    if args.method == "fformation":
+        threshold, extra = _choose_fformation(gate, frames)
+        curve = np.asarray(extra.pop("f1"))
+    else:
+        threshold, curve = ev.eps_on_simulated(ev.gate_distances(gate, args.method), frames, ev.GATE_EPS_GRID,
+                                               method=args.method)
     command = "mgpi " + shlex.join(sys.argv[1:]) if sys.argv[1:2] == ["groups"] else ""
-    detector = {"method": args.method, "threshold": threshold, "simulated_f1": float(curve.max()),
+    detector = {"method": args.method, "threshold": threshold, "simulated_f1": float(curve.max()), **extra,
                 "chosen_on": f"best F1 (T=1) on {len(frames)} held-out wide procedural scenes "
                              f"(layout seed {THRESHOLD_SEED}); no real annotation or layout used",
                 "command": command}
@@ -535,6 +540,21 @@ def run_choose_threshold(args: argparse.Namespace) -> int:
     return 0
 
 
+def _choose_fformation(gate: Any, frames: list[Any]) -> tuple[float, dict[str, Any]]:
+    """The F-formation detector's o-space fraction and threshold, both on ``frames``; the
+    detector uses the module's fraction, so a different choice is reported, not stored."""
+    from mgpi_agent.groups import evaluation as ev
+    from mgpi_agent.groups import fformation
+
+    fraction, threshold, f1 = ev.choose_fformation(ev.gate_distances(gate, "fformation"), frames)
+    print("o-space fraction: best simulated F1 " + ", ".join(
+        f"{r:g}: {v:.3f}" for r, v in zip(fformation.OSPACE_FRACTIONS, f1.max(axis=1), strict=True)))
+    if fraction != fformation.OSPACE_FRACTION:
+        print(f"note: the best o-space fraction here is {fraction:g}; the detector uses "
+              f"mgpi_agent.groups.fformation.OSPACE_FRACTION = {fformation.OSPACE_FRACTION:g}", file=sys.stderr)
+    return threshold, {"ospace_fraction": fraction, "f1": f1.max(axis=0)}
+
+
 def _add_choose_threshold(actions: argparse._SubParsersAction) -> None:
     choose = actions.add_parser(
         "choose-threshold", formatter_class=Formatter, help="store a gate's default detector (label-free)",
@@ -543,7 +563,8 @@ def _add_choose_threshold(actions: argparse._SubParsersAction) -> None:
         "detector (used by detect_groups and `groups detect` when no --eps/--method is given).",
     )
     choose.add_argument("--gate", default="default", help="'default' (the shipped gate) or a gate JSON file")
-    choose.add_argument("--method", choices=CLUSTERINGS, default="average", help="clustering")
+    choose.add_argument("--method", choices=CLUSTERINGS, default="average",
+                        help="clustering (fformation: chooses its o-space fraction with the threshold)")
     choose.add_argument("--threshold-scenes", type=int, default=400, help="held-out wide scenes")
     choose.add_argument("--out", default=None, help="gate JSON file to write")
     choose.add_argument("--replace-shipped", action="store_true", help="rewrite the shipped default gate")

@@ -29,7 +29,6 @@ held-out wide simulated scenes of the label-free protocol (``docs/groups.md``,
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
