@@ -206,3 +206,13 @@ def test_groups_detect_with_the_fformation_detector(tmp_path, capsys, gate):
     assert capsys.readouterr().out.splitlines() == ["group 0: a b", "group 1: c d"]
     assert main(["groups", "detect", str(scene), "--gate", "pose-only", "--quantisation-aware"]) == 2
     assert "--quantisation-aware needs a gate" in capsys.readouterr().err
+
+
+def test_choose_threshold_stores_the_fformation_detector(tmp_path, capsys, gate):
+    out = tmp_path / "gate.json"
+    assert main(["groups", "choose-threshold", "--gate", "default", "--method", "fformation",
+                 "--threshold-scenes", "4", "--out", str(out)]) == 0
+    assert "o-space fraction: best simulated F1 0:" in capsys.readouterr().out
+    stored = json.loads(out.read_text())["metadata"]["default_detector"]
+    assert stored["method"] == "fformation" and 0.0 < stored["threshold"] < 1.0
+    assert "ospace_fraction" in stored and "f1" not in stored
