@@ -72,3 +72,94 @@ def test_padding_slots_stay_inert_and_a_wrong_number_of_generators_is_refused() 
     assert not batch.view.same_group[pad].any() and not batch.view.participant[pad].any()
     with pytest.raises(ValueError, match="needs as many generators"):
         world.transition(batch, batch.actions, params, rngs[:1])
+
+
+# --- the batch helpers, by hand ----------------------------------------------------------
+
+
+def test_row_draws_give_each_party_its_own_generators_draws_in_order() -> None:
+    from social_party_env.core.state import RowDraws
+
+    parties = np.array([0, 0, 2, 2, 2])
+    draws = RowDraws([np.random.default_rng(s) for s in range(3)], np.array([3, 9, 4]), parties)
+    normal, mine0, mine2 = draws.standard_normal(5), np.random.default_rng(0), np.random.default_rng(2)
+    np.testing.assert_array_equal(normal, np.r_[mine0.standard_normal(2), mine2.standard_normal(3)])
+    uniform = draws.uniform(-1.0, 2.0, 5)
+    np.testing.assert_array_equal(uniform, np.r_[mine0.uniform(-1.0, 2.0, 2), mine2.uniform(-1.0, 2.0, 3)])
+    keys = draws.random((5, 6))  # each party draws over its own slots; padding columns are 0
+    np.testing.assert_array_equal(keys[:2, :3], mine0.random((2, 3)))
+    np.testing.assert_array_equal(keys[2:, :4], mine2.random((3, 4)))
+    assert (keys[:2, 3:] == 0).all() and (keys[2:, 4:] == 0).all()
+    np.testing.assert_array_equal(draws.random(5), np.r_[mine0.random(2), mine2.random(3)])
+    with pytest.raises(ValueError, match="a draw of 4 rows from RowDraws of 5 rows"):
+        draws.standard_normal(4)
+    assert RowDraws([], np.array([]), np.array([], dtype=int)).standard_normal(0).shape == (0,)
+
+
+def test_party_random_of_one_generator_or_one_per_party() -> None:
+    batch = world.initial_batch([LAYOUTS[0], LAYOUTS[1]], WorldParams(), [np.random.default_rng(0)] * 2, 30)
+    generators = [np.random.default_rng(1), np.random.default_rng(2)]
+    draws = PartyRandom.of(batch, generators)
+    assert draws.generators == generators and draws.party(1) is generators[1]
+    np.testing.assert_array_equal(draws.slots, batch.in_party.sum(axis=1))
+    one = party(batch, 0)
+    alone = PartyRandom.of(one, generators[0])
+    assert alone.slots.tolist() == [one.n_agents] and PartyRandom.of(one, alone) is alone
+
+
+def test_pad_worlds_party_and_as_batch_round_trip() -> None:
+    from social_party_env.core.state import LISTENING, as_batch, pad_worlds
+
+    params = WorldParams(scenario="dynamic")
+    worlds = [world.initial(LAYOUTS[k], params, np.random.default_rng(k)) for k in (0, 1)]
+    batch = pad_worlds(worlds, 40)
+    assert batch.batched and batch.actions.shape == (2, 40) and batch.t.tolist() == [0, 0]
+    for b, one in enumerate(worlds):
+        back = party(batch, b)
+        for name in ARRAY_FIELDS:
+            np.testing.assert_array_equal(getattr(back, name), getattr(one, name))
+        pad = slice(one.n_agents, None)
+        assert (batch.actions[b, pad] == LISTENING).all() and (batch.group_ids[b, pad] == -1).all()
+        assert (batch.partner[b, pad] == -1).all() and (batch.move_targets[b, pad] == -1).all()
+        assert (batch.waiting_since[b, pad] == -1).all() and (batch.steps_in_action[b, pad] == 1).all()
+        np.testing.assert_array_equal(batch.gazes[b, pad], [[1.0, 0.0]] * (40 - one.n_agents))
+        assert not batch.in_party[b, pad].any() and not batch.visible[b, pad].any()
+    with pytest.raises(ValueError, match="more than the batch's"):
+        pad_worlds(worlds, 3)
+    one = worlds[0]
+    assert one.view.holder.shape == (one.n_agents,)  # computed: a batch of one keeps it, and a party cut back out
+    lifted = as_batch(one)
+    assert lifted.t.tolist() == [0] and "view" in lifted.__dict__ and as_batch(lifted) is lifted
+    assert "view" in party(lifted, 0, one.n_agents).__dict__
+
+
+def test_sums_over_each_partys_own_slots() -> None:
+    from social_party_env.core.state import member_centres, party_row_sums
+
+    rng = np.random.default_rng(4)
+    positions = rng.normal(size=(3, 20, 2))
+    slots = np.array([20, 9, 14])
+    parties = np.array([0, 1, 1, 2])
+    members = rng.random((4, 20)) < 0.6
+    sums = member_centres(members, positions, parties, slots)
+    for r, b in enumerate(parties):
+        np.testing.assert_array_equal(sums[r], members[r, : slots[b]].astype(float) @ positions[b, : slots[b]])
+    values = rng.normal(size=(4, 20))
+    totals = party_row_sums(values, parties, slots)
+    for r, b in enumerate(parties):
+        assert totals[r] == values[r, : slots[b]].sum()
+
+
+def test_one_party_and_a_batch_of_one_give_the_same_world() -> None:
+    from social_party_env.core import paper
+    from social_party_env.core.state import as_batch
+
+    params = WorldParams(scenario="dynamic")
+    one = world.initial(LAYOUTS[2], params, np.random.default_rng(0))
+    actions = expert.sample_actions(expert.action_probs(one, params), np.random.default_rng(1))
+    alone = paper.transition(one, actions, params, np.random.default_rng(2))
+    batched = paper.transition(as_batch(one), actions[None], params, [np.random.default_rng(2)])
+    assert not alone.batched and alone.t == 1 and batched.t.tolist() == [1]
+    for name in ARRAY_FIELDS:
+        np.testing.assert_array_equal(getattr(alone, name), getattr(batched, name)[0])
+    np.testing.assert_array_equal(paper.action_probs(one, params), paper.action_probs(as_batch(one), params)[0])
