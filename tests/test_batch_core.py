@@ -57,8 +57,9 @@ def test_a_batch_steps_every_party_as_it_steps_alone(rules: str, scenario: str) 
         batch = world.transition(batch, actions, params, [g[0] for g in generators])
 
 
-def test_padding_slots_stay_inert_and_a_wrong_number_of_generators_is_refused() -> None:
-    params = WorldParams(scenario="dynamic")
+@pytest.mark.parametrize("rules", ["paper", "attentive"])
+def test_padding_slots_stay_inert_and_a_wrong_number_of_generators_is_refused(rules: str) -> None:
+    params = WorldParams(scenario="dynamic", rules=rules)
     rngs = [np.random.default_rng(s) for s in range(2)]
     batch = world.initial_batch([LAYOUTS[0], LAYOUTS[1]], params, rngs, 40)
     pad = ~batch.in_party
@@ -69,6 +70,8 @@ def test_padding_slots_stay_inert_and_a_wrong_number_of_generators_is_refused() 
         batch = world.transition(batch, actions, params, rngs)
     np.testing.assert_array_equal(batch.positions[pad], 0.0)
     np.testing.assert_array_equal(batch.group_ids[pad], -1)
+    assert not batch.visible[pad].any() and not batch.in_party[pad].any()
+    assert (batch.n_people == [w.n_people for w in (party(batch, 0), party(batch, 1))]).all()
     assert not batch.view.same_group[pad].any() and not batch.view.participant[pad].any()
     with pytest.raises(ValueError, match="needs as many generators"):
         world.transition(batch, batch.actions, params, rngs[:1])
