@@ -166,3 +166,56 @@ def test_one_party_and_a_batch_of_one_give_the_same_world() -> None:
     for name in ARRAY_FIELDS:
         np.testing.assert_array_equal(getattr(alone, name), getattr(batched, name)[0])
     np.testing.assert_array_equal(paper.action_probs(one, params), paper.action_probs(as_batch(one), params)[0])
+
+
+def test_a_new_mover_draws_its_target_over_the_first_member_of_each_other_group() -> None:
+    from hand_worlds import hand_world
+
+    from social_party_env.core.state import LISTENING, MOVING, SPEAKING, pick_target_groups
+
+    # groups 1 (slots 2-5, consecutive) and 2 (slot 6): one key column each, slots 2 and 6
+    one = hand_world([MOVING, SPEAKING, LISTENING, LISTENING, LISTENING, LISTENING, SPEAKING],
+                     groups=[0, 0, 1, 1, 1, 1, 2])
+    for seed in range(40):
+        keys = np.random.default_rng(seed).random((1, 7))[0]
+        expected = 1 if keys[2] > keys[6] else 2
+        assert pick_target_groups(one, np.array([0]), np.random.default_rng(seed)).tolist() == [expected]
+
+
+def test_errors_of_the_batch_name_the_numbers() -> None:
+    from social_party_env.core.state import pad_worlds
+
+    params = WorldParams()
+    worlds = [world.initial(LAYOUTS[k], params, np.random.default_rng(k)) for k in (0, 1)]
+    sizes = [w.n_agents for w in worlds]
+    exact = pad_worlds(worlds, max(sizes))  # exactly the largest party's slots: no padding needed
+    assert exact.actions.shape == (2, max(sizes))
+    single = world.initial_batch([LAYOUTS[3]], params, [np.random.default_rng(0)], 30)
+    assert single.actions.shape == (1, 30)
+    small = min(sizes) - 1
+    with pytest.raises(ValueError, match=rf"party 0 has {sizes[0]} slots, more than the batch's {small}"):
+        pad_worlds(worlds, small)
+    with pytest.raises(ValueError, match="a batch of 2 parties needs as many generators, got 1"):
+        PartyRandom.of(exact, [np.random.default_rng(0)])
+
+
+def test_a_party_cut_from_a_padded_batch_computes_its_own_view() -> None:
+    from social_party_env.core import attentive
+    from social_party_env.core.state import as_batch
+
+    params = WorldParams(scenario="dynamic", rules="attentive")
+    batch = world.initial_batch([LAYOUTS[0], LAYOUTS[1]], params, [np.random.default_rng(0)] * 2, 40)
+    assert batch.view.holder.shape == (2, 40)  # the batch's view is computed ...
+    cut = party(batch, 1)  # ... but a party of fewer slots gets its own
+    assert cut.view.holder.shape == (cut.n_agents,)
+    np.testing.assert_array_equal(cut.view.holder, batch.view.holder[1, : cut.n_agents])
+    join_points = np.random.default_rng(3).normal(size=(cut.n_agents, 2))
+    walking = np.zeros(cut.n_agents, dtype=np.int64)
+    walking[0] = 6  # MOVING, with a target: it looks at its join point
+    mover = party(as_batch(cut), 0)
+    mover = world.World(**{**{n: getattr(mover, n) for n in ARRAY_FIELDS}, "t": mover.t,
+                           "actions": np.where(walking == 6, 6, cut.actions),
+                           "move_targets": np.where(walking == 6, 0, cut.move_targets)})
+    targets = attentive.gaze_targets(mover, join_points)
+    np.testing.assert_array_equal(targets[0], join_points[0])
+    np.testing.assert_array_equal(targets, attentive.gaze_targets(as_batch(mover), join_points[None])[0])
