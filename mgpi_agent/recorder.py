@@ -26,6 +26,7 @@ from social_party_env.core.observation import ObservationLayout, observe, window
 from social_party_env.core.params import WorldParams
 from social_party_env.core.state import PartyRandom, pad_worlds
 from social_party_env.core.world import World
+from social_party_env.env import party_generators
 from social_party_env.layouts.layout import Layout
 
 __all__ = ["Recording", "agent_names", "episode_generators", "mixture_generator", "record_episode",
@@ -37,8 +38,7 @@ Policy = Callable[[Mapping[str, Any]], Mapping[str, int]]
 
 def episode_generators(seed: int) -> tuple[np.random.Generator, np.random.Generator, np.random.Generator]:
     """The env's seed split: (layout, world, expert) generators of ``reset(seed=seed)``."""
-    layout_seq, world_seq, expert_seq = np.random.SeedSequence(seed).spawn(3)
-    return tuple(np.random.default_rng(s) for s in (layout_seq, world_seq, expert_seq))
+    return party_generators(seed)
 
 
 def mixture_generator(seed: int) -> np.random.Generator:
