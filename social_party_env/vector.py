@@ -194,12 +194,13 @@ class SocialPartyVectorEnv:
             buffer[b, :, :n] = values[:n]  # before H steps exist the window repeats the first state
 
     def _record_step(self, world: World) -> None:
-        M = self.max_agents
+        slots = min(self.max_agents, world.n_agents)
+        present = self._present()[:, :slots]  # people only: partners and padding are recorded as 0
         for name in ("positions", "gazes", "actions"):
             buffer = self._history[name]
             buffer[:, :-1] = buffer[:, 1:]  # oldest first: shift the window by one step
-            values = getattr(world, name)[:, :M]
-            buffer[:, -1, : values.shape[1]] = np.where(_expand(self._present()[:, : values.shape[1]], values), values, 0)
+            values = getattr(world, name)[:, :slots]
+            buffer[:, -1, :slots] = np.where(_expand(present, values), values, 0)
 
     def _refresh_expert(self, parties: np.ndarray | None = None) -> None:
         """The expert's distribution for the coming step, and its sampled actions: drawn by
