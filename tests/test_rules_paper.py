@@ -82,6 +82,22 @@ def test_other_talkers_listen_and_the_longest_talker_keeps_the_floor() -> None:
     assert p[0, SP] == 1.0 and p[1, LI] == 1.0
 
 
+def test_talkers_tied_for_the_floor_each_keep_it_at_random() -> None:
+    """Rule 6's completion: the longest talker keeps the floor only if nobody ties with it,
+    time counted up to observable_steps; tied talkers act as the floor holder w.p. 1/tied."""
+    tied = hand_world([SP, SP, LI, SP], steps_in_action=[4, 4, 9, 2])
+    p = probs(tied)
+    np.testing.assert_allclose(p[:, SP], [0.5, 0.5, 0.0, 0.0])
+    np.testing.assert_allclose(p[:, LI], [0.5, 0.5, 1.0, 1.0])
+    beyond_window = hand_world([SP, WA, SP, LI], steps_in_action=[40, 16, 3, 1], turn_length=[99, 99, 99, 99])
+    np.testing.assert_allclose(probs(beyond_window)[:, SP], [0.5, 0.5, 0.0, 0.0])  # 40 and 16 both count 15
+    over = hand_world([SP, SP, DI], steps_in_action=[11, 11, 3], turn_length=[10, 10, 10])
+    p = probs(over)  # a turn that is over: address (strongly: a member is distracted) w.p. 1/2
+    np.testing.assert_allclose(p[:2, SA], [0.5, 0.5])
+    np.testing.assert_allclose(p[:2, LI], [0.5, 0.5])
+    assert p[2, DI] == 1.0
+
+
 def test_static_distraction_onset_counts_the_speakers_current_stretch() -> None:
     early = hand_world([SP, LI, LI], steps_in_action=[5, 40, 40])
     assert probs(early)[1, DI] == 0.0  # however long the listener has listened

@@ -26,6 +26,7 @@ from mgpi_agent.demonstrations import episode_seed
 from mgpi_agent.policy import MGpiPolicy
 from mgpi_agent.recorder import _Buffers, episode_generators
 from social_party_env.core import expert as expert_rules
+from social_party_env.core import paper
 from social_party_env.core import world as world_rules
 from social_party_env.core.actions import Action
 from social_party_env.core.observation import ObservationLayout
@@ -40,7 +41,6 @@ def rule_of(world, params: WorldParams) -> np.ndarray:
     """The paper rule deciding each slot's next action (a short name per slot)."""
     view, actions, steps = world.view, world.actions, world.steps_in_action
     n = world.n_agents
-    index = np.arange(n)
     out = np.full(n, "listener", dtype=object)
     decided = np.zeros(n, dtype=bool)
 
@@ -53,7 +53,9 @@ def rule_of(world, params: WorldParams) -> np.ndarray:
     talking = IS_TALKING[actions]
     put(responding, "responder->speak")
     put(talking & (view.others & responding[None, :]).any(axis=1), "talker in hand-over->listen")
-    holder = view.holder == index
+    keeps, shares, _ = paper._floor_claims(world, params.observable_steps)
+    put(shares & IS_TALKING[actions], "talker tied for the floor")
+    holder = keeps
     put(holder & (actions == SPEAKING) & (steps >= world.turn_length), "speaker->address")
     put(holder & (actions == SPEAKING), "speaker->speak on")
     put(holder & IS_ADDRESSING[actions], "addresser->speak")

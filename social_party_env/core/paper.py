@@ -40,7 +40,12 @@ the rule says so. Departures, each small and measured, are listed in
    drawn length, then STRONGLY ADDRESSES if a member is DISTRACTED, else WEAKLY ADDRESSES.
 5. **Addresser**: addressing lasts one step; then it SPEAKS again while the addressee
    waits.
-6. **Other talkers** (several in one group, possible under other policies): LISTEN.
+6. **Other talkers** (several in one group, possible under other policies): LISTEN. The
+   floor stays with the talker longest in its current action, time counted up to
+   ``observable_steps``; talkers tied there each keep it (rules 4-5) with probability
+   1/(number tied), else LISTEN. This project's completion (the authors' code never has
+   two talkers but for a hand-over; v0.1 gave ties to the lowest slot, which no agent
+   observes).
 7. **Addressee whose wait is over** (listening or distracted): RESPONDS -- within
    ``observable_steps`` (15) steps of being addressed; later (never under these rules,
    whose waits are 4-5 steps; possible under other policies) the address has lapsed and
@@ -295,9 +300,8 @@ def action_probs(world: World, params: WorldParams) -> np.ndarray:
 
 
 def _action_probs(world: World, params: WorldParams) -> np.ndarray:
-    n = world.n_agents
     rules = FirstMatch(world.actions.shape)
-    view, actions, steps, index = world.view, world.actions, world.steps_in_action, np.arange(n)
+    view, actions, steps = world.view, world.actions, world.steps_in_action
     now = world.t[:, None]
     dynamic = params.scenario == "dynamic"
     moving = actions == MOVING
@@ -308,12 +312,16 @@ def _action_probs(world: World, params: WorldParams) -> np.ndarray:
     talking = IS_TALKING[actions]
     rules.deterministic(talking & (view.others & responding[:, None, :]).any(axis=-1), LISTENING)
     holder = view.holder
-    is_holder = holder == index
+    keeps, shares, p_share = _floor_claims(world, params.observable_steps)
     others_distracted = (view.others & (actions == DISTRACTED)[:, None, :]).any(axis=-1)
-    address = np.where(others_distracted, STRONGLY_ADDRESSING, WEAKLY_ADDRESSING)
     speaking = actions == SPEAKING
-    rules.deterministic(is_holder & speaking & (steps >= world.turn_length), address)
-    rules.deterministic(is_holder & (speaking | IS_ADDRESSING[actions]), SPEAKING)
+    turn_over = speaking & (steps >= world.turn_length)
+    rules.deterministic(keeps & turn_over, np.where(others_distracted, STRONGLY_ADDRESSING, WEAKLY_ADDRESSING))
+    rules.deterministic(keeps & (speaking | IS_ADDRESSING[actions]), SPEAKING)
+    # several talkers tied for the floor (possible only under other policies): each keeps it w.p. 1/tied
+    rules.alternative(shares & turn_over & others_distracted, STRONGLY_ADDRESSING, p_share)
+    rules.alternative(shares & turn_over & ~others_distracted, WEAKLY_ADDRESSING, p_share)
+    rules.alternative(shares & (speaking | IS_ADDRESSING[actions]), SPEAKING, p_share)
     rules.deterministic(talking, LISTENING)
     waiting = (world.waiting_since >= 0) & view.participant
     waited = now + 1 - world.waiting_since
@@ -332,6 +340,23 @@ def _action_probs(world: World, params: WorldParams) -> np.ndarray:
     rules.alternative(onset & (actions == LISTENING), DISTRACTED, params.p_distract)
     rules.deterministic(np.ones(actions.shape, dtype=bool), LISTENING)
     return rules.probabilities(params.n_actions)
+
+
+def _floor_claims(world: World, observable_steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Who keeps the floor among a group's talkers (rules 4-6): the talker longest in its
+    current action, time counted up to ``observable_steps``; ``(keeps, shares, p_share)``:
+    the sole longest, the longest tied with others, and 1 / (number tied) for those.
+
+    Under these rules a group has one talker (and a responder during a hand-over, which
+    rules 2-3 decide first), who keeps the floor; several talkers arise only under other
+    policies, and then nothing beyond what every member observes in its window decides."""
+    view, steps = world.view, np.minimum(world.steps_in_action, observable_steps)
+    talker = IS_TALKING[world.actions] & view.participant
+    talkers = view.same_group & talker[..., None, :]
+    longest = np.where(talkers, steps[..., None, :], 0).max(axis=-1)
+    claims = talker & (steps == longest)
+    tied = (talkers & (steps[..., None, :] == longest[..., None])).sum(axis=-1)
+    return claims & (tied == 1), claims & (tied > 1), 1.0 / np.maximum(tied, 1)
 
 
 def _nobody_talks(world: World, rules: FirstMatch, observable_steps: int) -> None:
