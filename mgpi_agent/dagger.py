@@ -213,12 +213,14 @@ def _check_folder(out: Path, config: DaggerConfig, demos: str, initial: str | No
     for name in ("progress", "device", "out_dir", "checkpoint_every"):  # they do not change the rounds
         values["train"].pop(name)
     values.pop("rollout_device")
+    values.pop("rounds")  # round k never depends on K: a longer run extends a shorter one
     # the expert's constants label every recorded state: a folder labelled under others is another run
     expert = dataclasses.asdict(WorldParams(scenario=config.train.scenario, rules=rules))
     wanted = {"config": values, "demos": demos, "initial_checkpoint": initial, "expert": expert}
     path = out / CONFIG_NAME
     if path.is_file():
         saved = json.loads(path.read_text())
+        saved.get("config", {}).pop("rounds", None)  # written by versions that kept K in the identity
         changed = sorted(k for k in set(saved) | set(wanted) if saved.get(k) != wanted.get(k))
         if changed:
             raise ValueError(f"{out} holds another DAgger run ({', '.join(changed)} differ: "
@@ -260,12 +262,16 @@ def _retrain(config: DaggerConfig, out: Path, k: int, aggregate: DemoSet, warm_s
              held_out: DemoSet | None) -> tuple[str, dict[str, Any] | None]:
     """Round ``k``'s training on ``aggregate``; tested on ``held_out`` in the last round only (time)."""
     run = train(_round_config(config, out, k, config.round_epochs), aggregate, warm_start=warm_start)
-    test = None
-    if held_out is not None and k == config.rounds:
-        t = config.train
-        test = evaluate(run.model, held_out, t.n_neighbours, t.history, batch_size=t.batch_size,
-                        device=next(run.model.parameters()).device)
-    return run.checkpoint, test
+    return run.checkpoint, _last_round_test(config, k, run.model, held_out)
+
+
+def _last_round_test(config: DaggerConfig, k: int, model: Any, held_out: DemoSet | None) -> dict[str, Any] | None:
+    """The held-out metrics of round ``k`` if it is the last one (``None`` otherwise: time)."""
+    if held_out is None or k != config.rounds:
+        return None
+    t = config.train
+    return evaluate(model, held_out, t.n_neighbours, t.history, batch_size=t.batch_size,
+                    device=next(model.parameters()).device)
 
 
 def _read_round(path: Path) -> dict[str, Any] | None:
@@ -313,6 +319,9 @@ def dagger(config: DaggerConfig, demos: str | os.PathLike[str], out_dir: str | o
             aggregate = DemoSet(aggregate.episodes + data.episodes, demo_set.config, demo_set.path)
             if saved is not None and Path(saved.get("checkpoint") or "").is_file():
                 summary = saved
+                if saved["test"] is None and k == config.rounds and held_out is not None:  # a longer run's round
+                    test = _last_round_test(config, k, load_run(saved["checkpoint"]).model, held_out)
+                    summary = _round_summary(k, saved["beta"], saved["checkpoint"], data, aggregate, test)
             else:
                 trained, test = _retrain(config, out, k, aggregate, checkpoint, held_out)
                 summary = _round_summary(k, beta(config, k), trained, data, aggregate, test)
@@ -383,9 +392,9 @@ def run_dagger(args: argparse.Namespace) -> int:
         return 0
     summaries = dagger(config, args.demos, args.out, args.initial_checkpoint, args.data_dir)
     for s in summaries:
-        test = s["test"] or {}
-        print(f"round {s['round']}: beta {s['beta']:.3f}  {s['aggregate_episodes']} episodes  "
-              f"test CE {test.get('cross_entropy', float('nan')):.4f}  {s['checkpoint']}")
+        # only the last round is tested on the held-out fold: the others say so instead of "nan"
+        test = f"test CE {s['test']['cross_entropy']:.4f}" if s["test"] else "not tested"
+        print(f"round {s['round']}: beta {s['beta']:.3f}  {s['aggregate_episodes']} episodes  {test}  {s['checkpoint']}")
     _cli.report_json(args, {"config": config.to_dict(), "rounds": summaries})
     return 0
 

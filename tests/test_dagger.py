@@ -117,6 +117,24 @@ def test_a_round_resumes(tiny_demos: Path, bc_checkpoint: str, tmp_path: Path) -
         dagger(dataclasses.replace(config, beta_decay=0.3), tiny_demos, cut, initial_checkpoint=bc_checkpoint)
 
 
+def test_more_rounds_extend_a_finished_run_and_fewer_reuse_it(
+        tiny_demos: Path, bc_checkpoint: str, tmp_path: Path) -> None:
+    """Round k never depends on K: --rounds 2 after --rounds 1 reuses round 1 (its files
+    untouched) and adds round 2; the last round of either is tested on the held-out fold."""
+    one = DaggerConfig(train=TINY, rounds=1, steps=25, round_epochs=1)
+    two = dataclasses.replace(one, rounds=2)
+    folder = tmp_path / "grow"
+    first = dagger(one, tiny_demos, folder, initial_checkpoint=bc_checkpoint)
+    round_one = Path(first[1]["checkpoint"]).read_bytes()
+    grown = dagger(two, tiny_demos, folder, initial_checkpoint=bc_checkpoint)
+    assert Path(grown[1]["checkpoint"]).read_bytes() == round_one
+    assert [r["round"] for r in grown] == [0, 1, 2] and grown[2]["test"] is not None
+    fresh = dagger(two, tiny_demos, tmp_path / "fresh", initial_checkpoint=bc_checkpoint)
+    assert [r["test"] for r in fresh][1:] == [None, grown[2]["test"]]  # the same run as one of 2 rounds
+    again = dagger(one, tiny_demos, folder, initial_checkpoint=bc_checkpoint)  # round 1 is last again: tested
+    assert again[1]["test"] == first[1]["test"]
+
+
 def test_soft_labels_train_on_the_expert_distribution(tiny_demos: Path) -> None:
     hard = train(TINY, tiny_demos)
     soft = train(dataclasses.replace(TINY, soft_labels=True), tiny_demos)

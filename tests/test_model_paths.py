@@ -62,10 +62,14 @@ def reference_logits(model, obs, w: int, m: int):
         messages, weights, cells = [], [], []
         for j in real:
             nonverbal = torch.cat([obs.rel_gaze[w, m, j], obs.rel_pos[w, m, j]], dim=-1)
-            messages.append(torch.cat([
-                last_state(model.nonverbal_encoder, nonverbal),
-                last_state(model.conversational_encoder, obs.neighbour_actions[w, m, j]),
-            ]))
+            if model.joint_encoder is not None:  # histkpm: one GRU over [gaze, position, actions]
+                joint = torch.cat([nonverbal, obs.neighbour_actions[w, m, j]], dim=-1)
+                messages.append(last_state(model.joint_encoder, joint))
+            else:
+                messages.append(torch.cat([
+                    last_state(model.nonverbal_encoder, nonverbal),
+                    last_state(model.conversational_encoder, obs.neighbour_actions[w, m, j]),
+                ]))
             if model.pooling == "kpm":
                 now = torch.cat([obs.rel_gaze[w, m, j, -1], obs.rel_pos[w, m, j, -1]])
                 weights.append(torch.clamp(mlp(model.gate, now)[0] / 6 + 0.5, 0, 1))  # hard sigmoid
@@ -75,7 +79,7 @@ def reference_logits(model, obs, w: int, m: int):
             G, c = config.socpool_grid, config.socpool_cell_size_m
             i, k = int(np.floor(x / c + G / 2)), int(np.floor(y / c + G / 2))
             cells.append(i * G + k if 0 <= i < G and 0 <= k < G else None)
-        size = 2 * config.hidden_size
+        size = config.hidden_size * (1 if model.joint_encoder is not None else 2)
         if model.pooling == "grid":
             pooled = []
             for cell in range(config.socpool_grid**2):
@@ -180,6 +184,8 @@ def test_flop_count_by_hand() -> None:
         "sso": 120 + 2 * 7 + 21,
         "eqpool": 528 + 120 + 6 * 7 + 21,
         "socpool": 528 + 120 + 38 * 7 + 21,
+        # one joint GRU(4 + 3) = 24 * 9 = 216 per neighbour; P_in = h + h
+        "histkpm": 2 * 216 + 50 + 120 + 4 * 7 + 21,
     }
     for architecture, count in multiply_adds.items():
         config = ModelConfig(architecture, n_actions=3, hidden_size=2, gate_hidden_size=5, policy_hidden_size=7,
@@ -207,6 +213,9 @@ def test_a_single_neighbour_alone_in_the_batch(architecture: str) -> None:
 def test_unused_modules_are_none_and_the_gate_error_names_the_gated() -> None:
     sso = model_for("sso")
     assert sso.nonverbal_encoder is None and sso.conversational_encoder is None and sso.gate is None
+    assert sso.joint_encoder is None and model_for("mgpi").joint_encoder is None
+    histkpm = model_for("histkpm")
+    assert histkpm.nonverbal_encoder is None and histkpm.conversational_encoder is None
     assert model_for("nso").self_encoder is None
-    with pytest.raises(Exception, match=r"^architecture 'sso' has no KPM gate; only \['mgpi', 'nso'\] have one$"):
+    with pytest.raises(Exception, match=r"^architecture 'sso' has no KPM gate; only \['histkpm', 'mgpi', 'nso'\] have one$"):
         sso.kpm_gate(torch.zeros(1, 2), torch.zeros(1, 2))

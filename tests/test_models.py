@@ -24,8 +24,8 @@ from mgpi_agent.models.checkpoint import CHECKPOINT_FORMAT
 from social_party_env.core.observation import Observation, ObservationLayout
 
 ALL_ARCHITECTURES = sorted(ARCHITECTURES)
-NEIGHBOUR_ARCHITECTURES = ["eqpool", "mgpi", "nso", "socpool"]
-GATED_ARCHITECTURES = ["mgpi", "nso"]
+NEIGHBOUR_ARCHITECTURES = ["eqpool", "histkpm", "mgpi", "nso", "socpool"]
+GATED_ARCHITECTURES = ["histkpm", "mgpi", "nso"]
 
 
 def small_config(architecture: str, n_actions: int = 6) -> ModelConfig:

@@ -13,6 +13,8 @@ ARCHITECTURES: dict[str, str] = {
     "sso": "self state only: MGpi without the social signal gating module",
     "eqpool": "equal pooling: MGpi without the KPM gate (plain average of messages)",
     "socpool": "social pooling: messages averaged per cell of a grid around the agent",
+    "histkpm": "MGpi with one joint Social-STM GRU over each neighbour's gaze, position and actions "
+               "(the authors' HistKPM variant): a message can say who looks at me and what they did",
 }
 
 
@@ -26,7 +28,7 @@ class ModelConfig:
     """
 
     architecture: str = "mgpi"
-    """One of :data:`ARCHITECTURES`: ``mgpi``, ``nso``, ``sso``, ``eqpool``, ``socpool``."""
+    """One of :data:`ARCHITECTURES`: ``mgpi``, ``nso``, ``sso``, ``eqpool``, ``socpool``, ``histkpm``."""
 
     n_actions: int = 7
     """``A``, the size of the one-hot action encoding: 6 static scenario, 7 dynamic."""

@@ -11,7 +11,15 @@ nso        yes                KPM-gated mean  no
 sso        no                 --              yes
 eqpool     yes                plain mean      yes
 socpool    yes                4 x 4 grid      yes
+histkpm    joint (one GRU)    KPM-gated mean  yes
 =========  =================  ==============  ========================
+
+``histkpm`` is the variant the authors' code calls ``HistKPM`` (``train_model.py``,
+``vStt``): one Social-STM GRU over each neighbour's joint ``[rel_gaze, rel_pos,
+actions]`` history instead of the separate N and C. MGpi averages ``[N, C]`` over the
+neighbours, so its policy sees "someone addressed four steps ago" and "someone looks
+at me" but not that they are the same person -- what an addressee must know to respond
+([closed loop](../../docs/closed_loop.md)); a joint message can carry it.
 
 Every forward pass takes an :class:`~social_party_env.core.observation.Observation`
 with leading dims ``(*batch)``, any number of neighbour slots ``J`` and any
@@ -43,7 +51,11 @@ POOLING: dict[str, str | None] = {
     "sso": None,
     "eqpool": "mean",
     "socpool": "grid",
+    "histkpm": "kpm",
 }
+
+#: Architectures whose Social-STM is one GRU over the joint non-verbal and action history.
+JOINT_SOCIAL_STM: frozenset[str] = frozenset({"histkpm"})
 
 #: Architectures that keep the Self-STM encoder C'.
 HAS_SELF_MEMORY: dict[str, bool] = {
@@ -52,6 +64,7 @@ HAS_SELF_MEMORY: dict[str, bool] = {
     "sso": True,
     "eqpool": True,
     "socpool": True,
+    "histkpm": True,
 }
 
 
@@ -92,12 +105,17 @@ class ConversationPolicy(nn.Module):
         self.conversational_encoder: nn.GRU | None = None
         self.gate: nn.Sequential | None = None
         self.self_encoder: nn.GRU | None = None
+        self.joint_encoder: nn.GRU | None = None
 
         policy_inputs = 0
-        if self.pooling is not None:
+        if self.pooling is not None and config.architecture in JOINT_SOCIAL_STM:
+            self.joint_encoder = nn.GRU(NONVERBAL_FEATURES + n_actions, hidden, batch_first=True)
+            message_size = hidden
+        elif self.pooling is not None:
             self.nonverbal_encoder = nn.GRU(NONVERBAL_FEATURES, hidden, batch_first=True)
             self.conversational_encoder = nn.GRU(n_actions, hidden, batch_first=True)
             message_size = 2 * hidden
+        if self.pooling is not None:
             n_cells = config.socpool_grid**2 if self.pooling == "grid" else 1
             policy_inputs += n_cells * message_size
         if self.pooling == "kpm":
@@ -118,7 +136,7 @@ class ConversationPolicy(nn.Module):
 
     @property
     def has_kpm_gate(self) -> bool:
-        """Whether :meth:`kpm_gate` is available (``mgpi`` and ``nso``)."""
+        """Whether :meth:`kpm_gate` is available (``mgpi``, ``nso`` and ``histkpm``)."""
         return self.gate is not None
 
     def kpm_gate(self, rel_gaze: torch.Tensor, rel_pos: torch.Tensor) -> torch.Tensor:
@@ -192,7 +210,7 @@ class ConversationPolicy(nn.Module):
 
         nonverbal = torch.cat([rel_gaze, rel_pos], dim=-1)  # (B, J, H, 4)
         shared = None
-        if neighbour_index is not None:
+        if neighbour_index is not None and self.joint_encoder is None:
             shared = self._shared_conversational_messages(observation.own_actions, neighbour_index)
         messages = self._neighbour_messages(nonverbal, neighbour_actions, is_real, shared)  # (B, J, 2h)
 
@@ -242,14 +260,17 @@ class ConversationPolicy(nn.Module):
         Both GRUs run once over all real ``(sample, neighbour)`` rows together; with
         ``shared_conversational`` (``(B*J, h)``) C is taken from it instead.
         """
-        assert self.nonverbal_encoder is not None and self.conversational_encoder is not None
         n_samples, n_neighbours, history, _ = nonverbal.shape
         rows = n_samples * n_neighbours
         nonverbal = nonverbal.reshape(rows, history, NONVERBAL_FEATURES)
         neighbour_actions = neighbour_actions.reshape(rows, history, -1)
-        message_size = 2 * self.config.hidden_size
+        joint = self.joint_encoder
+        message_size = self.config.hidden_size * (1 if joint is not None else 2)
 
         def encode(nonverbal_rows: torch.Tensor, action_rows: torch.Tensor, row_index: torch.Tensor | None) -> torch.Tensor:
+            if joint is not None:  # histkpm: one GRU over both histories
+                return last_hidden_state(joint, torch.cat([nonverbal_rows, action_rows], dim=-1))
+            assert self.nonverbal_encoder is not None and self.conversational_encoder is not None
             if shared_conversational is None:
                 conversational = last_hidden_state(self.conversational_encoder, action_rows)
             else:
@@ -308,8 +329,8 @@ def count_flops_per_sample(config: ModelConfig, n_neighbours: int, history: int)
     - a GRU with input size ``I`` and ``h`` units over ``H`` steps:
       ``H * 3h * (I + h)`` multiply-adds (reset, update and candidate gates, each
       an input and a hidden projection);
-    - Social-STM: ``J * (GRU(I=4) + GRU(I=A))``;
-    - KPM gate (mgpi, nso): ``J * (4 g + g)``, ``g = gate_hidden_size``;
+    - Social-STM: ``J * (GRU(I=4) + GRU(I=A))`` (histkpm: ``J * GRU(I=4+A)``);
+    - KPM gate (mgpi, nso, histkpm): ``J * (4 g + g)``, ``g = gate_hidden_size``;
     - Self-STM (all but nso): ``GRU(I=A)``;
     - policy: ``P_in * p + p * A``, ``p = policy_hidden_size`` and ``P_in`` the
       pooled message (``2h``, or ``G^2 * 2h`` for socpool) plus ``h`` with a Self-STM.
@@ -324,7 +345,10 @@ def count_flops_per_sample(config: ModelConfig, n_neighbours: int, history: int)
 
     multiply_adds = 0
     policy_inputs = 0
-    if pooling is not None:
+    if pooling is not None and config.architecture in JOINT_SOCIAL_STM:
+        multiply_adds += n_neighbours * gru_multiply_adds(NONVERBAL_FEATURES + n_actions)
+        policy_inputs += hidden
+    elif pooling is not None:
         multiply_adds += n_neighbours * (
             gru_multiply_adds(NONVERBAL_FEATURES) + gru_multiply_adds(n_actions)
         )
