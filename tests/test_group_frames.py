@@ -12,7 +12,7 @@ import scipy.io
 from mgpi_agent.cli import build_parser, main
 from mgpi_agent.groups import evaluation as ev
 from mgpi_agent.groups.commands import read_scene, train_default_out
-from mgpi_agent.groups.frames import load_annotated, mat_to_csv, read_csv_folder, read_mat_folder
+from mgpi_agent.groups.frames import load_annotated, mat_to_csv, read_csv_folder, read_mat_folder, units_warning
 from mgpi_agent.groups.gate import DEFAULT_GATE_PATH
 from social_party_env.layouts import DatasetLayouts
 
@@ -145,6 +145,21 @@ def test_groups_score_path_and_convert(tmp_path: Path, capsys: pytest.CaptureFix
     assert "not a folder" in capsys.readouterr().err
     assert main(["groups", "score", str(mat), "--protocol-eps", "cv", "--gate", "pose-only"]) == 2
     assert "several data sets" in capsys.readouterr().err
+
+
+def test_a_folder_read_in_the_wrong_units_is_named_with_the_scale_to_pass(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Frame 0 stands 80 cm apart: read as metres (no --scale) that is 80 m, and the scorer
+    says so and suggests --scale 100; at --scale 100 it says nothing."""
+    mat = write_mat(tmp_path / "party", FRAMES, GROUPS)
+    assert main(["groups", "score", str(mat), "--gate", "pose-only", "--eps", "0.2"]) == 0
+    err = capsys.readouterr().err
+    assert "median 80 m from their nearest neighbour at --scale 1" in err and "--scale 100)" in err
+    assert main(["groups", "score", str(mat), "--scale", "100", "--gate", "pose-only", "--eps", "0.2"]) == 0
+    assert "nearest neighbour" not in capsys.readouterr().err
+    frames, _ = read_mat_folder(mat, 10_000.0)  # read as if in 0.1 mm: 8 mm apart
+    assert "suggests --scale 100" in units_warning(frames, 10_000.0, "x")
+    assert units_warning(frames[1:], 1.0, "x") is None  # no frame of two people: nothing to say
 
 
 def test_detect_rejects_duplicates_reads_bom_and_names_a_folder(

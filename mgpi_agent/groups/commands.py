@@ -176,16 +176,18 @@ def run_detect(args: argparse.Namespace) -> int:
 def _scored_sets(args: argparse.Namespace) -> tuple[dict[str, list[Any]], dict[str, str]]:
     """The frames to score: a user's annotated folder, else the three public data sets."""
     from mgpi_agent.groups import evaluation as ev
-    from mgpi_agent.groups.frames import load_annotated
+    from mgpi_agent.groups.frames import load_annotated, units_warning
 
     if args.path is None:
         if args.scale is not None:
             raise ValueError("--scale applies to an annotated folder PATH (the public data sets "
                              "have their own scales)")
         return ev.load_real_frames(args.data_dir), dict(ev.DATASET_LABELS)
-    frames, note = load_annotated(args.path, 1.0 if args.scale is None else args.scale, args.orientation)
-    if note:
-        print(note, file=sys.stderr)
+    scale = 1.0 if args.scale is None else args.scale
+    frames, note = load_annotated(args.path, scale, args.orientation)
+    for message in (note, units_warning(frames, scale, args.path)):
+        if message:
+            print(message, file=sys.stderr)
     if not frames:
         raise ValueError(f"{args.path}: no annotated frame")
     name = Path(args.path).expanduser().resolve().name or "frames"

@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from mgpi_agent.groups.frames import median_nearest_neighbour
 from social_party_env.core.observation import pairwise_relative
 
 __all__ = [
@@ -70,13 +71,7 @@ FFORMATION_THRESHOLD = 0.76
 def frame_scale(positions: np.ndarray) -> float:
     """The frame's median distance from a person to their nearest neighbour (its units);
     1 for fewer than two people or everyone on one spot."""
-    n = positions.shape[0]
-    if n < 2:
-        return 1.0
-    diff = positions[:, None, :] - positions[None, :, :]
-    distance = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
-    np.fill_diagonal(distance, np.inf)
-    scale = float(np.median(distance.min(axis=1)))
+    scale = median_nearest_neighbour(positions)
     return scale if scale > 0.0 else 1.0
 
 

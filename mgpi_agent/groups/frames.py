@@ -49,6 +49,40 @@ GROUPS_CSV = "groups.csv"
 ORIENTATIONS = ("head", "body")
 
 
+#: Median distances from a person to their nearest neighbour, metres, outside of which a
+#: recording is unlikely to be in the units it was read in (people in real recordings
+#: stand 0.3 to 2 m from their nearest neighbour; the public sets: 0.6 to 1.3 m).
+PLAUSIBLE_NEAREST_NEIGHBOUR_M = (0.15, 5.0)
+
+
+def median_nearest_neighbour(positions: np.ndarray) -> float:
+    """The median distance from a person to their nearest neighbour, in the positions'
+    units: how far apart people stand (1.0 for fewer than two people)."""
+    if positions.shape[0] < 2:
+        return 1.0
+    diff = positions[:, None, :] - positions[None, :, :]
+    distance = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+    np.fill_diagonal(distance, np.inf)
+    return float(np.median(distance.min(axis=1)))
+
+
+def units_warning(frames: Sequence[Frame], scale: float, where: str) -> str | None:
+    """A message when ``frames`` (read at ``scale`` units per metre) look like another
+    unit: their people's median nearest-neighbour distance is implausible in metres."""
+    spacings = [median_nearest_neighbour(f.positions) for f in frames if len(f.positions) >= 2]
+    if not spacings:
+        return None
+    spacing = float(np.median(spacings))
+    low, high = PLAUSIBLE_NEAREST_NEIGHBOUR_M
+    if low <= spacing <= high:
+        return None
+    suggested = scale * spacing / 0.8  # 0.8 m: a typical conversational spacing
+    suggested = float(10.0 ** round(np.log10(suggested))) if suggested > 0 else scale
+    return (f"{where}: people stand a median {spacing:.3g} m from their nearest neighbour at "
+            f"--scale {scale:g} (plausible: {low} to {high} m); if the files are not in the units "
+            f"you meant, pass --scale UNITS_PER_METRE (this spacing suggests --scale {suggested:g})")
+
+
 @dataclass(frozen=True)
 class Frame:
     """One scene to detect groups in, with its true groups.

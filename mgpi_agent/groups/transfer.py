@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from mgpi_agent.groups.detector import validate_frame
-from mgpi_agent.groups.frames import Frame
+from mgpi_agent.groups.frames import Frame, median_nearest_neighbour
 from mgpi_agent.groups.gate import NumpyKPMGate
 from social_party_env._io import atomic_write
 from social_party_env.core.observation import pairwise_relative
@@ -114,19 +114,9 @@ def frame_features(positions: np.ndarray, orientations: np.ndarray) -> np.ndarra
     distance (metres), how closely people stand in this recording."""
     n = positions.shape[0]
     harmonics = [abs(np.exp(1j * k * orientations).mean()) for k in QUANTISATION_HARMONICS]
-    stats = np.broadcast_to(np.asarray([*harmonics, _frame_size(positions)], dtype=np.float64),
+    stats = np.broadcast_to(np.asarray([*harmonics, median_nearest_neighbour(positions)], dtype=np.float64),
                             (n, n, len(harmonics) + 1))
     return np.concatenate([pair_features(positions, orientations), stats], axis=-1)
-
-
-def _frame_size(positions: np.ndarray) -> float:
-    """The frame's median distance from a person to their nearest neighbour [m]: how
-    far apart people stand here, whatever the room's density."""
-    if positions.shape[0] < 2:
-        return 1.0
-    d = np.linalg.norm(positions[:, None, :] - positions[None, :, :], axis=-1)
-    np.fill_diagonal(d, np.inf)
-    return float(np.median(d.min(axis=1)))
 
 
 N_FEATURES = 8 + len(QUANTISATION_HARMONICS) + 1
