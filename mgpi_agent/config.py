@@ -31,7 +31,7 @@ class TrainConfig:
     """Hyper-parameters of one training run (defaults: the paper's Sec. 5 values, preset ``paper``)."""
 
     architecture: str = field(default="mgpi", metadata=cli(choices=sorted(ARCHITECTURES)))
-    """Network: mgpi, nso, sso, eqpool or socpool (see ``mgpi_agent.models``)."""
+    """Network: mgpi, nso, sso, eqpool, socpool or histkpm (see ``mgpi_agent.models``)."""
 
     scenario: str = field(default="static", metadata=cli(choices=SCENARIOS))
     """Which demonstrations to learn from: static (A=6 actions) or dynamic (A=7)."""
@@ -131,8 +131,10 @@ def check_window(n_neighbours: Any, history: Any) -> None:
 #: authors' code trains (class-balanced loss, mirrored scenes, input noise).
 PAPER = TrainConfig(class_balanced=True, mirror=True, position_noise_m=0.01, gaze_noise=0.1)
 #: A few minutes on a 2-core CPU (the main job): a higher step size, because a few hundred
-#: steps at 1e-3 barely move the KPM gate from 0.5; plain behaviour cloning.
-SMALL = TrainConfig(epochs=4, batch_size=512, learning_rate=5e-3)
+#: steps at 1e-3 barely move the KPM gate from 0.5; batches of 128, since four epochs of a
+#: small demonstration set are few steps (batch 512: 190) and the closed loop needs more
+#: (docs/closed_loop.md, "Levers on the training"); plain behaviour cloning.
+SMALL = TrainConfig(epochs=4, batch_size=128, learning_rate=5e-3)
 #: Seconds, for tests and smoke runs.
-TINY = dataclasses.replace(SMALL, epochs=1, samples_per_epoch=1000, hidden_size=16)
+TINY = dataclasses.replace(SMALL, epochs=1, samples_per_epoch=1000, hidden_size=16, batch_size=512)
 TRAIN_PRESETS: dict[str, TrainConfig] = {"paper": PAPER, "small": SMALL, "tiny": TINY}
