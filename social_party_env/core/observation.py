@@ -61,12 +61,22 @@ def rotate_into_frame(vectors: Array, gaze: Array, out: Array | None = None) -> 
     After the rotation the gaze itself lies along +x: this is R(phi) of the paper
     with phi = -atan2(gaze). ``out``: an array of the result's shape to write into.
     """
-    c, s = gaze[..., 0], gaze[..., 1]
-    x, y = vectors[..., 0], vectors[..., 1]
+    xp = _namespace(vectors, gaze)
     if out is None:
-        return _namespace(vectors, gaze).stack([c * x + s * y, c * y - s * x], axis=-1)
-    out[..., 0] = c * x + s * y
-    out[..., 1] = c * y - s * x
+        shape = tuple(np.broadcast_shapes(tuple(vectors.shape), tuple(gaze.shape)))
+        out = xp.empty(shape, dtype=xp.result_type(vectors, gaze), device=array_api_compat.device(vectors))
+    return _rotate(xp, vectors[..., 0], vectors[..., 1], gaze[..., 0], gaze[..., 1], out)
+
+
+def _rotate(xp: Any, x: Array, y: Array, c: Array, s: Array, out: Array) -> Array:
+    """``out[..., 0] = c x + s y`` and ``out[..., 1] = c y - s x``: the rotation, from its
+    components (the observation passes contiguous planes, so that every product runs over
+    whole arrays; only the last step writes the interleaved pairs)."""
+    first, second = c * x, s * y
+    xp.add(first, second, out=out[..., 0])
+    xp.multiply(c, y, out=first)
+    xp.multiply(s, x, out=second)
+    xp.subtract(first, second, out=out[..., 1])
     return out
 
 
@@ -152,37 +162,63 @@ def _unpadded_fields(
     valid = arange(k)[None, None, :] < count[..., None]
     every_slot_real = bool(xp.all(valid))
 
-    # agent-major copies (small: the inputs), so that gathering a neighbour copies its whole
-    # history as one contiguous block; the one-hot actions too, before the gather multiplies them
-    positions_by_agent = _contiguous(xp, xp.permute_dims(positions, (0, 2, 1, 3)))  # (B, N, H, 2)
-    gazes_by_agent = _contiguous(xp, xp.permute_dims(gazes, (0, 2, 1, 3)))
-    eye = xp.eye(n_actions, dtype=xp.float32, device=device)
-    one_hot_by_agent = eye[xp.permute_dims(actions, (0, 2, 1))]  # (B, N, H, A)
-    # rows of (B * N) people: one `take` of whole histories (torch's multi-index gather is slow)
+    M = observers.shape[1]
+    tables = _agent_tables(xp, positions, gazes, actions, n_actions)
+    # rows of (B * N) people: one `take` of whole histories (torch's multi-index gather is slow);
+    # the observer's own rows are repeated per neighbour slot, so that every product of the
+    # rotation runs over whole contiguous arrays (no broadcasting over the slots)
     neighbour_rows = xp.reshape(batch[:, None, None] * N + order, (-1,))
     own_rows = xp.reshape(batch[:, None] * N + observers, (-1,))
+    own_rows_per_slot = xp.reshape(xp.broadcast_to(xp.reshape(own_rows, (B, M, 1)), (B, M, k)), (-1,))
 
-    def rows_of(by_agent: Array, rows: Array, shape: tuple[int, ...]) -> Array:
-        table = xp.reshape(by_agent, (B * N, -1))
-        return xp.reshape(xp.take(table, rows, axis=0), (*shape, *by_agent.shape[2:]))
+    def gather(table: Array, rows: Array, leading: tuple[int, ...] = (B, M, k)) -> Array:
+        return xp.reshape(xp.take(table, rows, axis=0), (*leading, *table.shape[1:]))
 
-    M = observers.shape[1]
-    own_pos = rows_of(positions_by_agent, own_rows, (B, M))[:, :, None]  # (B, M, 1, H, 2)
-    own_gaze = rows_of(gazes_by_agent, own_rows, (B, M))[:, :, None]
-    def destination(name: str) -> Array | None:
-        return None if into is None else into(name, (B, M, k, H, 2))
+    def destination(name: str) -> Array:
+        if into is None:
+            return xp.empty((B, M, k, H, 2), dtype=xp.float32, device=device)
+        return into(name, (B, M, k, H, 2))
 
-    rel_pos = rotate_into_frame(rows_of(positions_by_agent, neighbour_rows, (B, M, k)) - own_pos, own_gaze,
-                                destination("rel_pos"))
-    rel_gaze = rotate_into_frame(rows_of(gazes_by_agent, neighbour_rows, (B, M, k)), own_gaze, destination("rel_gaze"))
-    neighbour_actions = rows_of(one_hot_by_agent, neighbour_rows, (B, M, k))
-    own_actions = rows_of(one_hot_by_agent, own_rows, (B, M))
+    cos, sin = gather(tables.gaze_x, own_rows_per_slot), gather(tables.gaze_y, own_rows_per_slot)
+    x, y = gather(tables.position_x, neighbour_rows), gather(tables.position_y, neighbour_rows)
+    x -= gather(tables.position_x, own_rows_per_slot)  # the neighbour's position minus the observer's
+    y -= gather(tables.position_y, own_rows_per_slot)
+    rel_pos = _rotate(xp, x, y, cos, sin, destination("rel_pos"))
+    x, y = gather(tables.gaze_x, neighbour_rows), gather(tables.gaze_y, neighbour_rows)
+    rel_gaze = _rotate(xp, x, y, cos, sin, destination("rel_gaze"))
+    neighbour_actions = gather(tables.one_hot, neighbour_rows)
+    own_actions = gather(tables.one_hot, own_rows, (B, M))
     if not every_slot_real:  # some candidate slots hold absent people: zero them (+0.0, not -0.0)
         absent = xp.logical_not(valid)
         for field in (rel_pos, rel_gaze, neighbour_actions):
             field[absent] = 0.0
-    rel_pos, rel_gaze = xp.astype(rel_pos, xp.float32, copy=False), xp.astype(rel_gaze, xp.float32, copy=False)
     return _Unpadded(rel_gaze, rel_pos, neighbour_actions, own_actions, valid, order)
+
+
+class _AgentTables(NamedTuple):
+    """Per-person tables of a window, one row of ``H`` steps per person of the ``B * N`` slots
+    (agent-major copies of the inputs, small), so that gathering a person copies its whole
+    history as one contiguous block; positions and gazes as separate x and y planes."""
+
+    position_x: Array  # (B * N, H)
+    position_y: Array
+    gaze_x: Array  # the cosine of the gaze's angle
+    gaze_y: Array  # its sine
+    one_hot: Array  # (B * N, H, A) float32, the actions one-hot (before the gather multiplies them)
+
+
+def _agent_tables(xp: Any, positions: Array, gazes: Array, actions: Array, n_actions: int) -> _AgentTables:
+    B, H, N = actions.shape
+
+    def by_agent(values: Array) -> Array:  # (B, H, N, ...) -> (B * N, H, ...)
+        moved = xp.permute_dims(values, (0, 2, 1, *range(3, values.ndim)))
+        return xp.reshape(_contiguous(xp, moved), (B * N, H, *values.shape[3:]))
+
+    eye = xp.eye(n_actions, dtype=xp.float32, device=array_api_compat.device(actions))
+    return _AgentTables(
+        by_agent(positions[..., 0]), by_agent(positions[..., 1]), by_agent(gazes[..., 0]), by_agent(gazes[..., 1]),
+        by_agent(eye[actions]),
+    )
 
 
 class _Unpadded(NamedTuple):
@@ -257,6 +293,38 @@ def observe_flat(
     B, N = present.shape
     M = N if observers is None else observers.shape[1]
     flat = xp.empty((B, M, layout.size), dtype=xp.float32, device=device)
+    block = max(1, _block_elements(xp, device) // (M * N * layout.history))
+    for first in range(0, B, block):
+        parties = slice(first, min(B, first + block))
+        chosen = None if observers is None else observers[parties]
+        _observe_into(flat[parties], positions[parties], gazes[parties], actions[parties], present[parties], layout,
+                      chosen)
+    return flat
+
+
+PARTY_BLOCK_ELEMENTS = {"numpy": 1 << 16, "cpu": 1 << 18}
+"""On a CPU :func:`observe_flat` works through the parties in blocks of about this many
+(observer, person, step) entries, NumPy's and torch's (whose per-call cost is higher)
+apart: the temporaries of a block stay in the CPU's caches and the allocator reuses them
+from block to block, instead of a batch's worth of fresh memory (page faults) per step.
+Both were the fastest of 2^14 .. 2^30 at B = 256, 12 people (NumPy 11 ms a step's
+observations against 13.6 ms unblocked, torch 13.7 against 14.8). On a GPU the whole batch
+is one block."""
+
+
+def _block_elements(xp: Any, device: Any) -> int:
+    if xp is np:
+        return PARTY_BLOCK_ELEMENTS["numpy"]
+    if getattr(device, "type", str(device)) == "cpu":
+        return PARTY_BLOCK_ELEMENTS["cpu"]
+    return 1 << 62  # a GPU: one block
+
+
+def _observe_into(flat: Array, positions: Array, gazes: Array, actions: Array, present: Array,
+                  layout: ObservationLayout, observers: Array | None) -> None:
+    """:func:`observe_flat` of some parties, written into their rows ``flat``."""
+    xp = _namespace(positions, gazes, actions, present)
+    B, M = flat.shape[:2]
 
     def into(name: str, shape: tuple[int, ...]) -> Array:  # the rotations write straight into `flat`
         field = layout.slices[name]
@@ -275,7 +343,6 @@ def observe_flat(
             flat[:, :, part.start : middle] = xp.reshape(field, (B, M, width))
         if middle < part.stop:
             flat[:, :, middle : part.stop] = 0.0
-    return flat
 
 
 def _field_view(window: Array, shape: tuple[int, ...]) -> Array:
