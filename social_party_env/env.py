@@ -160,7 +160,7 @@ class SocialPartyEnv(ParallelEnv):
         observations = self._observations()
         infos = self._infos()
         if self.reward_mode == "expert":
-            rewards = {a: float(p) for a, p in zip(self.agents, probs_taken)}
+            rewards = dict(zip(self.agents, probs_taken.tolist()))  # Python floats
         else:
             rewards = {a: 0.0 for a in self.agents}
         truncated = self.world.t >= self.max_cycles
@@ -260,24 +260,21 @@ class SocialPartyEnv(ParallelEnv):
         return dict(zip(self.agents, flat))
 
     def _infos(self) -> dict[str, dict[str, int]]:
-        groups = self.world.group_ids
-        expert = self._expert_actions  # people first: zip() below stops at the last agent
-        return {
-            a: {"group_id": int(groups[i]), "expert_action": int(expert[i])}
-            for i, a in enumerate(self.agents)
-        }
+        groups = self.world.group_ids.tolist()  # Python ints
+        expert = self._expert_actions.tolist()  # people first: zip() below stops at the last agent
+        return {a: {"group_id": g, "expert_action": e} for a, g, e in zip(self.agents, groups, expert)}
 
     def _validate_actions(self, actions: Mapping[str, Any]) -> np.ndarray:
         if not isinstance(actions, Mapping):
             raise TypeError(f"step() expects a dict agent name -> action, got {type(actions).__name__}")
-        unknown = [a for a in actions if a not in self.agent_name_mapping]
-        if unknown:
-            raise KeyError(f"unknown agent name(s) {unknown}: agents are {self.agents}")
-        dead = [a for a in actions if a not in self.agents]
-        if dead:
-            raise KeyError(f"agent(s) {dead} are not in this episode: live agents are {self.agents}")
-        missing = [a for a in self.agents if a not in actions]
-        if missing:
+        if actions.keys() != set(self.agents):  # something is wrong: name it
+            unknown = [a for a in actions if a not in self.agent_name_mapping]
+            if unknown:
+                raise KeyError(f"unknown agent name(s) {unknown}: agents are {self.agents}")
+            dead = [a for a in actions if a not in self.agents]
+            if dead:
+                raise KeyError(f"agent(s) {dead} are not in this episode: live agents are {self.agents}")
+            missing = [a for a in self.agents if a not in actions]
             raise KeyError(f"missing action(s) for agent(s) {missing}: every live agent must act")
         joint = np.empty(len(self.agents), dtype=np.int64)
         for i, agent in enumerate(self.agents):
@@ -315,6 +312,8 @@ def _action_index(value: Any, agent: str, n_actions: int) -> int:
     ``operator.index`` accepts exactly the integer types (it refuses floats and 0-d float
     tensors); booleans are refused on purpose, ``True`` is not an action.
     """
+    if type(value) is int:  # the common case, first (bool is not int's type: it goes on below)
+        return value
     if isinstance(value, np.ndarray) and value.size == 1:
         value = value.reshape(())[()]
     dtype = str(getattr(value, "dtype", ""))

@@ -24,6 +24,7 @@ Before ``H`` steps exist, the history is padded with the initial state
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
@@ -152,7 +153,11 @@ def _unpadded_fields(
 
     current = positions[:, H - 1]  # (B, N, 2)
     observer_now = current[batch[:, None], observers]  # (B, M, 2)
-    sq_dist = xp.sum((current[:, None, :, :] - observer_now[:, :, None, :]) ** 2, axis=-1)
+    # squared distances from the x and y planes: the sums over the last axis, without reductions
+    # of length 2 (a float sum of two terms does not depend on their order)
+    dx = current[:, None, :, 0] - observer_now[:, :, None, 0]
+    dy = current[:, None, :, 1] - observer_now[:, :, None, 1]
+    sq_dist = dx * dx + dy * dy
     invalid = xp.logical_not(present)[:, None, :] | (arange(N)[None, None, :] == observers[..., None])
     sq_dist = xp.where(invalid, xp.asarray(float("inf"), dtype=sq_dist.dtype, device=device), sq_dist)
     k = max(0, min(J, N - 1))  # nobody is their own neighbour
@@ -328,7 +333,7 @@ def _observe_into(flat: Array, positions: Array, gazes: Array, actions: Array, p
 
     def into(name: str, shape: tuple[int, ...]) -> Array:  # the rotations write straight into `flat`
         field = layout.slices[name]
-        return _field_view(flat[:, :, field.start : field.start + int(np.prod(shape[2:]))], shape)
+        return _field_view(flat[:, :, field.start : field.start + math.prod(shape[2:])], shape)
 
     fields = _unpadded_fields(positions, gazes, actions, present, layout.n_neighbours, layout.n_actions, observers, into)
     k = fields.valid.shape[2]

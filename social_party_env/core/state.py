@@ -94,17 +94,17 @@ class World:
     in_party: np.ndarray = field(default=None)  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
-        shape = self.actions.shape
-        defaults = {
-            "visible": lambda: np.ones(shape, dtype=bool),
-            "waiting_since": lambda: np.full(shape, -1, dtype=np.int64),
-            "floor_changed_at": lambda: np.zeros(shape, dtype=np.int64),
-            "home_gazes": lambda: np.asarray(self.gazes, dtype=np.float64).copy(),
-            "in_party": lambda: np.ones(shape, dtype=bool),
-        }
-        for name, make in defaults.items():
-            if getattr(self, name) is None:
-                object.__setattr__(self, name, make())
+        # built on every step: only the fields left out get their defaults (no per-step dict)
+        if self.visible is None:
+            object.__setattr__(self, "visible", np.ones(self.actions.shape, dtype=bool))
+        if self.waiting_since is None:
+            object.__setattr__(self, "waiting_since", np.full(self.actions.shape, -1, dtype=np.int64))
+        if self.floor_changed_at is None:
+            object.__setattr__(self, "floor_changed_at", np.zeros(self.actions.shape, dtype=np.int64))
+        if self.home_gazes is None:
+            object.__setattr__(self, "home_gazes", np.asarray(self.gazes, dtype=np.float64).copy())
+        if self.in_party is None:
+            object.__setattr__(self, "in_party", np.ones(self.actions.shape, dtype=bool))
 
     @property
     def n_agents(self) -> int:
@@ -418,7 +418,10 @@ def transition_one_or_batch(batch_transition, world: World, actions: np.ndarray,
     draws = PartyRandom.of(world, rng)
     if world.batched:  # padding slots hold nobody: whatever they were given, they do nothing
         return batch_transition(world, np.where(world.in_party, actions, world.actions), params, draws)
-    return party(batch_transition(as_batch(world), np.asarray(actions)[None], params, draws), 0, world.n_agents)
+    batch = as_batch(world)
+    result = party(batch_transition(batch, np.asarray(actions)[None], params, draws), 0, world.n_agents)
+    _keep_view(batch, world)
+    return result
 
 
 def one_or_batch(batch_function, world: World, *args):
@@ -427,7 +430,18 @@ def one_or_batch(batch_function, world: World, *args):
     if world.batched:
         return batch_function(world, *args)
     args = tuple(np.asarray(a)[None] if isinstance(a, np.ndarray) else a for a in args)
-    return batch_function(as_batch(world), *args)[0]
+    batch = as_batch(world)
+    result = batch_function(batch, *args)[0]
+    _keep_view(batch, world)
+    return result
+
+
+def _keep_view(batch: World, world: World) -> None:
+    """Hand the group view a batch of one computed back to its one-party ``world`` (the
+    same world, so the same view): the next rule that reads it (the expert, then the
+    transition, every step) does not compute it again."""
+    if "view" in batch.__dict__ and "view" not in world.__dict__:
+        world.__dict__["view"] = GroupView(*(part[0] for part in batch.view))
 
 
 def pad_worlds(worlds, slots: int) -> World:
