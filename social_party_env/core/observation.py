@@ -222,7 +222,7 @@ def _agent_tables(xp: Any, positions: Array, gazes: Array, actions: Array, n_act
     eye = xp.eye(n_actions, dtype=xp.float32, device=array_api_compat.device(actions))
     return _AgentTables(
         by_agent(positions[..., 0]), by_agent(positions[..., 1]), by_agent(gazes[..., 0]), by_agent(gazes[..., 1]),
-        by_agent(eye[actions]),
+        xp.reshape(eye[xp.permute_dims(actions, (0, 2, 1))], (B * N, H, n_actions)),  # agent-major as gathered
     )
 
 
