@@ -5,7 +5,8 @@
     python benchmarks/bench_env.py --demonstrations
 
 Prints Markdown tables. The reference (mpe2's simple_spread_v3, 10 agents, random
-actions) runs in the same process so that the ratio is meaningful on a noisy machine;
+actions, the best of three runs) runs in the same process so that the ratio is meaningful
+on a noisy machine;
 it comes with the ``bench`` extra (``pip install -e ".[bench]"``), and without it the
 benchmark stops with that command instead of printing a table without its reference.
 Everything runs on one CPU thread (torch's and BLAS's thread pools are pinned to one),
@@ -243,7 +244,8 @@ def main(argv: list[str] | None = None) -> None:
         demonstrations(args)
         return
     try:
-        reference = time_simple_spread(max(args.steps // 5, 200))
+        # the best of three runs: a reference slowed by another job's burst would inflate every ratio
+        reference = max(time_simple_spread(max(args.steps // 5, 200)) for _ in range(3))
     except MissingReference as error:
         raise SystemExit(f"error: {error}") from None
     if args.scaling:

@@ -99,3 +99,41 @@ def test_env_observations_equal_recorded_history(scenario: str) -> None:
                 np.testing.assert_allclose(getattr(got, name), want[name], atol=1e-5, err_msg=f"{name} t={t}")
             moved += int(np.abs(np.diff(want["rel_gaze"], axis=1)).max() > 1e-3)
     assert moved > 0  # the gazes turn during the episode, so the history is not constant
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_rotation_has_the_bits_of_the_plain_formula(dtype) -> None:
+    """``rotate_into_frame`` computes ``(c x + s y, c y - s x)`` in another form: the same
+    roundings, so the same bits (the env's observations depend on it)."""
+    rng = np.random.default_rng(5)
+    vectors = (rng.normal(size=(4000, 2)) * 7).astype(dtype)
+    vectors[:50] = 0.0  # signed zeros too
+    vectors[50:100] *= -0.0
+    gaze = rng.normal(size=(4000, 2))
+    gaze = (gaze / np.linalg.norm(gaze, axis=1, keepdims=True)).astype(dtype)
+    gaze[100:110] = [1.0, 0.0]
+    gaze[110:120] = [0.0, -1.0]
+    c, s, x, y = gaze[:, 0], gaze[:, 1], vectors[:, 0], vectors[:, 1]
+    formula = np.stack([c * x + s * y, c * y - s * x], axis=-1)
+    assert rotate_into_frame(vectors, gaze).tobytes() == formula.tobytes()
+
+
+def test_observe_flat_in_blocks_of_parties_gives_the_same_bits(monkeypatch) -> None:
+    """observe_flat works through the parties in blocks on a CPU: one party per block, or the
+    whole batch at once, gives the same array (absent slots and chosen observers included)."""
+    from social_party_env.core import observation
+
+    rng = np.random.default_rng(6)
+    pos, gaze, act = random_window(rng, B=7, H=4, N=6, A=5)
+    pos, gaze = pos.astype(np.float32), gaze.astype(np.float32)
+    present = rng.random((7, 6)) < 0.8
+    layout = ObservationLayout(4, 4, 5)
+    observers = np.argsort(rng.random((7, 6)), axis=1)[:, :3]
+    results = []
+    for elements in (1, 1 << 40):
+        monkeypatch.setitem(observation.PARTY_BLOCK_ELEMENTS, "numpy", elements)
+        results.append([observation.observe_flat(pos, gaze, act, present, layout, chosen) for chosen in (None, observers)])
+    for one_by_one, whole in zip(*results):
+        assert one_by_one.tobytes() == whole.tobytes()
+    flat = results[0][0]
+    assert flat.tobytes() == layout.flatten(observe(pos, gaze, act, present, n_neighbours=4, n_actions=5)).tobytes()
