@@ -162,6 +162,7 @@ def scaling(args: argparse.Namespace, reference: float) -> None:
     if args.device and args.device.startswith("cuda") and _torch_available():
         backends.append(("torch", args.device))
     curves: dict[str, list[float]] = {}
+    print(f"mpe2 simple_spread_v3 (N=10, random actions), same run: {reference:,.0f} agent-steps/s\n")
     print("| parties B | " + " | ".join(f"{b} {d or ''} agent-steps/s" for b, d in backends) + " |")
     print("|---|" + "---|" * len(backends))
     for batch in batches:

@@ -40,8 +40,8 @@ def sample_actions(probs: np.ndarray, rng) -> np.ndarray:
         u = rng.random(probs.shape[0])
     else:
         u = np.zeros(probs.shape[:2])
-        for b, generator in enumerate(rng.generators):
-            u[b, : rng.slots[b]] = generator.random(int(rng.slots[b]))
+        for b, (generator, slots) in enumerate(zip(rng.generators, rng.slots.tolist())):
+            generator.random(out=u[b, :slots])  # the draws of random(slots), without a copy
     cdf = np.cumsum(probs, axis=-1)
     u = u[..., None] * cdf[..., -1:]
     return np.minimum((u >= cdf).sum(axis=-1), probs.shape[-1] - 1)
