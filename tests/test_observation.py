@@ -132,7 +132,8 @@ def test_observe_flat_in_blocks_of_parties_gives_the_same_bits(monkeypatch) -> N
     results = []
     for elements in (1, 1 << 40):
         monkeypatch.setitem(observation.PARTY_BLOCK_ELEMENTS, "numpy", elements)
-        results.append([observation.observe_flat(pos, gaze, act, present, layout, chosen) for chosen in (None, observers)])
+        results.append([observation.observe_flat(pos, gaze, act, present, layout, chosen)
+                        for chosen in (None, observers, observers[:1])])  # (1, M): the same for every party
     for one_by_one, whole in zip(*results):
         assert one_by_one.tobytes() == whole.tobytes()
     flat = results[0][0]

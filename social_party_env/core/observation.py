@@ -301,7 +301,7 @@ def observe_flat(
     block = max(1, _block_elements(xp, device) // (M * N * layout.history))
     for first in range(0, B, block):
         parties = slice(first, min(B, first + block))
-        chosen = None if observers is None else observers[parties]
+        chosen = observers if observers is None or observers.shape[0] == 1 else observers[parties]  # (1, M): all
         _observe_into(flat[parties], positions[parties], gazes[parties], actions[parties], present[parties], layout,
                       chosen)
     return flat
