@@ -5,7 +5,8 @@
     python benchmarks/bench_env.py --demonstrations
 
 Prints Markdown tables. The reference (mpe2's simple_spread_v3, 10 agents, random
-actions) runs in the same process so that the ratio is meaningful on a noisy machine;
+actions, the best of three runs) runs in the same process so that the ratio is meaningful
+on a noisy machine;
 it comes with the ``bench`` extra (``pip install -e ".[bench]"``), and without it the
 benchmark stops with that command instead of printing a table without its reference.
 Everything runs on one CPU thread (torch's and BLAS's thread pools are pinned to one),
@@ -161,6 +162,7 @@ def scaling(args: argparse.Namespace, reference: float) -> None:
     if args.device and args.device.startswith("cuda") and _torch_available():
         backends.append(("torch", args.device))
     curves: dict[str, list[float]] = {}
+    print(f"mpe2 simple_spread_v3 (N=10, random actions), same run: {reference:,.0f} agent-steps/s\n")
     print("| parties B | " + " | ".join(f"{b} {d or ''} agent-steps/s" for b, d in backends) + " |")
     print("|---|" + "---|" * len(backends))
     for batch in batches:
@@ -243,7 +245,8 @@ def main(argv: list[str] | None = None) -> None:
         demonstrations(args)
         return
     try:
-        reference = time_simple_spread(max(args.steps // 5, 200))
+        # the best of three runs: a reference slowed by another job's burst would inflate every ratio
+        reference = max(time_simple_spread(max(args.steps // 5, 200)) for _ in range(3))
     except MissingReference as error:
         raise SystemExit(f"error: {error}") from None
     if args.scaling:
