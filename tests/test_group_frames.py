@@ -12,7 +12,13 @@ import scipy.io
 from mgpi_agent.cli import build_parser, main
 from mgpi_agent.groups import evaluation as ev
 from mgpi_agent.groups.commands import read_scene, train_default_out
-from mgpi_agent.groups.frames import load_annotated, mat_to_csv, read_csv_folder, read_mat_folder, units_warning
+from mgpi_agent.groups.frames import (
+    load_annotated,
+    mat_to_csv,
+    read_csv_folder,
+    read_mat_folder,
+    units_warning,
+)
 from mgpi_agent.groups.gate import DEFAULT_GATE_PATH
 from social_party_env.layouts import DatasetLayouts
 

@@ -53,7 +53,7 @@ def rule_of(world, params: WorldParams) -> np.ndarray:
     talking = IS_TALKING[actions]
     put(responding, "responder->speak")
     put(talking & (view.others & responding[None, :]).any(axis=1), "talker in hand-over->listen")
-    keeps, shares, _ = paper._floor_claims(world, params.observable_steps)
+    keeps, shares, _ = paper.floor_claims(world, params.observable_steps)
     put(shares & IS_TALKING[actions], "talker tied for the floor")
     holder = keeps
     put(holder & (actions == SPEAKING) & (steps >= world.turn_length), "speaker->address")

@@ -29,7 +29,7 @@ def count(scenario: str, episodes: int, steps: int) -> tuple[int, int, np.ndarra
         world_rng, expert_rng = np.random.default_rng([k, 1]), np.random.default_rng([k, 2])
         world = world_rules.initial(layouts[k], params, world_rng)
         for _ in range(steps):
-            tied_steps += bool(paper._floor_claims(world, params.observable_steps)[1].any())
+            tied_steps += bool(paper.floor_claims(world, params.observable_steps)[1].any())
             actions = expert.sample_actions(expert.action_probs(world, params), expert_rng)
             counts += np.bincount(actions[world.visible], minlength=params.n_actions)
             world = world_rules.transition(world, actions, params, world_rng)

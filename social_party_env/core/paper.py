@@ -312,7 +312,7 @@ def _action_probs(world: World, params: WorldParams) -> np.ndarray:
     talking = IS_TALKING[actions]
     rules.deterministic(talking & (view.others & responding[:, None, :]).any(axis=-1), LISTENING)
     holder = view.holder
-    keeps, shares, p_share = _floor_claims(world, params.observable_steps)
+    keeps, shares, p_share = floor_claims(world, params.observable_steps)
     others_distracted = (view.others & (actions == DISTRACTED)[:, None, :]).any(axis=-1)
     speaking = actions == SPEAKING
     turn_over = speaking & (steps >= world.turn_length)
@@ -342,7 +342,7 @@ def _action_probs(world: World, params: WorldParams) -> np.ndarray:
     return rules.probabilities(params.n_actions)
 
 
-def _floor_claims(world: World, observable_steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def floor_claims(world: World, observable_steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Who keeps the floor among a group's talkers (rules 4-6): the talker longest in its
     current action, time counted up to ``observable_steps``; ``(keeps, shares, p_share)``:
     the sole longest, the longest tied with others, and 1 / (number tied) for those.
