@@ -83,8 +83,10 @@ class QuickstartConfig:
     baselines: tuple[str, ...] = ("sso", "eqpool")
     """Baseline architectures."""
 
-    dagger_rounds: int = 3
-    """DAgger rounds after behaviour cloning (0: no DAgger stage beyond the BC policy)."""
+    dagger_rounds: int = 6
+    """DAgger rounds after behaviour cloning (0: no DAgger stage beyond the BC policy); six
+    fit the five minutes of the main job, and more rounds are what the closed loop needs
+    (docs/closed_loop.md)."""
 
     dagger_beta_decay: float = 0.5
     """DAgger's round k mixes in the expert with probability dagger_beta_decay**k per guest and step."""
