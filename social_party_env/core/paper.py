@@ -43,9 +43,10 @@ the rule says so. Departures, each small and measured, are listed in
 6. **Other talkers** (several in one group, possible under other policies): LISTEN. The
    floor stays with the talker longest in its current action, time counted up to
    ``observable_steps``; talkers tied there each keep it (rules 4-5) with probability
-   1/(number tied), else LISTEN. This project's completion (the authors' code never has
-   two talkers but for a hand-over; v0.1 gave ties to the lowest slot, which no agent
-   observes).
+   1/(number tied), else LISTEN. This project's completion: the authors' code lets
+   several talkers each run their own turn; v0.1 gave ties to the lowest slot, which no
+   agent observes. The expert meets a tie only in the dynamic scenario, when a welcomed
+   newcomer and an addressee respond in the same step.
 7. **Addressee whose wait is over** (listening or distracted): RESPONDS -- within
    ``observable_steps`` (15) steps of being addressed; later (never under these rules,
    whose waits are 4-5 steps; possible under other policies) the address has lapsed and
@@ -348,8 +349,9 @@ def floor_claims(world: World, observable_steps: int) -> tuple[np.ndarray, np.nd
     the sole longest, the longest tied with others, and 1 / (number tied) for those.
 
     Under these rules a group has one talker (and a responder during a hand-over, which
-    rules 2-3 decide first), who keeps the floor; several talkers arise only under other
-    policies, and then nothing beyond what every member observes in its window decides."""
+    rules 2-3 decide first), who keeps the floor; several talkers arise under other
+    policies, or for a step after a newcomer and an addressee respond together (dynamic),
+    and then nothing beyond what every member observes in its window decides."""
     view, steps = world.view, np.minimum(world.steps_in_action, observable_steps)
     talker = IS_TALKING[world.actions] & view.participant
     talkers = view.same_group & talker[..., None, :]
