@@ -562,6 +562,7 @@ def closed_loop(
     loaded = {name: p if not isinstance(p, (str, os.PathLike)) else
               MGpiPolicy.from_checkpoint(p, device=device, sample=True, temperature=temperature)
               for name, p in policies.items()}
+    env_kwargs = _with_policies_rules(env_kwargs, loaded)
     rows: dict[str, list[dict[str, Any]]] = {"expert": [], **{name: [] for name in loaded}}
     common = {"episodes": episodes, "layouts": layouts, "progress": progress}
     chosen: list[int] = []
@@ -579,6 +580,23 @@ def closed_loop(
         mean, std = _mean_std(per_seed)
         out["policies"][name] = {**mean, "std": std, "per_seed": per_seed}
     return out
+
+
+def _with_policies_rules(env_kwargs: Mapping[str, Any], policies: Mapping[str, Any]) -> dict[str, Any]:
+    """``env_kwargs`` with the rule set the policies imitated, so that the expert's reference
+    runs under the rules each policy acts in (a policy's world follows its run's rules);
+    ``ValueError`` for policies of different rule sets, or ones other than ``env_kwargs``'s."""
+    kwargs = dict(env_kwargs)
+    imitated = {name: rules for name, p in policies.items() if (rules := getattr(p, "rules", None))}
+    found = sorted(set(imitated.values()))
+    given = kwargs.get("rules") or (kwargs["params"].rules if kwargs.get("params") is not None else None)
+    if len(found) > 1 or (found and given is not None and found != [given]):
+        listed = ", ".join(f"{name}: {rules}" for name, rules in imitated.items())
+        raise ValueError(f"closed-loop policies imitated different rule sets ({listed}"
+                         f"{'' if given is None else f'; env: {given}'}): compare policies of one rule set")
+    if found and given is None:
+        kwargs["rules"] = found[0]
+    return kwargs
 
 
 def closed_loop_lines(result: Mapping[str, Any]) -> list[str]:

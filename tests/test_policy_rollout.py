@@ -165,6 +165,23 @@ def test_closed_loop_table_has_mean_and_std_over_seeds(tiny_checkpoint: Path) ->
     assert "| one-talker fraction |" in "\n".join(closed_loop_lines(result))
 
 
+def test_closed_loop_compares_with_the_expert_of_the_rules_the_policy_imitated(tiny_checkpoint: Path) -> None:
+    """A policy of the attentive rules acts under them (its run's spec), so the expert it is
+    compared with runs under them too; policies of different rule sets are refused."""
+    attentive = MGpiPolicy.from_checkpoint(tiny_checkpoint, sample=True)
+    attentive.rules = "attentive"
+    env = {"scenario": "static", "max_cycles": 20}
+    result = closed_loop({"learned": attentive}, env, episodes=1, seeds=(0,))
+    expert_of = {rules: closed_loop({}, {**env, "rules": rules}, episodes=1, seeds=(0,))["policies"]["expert"]
+                 for rules in ("attentive", "paper")}
+    assert result["policies"]["expert"] == expert_of["attentive"] != expert_of["paper"]
+    paper = MGpiPolicy.from_checkpoint(tiny_checkpoint, sample=True)
+    with pytest.raises(ValueError, match="different rule sets"):
+        closed_loop({"a": attentive, "p": paper}, env, episodes=1, seeds=(0,))
+    with pytest.raises(ValueError, match="env: paper"):
+        closed_loop({"a": attentive}, {**env, "rules": "paper"}, episodes=1, seeds=(0,))
+
+
 def test_trajectory_stats_on_a_hand_made_conversation() -> None:
     # agent 0 speaks 3 steps, weakly addresses agent 1 for 2 steps, who responds then speaks
     actions = np.array([[1, 0, 0, 0, 4, 4, 1, 1],
