@@ -42,8 +42,14 @@ from pathlib import Path
 import numpy as np
 
 from social_party_env import social_party_v0
-from social_party_env.files import atomic_path, write_text
-from social_party_env.scoring import Policy, expert_policy, mean_expert_reward, random_policy
+from social_party_env.files import write_text
+from social_party_env.scoring import (
+    Policy,
+    expert_policy,
+    mean_expert_reward,
+    plot_reward_curve,
+    random_policy,
+)
 
 
 def make_vec_env(scenario: str, n_envs: int, history: int, max_cycles: int):
@@ -81,10 +87,6 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 
 def main(argv: Sequence[str] | None = None) -> dict[str, float]:
     """Train, evaluate, plot; returns the numbers it prints."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
 
@@ -157,21 +159,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, float]:
         "total_seconds": time.perf_counter() - start,
     }
 
-    steps, values = zip(*callback.curve, strict=True) if callback.curve else ((), ())
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    ax.plot(steps, values, label="PPO (training rollouts)")
-    ax.axhline(results["expert"], color="tab:green", ls="--", label=f"expert {results['expert']:.3f}")
-    ax.axhline(results["random"], color="tab:red", ls="--", label=f"random {results['random']:.3f}")
-    ax.axhline(results["ppo"], color="tab:blue", ls=":", label=f"PPO final, greedy {results['ppo']:.3f}")
-    ax.set_xlabel("agent-steps (padded slots included)")
-    ax.set_ylabel("mean expert reward per agent-step")
-    ax.set_title(f"SB3 PPO, parameter-shared, {args.scenario} scenario")
-    ax.set_ylim(0, 1.05)
-    ax.legend(loc="lower right", fontsize=8)
-    fig.tight_layout()
-    with atomic_path(args.out / "sb3_ppo_reward.png") as temporary:  # never half a figure
-        fig.savefig(temporary, dpi=100, format="png")
-    plt.close(fig)
+    plot_reward_curve(callback.curve, results, "PPO", f"SB3 PPO, parameter-shared, {args.scenario} scenario",
+                      args.out / "sb3_ppo_reward.png")
     write_text(
         args.out / "sb3_ppo_results.json",
         json.dumps({**results, "curve": callback.curve, "args": {k: str(v) for k, v in vars(args).items()}}, indent=1)

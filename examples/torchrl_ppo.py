@@ -37,8 +37,14 @@ from pathlib import Path
 
 import numpy as np
 
-from social_party_env.files import atomic_path, write_text
-from social_party_env.scoring import Policy, expert_policy, mean_expert_reward, random_policy
+from social_party_env.files import write_text
+from social_party_env.scoring import (
+    Policy,
+    expert_policy,
+    mean_expert_reward,
+    plot_reward_curve,
+    random_policy,
+)
 
 GROUP = "agents"
 
@@ -179,29 +185,6 @@ def train(args: argparse.Namespace, start: float):
     return actor_net.module, curve, env.n_actions, n_agents
 
 
-def plot(curve: Sequence[tuple[int, float]], results: dict[str, float], scenario: str, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    steps, values = zip(*curve, strict=True) if curve else ((), ())
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    ax.plot(steps, values, label="MAPPO (training batches)")
-    ax.axhline(results["expert"], color="tab:green", ls="--", label=f"expert {results['expert']:.3f}")
-    ax.axhline(results["random"], color="tab:red", ls="--", label=f"random {results['random']:.3f}")
-    ax.axhline(results["ppo"], color="tab:blue", ls=":", label=f"MAPPO final, greedy {results['ppo']:.3f}")
-    ax.set_xlabel("agent-steps (padded slots included)")
-    ax.set_ylabel("mean expert reward per agent-step")
-    ax.set_title(f"TorchRL MAPPO, {scenario} scenario")
-    ax.set_ylim(0, 1.05)
-    ax.legend(loc="lower right", fontsize=8)
-    fig.tight_layout()
-    with atomic_path(path) as temporary:  # never half a figure
-        fig.savefig(temporary, dpi=100, format="png")
-    plt.close(fig)
-
-
 def main(argv: Sequence[str] | None = None) -> dict[str, float]:
     """Train, evaluate, plot; returns the numbers it prints."""
     import torch
@@ -232,7 +215,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, float]:
         "train_seconds": train_s,
         "total_seconds": time.perf_counter() - start,
     }
-    plot(curve, results, args.scenario, args.out / "torchrl_ppo_reward.png")
+    plot_reward_curve(curve, results, "MAPPO", f"TorchRL MAPPO, {args.scenario} scenario",
+                      args.out / "torchrl_ppo_reward.png")
     write_text(
         args.out / "torchrl_ppo_results.json",
         json.dumps({**results, "curve": curve, "args": {k: str(v) for k, v in vars(args).items()}}, indent=1)

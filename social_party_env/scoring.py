@@ -51,3 +51,32 @@ def random_policy(n_actions: int, seed: int) -> Policy:
 def expert_policy(obs: np.ndarray, infos: Sequence[dict]) -> np.ndarray:
     """The scripted expert, read from ``infos[agent]["expert_action"]``."""
     return np.array([info["expert_action"] for info in infos])
+
+
+def plot_reward_curve(curve: Sequence[tuple[int, float]], results: dict[str, float], learner: str, title: str,
+                      path: Any) -> None:
+    """A PNG of a learner's training curve (``(agent-steps, mean expert reward)`` pairs)
+    against the expert's and a random policy's scores and the learner's final greedy one
+    (``results["expert"]``, ``["random"]``, ``["ppo"]``), written atomically to ``path``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from social_party_env.files import atomic_path
+
+    steps, values = zip(*curve, strict=True) if curve else ((), ())
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.plot(steps, values, label=f"{learner} (training)")
+    ax.axhline(results["expert"], color="tab:green", ls="--", label=f"expert {results['expert']:.3f}")
+    ax.axhline(results["random"], color="tab:red", ls="--", label=f"random {results['random']:.3f}")
+    ax.axhline(results["ppo"], color="tab:blue", ls=":", label=f"{learner} final, greedy {results['ppo']:.3f}")
+    ax.set_xlabel("agent-steps (padded slots included)")
+    ax.set_ylabel("mean expert reward per agent-step")
+    ax.set_title(title)
+    ax.set_ylim(0, 1.05)
+    ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    with atomic_path(path) as temporary:  # never half a figure
+        fig.savefig(temporary, dpi=100, format="png")
+    plt.close(fig)
