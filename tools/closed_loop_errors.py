@@ -54,11 +54,10 @@ def rule_of(world, params: WorldParams) -> np.ndarray:
     put(responding, "responder->speak")
     put(talking & (view.others & responding[None, :]).any(axis=1), "talker in hand-over->listen")
     keeps, shares, _ = paper.floor_claims(world, params.observable_steps)
-    put(shares & IS_TALKING[actions], "talker tied for the floor")
-    holder = keeps
-    put(holder & (actions == SPEAKING) & (steps >= world.turn_length), "speaker->address")
-    put(holder & (actions == SPEAKING), "speaker->speak on")
-    put(holder & IS_ADDRESSING[actions], "addresser->speak")
+    put(shares, "talker tied for the floor")
+    put(keeps & (actions == SPEAKING) & (steps >= world.turn_length), "speaker->address")
+    put(keeps & (actions == SPEAKING), "speaker->speak on")
+    put(keeps & IS_ADDRESSING[actions], "addresser->speak")
     put(talking, "extra talker->listen")
     waiting = (world.waiting_since >= 0) & view.participant
     waited = world.t + 1 - world.waiting_since
