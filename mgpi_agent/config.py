@@ -21,6 +21,7 @@ from social_party_env.env import MAX_HISTORY, MAX_NEIGHBOURS
 __all__ = ["PAPER", "SMALL", "TINY", "TRAIN_PRESETS", "TrainConfig", "check_window", "resolve_device"]
 
 SCENARIOS = ("static", "dynamic")
+LR_SCHEDULES = ("constant", "cosine")
 
 #: Fields that may differ between a run and the run it resumes (they do not change the model).
 RESUMABLE_CHANGES = ("epochs", "device", "out_dir", "checkpoint_every", "progress")
@@ -77,6 +78,21 @@ class TrainConfig:
     """Train on the expert's whole action distribution at every state (cross-entropy against
     the stored expert_probs) instead of the one action it sampled there."""
 
+    gaze_alignment: bool = False
+    """Feed the neighbour encoder the two mutual-gaze cosines too (``ModelConfig.gaze_alignment``)."""
+
+    lr_schedule: str = field(default="constant", metadata=cli(choices=LR_SCHEDULES))
+    """How the Adam step size runs over the run's optimizer steps: constant, or cosine (from
+    --lr down to 0 at the last step; with cosine the number of epochs defines the run)."""
+
+    decision_weight: float = 0.0
+    """Extra loss weight of the expert's decision points: each sample weighs
+    ``1 + decision_weight * (1 - p)``, ``p`` the expert's probability of the agent keeping its
+    current action there (0: plain behaviour cloning). A weight of the state, not of its
+    label, so the loss is still minimised by the expert's own distribution at every state
+    (class weights are not); it spends the training on the rare hand-overs (measured in
+    docs/closed_loop.md: no help at the main job's budget)."""
+
     split_seed: int = 0
     """Seed of the two-fold split by layout (used with a fold)."""
 
@@ -110,6 +126,10 @@ class TrainConfig:
         if not (self.position_noise_m >= 0 and self.gaze_noise >= 0):
             raise ValueError(f"TrainConfig noise must be >= 0, got position_noise_m={self.position_noise_m!r}, "
                              f"gaze_noise={self.gaze_noise!r}")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"unknown lr_schedule {self.lr_schedule!r}: expected one of {list(LR_SCHEDULES)}")
+        if not self.decision_weight >= 0:
+            raise ValueError(f"TrainConfig.decision_weight must be >= 0, got {self.decision_weight!r}")
         if not self.learning_rate > 0:
             raise ValueError(f"TrainConfig.learning_rate must be > 0, got {self.learning_rate}")
         if self.samples_per_epoch is not None and self.samples_per_epoch < 1:

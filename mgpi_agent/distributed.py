@@ -102,12 +102,15 @@ def train_epoch(
     order: torch.Tensor,
     batch_size: int,
     objective: Callable[[nn.Module, Batch], tuple[torch.Tensor, torch.Tensor, float]],
+    before_step: Callable[[int], None] | None = None,
 ) -> tuple[float, int, int, list[torch.Tensor], list[torch.Tensor]]:
     """One epoch of this process's share of every global batch of ``order``.
 
     ``objective(model, batch)`` gives ``(logits, summed loss, normaliser)`` of a share; the
     step minimises the sum over all processes divided by the sum of their normalisers (the
     number of samples, or of their class weights), as one process would.
+
+    ``before_step(i)``, if given, runs before the epoch's i-th optimizer step.
 
     Returns the epoch's totals over ALL processes, as the single-process loop of
     :func:`mgpi_agent.train.train` sums them: ``(sum of per-sample losses, correct,
@@ -118,7 +121,7 @@ def train_epoch(
     order = order.cpu()
     total_loss, correct, seen = 0.0, 0, 0
     probs, targets = [], []
-    for start in range(0, order.numel(), step):
+    for index, start in enumerate(range(0, order.numel(), step)):
         global_windows = order[start : start + step]
         mine, weight = global_windows[rank::world], 1.0
         if mine.numel() == 0:  # fewer windows than processes: join DDP's all-reduce with zero
@@ -129,6 +132,8 @@ def train_epoch(
         global_norm, global_count = _reduce_sum([weight * norm, weight * target.numel()], dataset.device)
         optimizer.zero_grad(set_to_none=True)
         (summed * (weight * world / global_norm)).backward()
+        if before_step is not None:  # the step size schedule, by the epoch's step index
+            before_step(index)
         optimizer.step()
         if weight:
             # as one process logs it: the step's mean objective times the step's samples

@@ -85,7 +85,9 @@ def demo_fingerprint(demo_set: DemoSet) -> str:
 
 def run_identity(config: TrainConfig, demo_set: DemoSet, fold: int | None) -> dict[str, Any]:
     """Everything that defines a run; two runs with the same identity train the same weights."""
-    identity = {k: v for k, v in config.to_dict().items() if k not in RESUMABLE_CHANGES}
+    # more epochs extend a run, unless its step size decays over the epochs it was asked for
+    resumable = [k for k in RESUMABLE_CHANGES if not (k == "epochs" and config.lr_schedule != "constant")]
+    identity = {k: v for k, v in config.to_dict().items() if k not in resumable}
     identity.update(fold=fold, demonstrations=demo_fingerprint(demo_set), demo_episodes=len(demo_set),
                     rules=demo_set.rules)
     return identity
@@ -100,7 +102,10 @@ def check_resume(path: Path, saved: dict[str, Any] | None, current: dict[str, An
     if saved is None:
         raise ValueError(f"{path} was written by an older version that did not record the run's "
                          "identity: use another --out (or delete it) to train again")
-    changed = sorted(k for k in set(saved) | set(current) if saved.get(k) != current.get(k))
+    # an option newer than the saved run is missing from its identity: it ran at the default
+    defaults = TrainConfig().to_dict()
+    changed = sorted(k for k in set(saved) | set(current)
+                     if saved.get(k, defaults.get(k)) != current.get(k, defaults.get(k)))
     if changed:
         detail = "; ".join(f"{k} ({_OPTION_FLAGS.get(k, '--' + k.replace('_', '-'))}): "
                            f"{saved.get(k)!r} there, {current.get(k)!r} now" for k in changed)

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import time
 from collections.abc import Callable
@@ -44,7 +45,7 @@ from social_party_env._io import write_json, write_text
 from social_party_env.core.observation import ObservationLayout
 
 __all__ = ["CHECKPOINT_NAME", "LOG_NAME", "RESULT_NAME", "TrainConfig", "TrainResult", "final_weights",
-           "finished_result", "result_summary", "seeded_model", "train"]
+           "finished_result", "result_summary", "seeded_model", "set_learning_rate", "train"]
 
 CHECKPOINT_NAME = "checkpoint.pt"
 LOG_NAME = "log.jsonl"
@@ -129,7 +130,8 @@ def _split(config: TrainConfig, demo_set: DemoSet, fold: int | None) -> tuple[De
 
 
 def _new_state(config: TrainConfig, n_actions: int, device: torch.device) -> _State:
-    model_config = ModelConfig(architecture=config.architecture, n_actions=n_actions, hidden_size=config.hidden_size)
+    model_config = ModelConfig(architecture=config.architecture, n_actions=n_actions, hidden_size=config.hidden_size,
+                               gaze_alignment=config.gaze_alignment)
     model = seeded_model(model_config, config.seed).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.learning_rate)
     return _State(model, model_config, optimizer, torch.Generator().manual_seed(config.seed))  # shuffles on the CPU
@@ -168,28 +170,72 @@ def _windows_per_epoch(config: TrainConfig, dataset: WindowDataset) -> int:
     return min(n_windows, max(1, round(config.samples_per_epoch / dataset.mean_people)))
 
 
+def _decision_weights(batch: Batch, config: TrainConfig) -> torch.Tensor | None:
+    """Per-sample weights ``1 + decision_weight * (1 - p_keep)`` (None when off), ``p_keep`` the
+    expert's probability that the agent keeps the action it takes now (its last own action)."""
+    if not config.decision_weight:
+        return None
+    current = batch.observation.own_actions[..., -1, :]
+    if batch.valid is not None:
+        current = current[batch.valid]
+    keep = (batch.real_expert_probs * current).sum(dim=-1)
+    return 1.0 + config.decision_weight * (1.0 - keep)
+
+
 def _objective(model: nn.Module, batch: Batch, config: TrainConfig, class_weights: torch.Tensor | None,
                reduction: str) -> tuple[torch.Tensor, torch.Tensor]:
-    """``(logits, loss)``: the (class-weighted) cross-entropy, averaged with the mirrored scene's."""
+    """``(logits, loss)``: the (class- and decision-weighted) cross-entropy, averaged with the
+    mirrored scene's; ``reduction`` "mean" divides by the summed weights, "sum" does not."""
     # soft labels: F.cross_entropy against the expert's whole distribution
     label = batch.real_expert_probs if config.soft_labels else batch.real_target
+    weights = _decision_weights(batch, config)
+
+    def reduced(logits: torch.Tensor) -> torch.Tensor:
+        if weights is None:
+            return F.cross_entropy(logits, label, weight=class_weights, reduction=reduction)
+        losses = F.cross_entropy(logits, label, weight=class_weights, reduction="none") * weights
+        if reduction == "sum":
+            return losses.sum()
+        return losses.sum() / _normaliser(batch, config, class_weights, weights)
+
     logits = batch.logits(model)
-    loss = F.cross_entropy(logits, label, weight=class_weights, reduction=reduction)
+    loss = reduced(logits)
     if config.mirror:  # the mirrored copy of every sample, in the same step
         mirrored = dataclasses.replace(batch, observation=augment.mirrored(batch.observation))
-        loss = 0.5 * (loss + F.cross_entropy(mirrored.logits(model), label, weight=class_weights, reduction=reduction))
+        loss = 0.5 * (loss + reduced(mirrored.logits(model)))
     return logits, loss
+
+
+def _normaliser(batch: Batch, config: TrainConfig, class_weights: torch.Tensor | None,
+                decision_weights: torch.Tensor | None) -> torch.Tensor:
+    """What the weighted mean divides by, as F.cross_entropy's mean does: the samples' summed
+    weights (the targets' class weights with hard labels, times the decision weights)."""
+    target = batch.real_target
+    weights = torch.ones(target.shape, dtype=torch.float32, device=target.device)
+    if class_weights is not None and not config.soft_labels:
+        weights = class_weights[target]
+    if decision_weights is not None:
+        weights = weights * decision_weights
+    return weights.sum()
 
 
 def _summed_objective(model: nn.Module, batch: Batch, config: TrainConfig,
                       class_weights: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor, float]:
     """``(logits, summed loss, its normaliser)`` for a share of a global batch (DDP)."""
     logits, summed = _objective(model, batch, config, class_weights, "sum")
-    target = batch.real_target
-    # what the mean would divide by: the targets' class weights (hard labels), else the count
-    weighted = class_weights is not None and not config.soft_labels
-    norm = float(class_weights[target].sum()) if weighted else float(target.numel())
+    norm = float(_normaliser(batch, config, class_weights, _decision_weights(batch, config)))
     return logits, summed, norm
+
+
+def set_learning_rate(optimizer: torch.optim.Optimizer, config: TrainConfig, step: int, total_steps: int) -> None:
+    """Set the step size of optimizer step ``step`` (0-based) of ``total_steps``: ``--lr``
+    throughout, or its cosine decay to 0 at the last step (a function of the step alone, so
+    a resumed run takes the same steps)."""
+    rate = config.learning_rate
+    if config.lr_schedule == "cosine":
+        rate *= 0.5 * (1.0 + math.cos(math.pi * step / max(1, total_steps)))
+    for group in optimizer.param_groups:
+        group["lr"] = rate
 
 
 def _train_epoch(state: _State, dataset: WindowDataset, config: TrainConfig, epoch: int,
@@ -197,6 +243,11 @@ def _train_epoch(state: _State, dataset: WindowDataset, config: TrainConfig, epo
     """One pass over ``windows_per_epoch`` shuffled windows; returns the epoch's log row."""
     state.model.train()
     order = torch.randperm(dataset.windows.shape[0], generator=state.generator)[:windows_per_epoch]
+    steps_per_epoch = math.ceil(windows_per_epoch / dataset.windows_per_batch(config.batch_size))
+
+    def schedule(step: int) -> None:  # the step size of the epoch's step-th optimizer step
+        set_learning_rate(state.optimizer, config, epoch * steps_per_epoch + step, config.epochs * steps_per_epoch)
+
     total_loss, correct, seen = 0.0, 0, 0
     all_probs, all_targets = [], []
     bar = tqdm(total=round(windows_per_epoch * dataset.mean_people), desc=f"epoch {epoch + 1}/{config.epochs}",
@@ -205,15 +256,16 @@ def _train_epoch(state: _State, dataset: WindowDataset, config: TrainConfig, epo
     if distributed.is_active():  # this process's share of every global batch, totals over all
         total_loss, correct, seen, all_probs, all_targets = distributed.train_epoch(
             state.trained, state.optimizer, dataset, order, config.batch_size,
-            lambda model, batch: _summed_objective(model, batch, config, state.class_weights))
+            lambda model, batch: _summed_objective(model, batch, config, state.class_weights), schedule)
         batches = iter(())
     else:
         batches = dataset.window_batches(config.batch_size, windows=order)
-    for batch in batches:
+    for step, batch in enumerate(batches):
         logits, loss = _objective(state.model, batch, config, state.class_weights, "mean")
         target = batch.real_target
         state.optimizer.zero_grad(set_to_none=True)
         loss.backward()
+        schedule(step)
         state.optimizer.step()
         size = target.numel()
         total_loss += float(loss.detach()) * size

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -23,7 +24,8 @@ from mgpi_agent.demonstrations import (
 from mgpi_agent.experiments import evaluate_checkpoint
 from mgpi_agent.metrics import evaluate
 from mgpi_agent.recorder import record_episode
-from mgpi_agent.train import TrainConfig, final_weights, train
+from mgpi_agent.run import check_resume
+from mgpi_agent.train import TrainConfig, final_weights, set_learning_rate, train
 from social_party_env import Layout, social_party_v0
 from social_party_env.core.observation import FIELDS
 from social_party_env.core.params import WorldParams
@@ -244,14 +246,16 @@ class Killed(Exception):
     pass
 
 
-def test_resume_after_interruption_ends_like_an_uninterrupted_run(tiny_demos: Path, tmp_path: Path) -> None:
-    whole = train(tiny_train_config(out_dir=str(tmp_path / "whole")), tiny_demos)
+@pytest.mark.parametrize("lr_schedule", ["constant", "cosine"])
+def test_resume_after_interruption_ends_like_an_uninterrupted_run(tiny_demos: Path, tmp_path: Path,
+                                                                  lr_schedule: str) -> None:
+    whole = train(tiny_train_config(out_dir=str(tmp_path / "whole"), lr_schedule=lr_schedule), tiny_demos)
 
     def kill_after_first_epoch(row: dict[str, float]) -> None:
         if row["epoch"] == 1:
             raise Killed
 
-    config = tiny_train_config(out_dir=str(tmp_path / "killed"))
+    config = tiny_train_config(out_dir=str(tmp_path / "killed"), lr_schedule=lr_schedule)
     with pytest.raises(Killed):
         train(config, tiny_demos, on_epoch_end=kill_after_first_epoch)
     assert len((tmp_path / "killed" / "log.jsonl").read_text().splitlines()) == 1
@@ -266,6 +270,24 @@ def test_resume_after_interruption_ends_like_an_uninterrupted_run(tiny_demos: Pa
     assert len((tmp_path / "killed" / "log.jsonl").read_text().splitlines()) == 3
     # a finished run started again does nothing more
     assert train(config, tiny_demos).resumed_from_epoch == 3
+    if lr_schedule == "cosine":  # its step size decayed over 3 epochs: a 4-epoch run is another run
+        with pytest.raises(ValueError, match=r"epochs \(--epochs\): 3 there, 4 now"):
+            train(dataclasses.replace(config, epochs=4), tiny_demos)
+
+
+def test_the_cosine_schedule_decays_the_step_size_to_zero_at_the_last_step() -> None:
+    optimizer = torch.optim.Adam([torch.nn.Parameter(torch.zeros(1))], lr=1.0)
+    config = TrainConfig(learning_rate=0.004, lr_schedule="cosine")
+    rates = []
+    for step in range(5):
+        set_learning_rate(optimizer, config, step, 4)
+        rates.append(optimizer.param_groups[0]["lr"])
+    assert rates == pytest.approx([0.004, 0.004 * (1 + math.cos(math.pi / 4)) / 2, 0.002,
+                                   0.004 * (1 - math.cos(math.pi / 4)) / 2, 0.0])
+    set_learning_rate(optimizer, TrainConfig(learning_rate=0.004), 3, 4)
+    assert optimizer.param_groups[0]["lr"] == 0.004  # constant
+    with pytest.raises(ValueError, match="lr_schedule"):
+        TrainConfig(lr_schedule="linear")
 
 
 # --------------------------------------------------------------------------- bad input
@@ -368,3 +390,10 @@ def test_tables_write_markdown_with_the_papers_numbers(tiny_demos: Path, tmp_pat
         assert run[arch]["gap_to_expert"] == pytest.approx(run[arch]["cross_entropy"] - run[arch]["expert_cross_entropy"])
     again = tables(tiny_demos, config, tmp_path)  # every run is reused
     assert again["runs"] == payload["runs"]
+
+
+def test_a_run_saved_before_an_option_existed_resumes_at_its_default(tmp_path: Path) -> None:
+    current = {"architecture": "mgpi", "decision_weight": 0.0, "lr_schedule": "constant"}
+    check_resume(tmp_path, {"architecture": "mgpi"}, current)  # the older run trained at the defaults
+    with pytest.raises(ValueError, match=r"decision_weight \(--decision-weight\): None there, 2.0 now"):
+        check_resume(tmp_path, {"architecture": "mgpi"}, {**current, "decision_weight": 2.0})

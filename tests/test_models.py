@@ -21,6 +21,7 @@ from mgpi_agent.models import (
     save_checkpoint,
 )
 from mgpi_agent.models.checkpoint import CHECKPOINT_FORMAT
+from mgpi_agent.models.networks import with_gaze_alignment
 from social_party_env.core.observation import Observation, ObservationLayout
 
 ALL_ARCHITECTURES = sorted(ARCHITECTURES)
@@ -28,13 +29,14 @@ NEIGHBOUR_ARCHITECTURES = ["eqpool", "histkpm", "mgpi", "nso", "socpool"]
 GATED_ARCHITECTURES = ["histkpm", "mgpi", "nso"]
 
 
-def small_config(architecture: str, n_actions: int = 6) -> ModelConfig:
+def small_config(architecture: str, n_actions: int = 6, gaze_alignment: bool = False) -> ModelConfig:
     return ModelConfig(
         architecture=architecture,
         n_actions=n_actions,
         hidden_size=8,
         gate_hidden_size=8,
         policy_hidden_size=8,
+        gaze_alignment=gaze_alignment,
     )
 
 
@@ -140,12 +142,13 @@ def test_wrong_action_count_is_a_clear_error() -> None:
 # ----------------------------------------------------------------------------- masking, J, H
 
 
-@pytest.mark.parametrize("architecture", ALL_ARCHITECTURES)
+@pytest.mark.parametrize("architecture,gaze_alignment",
+                         [(a, False) for a in ALL_ARCHITECTURES] + [("mgpi", True), ("histkpm", True)])
 @pytest.mark.parametrize("fill", ["garbage", "nan"])
-def test_padded_slots_change_nothing(architecture: str, fill: str) -> None:
+def test_padded_slots_change_nothing(architecture: str, fill: str, gaze_alignment: bool) -> None:
     generator = torch.Generator().manual_seed(3)
     torch.manual_seed(3)
-    model = build_model(small_config(architecture))
+    model = build_model(small_config(architecture, gaze_alignment=gaze_alignment))
     observation = random_observation(generator, (16,), 4, 5, 6, real_probability=1.0)
     observation = observation._replace(mask=observation.mask.clone())
     observation.mask[0] = 0.0  # one sample with no neighbour at all
@@ -265,6 +268,41 @@ def test_architectures_without_gate_say_so(architecture: str) -> None:
     assert not model.has_kpm_gate
     with pytest.raises(NoKPMGateError, match=architecture):
         model.kpm_gate(torch.zeros(3, 2), torch.zeros(3, 2))
+
+
+def test_gaze_alignment_gives_the_mutual_gaze_cosines() -> None:
+    # in my frame (my gaze +x): a neighbour ahead looking back at me, one to my left looking
+    # away along +x, one behind me looking at me from 2 m, and a padded slot (all zeros)
+    rel_gaze = torch.tensor([[-1.0, 0.0], [1.0, 0.0], [1.0, 0.0], [0.0, 0.0]])
+    rel_pos = torch.tensor([[1.0, 0.0], [0.0, 1.0], [-2.0, 0.0], [0.0, 0.0]])
+    features = with_gaze_alignment(rel_gaze, rel_pos)
+    assert features.shape == (4, 6)
+    torch.testing.assert_close(features[:, :4], torch.cat([rel_gaze, rel_pos], dim=-1))
+    looks_at_me, i_look_at_it = features[:, 4], features[:, 5]
+    torch.testing.assert_close(looks_at_me, torch.tensor([1.0, 0.0, 1.0, 0.0]))
+    torch.testing.assert_close(i_look_at_it, torch.tensor([1.0, 0.0, -1.0, 0.0]))
+
+
+@pytest.mark.parametrize("architecture", ["mgpi", "histkpm"])
+def test_gaze_alignment_is_kept_by_checkpoints_and_widens_only_the_encoder(tmp_path: Path,
+                                                                          architecture: str) -> None:
+    config = small_config(architecture, gaze_alignment=True)
+    model = build_model(config)
+    encoder = model.joint_encoder if architecture == "histkpm" else model.nonverbal_encoder
+    plain = small_config(architecture)
+    assert encoder.input_size == (build_model(plain).joint_encoder.input_size if architecture == "histkpm"
+                                  else 4) + 2
+    assert model.gate[0].in_features == 4  # the gate keeps the paper's inputs
+    loaded, loaded_config, _ = load_checkpoint(save_checkpoint(tmp_path / "model.pt", model, config, {}))
+    assert loaded_config.gaze_alignment
+    observation = random_observation(torch.Generator().manual_seed(12), (5,), 3, 4, 6)
+    with torch.no_grad():
+        torch.testing.assert_close(loaded(observation), model(observation), rtol=0, atol=0)
+    H, h = 15, 8
+    assert (count_flops_per_sample(config, 12, H) - count_flops_per_sample(plain, 12, H)
+            == 2 * 12 * H * 3 * h * 2)  # two more inputs of one GRU per neighbour
+    with pytest.raises(ValueError, match="gaze_alignment"):
+        ModelConfig(gaze_alignment=1)
 
 
 # ----------------------------------------------------------------------------- FLOPs

@@ -67,7 +67,16 @@ class ModelConfig:
     the grid, as in the paper's setting.
     """
 
+    gaze_alignment: bool = False
+    """Also feed the neighbour encoder, at every step, two cosines computed from the relative
+    gaze and position it already gets: how straight the neighbour looks at me and how straight
+    I look at the neighbour. The same observation (no new information), the products a GRU
+    computes poorly from raw vectors; who is addressed is one of them. Off: the paper's 4
+    inputs. The KPM gate keeps the paper's 4 inputs either way."""
+
     def __post_init__(self) -> None:
+        if not isinstance(self.gaze_alignment, bool):
+            raise ValueError(f"ModelConfig.gaze_alignment must be a bool, got {self.gaze_alignment!r}")
         if self.architecture not in ARCHITECTURES:
             raise ValueError(
                 f"unknown architecture {self.architecture!r}: expected one of {sorted(ARCHITECTURES)}"

@@ -43,6 +43,24 @@ from social_party_env.core.observation import Observation
 
 #: Size of a neighbour's non-verbal feature at one step: relative gaze (2) + rotated position (2).
 NONVERBAL_FEATURES = 4
+#: The two mutual-gaze cosines ``ModelConfig.gaze_alignment`` adds to the neighbour encoder's input.
+ALIGNMENT_FEATURES = 2
+
+
+def encoder_nonverbal_features(config: ModelConfig) -> int:
+    """Inputs per step of the neighbour (non-verbal or joint) encoder, before any actions."""
+    return NONVERBAL_FEATURES + (ALIGNMENT_FEATURES if config.gaze_alignment else 0)
+
+
+def with_gaze_alignment(rel_gaze: torch.Tensor, rel_pos: torch.Tensor) -> torch.Tensor:
+    """``(..., 6)``: the relative gaze and position, then the cosine between the neighbour's gaze
+    and its direction to me (``-rel_pos``) and between my gaze (+x) and my direction to it; zero
+    for a neighbour at my own position (padding)."""
+    distance = torch.linalg.vector_norm(rel_pos, dim=-1, keepdim=True)
+    direction = torch.where(distance > 0, rel_pos / distance.clamp(min=1e-12), 0.0)
+    looks_at_me = -(rel_gaze * direction).sum(dim=-1, keepdim=True)
+    i_look_at_it = direction[..., :1]
+    return torch.cat([rel_gaze, rel_pos, looks_at_me, i_look_at_it], dim=-1)
 
 #: How each architecture pools its neighbours' messages (``None``: it has no neighbour branch).
 POOLING: dict[str, str | None] = {
@@ -109,10 +127,10 @@ class ConversationPolicy(nn.Module):
 
         policy_inputs = 0
         if self.pooling is not None and config.architecture in JOINT_SOCIAL_STM:
-            self.joint_encoder = nn.GRU(NONVERBAL_FEATURES + n_actions, hidden, batch_first=True)
+            self.joint_encoder = nn.GRU(encoder_nonverbal_features(config) + n_actions, hidden, batch_first=True)
             message_size = hidden
         elif self.pooling is not None:
-            self.nonverbal_encoder = nn.GRU(NONVERBAL_FEATURES, hidden, batch_first=True)
+            self.nonverbal_encoder = nn.GRU(encoder_nonverbal_features(config), hidden, batch_first=True)
             self.conversational_encoder = nn.GRU(n_actions, hidden, batch_first=True)
             message_size = 2 * hidden
         if self.pooling is not None:
@@ -208,7 +226,10 @@ class ConversationPolicy(nn.Module):
         )
         is_real = observation.mask.reshape(-1, n_neighbours) > 0.5  # (B, J)
 
-        nonverbal = torch.cat([rel_gaze, rel_pos], dim=-1)  # (B, J, H, 4)
+        if self.config.gaze_alignment:
+            nonverbal = with_gaze_alignment(rel_gaze, rel_pos)  # (B, J, H, 6)
+        else:
+            nonverbal = torch.cat([rel_gaze, rel_pos], dim=-1)  # (B, J, H, 4)
         shared = None
         if neighbour_index is not None and self.joint_encoder is None:
             shared = self._shared_conversational_messages(observation.own_actions, neighbour_index)
@@ -262,7 +283,7 @@ class ConversationPolicy(nn.Module):
         """
         n_samples, n_neighbours, history, _ = nonverbal.shape
         rows = n_samples * n_neighbours
-        nonverbal = nonverbal.reshape(rows, history, NONVERBAL_FEATURES)
+        nonverbal = nonverbal.reshape(rows, history, nonverbal.shape[-1])
         neighbour_actions = neighbour_actions.reshape(rows, history, -1)
         joint = self.joint_encoder
         message_size = self.config.hidden_size * (1 if joint is not None else 2)
@@ -346,11 +367,11 @@ def count_flops_per_sample(config: ModelConfig, n_neighbours: int, history: int)
     multiply_adds = 0
     policy_inputs = 0
     if pooling is not None and config.architecture in JOINT_SOCIAL_STM:
-        multiply_adds += n_neighbours * gru_multiply_adds(NONVERBAL_FEATURES + n_actions)
+        multiply_adds += n_neighbours * gru_multiply_adds(encoder_nonverbal_features(config) + n_actions)
         policy_inputs += hidden
     elif pooling is not None:
         multiply_adds += n_neighbours * (
-            gru_multiply_adds(NONVERBAL_FEATURES) + gru_multiply_adds(n_actions)
+            gru_multiply_adds(encoder_nonverbal_features(config)) + gru_multiply_adds(n_actions)
         )
         policy_inputs += (config.socpool_grid**2 if pooling == "grid" else 1) * 2 * hidden
     if pooling == "kpm":
