@@ -14,8 +14,9 @@ from pettingzoo import ParallelEnv
 from social_party_env.core import expert as expert_rules
 from social_party_env.core import world as world_rules
 from social_party_env.core.actions import n_actions as scenario_n_actions
-from social_party_env.core.observation import ObservationLayout, observe, observe_flat, window_times
+from social_party_env.core.observation import ObservationLayout
 from social_party_env.core.params import WorldParams
+from social_party_env.core.window import ObservationWindow
 from social_party_env.core.world import World
 
 REWARD_MODES = ("expert", "none")
@@ -142,6 +143,10 @@ class SocialPartyEnv(ParallelEnv):
         self._actions = np.zeros((length, n), dtype=np.int64)
         self._present = np.ones((1, n), dtype=bool)
         self._record(self.world)
+        # the observations' sliding window (before H steps exist it repeats the first step)
+        self._observation_window = ObservationWindow(self.observation_layout, 1, n, self._positions)
+        self._observation_window.start(np.zeros(1, dtype=np.int64), self._positions[None, 0], self._gazes[None, 0],
+                           self._actions[None, 0])
         self._expert_probs = expert_rules.action_probs(self.world, self.params)
         self._expert_actions = expert_rules.sample_actions(self._expert_probs, self._expert_rng)
         return self._observations(), self._infos()
@@ -155,6 +160,8 @@ class SocialPartyEnv(ParallelEnv):
         joint = world_rules.complete_actions(self.world, joint, self._expert_actions)
         self.world = world_rules.transition(self.world, joint, self.params, self._world_rng)
         self._record(self.world)
+        t = self.world.t
+        self._observation_window.push(self._positions[None, t], self._gazes[None, t], self._actions[None, t])
         self._expert_probs = expert_rules.action_probs(self.world, self.params)
         self._expert_actions = expert_rules.sample_actions(self._expert_probs, self._expert_rng)
         observations = self._observations()
@@ -247,16 +254,12 @@ class SocialPartyEnv(ParallelEnv):
         self._actions[t] = world.actions[:n]
 
     def _observations(self) -> dict[str, Any]:
-        t = self.world.t
-        times = window_times(np.array([t]), self.history)[0]
-        window = (self._positions[times][None], self._gazes[times][None], self._actions[times][None], self._present)
+        """Every agent's observation of the last ``H`` recorded steps (``observe_flat`` of
+        them, evaluated by the sliding window)."""
+        flat = self._observation_window.observe(self._present)[0]
         if self.observation_format == "dict":
-            observation = observe(*window, n_neighbours=self.n_neighbours, n_actions=self.n_actions)
-            return {
-                a: {name: field[0, i] for name, field in observation._asdict().items()}
-                for i, a in enumerate(self.agents)
-            }
-        flat = observe_flat(*window, self.observation_layout)[0]
+            fields = self.observation_layout.split(flat)._asdict()  # views of the flat rows
+            return {a: {name: field[i] for name, field in fields.items()} for i, a in enumerate(self.agents)}
         return dict(zip(self.agents, flat))
 
     def _infos(self) -> dict[str, dict[str, int]]:

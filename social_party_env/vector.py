@@ -19,9 +19,11 @@ that ended are ``infos["final_observation"]`` and ``infos["final_info"]`` (rows 
 parties only.
 
 ``backend="torch"`` returns torch tensors on ``device``: the observations, the bulk of the
-work, are computed there by the same array-API function as on NumPy
-(:func:`~social_party_env.core.observation.observe`); the rules, a few integers per slot,
-step on the CPU with NumPy, where the parties' generators draw.
+work, are computed there by the same array-API code as on NumPy (the sliding window of
+:mod:`~social_party_env.core.window`, an incremental evaluation of
+:func:`~social_party_env.core.observation.observe_flat`: only each step's newest values
+travel to the device); the rules, a few integers per slot, step on the CPU with NumPy,
+where the parties' generators draw.
 """
 
 from __future__ import annotations
@@ -34,8 +36,8 @@ from gymnasium import spaces
 
 from social_party_env.core import expert as expert_rules
 from social_party_env.core import world as world_rules
-from social_party_env.core.observation import observe_flat
 from social_party_env.core.state import PartyRandom, World, pad_worlds, party
+from social_party_env.core.window import ObservationWindow
 from social_party_env.env import (
     SocialPartyEnv,
     _check_int,
@@ -106,14 +108,11 @@ class SocialPartyVectorEnv:
             self._generators = [party_generators(seed + b) for b in range(self.num_envs)]
         elif not self._generators:
             self._generators = [party_generators(None) for _ in range(self.num_envs)]
-        H = self._template.history
-        self._history = {
-            "positions": np.zeros((self.num_envs, H, self.max_agents, 2), dtype=np.float32),
-            "gazes": np.zeros((self.num_envs, H, self.max_agents, 2), dtype=np.float32),
-            "actions": np.zeros((self.num_envs, H, self.max_agents), dtype=np.int64),
-        }
+        like = self._to_backend(np.zeros(1, dtype=np.float32))
+        self._observation_window = ObservationWindow(self.observation_layout, self.num_envs, self.max_agents, like)
         self.layout_indices = np.zeros(self.num_envs, dtype=np.int64)
         worlds = [self._start_party(b, options) for b in range(self.num_envs)]
+        self._start_windows(np.arange(self.num_envs), worlds)
         self.world = pad_worlds(worlds, max(w.n_agents for w in worlds))
         self._refresh_expert()
         return self._observations(), self._infos()
@@ -169,9 +168,7 @@ class SocialPartyVectorEnv:
         layout = self.layout_source[index]
         _check_layout_span(layout)
         self.layout_indices[b] = index
-        one = world_rules.initial(layout, self.params, world_rng)
-        self._fill_history(b, one)
-        return one
+        return world_rules.initial(layout, self.params, world_rng)
 
     def _restart(self, parties: np.ndarray, options: dict | None) -> None:
         """New episodes for ``parties`` (and their expert's first draws); the others keep
@@ -179,6 +176,7 @@ class SocialPartyVectorEnv:
         worlds = [party(self.world, b) for b in range(self.num_envs)]
         for b in parties.tolist():
             worlds[b] = self._start_party(b, options)
+        self._start_windows(parties, [worlds[b] for b in parties.tolist()])
         kept = self._expert_actions
         self.world = pad_worlds(worlds, max(max(w.n_agents for w in worlds), self.world.n_agents))
         self._refresh_expert(parties)
@@ -186,21 +184,28 @@ class SocialPartyVectorEnv:
         others[parties] = False
         self._expert_actions[others] = _pad_slots(kept, self.world.n_agents)[others]
 
-    def _fill_history(self, b: int, one: World) -> None:
-        n = one.n_people
-        for name, values in (("positions", one.positions), ("gazes", one.gazes), ("actions", one.actions)):
-            buffer = self._history[name]
-            buffer[b] = 0
-            buffer[b, :, :n] = values[:n]  # before H steps exist the window repeats the first state
+    def _start_windows(self, parties: np.ndarray, worlds: list[World]) -> None:
+        """The observation windows of ``parties`` start from their ``worlds``' first step
+        (their people only: partners and padding are recorded as 0)."""
+        steps = {"positions": np.zeros((len(worlds), self.max_agents, 2), dtype=np.float32),
+                 "gazes": np.zeros((len(worlds), self.max_agents, 2), dtype=np.float32),
+                 "actions": np.zeros((len(worlds), self.max_agents), dtype=np.int64)}
+        for row, one in enumerate(worlds):
+            for name, buffer in steps.items():
+                buffer[row, : one.n_people] = getattr(one, name)[: one.n_people]
+        self._observation_window.start(self._to_backend(np.asarray(parties, dtype=np.int64)),
+                           *(self._to_backend(steps[name]) for name in ("positions", "gazes", "actions")))
 
     def _record_step(self, world: World) -> None:
         slots = min(self.max_agents, world.n_agents)
         present = self._present()[:, :slots]  # people only: partners and padding are recorded as 0
-        for name in ("positions", "gazes", "actions"):
-            buffer = self._history[name]
-            buffer[:, :-1] = buffer[:, 1:]  # oldest first: shift the window by one step
+        step = []
+        for name, dtype in (("positions", np.float32), ("gazes", np.float32), ("actions", np.int64)):
             values = getattr(world, name)[:, :slots]
-            buffer[:, -1, :slots] = np.where(_expand(present, values), values, 0)
+            buffer = np.zeros((self.num_envs, self.max_agents, *values.shape[2:]), dtype=dtype)
+            buffer[:, :slots] = np.where(_expand(present, values), values, 0)
+            step.append(self._to_backend(buffer))
+        self._observation_window.push(*step)
 
     def _refresh_expert(self, parties: np.ndarray | None = None) -> None:
         """The expert's distribution for the coming step, and its sampled actions: drawn by
@@ -237,20 +242,9 @@ class SocialPartyVectorEnv:
             )
         return array
 
-    def _numpy_observations(self) -> np.ndarray:
-        return self._flat_observations(self._history, self._present())
-
     def _observations(self):
-        if self.backend == "numpy":
-            return self._numpy_observations()
-        import torch
-
-        history = {name: torch.from_numpy(v).to(self.device) for name, v in self._history.items()}
-        present = torch.from_numpy(self._present()).to(self.device)
-        return self._flat_observations(history, present)
-
-    def _flat_observations(self, history: dict, present: Any):
-        flat = observe_flat(history["positions"], history["gazes"], history["actions"], present, self.observation_layout)
+        present = self._to_backend(self._present())
+        flat = self._observation_window.observe(present)
         flat[~present] = 0  # absent slots observe nothing
         return flat
 

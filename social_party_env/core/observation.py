@@ -20,6 +20,10 @@ For observer ``m`` at step ``t`` and each of its ``J`` nearest neighbours at ste
 
 Before ``H`` steps exist, the history is padded with the initial state
 (:func:`window_times` clamps times at 0).
+
+The envs evaluate the same function incrementally (:mod:`~social_party_env.core.window`):
+each history entry is :func:`pair_frames` of one step's values, which never change once
+the step is past.
 """
 
 from __future__ import annotations
@@ -143,31 +147,11 @@ def _unpadded_fields(
     xp = _namespace(positions, gazes, actions, present)
     device = array_api_compat.device(positions)
     B, H, N = actions.shape
-
-    def arange(n: int) -> Array:
-        return xp.arange(n, device=device)
-
     if observers is None:
-        observers = arange(N)[None, :]  # broadcasts against the batch
-    batch = arange(B)
-
-    current = positions[:, H - 1]  # (B, N, 2)
-    observer_now = current[batch[:, None], observers]  # (B, M, 2)
-    # squared distances from the x and y planes: the sums over the last axis, without reductions
-    # of length 2 (a float sum of two terms does not depend on their order)
-    dx = current[:, None, :, 0] - observer_now[:, :, None, 0]
-    dy = current[:, None, :, 1] - observer_now[:, :, None, 1]
-    sq_dist = dx * dx + dy * dy
-    invalid = xp.logical_not(present)[:, None, :] | (arange(N)[None, None, :] == observers[..., None])
-    sq_dist = xp.where(invalid, xp.asarray(float("inf"), dtype=sq_dist.dtype, device=device), sq_dist)
-    k = max(0, min(J, N - 1))  # nobody is their own neighbour
-    order = xp.argsort(sq_dist, axis=-1, stable=True)[..., :k]  # (B, M, k), nearest first
-    # the candidates sort before the excluded (inf): the first `count` of each row are real
-    count = xp.sum(xp.astype(xp.logical_not(invalid), xp.int64), axis=-1)
-    valid = arange(k)[None, None, :] < count[..., None]
-    every_slot_real = bool(xp.all(valid))
-
-    M = observers.shape[1]
+        observers = xp.arange(N, device=device)[None, :]  # broadcasts against the batch
+    batch = xp.arange(B, device=device)
+    order, valid = nearest_neighbours(positions[:, H - 1], present, observers, J)
+    M, k = order.shape[1:]
     tables = _agent_tables(xp, positions, gazes, actions, n_actions)
     # rows of (B * N) people: one `take` of whole histories (torch's multi-index gather is slow);
     # the observer's own rows are repeated per neighbour slot, so that every product of the
@@ -184,20 +168,82 @@ def _unpadded_fields(
             return xp.empty((B, M, k, H, 2), dtype=xp.float32, device=device)
         return into(name, (B, M, k, H, 2))
 
-    cos, sin = gather(tables.gaze_x, own_rows_per_slot), gather(tables.gaze_y, own_rows_per_slot)
-    x, y = gather(tables.position_x, neighbour_rows), gather(tables.position_y, neighbour_rows)
-    x -= gather(tables.position_x, own_rows_per_slot)  # the neighbour's position minus the observer's
-    y -= gather(tables.position_y, own_rows_per_slot)
-    rel_pos = _rotate(xp, x, y, cos, sin, destination("rel_pos"))
-    x, y = gather(tables.gaze_x, neighbour_rows), gather(tables.gaze_y, neighbour_rows)
-    rel_gaze = _rotate(xp, x, y, cos, sin, destination("rel_gaze"))
-    neighbour_actions = gather(tables.one_hot, neighbour_rows)
-    own_actions = gather(tables.one_hot, own_rows, (B, M))
-    if not every_slot_real:  # some candidate slots hold absent people: zero them (+0.0, not -0.0)
-        absent = xp.logical_not(valid)
-        for field in (rel_pos, rel_gaze, neighbour_actions):
-            field[absent] = 0.0
-    return _Unpadded(rel_gaze, rel_pos, neighbour_actions, own_actions, valid, order)
+    rel_pos, rel_gaze = destination("rel_pos"), destination("rel_gaze")
+    person = tuple(gather(getattr(tables, name), neighbour_rows) for name in _PLANES)
+    observer = tuple(gather(getattr(tables, name), own_rows_per_slot) for name in _PLANES)
+    pair_frames(xp, _Planes(*person), _Planes(*observer), rel_pos, rel_gaze)
+    fields = _Unpadded(rel_gaze, rel_pos, gather(tables.one_hot, neighbour_rows),
+                       gather(tables.one_hot, own_rows, (B, M)), valid, order)
+    zero_absent_slots(fields)
+    return fields
+
+
+def nearest_neighbours(current: Array, present: Array, observers: Array, J: int) -> tuple[Array, Array]:
+    """Each observer's ``k = min(J, N - 1)`` nearest people at the current step, nearest
+    first (ties broken by slot), and which of them are real.
+
+    Args:
+        current: ``(B, N, 2)`` positions at the current step, metres.
+        present: ``(B, N)`` bool, the slots that hold people.
+        observers: ``(B, M)`` or ``(1, M)`` integer slots of the observers.
+
+    Returns:
+        ``order (B, M, k)`` slots, and ``valid (B, M, k)`` bool: a present person other than
+        the observer (the candidates sort before the excluded, so the first of each row are).
+    """
+    xp = _namespace(current, present)
+    device = array_api_compat.device(current)
+    B, N = present.shape
+    batch, slots = xp.arange(B, device=device), xp.arange(N, device=device)
+    observer_now = current[batch[:, None], observers]  # (B, M, 2)
+    # squared distances from the x and y planes: the sums over the last axis, without reductions
+    # of length 2 (a float sum of two terms does not depend on their order)
+    dx = current[:, None, :, 0] - observer_now[:, :, None, 0]
+    dy = current[:, None, :, 1] - observer_now[:, :, None, 1]
+    sq_dist = dx * dx + dy * dy
+    invalid = xp.logical_not(present)[:, None, :] | (slots[None, None, :] == observers[..., None])
+    sq_dist = xp.where(invalid, xp.asarray(float("inf"), dtype=sq_dist.dtype, device=device), sq_dist)
+    k = max(0, min(J, N - 1))  # nobody is their own neighbour
+    order = xp.argsort(sq_dist, axis=-1, stable=True)[..., :k]  # (B, M, k), nearest first
+    count = xp.sum(xp.astype(xp.logical_not(invalid), xp.int64), axis=-1)
+    return order, xp.arange(k, device=device)[None, None, :] < count[..., None]
+
+
+class _Planes(NamedTuple):
+    """Positions (metres) and unit gazes as separate x and y planes of one shape."""
+
+    position_x: Array
+    position_y: Array
+    gaze_x: Array  # the cosine of the gaze's angle
+    gaze_y: Array  # its sine
+
+
+_PLANES = _Planes._fields
+
+
+def pair_frames(xp: Any, person: _Planes, observer: _Planes, rel_pos: Array, rel_gaze: Array) -> None:
+    """The per-pair function of the observation: ``person`` seen from ``observer`` at the same
+    step (its position minus the observer's, and its gaze, rotated into the observer's frame),
+    written into ``rel_pos`` (metres) and ``rel_gaze`` (unit vectors), ``(..., 2)`` each.
+
+    Every history entry of :func:`observe` is this function of one step's values, so the
+    stateless windows and the env's incremental ones (:mod:`~social_party_env.core.window`)
+    call it on the same float32 numbers: the same operations, the same bits. The planes
+    broadcast against each other."""
+    x, y = person.position_x - observer.position_x, person.position_y - observer.position_y
+    _rotate(xp, x, y, observer.gaze_x, observer.gaze_y, rel_pos)
+    _rotate(xp, person.gaze_x, person.gaze_y, observer.gaze_x, observer.gaze_y, rel_gaze)
+
+
+def zero_absent_slots(fields: _Unpadded) -> None:
+    """Zero, in place, the neighbour slots of ``fields`` that hold nobody (``valid`` False):
+    +0.0, whatever the arrays held there."""
+    xp = _namespace(fields.valid)
+    if bool(xp.all(fields.valid)):
+        return
+    absent = xp.logical_not(fields.valid)
+    for field in (fields.rel_pos, fields.rel_gaze, fields.neighbour_actions):
+        field[absent] = 0.0
 
 
 class _AgentTables(NamedTuple):
@@ -205,7 +251,7 @@ class _AgentTables(NamedTuple):
     (agent-major copies of the inputs, small), so that gathering a person copies its whole
     history as one contiguous block; positions and gazes as separate x and y planes."""
 
-    position_x: Array  # (B * N, H)
+    position_x: Array  # (B * N, H) metres
     position_y: Array
     gaze_x: Array  # the cosine of the gaze's angle
     gaze_y: Array  # its sine
@@ -317,26 +363,31 @@ observations against 13.6 ms unblocked, torch 13.7 against 14.8). On a GPU the w
 is one block."""
 
 
-def _block_elements(xp: Any, device: Any) -> int:
+def _block_elements(xp: Any, device: Any, table: dict[str, int] = PARTY_BLOCK_ELEMENTS) -> int:
     if xp is np:
-        return PARTY_BLOCK_ELEMENTS["numpy"]
+        return table["numpy"]
     if getattr(device, "type", str(device)) == "cpu":
-        return PARTY_BLOCK_ELEMENTS["cpu"]
+        return table["cpu"]
     return 1 << 62  # a GPU: one block
 
 
 def _observe_into(flat: Array, positions: Array, gazes: Array, actions: Array, present: Array,
                   layout: ObservationLayout, observers: Array | None) -> None:
     """:func:`observe_flat` of some parties, written into their rows ``flat``."""
-    xp = _namespace(positions, gazes, actions, present)
-    B, M = flat.shape[:2]
 
     def into(name: str, shape: tuple[int, ...]) -> Array:  # the rotations write straight into `flat`
-        field = layout.slices[name]
-        return _field_view(flat[:, :, field.start : field.start + math.prod(shape[2:])], shape)
+        return field_view(flat, layout, name, shape)
 
     fields = _unpadded_fields(positions, gazes, actions, present, layout.n_neighbours, layout.n_actions, observers, into)
-    k = fields.valid.shape[2]
+    write_fields(flat, layout, fields)
+
+
+def write_fields(flat: Array, layout: ObservationLayout, fields: _Unpadded) -> None:
+    """The fields of ``k`` neighbour slots into the flat rows ``flat (B, M, size)``: the
+    actions and the mask copied, the slots beyond ``k`` zeroed (``rel_pos`` and ``rel_gaze``
+    are already there: they are written in place, through ``into``)."""
+    xp = _namespace(flat)
+    B, M, k = fields.valid.shape
     for name in ("rel_gaze", "rel_pos", "neighbour_actions", "own_actions", "mask"):
         # a field's first k neighbours are one contiguous run of each row: copy them as such
         # (the rotated ones are there already), and zero the rest (slots nobody can fill)
@@ -348,6 +399,13 @@ def _observe_into(flat: Array, positions: Array, gazes: Array, actions: Array, p
             flat[:, :, part.start : middle] = xp.reshape(field, (B, M, width))
         if middle < part.stop:
             flat[:, :, middle : part.stop] = 0.0
+
+
+def field_view(flat: Array, layout: ObservationLayout, name: str, shape: tuple[int, ...]) -> Array:
+    """The first ``prod(shape[2:])`` entries of field ``name`` of the rows ``flat (B, M, size)``,
+    as a writable view of ``shape`` (never a copy)."""
+    field = layout.slices[name]
+    return _field_view(flat[:, :, field.start : field.start + math.prod(shape[2:])], shape)
 
 
 def _field_view(window: Array, shape: tuple[int, ...]) -> Array:
