@@ -243,9 +243,12 @@ class SocialPartyVectorEnv:
         return array
 
     def _observations(self):
-        present = self._to_backend(self._present())
-        flat = self._observation_window.observe(present)
-        flat[~present] = 0  # absent slots observe nothing
+        present = self._present()
+        flat = self._observation_window.observe(self._to_backend(present))
+        # absent slots observe nothing: their rows by index (torch's boolean mask would pass
+        # over the whole array, 2 ms at B = 256)
+        rows, slots = (self._to_backend(part) for part in np.nonzero(~present))
+        flat[rows, slots] = 0
         return flat
 
     def _infos(self) -> dict[str, Any]:
