@@ -145,8 +145,8 @@ class SocialPartyEnv(ParallelEnv):
         self._record(self.world)
         # the observations' sliding window (before H steps exist it repeats the first step)
         self._observation_window = ObservationWindow(self.observation_layout, 1, n, self._positions)
-        self._observation_window.start(np.zeros(1, dtype=np.int64), self._positions[None, 0], self._gazes[None, 0],
-                           self._actions[None, 0])
+        self._observation_window.start(np.zeros(1, dtype=np.int64), self._positions[None, 0],
+                                       self._gazes[None, 0], self._actions[None, 0])
         self._expert_probs = expert_rules.action_probs(self.world, self.params)
         self._expert_actions = expert_rules.sample_actions(self._expert_probs, self._expert_rng)
         return self._observations(), self._infos()

@@ -194,7 +194,7 @@ class SocialPartyVectorEnv:
             for name, buffer in steps.items():
                 buffer[row, : one.n_people] = getattr(one, name)[: one.n_people]
         self._observation_window.start(self._to_backend(np.asarray(parties, dtype=np.int64)),
-                           *(self._to_backend(steps[name]) for name in ("positions", "gazes", "actions")))
+                                       *(self._to_backend(steps[name]) for name in ("positions", "gazes", "actions")))
 
     def _record_step(self, world: World) -> None:
         slots = min(self.max_agents, world.n_agents)
