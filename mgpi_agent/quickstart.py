@@ -64,11 +64,18 @@ __all__ = ["PRESETS", "QuickstartConfig", "TINY", "add_run", "run_quickstart"]
 STEPS = ("demos", "train", "baselines", "dagger", "rollout", "kpm_map", "groups", "report")
 
 
+#: The main job's training: the ``small`` preset with J = 4 neighbour slots. A J = 4 network
+#: trains about twice as fast as J = 12 and clones as well (held-out mAP 0.838 against 0.816),
+#: which buys twelve DAgger rounds within the five minutes; at twelve rounds the two reach the
+#: same closed loop (docs/closed_loop.md, "The main job's J and rounds").
+MAIN_JOB_TRAINING = dataclasses.replace(SMALL, n_neighbours=4)
+
+
 @dataclass(frozen=True)
 class QuickstartConfig:
     """Sizes of the main job (defaults: a few minutes on a 2-core CPU)."""
 
-    train: TrainConfig = SMALL
+    train: TrainConfig = MAIN_JOB_TRAINING
     """Training options of MGpi and the baselines (their model, folder and CPU device are the job's)."""
 
     n_layouts: int = field(default=16, metadata=_cli.cli("--layouts"))
@@ -83,9 +90,9 @@ class QuickstartConfig:
     baselines: tuple[str, ...] = ("sso", "eqpool")
     """Baseline architectures."""
 
-    dagger_rounds: int = 6
-    """DAgger rounds after behaviour cloning (0: no DAgger stage beyond the BC policy); six
-    fit the five minutes of the main job, and more rounds are what the closed loop needs
+    dagger_rounds: int = 12
+    """DAgger rounds after behaviour cloning (0: no DAgger stage beyond the BC policy); twelve
+    at J = 4 fit the five minutes of the main job, and rounds are what the closed loop needs
     (docs/closed_loop.md)."""
 
     dagger_beta_decay: float = 0.5
