@@ -261,10 +261,10 @@ class _Job:
     def demos_dir(self) -> Path:
         return self.out / "demos"
 
-    def train_config(self, architecture: str, epochs: int) -> TrainConfig:
+    def train_config(self, architecture: str, epochs: int, folder: str | None = None) -> TrainConfig:
         return dataclasses.replace(
             self.config.train, architecture=architecture, epochs=epochs, split_seed=self.config.train.seed,
-            device="cpu", out_dir=str(self.out / "runs" / architecture), progress=self.progress,
+            device="cpu", out_dir=str(self.out / "runs" / (folder or architecture)), progress=self.progress,
         )
 
     def demos(self) -> dict[str, Any]:
@@ -284,9 +284,11 @@ class _Job:
         return demo_set, train_fold, test_fold
 
     def train_early(self, demo_set: DemoSet) -> dict[str, Any]:
-        """Step 2a: MGpi after ``baseline_epochs`` (the same run folder, continued by step 2b)."""
+        """Step 2a: MGpi after ``baseline_epochs``: the same run folder, continued by step 2b,
+        unless the step size decays over the epochs (then a run of its own, as the baselines')."""
         epochs = min(self.config.baseline_epochs, self.config.train.epochs)
-        return _scalar_metrics(train(self.train_config("mgpi", epochs), demo_set, fold=0).test_metrics)
+        folder = "mgpi" if self.config.train.lr_schedule == "constant" else "mgpi-early"
+        return _scalar_metrics(train(self.train_config("mgpi", epochs, folder), demo_set, fold=0).test_metrics)
 
     def train_mgpi(self, demo_set: DemoSet, train_fold: DemoSet, test_fold: DemoSet,
                    early: dict[str, Any]) -> dict[str, Any]:

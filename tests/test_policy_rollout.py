@@ -238,3 +238,12 @@ def test_run_tiny_writes_the_report(tmp_path: Path) -> None:
     # a second run reuses every finished step
     assert main(["run", "--tiny", "--out", str(out), "--no-progress"]) == 0
     assert json.loads((out / "report.json").read_text())["mgpi"] == payload["mgpi"]
+
+
+def test_run_with_a_decaying_step_size_trains_the_early_mgpi_apart(tmp_path: Path) -> None:
+    # a cosine run's epochs define it: the 1-epoch MGpi cannot be continued to 2 epochs
+    out = tmp_path / "cosine"
+    assert main(["run", "--tiny", "--epochs", "2", "--lr-schedule", "cosine", "--out", str(out),
+                 "--no-progress"]) == 0
+    assert (out / "runs" / "mgpi-early" / "checkpoint.pt").is_file()
+    assert len(json.loads((out / "report.json").read_text())["mgpi"]["epoch_log"]) == 2
