@@ -57,10 +57,11 @@ def with_gaze_alignment(rel_gaze: torch.Tensor, rel_pos: torch.Tensor) -> torch.
     and its direction to me (``-rel_pos``) and between my gaze (+x) and my direction to it; zero
     for a neighbour at my own position (padding)."""
     distance = torch.linalg.vector_norm(rel_pos, dim=-1, keepdim=True)
-    direction = torch.where(distance > 0, rel_pos / distance.clamp(min=1e-12), 0.0)
+    direction = rel_pos / distance.clamp(min=1e-12)  # a zero position stays zero
     looks_at_me = -(rel_gaze * direction).sum(dim=-1, keepdim=True)
     i_look_at_it = direction[..., :1]
     return torch.cat([rel_gaze, rel_pos, looks_at_me, i_look_at_it], dim=-1)
+
 
 #: How each architecture pools its neighbours' messages (``None``: it has no neighbour branch).
 POOLING: dict[str, str | None] = {
