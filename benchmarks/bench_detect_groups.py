@@ -14,7 +14,8 @@ frames of 6, 12, 20 and 50 people standing in small facing groups:
   linkage over the gate's distances (threshold 0.98, facing weight 0.4), and the F-formation
   detector (``detect_groups(..., method="fformation")``) on the frames as drawn and with their
   orientations snapped to 4 directions (its quantisation-aware distances then average the
-  gate over 3 x 3 orientation errors);
+  gate over 3 x 3 orientation errors), and the adaptive cut (``detect_groups(...,
+  method="adaptive")``: the average-linkage dendrogram cut per frame by its silhouette);
 - references measured in the same run: a bare ``DBSCAN(metric="precomputed").fit``
   on the same matrices, and the pose-only baseline end to end, with ratios.
 
@@ -149,6 +150,7 @@ def bench_size(
         ms(lambda k: fformation_linkage(gate_distance_matrix(*frames[k], gate), *frames[k], 0.98, 0.4)),
         ms(lambda k: detect_groups(*frames[k], gate, method="fformation")),
         ms(lambda k: detect_groups(*quantised[k], gate, method="fformation")),
+        ms(lambda k: detect_groups(*frames[k], gate, method="adaptive")),
         ms(lambda k: bare.fit(mats[k])),
         ms(lambda k: pose_only(*frames[k])),
     ]
@@ -191,9 +193,9 @@ def main(argv: list[str] | None = None) -> None:
         "| people | distances | gate call | DBSCAN sklearn | DBSCAN numpy | average linkage "
         "| paper's detector (DBSCAN numpy) | default detect_groups | context scorer detect "
         "| F-formation linkage detect | F-formation detect | F-formation detect, 4 directions "
-        "| bare DBSCAN.fit | pose-only detect | default method |"
+        "| adaptive cut detect | bare DBSCAN.fit | pose-only detect | default method |"
     )
-    print("|" + "---|" * 15)
+    print("|" + "---|" * 16)
     for n in args.sizes:
         print(bench_size(n, [make_frame(n, rng) for _ in range(args.frames)], gate, args, context))
     print()

@@ -43,7 +43,7 @@ from social_party_env._io import write_text
 
 __all__ = ["add_groups", "read_scene", "train_default_out"]
 
-CLUSTERINGS = ("dbscan", "average", "fformation")
+CLUSTERINGS = ("dbscan", "average", "fformation", "adaptive")
 """``--method`` choices (:data:`mgpi_agent.groups.detector.METHODS`, not imported here: the
 parser stays light)."""
 
@@ -143,8 +143,9 @@ def _add_gate_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--method", choices=CLUSTERINGS, default=None,
                         help="clustering: DBSCAN (the paper's), average linkage, or fformation (average "
                         "distances merging only into groups with an empty o-space, quantisation-aware "
-                        "gate distances); default: the gate's stored default detector (the shipped gate: "
-                        "average linkage), pose-only: dbscan")
+                        "gate distances), or adaptive (the average-linkage dendrogram cut per frame where "
+                        "the frame's silhouette is highest, up to the threshold); default: the gate's "
+                        "stored default detector (the shipped gate: average linkage), pose-only: dbscan")
     parser.add_argument("--quantisation-aware", action="store_true",
                         help="average the gate over the orientation error of frames whose orientations lie "
                         "on a 4- or 8-direction grid (detected per frame; --method fformation always does)")
@@ -229,6 +230,18 @@ def _choose_eps(args: argparse.Namespace, gate: Any, real: dict[str, list[Any]],
     return stored_detector(gate, method)[1], choice
 
 
+def _adaptive_options(args: argparse.Namespace) -> dict[str, float] | None:
+    """``--lower`` / ``--guard`` of the adaptive cut (``None``: the module's, chosen on wide scenes)."""
+    given = {k: v for k, v in (("lower", args.lower), ("guard", args.guard)) if v is not None}
+    if not given:
+        return None
+    if args.method != "adaptive":
+        raise ValueError("--lower and --guard apply to --method adaptive")
+    if args.eps is None and args.protocol_eps != "stored":
+        raise ValueError("--lower and --guard score one setting: use them with --eps or --protocol-eps stored")
+    return given
+
+
 def run_score(args: argparse.Namespace) -> int:
     from mgpi_agent.groups import evaluation as ev
     from mgpi_agent.groups.detector import stored_detector
@@ -239,9 +252,11 @@ def run_score(args: argparse.Namespace) -> int:
     info: dict[str, Any] = {"gate": args.gate, "method": args.method, "protocol_eps": args.protocol_eps,
                             "quantisation_aware": args.quantisation_aware or args.method == "fformation",
                             "path": args.path, "scale": args.scale, "orientation": args.orientation}
+    options = _adaptive_options(args)
+    info["adaptive"] = options
     eps, choice = _choose_eps(args, gate, real, info)
     fn = ev.pose_distances if gate is None else ev.gate_distances(gate, args.method)
-    result = ev.score_real(fn, real, eps, method=args.method)
+    result = ev.score_real(fn, real, eps, method=args.method, options=options)
     label = " (UPPER BOUND: eps chosen on the scored frames)" if choice.startswith("best") else ""
     print(f"{args.gate}, {args.method}, threshold {choice}{label}: {json.dumps(result.eps)}")
     print("| data set | frames | P (T=1) | R (T=1) | F1 (T=1) | F1 (T=2/3) |\n|---|---|---|---|---|---|")
@@ -442,6 +457,12 @@ def _add_score(actions: argparse._SubParsersAction) -> None:
     score.add_argument("--protocol-eps", choices=("simulated", "wide", "stored", "cv", "best", "best-per-set"),
                        default="simulated", help="how eps is chosen")
     score.add_argument("--eps", type=float, default=None, help="use this eps (overrides --protocol-eps)")
+    score.add_argument("--lower", type=float, default=None,
+                       help="--method adaptive: the lowest cut tried (default: ADAPTIVE_LOWER, chosen on wide "
+                       "simulated scenes)")
+    score.add_argument("--guard", type=float, default=None,
+                       help="--method adaptive: the score of everyone alone / everyone together (default: "
+                       "ADAPTIVE_GUARD)")
     _add_eps_frames(score)
     _add_data_dir(score)
     _add_json(score)
@@ -527,6 +548,9 @@ def run_choose_threshold(args: argparse.Namespace) -> int:
     if args.method == "fformation":
         threshold, extra = _choose_fformation(gate, frames)
         curve = np.asarray(extra.pop("f1"))
+    elif args.method == "adaptive":
+        threshold, extra = _choose_adaptive(gate, frames)
+        curve = np.asarray(extra.pop("f1"))
     else:
         threshold, curve = ev.eps_on_simulated(ev.gate_distances(gate, args.method), frames, ev.GATE_EPS_GRID,
                                                method=args.method)
@@ -557,6 +581,24 @@ def _choose_fformation(gate: Any, frames: list[Any]) -> tuple[float, dict[str, A
     return threshold, {"ospace_fraction": fraction, "f1": f1.max(axis=0)}
 
 
+def _choose_adaptive(gate: Any, frames: list[Any]) -> tuple[float, dict[str, Any]]:
+    """The adaptive cut's lower bound, guard and threshold, all on ``frames``; the detector
+    uses the module's lower bound and guard, so a different choice is reported, not stored."""
+    from mgpi_agent.groups import detector as dt
+    from mgpi_agent.groups import evaluation as ev
+
+    lower, guard, threshold, f1 = ev.choose_adaptive(ev.gate_distances(gate, "adaptive"), frames)
+    for k, low in enumerate(dt.ADAPTIVE_LOWERS):
+        print(f"lower {low:g}: best simulated F1 " + ", ".join(
+            f"guard {g:g}: {v:.3f}" for g, v in zip(dt.ADAPTIVE_GUARDS, f1[k].max(axis=1), strict=True)))
+    if (lower, guard) != (dt.ADAPTIVE_LOWER, dt.ADAPTIVE_GUARD):
+        print(f"note: the best lower bound and guard here are {lower:g} and {guard:g}; the detector uses "
+              f"mgpi_agent.groups.detector.ADAPTIVE_LOWER = {dt.ADAPTIVE_LOWER:g} and ADAPTIVE_GUARD = "
+              f"{dt.ADAPTIVE_GUARD:g}", file=sys.stderr)
+    row, col = dt.ADAPTIVE_LOWERS.index(lower), dt.ADAPTIVE_GUARDS.index(guard)
+    return threshold, {"lower": lower, "guard": guard, "f1": f1[row, col]}
+
+
 def _add_choose_threshold(actions: argparse._SubParsersAction) -> None:
     choose = actions.add_parser(
         "choose-threshold", formatter_class=Formatter, help="store a gate's default detector (label-free)",
@@ -566,7 +608,8 @@ def _add_choose_threshold(actions: argparse._SubParsersAction) -> None:
     )
     choose.add_argument("--gate", default="default", help="'default' (the shipped gate) or a gate JSON file")
     choose.add_argument("--method", choices=CLUSTERINGS, default="average",
-                        help="clustering (fformation: chooses its o-space fraction with the threshold)")
+                        help="clustering (fformation: chooses its o-space fraction with the threshold; "
+                        "adaptive: its lower bound and guard)")
     choose.add_argument("--threshold-scenes", type=int, default=400, help="held-out wide scenes")
     choose.add_argument("--out", default=None, help="gate JSON file to write")
     choose.add_argument("--replace-shipped", action="store_true", help="rewrite the shipped default gate")

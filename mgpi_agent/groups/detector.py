@@ -46,6 +46,9 @@ from . import gate as gate_module
 from .metric import TOLERANCE_ALL, score_frames
 
 __all__ = [
+    "ADAPTIVE_GUARD",
+    "ADAPTIVE_LOWER",
+    "ADAPTIVE_THRESHOLD",
     "DEFAULT_GATE_EPS",
     "DEFAULT_POSE_EPS",
     "METHODS",
@@ -53,14 +56,17 @@ __all__ = [
     "GroupDetector",
     "NoDefaultGateError",
     "choose_eps",
+    "adaptive_cuts",
     "cluster",
     "detect_groups",
     "distance_function",
     "gate_distance_matrix",
     "labels_to_groups",
+    "pick_adaptive_cut",
     "pick_threshold",
     "pose_distance_matrix",
     "resolve_default_gate",
+    "silhouettes",
     "stored_detector",
     "sweep_thresholds",
     "validate_frame",
@@ -74,14 +80,37 @@ DEFAULT_POSE_EPS: float = 0.2
 
 _GATE_RANGE_SLACK = 1e-6
 Backend = Literal["sklearn", "numpy"]
-Method = Literal["dbscan", "average", "fformation"]
-METHODS: tuple[str, ...] = ("dbscan", "average", "fformation")
+Method = Literal["dbscan", "average", "fformation", "adaptive"]
+METHODS: tuple[str, ...] = ("dbscan", "average", "fformation", "adaptive")
 """Clusterings of a distance matrix: DBSCAN (the paper's, ``min_samples`` neighbours within
 ``eps``), average-linkage agglomerative clustering cut where the mean distance between
-two clusters exceeds the threshold (every pair of people weighs in, not one chain), and
+two clusters exceeds the threshold (every pair of people weighs in, not one chain),
 the F-formation agglomeration (:func:`~mgpi_agent.groups.fformation.fformation_cluster`:
 average distances, merging only into groups whose fitted o-space is empty; it needs the
-frame's positions and orientations, and its gate distances are quantisation-aware)."""
+frame's positions and orientations, and its gate distances are quantisation-aware), and
+the adaptive cut (:func:`pick_adaptive_cut`): the same average-linkage dendrogram, cut per
+frame where the frame's own silhouette is highest, between :data:`ADAPTIVE_LOWER` and the
+threshold."""
+
+ADAPTIVE_LOWER: float = 0.5
+"""``method="adaptive"``: merges at mean distances up to this are always made (the lowest
+cut tried). Chosen with :data:`ADAPTIVE_GUARD` and :data:`ADAPTIVE_THRESHOLD` as the best
+F1 (T=1) on the 400 held-out wide simulated scenes (``mgpi groups choose-threshold
+--method adaptive``); no real annotation or layout was read."""
+
+ADAPTIVE_GUARD: float = 0.3
+"""``method="adaptive"``: the score given to a cut whose silhouette is undefined, everyone
+alone (no merge) or everyone in one group; another cut wins only with a higher silhouette."""
+
+ADAPTIVE_THRESHOLD: float = 0.8
+"""``method="adaptive"``: the highest cut tried (no merge at a larger mean distance), when
+a gate stores no threshold of its own for the method."""
+
+ADAPTIVE_LOWERS: tuple[float, ...] = (0.4, 0.5, 0.55, 0.6, 0.65, 0.7)
+"""Lowest cuts searched by ``choose-threshold --method adaptive``."""
+
+ADAPTIVE_GUARDS: tuple[float, ...] = (0.2, 0.3, 0.4, 0.5)
+"""Guards searched by ``choose-threshold --method adaptive``."""
 
 
 @runtime_checkable
@@ -272,6 +301,79 @@ def _dbscan_numpy(distance: np.ndarray, eps: float, min_samples: int) -> np.ndar
     return np.where(seed < n, seed, -1).astype(np.int64)
 
 
+def silhouettes(distance: np.ndarray, labels: np.ndarray) -> np.ndarray:
+    """Mean silhouette of each partition of one frame, on its precomputed distances.
+
+    Args:
+        distance: ``(N, N)`` distances (validated by the caller).
+        labels: ``(M, N)`` integer labels, one partition per row (any values).
+
+    Returns:
+        ``(M,)`` the value of ``sklearn.metrics.silhouette_score(distance, labels[m],
+        metric="precomputed")`` (a member alone in its cluster scores 0), or NaN where it is
+        undefined (fewer than 2 or more than ``N - 1`` clusters). Computed for every row at
+        once in NumPy: scikit-learn's function costs about 0.4 ms a call, the detector's
+        whole budget; ``tests/test_group_adaptive.py`` checks the two agree.
+    """
+    lab = np.asarray(labels).reshape(-1, distance.shape[0])
+    m, n = lab.shape
+    onehot = np.zeros((m, n, n), dtype=np.float64)
+    ranks = np.array([np.unique(row, return_inverse=True)[1].reshape(n) for row in lab]).reshape(m, n)
+    onehot[np.arange(m)[:, None], np.arange(n)[None, :], ranks] = 1.0
+    counts = onehot.sum(axis=1)  # (M, K): members of each cluster
+    sums = np.einsum("ij,mjk->mik", distance, onehot)  # (M, N, K): distance of i to cluster k
+    own = np.take_along_axis(counts, ranks, axis=1)  # (M, N): size of i's own cluster
+    within = np.take_along_axis(sums, ranks[..., None], axis=2)[..., 0]
+    a = within / np.maximum(own - 1.0, 1.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mean_to = sums / counts[:, None, :]
+    np.put_along_axis(mean_to, ranks[..., None], np.inf, axis=2)
+    mean_to[np.broadcast_to(counts[:, None, :] == 0, mean_to.shape)] = np.inf
+    b = mean_to.min(axis=2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.where(own > 1.0, (b - a) / np.maximum(a, b), 0.0)
+    s = np.nan_to_num(s, nan=0.0)  # a = b = 0: identical people, sklearn's 0 as well
+    n_clusters = (counts > 0).sum(axis=1)
+    return np.where((n_clusters >= 2) & (n_clusters <= n - 1), s.mean(axis=1), np.nan)
+
+
+def adaptive_cuts(distance: np.ndarray, lower: float, upper: float) -> tuple[np.ndarray, np.ndarray]:
+    """The cuts of a frame's average-linkage dendrogram between ``lower`` and ``upper``.
+
+    Returns ``(cuts (M,), labels (M, N))``: the cut at ``min(lower, upper)``, then one at
+    each distinct merge height in ``(lower, upper]``, each with its partition (SciPy's
+    ``fcluster(criterion="distance")``: every merge at a mean distance up to the cut made).
+    ``distance`` is validated by the caller and has at least two rows.
+    """
+    merged = linkage(squareform(distance, checks=False), method="average")
+    low = min(lower, upper)
+    heights = merged[:, 2]
+    cuts = np.concatenate([[low], np.unique(heights[(heights > low) & (heights <= upper)])])
+    labels = np.stack([fcluster(merged, t=c, criterion="distance") for c in cuts]).astype(np.int64)
+    return cuts, labels
+
+
+def pick_adaptive_cut(scores: np.ndarray, guard: float) -> int:
+    """Index of the cut with the highest silhouette (:func:`silhouettes`), an undefined one
+    (everyone alone, everyone together) scoring ``guard``; ties go to the lowest cut."""
+    return int(np.argmax(np.where(np.isnan(scores), guard, scores)))
+
+
+def _adaptive_cluster(distance: np.ndarray, upper: float, lower: float, guard: float) -> np.ndarray:
+    cuts, labels = adaptive_cuts(distance, lower, upper)
+    best = 0 if cuts.shape[0] == 1 else pick_adaptive_cut(silhouettes(distance, labels), guard)
+    return _relabel(labels[best])
+
+
+def _validate_adaptive(lower: float, guard: float) -> tuple[float, float]:
+    low, g = float(lower), float(guard)
+    if not (np.isfinite(low) and low >= 0.0):
+        raise ValueError(f"lower must be a non-negative finite number, got {lower!r}")
+    if not (np.isfinite(g) and -1.0 <= g <= 1.0):
+        raise ValueError(f"guard must be a finite number in [-1, 1] (a silhouette), got {guard!r}")
+    return low, g
+
+
 def cluster(
     distance_matrix: np.ndarray,
     eps: float,
@@ -281,6 +383,8 @@ def cluster(
     method: Method = "dbscan",
     positions: np.ndarray | None = None,
     orientations: np.ndarray | None = None,
+    lower: float = ADAPTIVE_LOWER,
+    guard: float = ADAPTIVE_GUARD,
 ) -> np.ndarray:
     """DBSCAN (or average linkage) on a precomputed distance matrix; every person gets a label.
 
@@ -296,7 +400,11 @@ def cluster(
             agglomerative clustering (SciPy), merging while the mean distance between
             two clusters is at most ``eps`` (``min_samples`` and ``backend`` unused);
             ``"fformation"``: :func:`~mgpi_agent.groups.fformation.fformation_cluster`
-            (needs ``positions`` and ``orientations``, the frame the matrix is of).
+            (needs ``positions`` and ``orientations``, the frame the matrix is of);
+            ``"adaptive"``: the average-linkage dendrogram cut per frame, at ``lower``
+            or at a merge height up to ``eps``, wherever the frame's silhouette is highest
+            (:func:`pick_adaptive_cut`; with ``eps <= lower``, average linkage at ``eps``).
+        lower, guard: ``method="adaptive"`` only (:data:`ADAPTIVE_LOWER`, :data:`ADAPTIVE_GUARD`).
 
     Returns:
         ``(N,)`` int64 labels in ``0..k-1`` by order of first appearance; people
@@ -307,6 +415,9 @@ def cluster(
     n = d.shape[0]
     if n <= 1:
         return np.zeros(n, dtype=np.int64)
+    if method == "adaptive":
+        low, g = _validate_adaptive(lower, guard)
+        return _adaptive_cluster(d, e, low, g)
     if method == "average":
         merged = linkage(squareform(d, checks=False), method="average")
         return _relabel(fcluster(merged, t=e, criterion="distance").astype(np.int64))
@@ -382,7 +493,8 @@ def stored_detector(gate: object, method: str | None = None) -> tuple[str, float
     "threshold"}``, written by ``mgpi groups choose-threshold``); otherwise, or when
     ``method="dbscan"`` is asked for, DBSCAN with the gate's stored ``eps`` (the paper's
     detector); ``"fformation"`` with no stored threshold gets the one chosen on wide simulated
-    scenes (:data:`~mgpi_agent.groups.fformation.FFORMATION_THRESHOLD`). Another method with
+    scenes (:data:`~mgpi_agent.groups.fformation.FFORMATION_THRESHOLD`), ``"adaptive"``
+    :data:`ADAPTIVE_THRESHOLD` (also chosen there). Another method with
     no stored threshold gets :data:`DEFAULT_GATE_EPS`.
     """
     metadata = getattr(gate, "metadata", None) or {}
@@ -395,6 +507,8 @@ def stored_detector(gate: object, method: str | None = None) -> tuple[str, float
         return method, float(stored["threshold"])
     if method == "fformation":
         return method, fformation.FFORMATION_THRESHOLD
+    if method == "adaptive":
+        return method, ADAPTIVE_THRESHOLD
     return method, _default_eps(gate) if method == "dbscan" else DEFAULT_GATE_EPS
 
 
@@ -439,8 +553,9 @@ def detect_groups(
         eps: the clustering threshold; ``None`` takes the one stored with the gate
             (:func:`stored_detector`).
         min_samples, backend: see :func:`cluster`.
-        method: ``"dbscan"`` (the paper's), ``"average"`` or ``"fformation"`` (the
-            F-formation detector, :mod:`mgpi_agent.groups.fformation`); ``None``: the gate's
+        method: ``"dbscan"`` (the paper's), ``"average"``, ``"fformation"`` (the
+            F-formation detector, :mod:`mgpi_agent.groups.fformation`) or ``"adaptive"``
+            (a cut per frame, :func:`cluster`); ``None``: the gate's
             stored default detector (the shipped gate: average linkage, its threshold chosen
             on simulated scenes), else DBSCAN.
 
@@ -473,7 +588,8 @@ class GroupDetector:
             :class:`NoDefaultGateError` if none is installed).
         eps: clustering threshold; ``None``: the gate's stored one (:func:`stored_detector`).
         min_samples, backend: see :func:`cluster`.
-        method: ``"dbscan"``, ``"average"`` or ``"fformation"``; ``None``: the gate's stored default.
+        method: ``"dbscan"``, ``"average"``, ``"fformation"`` or ``"adaptive"``; ``None``: the
+            gate's stored default.
 
     Use :meth:`from_pose_only` for the paper's pose-only baseline and :meth:`paper` for
     the paper's detector (DBSCAN).

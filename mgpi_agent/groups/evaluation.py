@@ -51,13 +51,18 @@ import numpy as np
 
 from mgpi_agent.groups import fformation
 from mgpi_agent.groups.detector import (
+    ADAPTIVE_GUARDS,
+    ADAPTIVE_LOWERS,
     GateFunction,
     Method,
+    adaptive_cuts,
     cluster,
     distance_function,
     labels_to_groups,
+    pick_adaptive_cut,
     pick_threshold,
     pose_distance_matrix,
+    silhouettes,
     sweep_thresholds,
 )
 from mgpi_agent.groups.frames import Frame, load_public_frames
@@ -78,6 +83,7 @@ __all__ = [
     "Frame",
     "OverTime",
     "RealScores",
+    "choose_adaptive",
     "choose_fformation",
     "eps_best_on_scored",
     "eps_best_per_set",
@@ -265,10 +271,10 @@ def _matrices(distance_fn: DistanceFn, frames: Iterable[Frame]) -> list[np.ndarr
 
 
 def _detected(matrices: Sequence[np.ndarray], frames: Sequence[Frame], eps: float,
-              method: Method = "dbscan") -> list[list[list]]:
+              method: Method = "dbscan", options: dict[str, float] | None = None) -> list[list[list]]:
     return [
         labels_to_groups(cluster(d, eps, backend="numpy", method=method, positions=f.positions,
-                                 orientations=f.orientations), f.person_ids)
+                                 orientations=f.orientations, **(options or {})), f.person_ids)
         for d, f in zip(matrices, frames, strict=True)
     ]
 
@@ -327,6 +333,52 @@ def choose_fformation(
     f1 = np.array([[f1_of(r, t) for t in cands] for r in fractions])
     row = int(np.flatnonzero(np.isclose(f1.max(axis=1), f1.max(), rtol=0.0, atol=1e-12))[0])
     return float(fractions[row]), pick_threshold(cands, f1[row]), f1
+
+
+def choose_adaptive(
+    distance_fn: DistanceFn,
+    frames: Sequence[Frame],
+    candidates: Sequence[float] = GATE_EPS_GRID,
+    lowers: Sequence[float] = ADAPTIVE_LOWERS,
+    guards: Sequence[float] = ADAPTIVE_GUARDS,
+) -> tuple[float, float, float, np.ndarray]:
+    """The adaptive cut's three parameters, label-free: ``(lower, guard, threshold, f1)``,
+    the best F1 (T=1) on simulated ``frames`` over every combination; ``f1`` has shape
+    ``(lowers, guards, candidates)``. Ties go to the first ``(lower, guard)`` in the given
+    order, then to :func:`~mgpi_agent.groups.detector.pick_threshold`.
+
+    Each frame's dendrogram cuts and their silhouettes are computed once; each combination
+    then picks among them exactly as :func:`~mgpi_agent.groups.detector.cluster` does
+    (``tests/test_group_adaptive.py`` checks the two agree).
+    """
+    cands = np.asarray(candidates, dtype=np.float64)
+    tables = []
+    for f in frames:
+        d = distance_fn(f.positions, f.orientations)
+        if d.shape[0] < 2:
+            tables.append(None)
+            continue
+        cuts, labels = adaptive_cuts(d, 0.0, np.inf)
+        tables.append((cuts, labels, silhouettes(d, labels)))
+    truth = [f.truth for f in frames]
+
+    def f1_of(lower: float, guard: float, upper: float) -> float:
+        detected = []
+        for f, table in zip(frames, tables, strict=True):
+            if table is None:
+                detected.append(labels_to_groups(np.zeros(len(f.person_ids), dtype=np.int64), f.person_ids))
+                continue
+            cuts, labels, scores = table
+            first = int(np.searchsorted(cuts, min(lower, upper), side="right")) - 1
+            last = int(np.searchsorted(cuts, upper, side="right"))
+            best = first + pick_adaptive_cut(scores[first:last], guard) if last - first > 1 else first
+            detected.append(labels_to_groups(labels[best], f.person_ids))
+        return score_frames(detected, truth, TOLERANCE_ALL).f1
+
+    f1 = np.array([[[f1_of(lo, g, t) for t in cands] for g in guards] for lo in lowers])
+    best = f1.max(axis=2)
+    row, col = np.argwhere(np.isclose(best, f1.max(), rtol=0.0, atol=1e-12))[0]
+    return float(lowers[row]), float(guards[col]), pick_threshold(cands, f1[row, col]), f1
 
 
 def _curves(
@@ -424,6 +476,7 @@ def score_real(
     eps: float | dict[str, float],
     matrices: dict[str, list[np.ndarray]] | None = None,
     method: Method = "dbscan",
+    options: dict[str, float] | None = None,
 ) -> RealScores:
     """P/R/F1 per data set and mean of data sets, at T=1 and T=2/3.
 
@@ -433,6 +486,8 @@ def score_real(
         eps: one radius, or one per data set.
         matrices: precomputed distance matrices (else computed and timed here).
         method: the clustering (:func:`~mgpi_agent.groups.detector.cluster`).
+        options: more keywords of :func:`~mgpi_agent.groups.detector.cluster` (the
+            adaptive cut's ``lower`` and ``guard``).
     """
     eps_per = {n: float(eps[n] if isinstance(eps, dict) else eps) for n in real}
     seconds = 0.0
@@ -440,7 +495,7 @@ def score_real(
         started = time.perf_counter()
         matrices = {n: _matrices(distance_fn, fr) for n, fr in real.items()}
         seconds = (time.perf_counter() - started) / max(1, sum(len(f) for f in real.values()))
-    detected = {n: _detected(matrices[n], real[n], eps_per[n], method) for n in real}
+    detected = {n: _detected(matrices[n], real[n], eps_per[n], method, options) for n in real}
     scores: dict[str, dict[str, GroupScores]] = {}
     for key, tol in TOLERANCES.items():
         per = {n: score_frames(detected[n], [f.truth for f in real[n]], tol) for n in real}
