@@ -16,9 +16,10 @@ again with the same ``DIR`` and options, so an interrupted run resumes):
    held-out layouts, the same env seeds for all, every statistic as mean +/- std over
    ``--rollout-seeds`` (:func:`mgpi_agent.rollout.closed_loop`; ``DIR/rollout.gif``
    side by side);
-6. ``kpm_map``: the learned gate around an agent (``DIR/kpm_map.png``);
+6. ``kpm_map``: the learned gate of the final policy (DAgger's last round; the MGpi run
+   with ``--dagger-rounds 0``) around an agent (``DIR/kpm_map.png``);
 7. ``groups``: group identification on simulated frames of the held-out layouts, with the
-   learned gate (DBSCAN eps chosen on simulated frames of the training layouts, no real
+   final policy's gate (DBSCAN eps chosen on simulated frames of the training layouts, no real
    labels) and the pose-only baseline (eps chosen the same way); with
    ``$SOCIAL_PARTY_DATA`` (or ``--data-dir``) also on the real data sets;
 8. ``report``: ``DIR/report.md`` and ``DIR/report.json`` (``closed_loop.expert``,
@@ -64,11 +65,13 @@ __all__ = ["PRESETS", "QuickstartConfig", "TINY", "add_run", "run_quickstart"]
 STEPS = ("demos", "train", "baselines", "dagger", "rollout", "kpm_map", "groups", "report")
 
 
-#: The main job's training: the ``small`` preset with J = 4 neighbour slots. A J = 4 network
-#: trains about twice as fast as J = 12 and clones as well (held-out mAP 0.838 against 0.816),
-#: which buys twelve DAgger rounds within the five minutes; at twelve rounds the two reach the
-#: same closed loop (docs/closed_loop.md, "The main job's J and rounds").
-MAIN_JOB_TRAINING = dataclasses.replace(SMALL, n_neighbours=4)
+#: The main job's training: the ``small`` preset with J = 4 neighbour slots and 32 GRU units.
+#: A J = 4 network trains about twice as fast as J = 12 and clones as well (held-out mAP 0.838
+#: against 0.816); 32 units instead of 64 make each training sample about twice as cheap
+#: again, which buys DAgger rounds of 100 000 samples instead of 25 000 within the five
+#: minutes: one talker 0.871 / 0.791 / 0.721 at training seeds 0 / 1 / 2 against 0.814 / 0.711
+#: / 0.709 (docs/closed_loop.md, "The main job's J, width and rounds").
+MAIN_JOB_TRAINING = dataclasses.replace(SMALL, n_neighbours=4, hidden_size=32)
 
 
 @dataclass(frozen=True)
@@ -101,8 +104,9 @@ class QuickstartConfig:
     dagger_epochs: int = 1
     """Epochs of each DAgger round's retraining."""
 
-    dagger_samples: int | None = 25_000
-    """Samples of each DAgger epoch (unset: the whole aggregate)."""
+    dagger_samples: int | None = 100_000
+    """Samples of each DAgger epoch (unset: the whole aggregate); the aggregate holds about
+    38 000 in round 1 and passes 100 000 from round 6 on."""
 
     dagger_steps: int = 150
     """Steps of each recorded DAgger episode (one per training layout and round)."""
@@ -396,11 +400,14 @@ def run_quickstart(
     payload["dagger"] = steps.run(4, "dagger", lambda: job.dagger(checkpoint))
     payload["closed_loop"] = steps.run(
         5, "rollout", lambda: job.rollouts(checkpoint, payload["dagger"]["checkpoint"], mgpi["test_layouts"]))
+    # the gate of the job's final policy: DAgger's rounds train it on about ten times BC's
+    # samples, and its groups are far better (docs/closed_loop.md, "The gate of the final policy")
+    final = payload["dagger"]["checkpoint"]
     payload |= {
-        "kpm_map": steps.run(6, "kpm_map", lambda: job.kpm_map(checkpoint)),
-        "groups": steps.run(7, "groups", lambda: _identify_groups(checkpoint, train_fold, test_fold, config,
+        "kpm_map": steps.run(6, "kpm_map", lambda: job.kpm_map(final), extra_key={"gate_of": "final policy"}),
+        "groups": steps.run(7, "groups", lambda: _identify_groups(final, train_fold, test_fold, config,
                                                                   job.out, job.data_dir),
-                            extra_key={"data_dir": job.data_dir}),
+                            extra_key={"data_dir": job.data_dir, "gate_of": "final policy"}),
     }
     # the report is always rewritten (cheap), so its wall time covers this invocation
     print(f"[{len(STEPS)}/{len(STEPS)}] report ...", flush=True)

@@ -113,7 +113,7 @@ def render_report(p: dict[str, Any]) -> str:
         "",
         *_closed_loop_lines(p),
         "",
-        "## Learned social attention (KPM gate)",
+        "## Learned social attention (KPM gate of the final policy)",
         "",
         f"Agent at the origin looking {k['agent_looks']}, neighbour facing back toward it. "
         f"K ranges over [{_f(k['k_min'])}, {_f(k['k_max'])}]; 1 m ahead {_f(k['k_1m_ahead'])}, "
@@ -129,7 +129,7 @@ def render_report(p: dict[str, Any]) -> str:
         "| detector | eps | P (T=1) | R (T=1) | F1 (T=1) | F1 (T=2/3) |",
         "|---|---|---|---|---|---|",
     ]
-    for key, name in (("kpm_gate", "KPM gate (learned)"), ("pose_only", "pose only")):
+    for key, name in (("kpm_gate", "KPM gate of the final policy"), ("pose_only", "pose only")):
         s = g[key]
         lines.append(f"| {name} | {s['eps']:g} | {_f(s['precision_t1'])} | {_f(s['recall_t1'])} | "
                      f"{_f(s['f1_t1'])} | {_f(s['f1_t23'])} |")
@@ -139,7 +139,7 @@ def render_report(p: dict[str, Any]) -> str:
     if g.get("real"):
         lines += ["", "### Real data sets", "", "| detector | T | " + " | ".join(
             n for n in g["real"]["kpm_gate"]["t1"]) + " |", "|---|---|" + "---|" * len(g["real"]["kpm_gate"]["t1"])]
-        for key, name in (("kpm_gate", "KPM gate (learned)"), ("pose_only", "pose only")):
+        for key, name in (("kpm_gate", "KPM gate of the final policy"), ("pose_only", "pose only")):
             for tname, tlabel in (("t1", "1"), ("t23", "2/3")):
                 cells = " | ".join(_f(v["f1"]) for v in g["real"][key][tname].values())
                 lines.append(f"| {name} | {tlabel} | {cells} |")

@@ -235,6 +235,10 @@ def test_run_tiny_writes_the_report(tmp_path: Path) -> None:
     assert len(payload["dagger"]["rounds"]) == 2  # BC and one DAgger round
     assert "| statistic | expert | BC | DAgger |" in report
     assert 0.0 <= payload["groups"]["kpm_gate"]["f1_t1"] <= 1.0
+    # groups and the KPM map use the final policy's gate (DAgger's last round), not BC's
+    final = payload["dagger"]["checkpoint"]
+    assert final != payload["mgpi"]["checkpoint"]
+    assert json.loads((out / "kpm_gate.json").read_text())["metadata"]["checkpoint"] == final
     # a second run reuses every finished step
     assert main(["run", "--tiny", "--out", str(out), "--no-progress"]) == 0
     assert json.loads((out / "report.json").read_text())["mgpi"] == payload["mgpi"]
