@@ -81,6 +81,9 @@ class TrainConfig:
     gaze_alignment: bool = False
     """Feed the neighbour encoder the two mutual-gaze cosines too (``ModelConfig.gaze_alignment``)."""
 
+    action_durations: bool = False
+    """Give the policy head everyone's time in their current action too (``ModelConfig.action_durations``)."""
+
     lr_schedule: str = field(default="constant", metadata=cli(choices=LR_SCHEDULES))
     """How the Adam step size runs over the run's optimizer steps: constant, or cosine (from
     --lr down to 0 at the last step; with cosine the number of epochs defines the run)."""

@@ -233,9 +233,12 @@ def _check_initial(path: str, config: DaggerConfig, rules: str) -> None:
     """``ValueError`` unless the given round-0 policy is the model, J, H, scenario and rule set of ``config``."""
     run = load_run(path)
     t = config.train
-    wanted = {"architecture": t.architecture, "hidden_size": t.hidden_size, "J": t.n_neighbours, "H": t.history,
-              "scenario": t.scenario, "rules": rules}
-    found = {"architecture": run.model_config.architecture, "hidden_size": run.model_config.hidden_size,
+    wanted = {"architecture": t.architecture, "hidden_size": t.hidden_size, "gaze_alignment": t.gaze_alignment,
+              "action_durations": t.action_durations, "J": t.n_neighbours, "H": t.history, "scenario": t.scenario,
+              "rules": rules}
+    model = run.model_config
+    found = {"architecture": model.architecture, "hidden_size": model.hidden_size,
+             "gaze_alignment": model.gaze_alignment, "action_durations": model.action_durations,
              "J": run.n_neighbours, "H": run.history, "scenario": run.spec.scenario, "rules": run.spec.rules}
     wrong = [f"{k} {found[k]!r} (this DAgger run: {wanted[k]!r})" for k in wanted if found[k] != wanted[k]]
     if wrong:

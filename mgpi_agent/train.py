@@ -131,7 +131,7 @@ def _split(config: TrainConfig, demo_set: DemoSet, fold: int | None) -> tuple[De
 
 def _new_state(config: TrainConfig, n_actions: int, device: torch.device) -> _State:
     model_config = ModelConfig(architecture=config.architecture, n_actions=n_actions, hidden_size=config.hidden_size,
-                               gaze_alignment=config.gaze_alignment)
+                               gaze_alignment=config.gaze_alignment, action_durations=config.action_durations)
     model = seeded_model(model_config, config.seed).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.learning_rate)
     return _State(model, model_config, optimizer, torch.Generator().manual_seed(config.seed))  # shuffles on the CPU

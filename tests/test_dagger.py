@@ -167,6 +167,10 @@ def test_an_initial_checkpoint_of_another_model_is_refused(tiny_demos: Path, bc_
     config = DaggerConfig(train=dataclasses.replace(TINY, n_neighbours=4), rounds=1)
     with pytest.raises(ValueError, match=r"J 12 \(this DAgger run: 4\)"):
         dagger(config, tiny_demos, tmp_path / "d", initial_checkpoint=bc_checkpoint)
+    # inputs that change the network's shape are checked too (a warm start could not load it)
+    config = DaggerConfig(train=dataclasses.replace(TINY, action_durations=True), rounds=1)
+    with pytest.raises(ValueError, match=r"action_durations False \(this DAgger run: True\)"):
+        dagger(config, tiny_demos, tmp_path / "e", initial_checkpoint=bc_checkpoint)
 
 
 def test_dagger_and_table_commands(tiny_demos: Path, bc_checkpoint: str, tmp_path: Path,

@@ -21,7 +21,7 @@ from mgpi_agent.models import (
     save_checkpoint,
 )
 from mgpi_agent.models.checkpoint import CHECKPOINT_FORMAT
-from mgpi_agent.models.networks import with_gaze_alignment
+from mgpi_agent.models.networks import action_durations, with_gaze_alignment
 from social_party_env.core.observation import Observation, ObservationLayout
 
 ALL_ARCHITECTURES = sorted(ARCHITECTURES)
@@ -29,7 +29,8 @@ NEIGHBOUR_ARCHITECTURES = ["eqpool", "histkpm", "mgpi", "nso", "socpool"]
 GATED_ARCHITECTURES = ["histkpm", "mgpi", "nso"]
 
 
-def small_config(architecture: str, n_actions: int = 6, gaze_alignment: bool = False) -> ModelConfig:
+def small_config(architecture: str, n_actions: int = 6, gaze_alignment: bool = False,
+                 durations: bool = False) -> ModelConfig:
     return ModelConfig(
         architecture=architecture,
         n_actions=n_actions,
@@ -37,6 +38,7 @@ def small_config(architecture: str, n_actions: int = 6, gaze_alignment: bool = F
         gate_hidden_size=8,
         policy_hidden_size=8,
         gaze_alignment=gaze_alignment,
+        action_durations=durations,
     )
 
 
@@ -142,13 +144,14 @@ def test_wrong_action_count_is_a_clear_error() -> None:
 # ----------------------------------------------------------------------------- masking, J, H
 
 
-@pytest.mark.parametrize("architecture,gaze_alignment",
-                         [(a, False) for a in ALL_ARCHITECTURES] + [("mgpi", True), ("histkpm", True)])
+@pytest.mark.parametrize("architecture,gaze_alignment,durations",
+                         [(a, False, False) for a in ALL_ARCHITECTURES] + [("mgpi", True, False), ("histkpm", True, False)]
+                         + [(a, False, True) for a in ("mgpi", "socpool", "sso")])
 @pytest.mark.parametrize("fill", ["garbage", "nan"])
-def test_padded_slots_change_nothing(architecture: str, fill: str, gaze_alignment: bool) -> None:
+def test_padded_slots_change_nothing(architecture: str, fill: str, gaze_alignment: bool, durations: bool) -> None:
     generator = torch.Generator().manual_seed(3)
     torch.manual_seed(3)
-    model = build_model(small_config(architecture, gaze_alignment=gaze_alignment))
+    model = build_model(small_config(architecture, gaze_alignment=gaze_alignment, durations=durations))
     observation = random_observation(generator, (16,), 4, 5, 6, real_probability=1.0)
     observation = observation._replace(mask=observation.mask.clone())
     observation.mask[0] = 0.0  # one sample with no neighbour at all
@@ -303,6 +306,36 @@ def test_gaze_alignment_is_kept_by_checkpoints_and_widens_only_the_encoder(tmp_p
             == 2 * 12 * H * 3 * h * 2)  # two more inputs of one GRU per neighbour
     with pytest.raises(ValueError, match="gaze_alignment"):
         ModelConfig(gaze_alignment=1)
+
+
+def test_action_durations_count_the_trailing_run_of_the_current_action() -> None:
+    eye = torch.eye(4)
+    histories = torch.stack([
+        eye[[0, 1, 1, 2, 2]],  # two trailing steps of action 2
+        eye[[3, 3, 3, 3, 3]],  # the whole window in action 3
+        eye[[1, 2, 1, 1, 0]],  # just changed to action 0
+        torch.zeros(5, 4),     # a padded slot
+    ])
+    expected = torch.stack([eye[2] * 2 / 5, eye[3] * 5 / 5, eye[0] * 1 / 5, torch.zeros(4)])
+    torch.testing.assert_close(action_durations(histories), expected)
+
+
+@pytest.mark.parametrize("architecture", ["mgpi", "socpool", "sso"])
+def test_action_durations_are_kept_by_checkpoints_and_reach_the_policy(tmp_path: Path, architecture: str) -> None:
+    config = small_config(architecture, durations=True)
+    model, plain = build_model(config), build_model(small_config(architecture))
+    cells = 16 if architecture == "socpool" else (0 if architecture == "sso" else 1)
+    assert model.policy[0].in_features == plain.policy[0].in_features + (cells + 1) * 6
+    loaded, loaded_config, _ = load_checkpoint(save_checkpoint(tmp_path / "model.pt", model, config, {}))
+    assert loaded_config.action_durations
+    observation = random_observation(torch.Generator().manual_seed(13), (5,), 3, 4, 6)
+    with torch.no_grad():
+        torch.testing.assert_close(loaded(observation), model(observation), rtol=0, atol=0)
+    H, p = 15, 8
+    assert (count_flops_per_sample(config, 12, H) - count_flops_per_sample(small_config(architecture), 12, H)
+            == 2 * (cells + 1) * 6 * p)  # the policy head's extra inputs
+    with pytest.raises(ValueError, match="action_durations"):
+        ModelConfig(action_durations="yes")
 
 
 # ----------------------------------------------------------------------------- FLOPs

@@ -74,9 +74,18 @@ class ModelConfig:
     computes poorly from raw vectors; who is addressed is one of them. Off: the paper's 4
     inputs. The KPM gate keeps the paper's 4 inputs either way."""
 
+    action_durations: bool = False
+    """Also give the policy head how long each person has been in their current action: for
+    the agent and for every neighbour, the one-hot current action scaled by the number of
+    trailing steps of the window in it, divided by H (``A`` numbers each; a neighbour's go
+    into its message before pooling). The same observation (no new information), a count a
+    GRU learns slowly; the expert's hand-over rules read it (turn over after 10-11 steps,
+    responding after 4-5, the longest talker keeping the floor). Off: the paper's network."""
+
     def __post_init__(self) -> None:
-        if not isinstance(self.gaze_alignment, bool):
-            raise ValueError(f"ModelConfig.gaze_alignment must be a bool, got {self.gaze_alignment!r}")
+        for name in ("gaze_alignment", "action_durations"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"ModelConfig.{name} must be a bool, got {getattr(self, name)!r}")
         if self.architecture not in ARCHITECTURES:
             raise ValueError(
                 f"unknown architecture {self.architecture!r}: expected one of {sorted(ARCHITECTURES)}"

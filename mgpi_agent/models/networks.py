@@ -63,6 +63,17 @@ def with_gaze_alignment(rel_gaze: torch.Tensor, rel_pos: torch.Tensor) -> torch.
     return torch.cat([rel_gaze, rel_pos, looks_at_me, i_look_at_it], dim=-1)
 
 
+def action_durations(actions: torch.Tensor) -> torch.Tensor:
+    """``(..., A)``: the last step's one-hot action of ``(..., H, A)`` one-hot histories, scaled
+    by the number of trailing steps in that action over ``H`` (in ``(0, 1]``; zeros for an
+    all-zero history, a padded slot)."""
+    history = actions.shape[-2]
+    current = actions[..., -1:, :]
+    same = (actions * current).sum(dim=-1)  # (..., H): 1 where the step's action is the last one
+    run = torch.cumprod(same.flip(-1), dim=-1).sum(dim=-1, keepdim=True)  # trailing run length
+    return current.squeeze(-2) * run / history
+
+
 #: How each architecture pools its neighbours' messages (``None``: it has no neighbour branch).
 POOLING: dict[str, str | None] = {
     "mgpi": "kpm",
@@ -134,6 +145,8 @@ class ConversationPolicy(nn.Module):
             self.nonverbal_encoder = nn.GRU(encoder_nonverbal_features(config), hidden, batch_first=True)
             self.conversational_encoder = nn.GRU(n_actions, hidden, batch_first=True)
             message_size = 2 * hidden
+        if self.pooling is not None and config.action_durations:
+            message_size += n_actions
         if self.pooling is not None:
             n_cells = config.socpool_grid**2 if self.pooling == "grid" else 1
             policy_inputs += n_cells * message_size
@@ -146,7 +159,7 @@ class ConversationPolicy(nn.Module):
             )
         if self.has_self_memory:
             self.self_encoder = nn.GRU(n_actions, hidden, batch_first=True)
-            policy_inputs += hidden
+            policy_inputs += hidden + (n_actions if config.action_durations else 0)
         self.policy = nn.Sequential(
             nn.Linear(policy_inputs, config.policy_hidden_size),
             nn.ELU(),
@@ -201,9 +214,10 @@ class ConversationPolicy(nn.Module):
         if self.pooling is not None:
             features.append(self._pooled_neighbour_message(observation, neighbour_index))
         if self.self_encoder is not None:
-            features.append(
-                last_hidden_state(self.self_encoder, own_actions.reshape(-1, history, n_actions))
-            )
+            own = own_actions.reshape(-1, history, n_actions)
+            features.append(last_hidden_state(self.self_encoder, own))
+            if self.config.action_durations:
+                features.append(action_durations(own))
         logits = self.policy(torch.cat(features, dim=-1))
         return logits.reshape(*batch_shape, n_actions)
 
@@ -235,6 +249,9 @@ class ConversationPolicy(nn.Module):
         if neighbour_index is not None and self.joint_encoder is None:
             shared = self._shared_conversational_messages(observation.own_actions, neighbour_index)
         messages = self._neighbour_messages(nonverbal, neighbour_actions, is_real, shared)  # (B, J, 2h)
+        if self.config.action_durations:  # padded slots zeroed: garbage (even NaN) must not reach the output
+            durations = torch.where(is_real[..., None], action_durations(neighbour_actions), 0.0)
+            messages = torch.cat([messages, durations], dim=-1)
 
         # current step only; padded slots are zeroed so that garbage (even NaN) in
         # them can reach neither the output nor the gradients
@@ -375,12 +392,14 @@ def count_flops_per_sample(config: ModelConfig, n_neighbours: int, history: int)
             gru_multiply_adds(encoder_nonverbal_features(config)) + gru_multiply_adds(n_actions)
         )
         policy_inputs += (config.socpool_grid**2 if pooling == "grid" else 1) * 2 * hidden
+    if pooling is not None and config.action_durations:
+        policy_inputs += (config.socpool_grid**2 if pooling == "grid" else 1) * n_actions
     if pooling == "kpm":
         gate_hidden = config.gate_hidden_size
         multiply_adds += n_neighbours * (NONVERBAL_FEATURES * gate_hidden + gate_hidden)
     if HAS_SELF_MEMORY[config.architecture]:
         multiply_adds += gru_multiply_adds(n_actions)
-        policy_inputs += hidden
+        policy_inputs += hidden + (n_actions if config.action_durations else 0)
     multiply_adds += (
         policy_inputs * config.policy_hidden_size + config.policy_hidden_size * n_actions
     )
