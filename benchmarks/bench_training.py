@@ -1,6 +1,7 @@
 """Training and inference speed of MGpi (J=12, H=15), against torch.matmul on the same machine.
 
     python benchmarks/bench_training.py [--device cpu|cuda] [--batches 4] [--threads N]
+    python benchmarks/bench_training.py --main-job --batches 60 --threads 1 --scenario static
 
 Prints a Markdown table: training samples/s (window building + forward + backward +
 Adam) with the conversational encoder shared per person (the default path) and per
@@ -97,6 +98,24 @@ def time_inference(model, device, calls: int = 200) -> float:
     return calls * flat.shape[0] / (time.perf_counter() - start)
 
 
+def main_job_widths(demos, device, batches: int) -> None:
+    """Training samples/s at the main job's shape (J = 4, batch 128, ``mgpi run``) for 64 and
+    32 GRU units, and their ratio: why the main job's 32 units buy four times the DAgger
+    samples in about the time (docs/closed_loop.md, "The main job's J, width and rounds")."""
+    dataset = WindowDataset(demos, n_neighbours=4, history=15, device=device)
+    rates = {}
+    for hidden in (64, 32):
+        torch.manual_seed(0)
+        model = build_model(ModelConfig(architecture="mgpi", n_actions=dataset.n_actions, hidden_size=hidden)).to(device)
+        rates[hidden], _ = time_training(model, dataset, 128, batches, True, device)
+    print("MGpi at the main job's shape: J=4, H=15, batch 128\n")
+    print("| GRU units | training samples/s |")
+    print("|---|---|")
+    for hidden, rate in rates.items():
+        print(f"| {hidden} | {rate:,.0f} |")
+    print(f"| 32 against 64 | {rates[32] / rates[64]:.2f}x |")
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
@@ -104,12 +123,17 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--batches", type=int, default=4, help="timed batches per row")
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
     parser.add_argument("--scenario", default="dynamic", choices=["static", "dynamic"])
+    parser.add_argument("--main-job", action="store_true",
+                        help="only the main job's shape (J=4, batch 128) at 64 and 32 GRU units")
     args = parser.parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)
     device = torch.device(args.device)
     with tempfile.TemporaryDirectory() as folder:
         demos = demo_set(Path(folder), args.scenario)
+    if args.main_job:
+        main_job_widths(demos, device, args.batches)
+        return
     dataset = WindowDataset(demos, n_neighbours=12, history=15, device=device)
     config = ModelConfig(architecture="mgpi", n_actions=dataset.n_actions)
     torch.manual_seed(0)
