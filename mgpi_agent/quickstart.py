@@ -69,8 +69,10 @@ STEPS = ("demos", "train", "baselines", "dagger", "rollout", "kpm_map", "groups"
 #: A J = 4 network trains about twice as fast as J = 12 and clones as well (held-out mAP 0.838
 #: against 0.816); 32 units instead of 64 make each training sample about twice as cheap
 #: again, which buys DAgger rounds of 100 000 samples instead of 25 000 within the five
-#: minutes: one talker 0.871 / 0.791 / 0.721 at training seeds 0 / 1 / 2 against 0.814 / 0.711
-#: / 0.709 (docs/closed_loop.md, "The main job's J, width and rounds").
+#: minutes: on the job's two reported layouts one talker 0.871 / 0.791 / 0.721 at training seeds
+#: 0 / 1 / 2 against 0.814 / 0.711 / 0.709; over all held-out layouts and four seeds a smaller
+#: gain, 0.730 against 0.719, with less silence (docs/closed_loop.md, "The main job's J, width
+#: and rounds").
 MAIN_JOB_TRAINING = dataclasses.replace(SMALL, n_neighbours=4, hidden_size=32)
 
 
