@@ -155,8 +155,17 @@ JOB_SET = ("train.architecture", "train.out_dir", "train.checkpoint_every", "tra
            "train.split_seed")
 
 
+#: Options that only one step reads, so that changing them reruns that step alone (e.g.
+#: ``mgpi run --rollout-episodes 8`` on a finished folder rolls out again, nothing else).
+STEP_ONLY_OPTIONS: dict[str, tuple[str, ...]] = {
+    "rollout": ("rollout_episodes", "rollout_seeds", "rollout_steps", "video_steps"),
+    "groups": ("group_frame_every",),
+}
+
+
 class _Steps:
-    """Finished steps as JSON files under ``DIR/steps``, keyed by the config that made them."""
+    """Finished steps as JSON files under ``DIR/steps``, keyed by the options that made them
+    (all of them, less those only another step reads: :data:`STEP_ONLY_OPTIONS`)."""
 
     def __init__(self, out: Path, config: QuickstartConfig) -> None:
         self.folder = out / "steps"
@@ -164,11 +173,15 @@ class _Steps:
         self.config = config.to_dict()
         self.timings: dict[str, float] = {}
 
+    def _options(self, name: str) -> dict[str, Any]:
+        others = {option for step, options in STEP_ONLY_OPTIONS.items() if step != name for option in options}
+        return {k: v for k, v in self.config.items() if k not in others}
+
     def run(
         self, index: int, name: str, work: Callable[[], dict[str, Any]], extra_key: Any = None
     ) -> dict[str, Any]:
         path = self.folder / f"{name}.json"
-        key = {"config": self.config, "extra": extra_key}
+        key = {"config": self._options(name), "extra": extra_key}
         label = f"[{index}/{len(STEPS)}] {name}"
         if path.is_file():
             try:

@@ -244,6 +244,22 @@ def test_run_tiny_writes_the_report(tmp_path: Path) -> None:
     assert json.loads((out / "report.json").read_text())["mgpi"] == payload["mgpi"]
 
 
+def test_run_with_other_rollout_options_rolls_out_again_and_nothing_else(tmp_path: Path,
+                                                                        capsys: pytest.CaptureFixture) -> None:
+    out = tmp_path / "quick"
+    assert main(["run", "--tiny", "--out", str(out), "--no-progress"]) == 0
+    first = json.loads((out / "report.json").read_text())
+    capsys.readouterr()
+    assert main(["run", "--tiny", "--out", str(out), "--no-progress", "--rollout-episodes", "2"]) == 0
+    printed = capsys.readouterr().out
+    for step in ("demos", "train_early", "train", "baselines", "dagger", "kpm_map", "groups"):
+        assert f"] {step}: done before, reused" in printed, step
+    assert "] rollout: done before" not in printed
+    second = json.loads((out / "report.json").read_text())
+    assert second["closed_loop"]["episodes"] == 2 and first["closed_loop"]["episodes"] == 1
+    assert second["dagger"] == first["dagger"] and second["mgpi"] == first["mgpi"]
+
+
 def test_run_with_a_decaying_step_size_trains_the_early_mgpi_apart(tmp_path: Path) -> None:
     # a cosine run's epochs define it: the 1-epoch MGpi cannot be continued to 2 epochs
     out = tmp_path / "cosine"
