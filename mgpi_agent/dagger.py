@@ -69,7 +69,7 @@ from mgpi_agent.metrics import evaluate
 from mgpi_agent.policy import MGpiPolicy
 from mgpi_agent.recorder import record_episode
 from mgpi_agent.run import load_run
-from mgpi_agent.train import train
+from mgpi_agent.train import model_config_of, train
 from social_party_env._io import write_json
 from social_party_env.core.params import WorldParams
 
@@ -233,13 +233,11 @@ def _check_initial(path: str, config: DaggerConfig, rules: str) -> None:
     """``ValueError`` unless the given round-0 policy is the model, J, H, scenario and rule set of ``config``."""
     run = load_run(path)
     t = config.train
-    wanted = {"architecture": t.architecture, "hidden_size": t.hidden_size, "gaze_alignment": t.gaze_alignment,
-              "action_durations": t.action_durations, "J": t.n_neighbours, "H": t.history, "scenario": t.scenario,
-              "rules": rules}
-    model = run.model_config
-    found = {"architecture": model.architecture, "hidden_size": model.hidden_size,
-             "gaze_alignment": model.gaze_alignment, "action_durations": model.action_durations,
-             "J": run.n_neighbours, "H": run.history, "scenario": run.spec.scenario, "rules": run.spec.rules}
+    # the network as a run of this config builds it (train.model_config_of), field by field
+    wanted = dataclasses.asdict(model_config_of(t, run.model_config.n_actions))
+    found = dataclasses.asdict(run.model_config)
+    wanted.update(J=t.n_neighbours, H=t.history, scenario=t.scenario, rules=rules)
+    found.update(J=run.n_neighbours, H=run.history, scenario=run.spec.scenario, rules=run.spec.rules)
     wrong = [f"{k} {found[k]!r} (this DAgger run: {wanted[k]!r})" for k in wanted if found[k] != wanted[k]]
     if wrong:
         raise ValueError(f"--initial-checkpoint {path} is another model: {', '.join(wrong)}")

@@ -45,7 +45,7 @@ from social_party_env._io import write_json, write_text
 from social_party_env.core.observation import ObservationLayout
 
 __all__ = ["CHECKPOINT_NAME", "LOG_NAME", "RESULT_NAME", "TrainConfig", "TrainResult", "final_weights",
-           "finished_result", "result_summary", "seeded_model", "set_learning_rate", "train"]
+           "finished_result", "model_config_of", "result_summary", "seeded_model", "set_learning_rate", "train"]
 
 CHECKPOINT_NAME = "checkpoint.pt"
 LOG_NAME = "log.jsonl"
@@ -129,9 +129,14 @@ def _split(config: TrainConfig, demo_set: DemoSet, fold: int | None) -> tuple[De
     return folds[fold], folds[1 - fold]
 
 
+def model_config_of(config: TrainConfig, n_actions: int) -> ModelConfig:
+    """The network a run of ``config`` trains (for ``n_actions`` actions)."""
+    return ModelConfig(architecture=config.architecture, n_actions=n_actions, hidden_size=config.hidden_size,
+                       gaze_alignment=config.gaze_alignment, action_durations=config.action_durations)
+
+
 def _new_state(config: TrainConfig, n_actions: int, device: torch.device) -> _State:
-    model_config = ModelConfig(architecture=config.architecture, n_actions=n_actions, hidden_size=config.hidden_size,
-                               gaze_alignment=config.gaze_alignment, action_durations=config.action_durations)
+    model_config = model_config_of(config, n_actions)
     model = seeded_model(model_config, config.seed).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.learning_rate)
     return _State(model, model_config, optimizer, torch.Generator().manual_seed(config.seed))  # shuffles on the CPU
