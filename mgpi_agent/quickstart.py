@@ -419,10 +419,10 @@ def run_quickstart(
     # samples, and its groups are far better (docs/closed_loop.md, "The gate of the final policy")
     final = payload["dagger"]["checkpoint"]
     payload |= {
-        "kpm_map": steps.run(6, "kpm_map", lambda: job.kpm_map(final), extra_key={"gate_of": "final policy"}),
+        "kpm_map": steps.run(6, "kpm_map", lambda: job.kpm_map(final)),
         "groups": steps.run(7, "groups", lambda: _identify_groups(final, train_fold, test_fold, config,
                                                                   job.out, job.data_dir),
-                            extra_key={"data_dir": job.data_dir, "gate_of": "final policy"}),
+                            extra_key={"data_dir": job.data_dir}),
     }
     # the report is always rewritten (cheap), so its wall time covers this invocation
     print(f"[{len(STEPS)}/{len(STEPS)}] report ...", flush=True)
