@@ -76,6 +76,10 @@ def _closed_loop_lines(p: dict[str, Any]) -> list[str]:
     return lines
 
 
+#: The group step's detectors, as the report names them.
+DETECTOR_NAMES = {"kpm_gate": "KPM gate of the final policy", "pose_only": "pose only"}
+
+
 def render_report(p: dict[str, Any]) -> str:
     """``report.md`` from the payload of :func:`run_quickstart`."""
     c = {**p["config"]["train"], **p["config"]}  # the job's options and its training options
@@ -129,7 +133,7 @@ def render_report(p: dict[str, Any]) -> str:
         "| detector | eps | P (T=1) | R (T=1) | F1 (T=1) | F1 (T=2/3) |",
         "|---|---|---|---|---|---|",
     ]
-    for key, name in (("kpm_gate", "KPM gate of the final policy"), ("pose_only", "pose only")):
+    for key, name in DETECTOR_NAMES.items():
         s = g[key]
         lines.append(f"| {name} | {s['eps']:g} | {_f(s['precision_t1'])} | {_f(s['recall_t1'])} | "
                      f"{_f(s['f1_t1'])} | {_f(s['f1_t23'])} |")
@@ -139,7 +143,7 @@ def render_report(p: dict[str, Any]) -> str:
     if g.get("real"):
         lines += ["", "### Real data sets", "", "| detector | T | " + " | ".join(
             n for n in g["real"]["kpm_gate"]["t1"]) + " |", "|---|---|" + "---|" * len(g["real"]["kpm_gate"]["t1"])]
-        for key, name in (("kpm_gate", "KPM gate of the final policy"), ("pose_only", "pose only")):
+        for key, name in DETECTOR_NAMES.items():
             for tname, tlabel in (("t1", "1"), ("t23", "2/3")):
                 cells = " | ".join(_f(v["f1"]) for v in g["real"][key][tname].values())
                 lines.append(f"| {name} | {tlabel} | {cells} |")

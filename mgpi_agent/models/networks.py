@@ -384,6 +384,7 @@ def count_flops_per_sample(config: ModelConfig, n_neighbours: int, history: int)
 
     multiply_adds = 0
     policy_inputs = 0
+    n_cells = config.socpool_grid**2 if pooling == "grid" else 1
     if pooling is not None and config.architecture in JOINT_SOCIAL_STM:
         multiply_adds += n_neighbours * gru_multiply_adds(encoder_nonverbal_features(config) + n_actions)
         policy_inputs += hidden
@@ -391,9 +392,9 @@ def count_flops_per_sample(config: ModelConfig, n_neighbours: int, history: int)
         multiply_adds += n_neighbours * (
             gru_multiply_adds(encoder_nonverbal_features(config)) + gru_multiply_adds(n_actions)
         )
-        policy_inputs += (config.socpool_grid**2 if pooling == "grid" else 1) * 2 * hidden
+        policy_inputs += n_cells * 2 * hidden
     if pooling is not None and config.action_durations:
-        policy_inputs += (config.socpool_grid**2 if pooling == "grid" else 1) * n_actions
+        policy_inputs += n_cells * n_actions
     if pooling == "kpm":
         gate_hidden = config.gate_hidden_size
         multiply_adds += n_neighbours * (NONVERBAL_FEATURES * gate_hidden + gate_hidden)
