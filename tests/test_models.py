@@ -273,6 +273,15 @@ def test_architectures_without_gate_say_so(architecture: str) -> None:
         model.kpm_gate(torch.zeros(3, 2), torch.zeros(3, 2))
 
 
+def reloaded(tmp_path: Path, model: torch.nn.Module, config: ModelConfig, seed: int) -> ModelConfig:
+    """Save and load ``model``; assert the loaded one computes the same logits; its config."""
+    loaded, loaded_config, _ = load_checkpoint(save_checkpoint(tmp_path / "model.pt", model, config, {}))
+    observation = random_observation(torch.Generator().manual_seed(seed), (5,), 3, 4, 6)
+    with torch.no_grad():
+        torch.testing.assert_close(loaded(observation), model(observation), rtol=0, atol=0)
+    return loaded_config
+
+
 def test_gaze_alignment_gives_the_mutual_gaze_cosines() -> None:
     # in my frame (my gaze +x): a neighbour ahead looking back at me, one to my left looking
     # away along +x, one behind me looking at me from 2 m, and a padded slot (all zeros)
@@ -296,11 +305,7 @@ def test_gaze_alignment_is_kept_by_checkpoints_and_widens_only_the_encoder(tmp_p
     assert encoder.input_size == (build_model(plain).joint_encoder.input_size if architecture == "histkpm"
                                   else 4) + 2
     assert model.gate[0].in_features == 4  # the gate keeps the paper's inputs
-    loaded, loaded_config, _ = load_checkpoint(save_checkpoint(tmp_path / "model.pt", model, config, {}))
-    assert loaded_config.gaze_alignment
-    observation = random_observation(torch.Generator().manual_seed(12), (5,), 3, 4, 6)
-    with torch.no_grad():
-        torch.testing.assert_close(loaded(observation), model(observation), rtol=0, atol=0)
+    assert reloaded(tmp_path, model, config, seed=12).gaze_alignment
     H, h = 15, 8
     assert (count_flops_per_sample(config, 12, H) - count_flops_per_sample(plain, 12, H)
             == 2 * 12 * H * 3 * h * 2)  # two more inputs of one GRU per neighbour
@@ -326,11 +331,7 @@ def test_action_durations_are_kept_by_checkpoints_and_reach_the_policy(tmp_path:
     model, plain = build_model(config), build_model(small_config(architecture))
     cells = 16 if architecture == "socpool" else (0 if architecture == "sso" else 1)
     assert model.policy[0].in_features == plain.policy[0].in_features + (cells + 1) * 6
-    loaded, loaded_config, _ = load_checkpoint(save_checkpoint(tmp_path / "model.pt", model, config, {}))
-    assert loaded_config.action_durations
-    observation = random_observation(torch.Generator().manual_seed(13), (5,), 3, 4, 6)
-    with torch.no_grad():
-        torch.testing.assert_close(loaded(observation), model(observation), rtol=0, atol=0)
+    assert reloaded(tmp_path, model, config, seed=13).action_durations
     H, p = 15, 8
     assert (count_flops_per_sample(config, 12, H) - count_flops_per_sample(small_config(architecture), 12, H)
             == 2 * (cells + 1) * 6 * p)  # the policy head's extra inputs
