@@ -22,6 +22,7 @@ from collections.abc import Callable
 import numpy as np
 import torch
 from stable_baselines3 import PPO
+from stable_baselines3.common.logger import Logger
 
 from social_party_env import social_party_v0
 from social_party_env.sb3_tools import supersuit_vec_env
@@ -54,6 +55,7 @@ def time_ppo(vec, timesteps: int) -> float:
         kwargs = {"rollout_buffer_class": PresentSlotsRolloutBuffer, "rollout_buffer_kwargs": {"vec_env": vec}}
     model = PPO("MlpPolicy", vec, n_steps=16, batch_size=16 * vec.num_envs // 4, n_epochs=1, seed=0,
                 policy_kwargs={"net_arch": [128, 128]}, device="cpu", **kwargs)
+    model.set_logger(Logger(folder=None, output_formats=[]))  # no empty SB3 log folder in /tmp
     start = time.perf_counter()  # learning only: building PPO (and its first imports) is not timed
     model.learn(total_timesteps=timesteps)
     return model.num_timesteps / (time.perf_counter() - start)

@@ -89,6 +89,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, float]:
     """Train, evaluate, plot; returns the numbers it prints."""
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.logger import Logger
 
     from social_party_env.sb3_vec_env import PresentSlotsRolloutBuffer
 
@@ -138,6 +139,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, float]:
         device="cpu",
         verbose=0,
     )
+    model.set_logger(Logger(folder=None, output_formats=[]))  # this script prints its own progress; no empty log folder in /tmp
     callback = PresentReward()
     model.learn(total_timesteps=args.timesteps, callback=callback)
     train_s = time.perf_counter() - start

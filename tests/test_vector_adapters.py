@@ -111,6 +111,7 @@ def test_sb3_attributes_methods_and_bad_input(sb3_vec_env) -> None:
 
 def test_sb3_ppo_trains_on_present_slots_only(sb3_vec_env) -> None:
     from stable_baselines3 import PPO
+    from stable_baselines3.common.logger import Logger
 
     from social_party_env.sb3_vec_env import PresentSlotsRolloutBuffer, evaluate_present
 
@@ -118,6 +119,7 @@ def test_sb3_ppo_trains_on_present_slots_only(sb3_vec_env) -> None:
     model = PPO("MlpPolicy", vec, n_steps=6, batch_size=42, n_epochs=1, seed=0, device="cpu",
                 rollout_buffer_class=PresentSlotsRolloutBuffer, rollout_buffer_kwargs={"vec_env": vec},
                 policy_kwargs={"net_arch": [16]})
+    model.set_logger(Logger(folder=None, output_formats=[]))  # no empty SB3 log folder in /tmp
     model.learn(total_timesteps=2 * 6 * vec.num_envs)
     buffer = model.rollout_buffer
     present = buffer.swap_and_flatten(buffer.present)[:, 0]

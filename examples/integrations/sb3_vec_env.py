@@ -1,6 +1,7 @@
 """Stable-Baselines3 on the native vector env (docs/integrations.md, "The native adapters")."""
 
 from stable_baselines3 import PPO
+from stable_baselines3.common.logger import Logger
 
 from social_party_env.sb3_vec_env import PresentSlotsRolloutBuffer, evaluate_present, sb3_vec_env
 
@@ -12,6 +13,7 @@ if __name__ == "__main__":
         rollout_buffer_class=PresentSlotsRolloutBuffer,  # empty slots out of the losses
         rollout_buffer_kwargs={"vec_env": vec},
     )
+    model.set_logger(Logger(folder=None, output_formats=[]))  # SB3 would leave an empty log folder in /tmp
     model.learn(total_timesteps=1_792)
     print(vec.get_attr("n_actions", indices=[0, 14]))  # one value per slot: [6, 6]
     # SB3's evaluate_policy would average empty slots (reward 0) in; this skips them
