@@ -183,6 +183,7 @@ class _Steps:
         path = self.folder / f"{name}.json"
         key = {"config": self._options(name), "extra": extra_key}
         label = f"[{index}/{len(STEPS)}] {name}"
+        saved: dict[str, Any] = {}
         if path.is_file():
             try:
                 saved = json.loads(path.read_text())
@@ -194,12 +195,42 @@ class _Steps:
                 return saved["result"]
         print(f"{label} ...", flush=True)
         started = time.perf_counter()
-        result = work()
+        try:
+            result = work()
+        except ValueError as error:
+            if not isinstance(saved.get("key"), dict):
+                raise
+            # the step ran before with other options (or under another version of the job),
+            # and what it left in the folder refuses them: say which options moved
+            changed = _changed_options(saved["key"], key) or "none of the options, the step's inputs"
+            raise ValueError(
+                f"{self.folder.parent} holds the step {name!r} made with other options ({changed}), and "
+                f"its outputs refuse these: use another --out, the same options, or remove the folder "
+                f"to start over ({error})") from error
         seconds = time.perf_counter() - started
         self.timings[name] = seconds
         write_json(path, {"key": key, "seconds": seconds, "result": result})
         print(f"{label}: {seconds:.1f} s", flush=True)
         return result
+
+
+def _changed_options(before: dict[str, Any], now: dict[str, Any]) -> str:
+    """``"a.b: x there, y now; c: new since"``: the options in which two step keys differ."""
+    def flat(value: Any, prefix: str = "") -> dict[str, Any]:
+        if not isinstance(value, dict):
+            return {prefix: value}
+        out: dict[str, Any] = {}
+        for k, v in value.items():
+            out.update(flat(v, f"{prefix}.{k}" if prefix else str(k)))
+        return out
+
+    old, new = flat(before.get("config", {})), flat(now.get("config", {}))
+    parts = [f"{name}: {old[name]!r} there, {new[name]!r} now" for name in sorted(old.keys() & new.keys())
+             if old[name] != new[name]]
+    parts += [f"{name}: new since" for name in sorted(new.keys() - old.keys())]
+    parts += [f"{name}: no longer read by this step" for name in sorted(old.keys() - new.keys())]
+    shown = "; ".join(parts[:3])
+    return shown + (f"; {len(parts) - 3} more" if len(parts) > 3 else "")
 
 
 def _scalar_metrics(metrics: dict[str, Any]) -> dict[str, Any]:

@@ -258,6 +258,15 @@ def test_run_with_other_rollout_options_rolls_out_again_and_nothing_else(tmp_pat
     second = json.loads((out / "report.json").read_text())
     assert second["closed_loop"]["episodes"] == 2 and first["closed_loop"]["episodes"] == 1
     assert second["dagger"] == first["dagger"] and second["mgpi"] == first["mgpi"]
+    # another training option: the job names the step and the options that moved, not only the
+    # run folder's own refusal, and the folder stays as it was for its own options
+    capsys.readouterr()
+    assert main(["run", "--tiny", "--out", str(out), "--no-progress", "--rollout-episodes", "2", "--lr", "0.002"]) == 2
+    error = capsys.readouterr().err
+    assert f"{out} holds the step 'train_early' made with other options" in error
+    assert "train.learning_rate: 0.005 there, 0.002 now" in error and "Traceback" not in error
+    assert main(["run", "--tiny", "--out", str(out), "--no-progress", "--rollout-episodes", "2"]) == 0
+    assert json.loads((out / "report.json").read_text())["closed_loop"] == second["closed_loop"]
 
 
 def test_run_with_a_decaying_step_size_trains_the_early_mgpi_apart(tmp_path: Path) -> None:
