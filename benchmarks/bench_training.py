@@ -98,22 +98,28 @@ def time_inference(model, device, calls: int = 200) -> float:
     return calls * flat.shape[0] / (time.perf_counter() - start)
 
 
-def main_job_widths(demos, device, batches: int) -> None:
-    """Training samples/s at the main job's shape (J = 4, batch 128, ``mgpi run``) for 64 and
-    32 GRU units, and their ratio: why the main job's 32 units buy four times the DAgger
-    samples in about the time (docs/closed_loop.md, "The main job's J, width and rounds")."""
-    dataset = WindowDataset(demos, n_neighbours=4, history=15, device=device)
+def main_job_shapes(demos, device, batches: int) -> None:
+    """Training samples/s at the main job's shape (batch 128, ``mgpi run``) for J = 4 and the
+    job's J, at 64 and 32 GRU units, against J = 4 with 64 units in the same run: why the main
+    job's 32 units buy its J and its DAgger samples in the five minutes (docs/closed_loop.md,
+    "The main job's J, width and rounds")."""
+    from mgpi_agent.quickstart import MAIN_JOB_TRAINING
+
+    shapes = [(4, 64), (4, 32)]
+    if MAIN_JOB_TRAINING.n_neighbours != 4:
+        shapes += [(MAIN_JOB_TRAINING.n_neighbours, 64), (MAIN_JOB_TRAINING.n_neighbours, 32)]
     rates = {}
-    for hidden in (64, 32):
+    for n_neighbours, hidden in shapes:
+        dataset = WindowDataset(demos, n_neighbours=n_neighbours, history=15, device=device)
         torch.manual_seed(0)
         model = build_model(ModelConfig(architecture="mgpi", n_actions=dataset.n_actions, hidden_size=hidden)).to(device)
-        rates[hidden], _ = time_training(model, dataset, 128, batches, True, device)
-    print("MGpi at the main job's shape: J=4, H=15, batch 128\n")
-    print("| GRU units | training samples/s |")
-    print("|---|---|")
-    for hidden, rate in rates.items():
-        print(f"| {hidden} | {rate:,.0f} |")
-    print(f"| 32 against 64 | {rates[32] / rates[64]:.2f}x |")
+        rates[n_neighbours, hidden], _ = time_training(model, dataset, 128, batches, True, device)
+    print(f"MGpi at the main job's shape: H=15, batch 128 (the job: J={MAIN_JOB_TRAINING.n_neighbours}, "
+          f"{MAIN_JOB_TRAINING.hidden_size} units)\n")
+    print("| J | GRU units | training samples/s | against J=4, 64 units |")
+    print("|---|---|---|---|")
+    for (n_neighbours, hidden), rate in rates.items():
+        print(f"| {n_neighbours} | {hidden} | {rate:,.0f} | {rate / rates[4, 64]:.2f}x |")
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -124,7 +130,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
     parser.add_argument("--scenario", default="dynamic", choices=["static", "dynamic"])
     parser.add_argument("--main-job", action="store_true",
-                        help="only the main job's shape (J=4, batch 128) at 64 and 32 GRU units")
+                        help="only the main job's shape (batch 128): J=4 and the job's J at 64 and 32 GRU units")
     args = parser.parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -132,7 +138,7 @@ def main(argv: list[str] | None = None) -> None:
     with tempfile.TemporaryDirectory() as folder:
         demos = demo_set(Path(folder), args.scenario)
     if args.main_job:
-        main_job_widths(demos, device, args.batches)
+        main_job_shapes(demos, device, args.batches)
         return
     dataset = WindowDataset(demos, n_neighbours=12, history=15, device=device)
     config = ModelConfig(architecture="mgpi", n_actions=dataset.n_actions)

@@ -13,7 +13,8 @@ again with the same ``DIR`` and options, so an interrupted run resumes):
    roll out the policy mixed with the expert on the training layouts, label every state
    with the expert, aggregate, retrain warm-started;
 5. ``rollout``: the expert, behaviour cloning (the MGpi run) and DAgger in closed loop on
-   held-out layouts, the same env seeds for all, every statistic as mean +/- std over
+   every held-out layout (``--rollout-episodes``, one layout after another), the same env
+   seeds for all, every statistic as mean +/- std over
    ``--rollout-seeds`` (:func:`mgpi_agent.rollout.closed_loop`; ``DIR/rollout.gif``
    side by side);
 6. ``kpm_map``: the learned gate of the final policy (DAgger's last round; the MGpi run
@@ -25,12 +26,10 @@ again with the same ``DIR`` and options, so an interrupted run resumes):
 8. ``report``: ``DIR/report.md`` and ``DIR/report.json`` (``closed_loop.expert``,
    ``closed_loop.bc``, ``closed_loop.dagger``).
 
-Wall time measured on this project's 2-core CPU (torch CPU, ``OMP_NUM_THREADS=1``), while
-other jobs shared the machine (load average about 4): ``mgpi run --out outputs/quickstart``
-took 197 s end to end (demonstrations 3 s, MGpi 98 s, baselines 67 s, rollout 9 s, KPM map
-0.2 s, groups 17 s) before the DAgger stage; with it, at load average about 8, 618 s wall
-and 249 s of CPU time (docs/closed_loop.md, "Time"). Rerunning it reuses the finished
-steps; ``mgpi run --tiny`` takes about 10 s.
+Wall time on this project's 2-core CPU, otherwise idle: ``mgpi run --out outputs/quickstart``
+took 279 s end to end (MGpi 24 s, baselines 16 s, DAgger 205 s, closed loop 27 s, groups
+3 s; docs/closed_loop.md, "Time"). Rerunning it reuses the finished steps; ``mgpi run
+--tiny`` takes about 10 s.
 """
 
 from __future__ import annotations
@@ -65,15 +64,14 @@ __all__ = ["PRESETS", "QuickstartConfig", "TINY", "add_run", "run_quickstart"]
 STEPS = ("demos", "train", "baselines", "dagger", "rollout", "kpm_map", "groups", "report")
 
 
-#: The main job's training: the ``small`` preset with J = 4 neighbour slots and 32 GRU units.
-#: A J = 4 network trains about twice as fast as J = 12 and clones as well (held-out mAP 0.838
-#: against 0.816); 32 units instead of 64 make each training sample about twice as cheap
-#: again, which buys DAgger rounds of 100 000 samples instead of 25 000 within the five
-#: minutes: on the job's two reported layouts one talker 0.871 / 0.791 / 0.721 at training seeds
-#: 0 / 1 / 2 against 0.814 / 0.711 / 0.709; over all held-out layouts and four seeds a smaller
-#: gain, 0.730 against 0.719, with less silence (docs/closed_loop.md, "The main job's J, width
-#: and rounds").
-MAIN_JOB_TRAINING = dataclasses.replace(SMALL, n_neighbours=4, hidden_size=32)
+#: The main job's training: the ``small`` preset with J = 6 neighbour slots and 32 GRU units.
+#: Six slots hold a guest's whole group for 98 % of the guests of the procedural layouts
+#: (four: 86 %; a guest who cannot see a talking group mate cannot yield to it), and 32 units
+#: instead of 64 make each training sample about half as dear, which buys DAgger rounds of
+#: 75 000 samples within the five minutes. Over all eight held-out layouts, training seeds
+#: 0-3, DAgger's one talker 0.779 against 0.741 at J = 4 (docs/closed_loop.md, "The main
+#: job's J, width and rounds").
+MAIN_JOB_TRAINING = dataclasses.replace(SMALL, n_neighbours=6, hidden_size=32)
 
 
 @dataclass(frozen=True)
@@ -97,7 +95,7 @@ class QuickstartConfig:
 
     dagger_rounds: int = 12
     """DAgger rounds after behaviour cloning (0: no DAgger stage beyond the BC policy); twelve
-    at J = 4 fit the five minutes of the main job, and rounds are what the closed loop needs
+    at J = 6 fit the five minutes of the main job, and rounds are what the closed loop needs
     (docs/closed_loop.md)."""
 
     dagger_beta_decay: float = 0.5
@@ -106,9 +104,9 @@ class QuickstartConfig:
     dagger_epochs: int = 1
     """Epochs of each DAgger round's retraining."""
 
-    dagger_samples: int | None = 100_000
+    dagger_samples: int | None = 75_000
     """Samples of each DAgger epoch (unset: the whole aggregate); the aggregate holds about
-    38 000 in round 1 and passes 100 000 from round 6 on."""
+    38 000 in round 1 and passes 75 000 from round 4 on."""
 
     dagger_steps: int = 150
     """Steps of each recorded DAgger episode (one per training layout and round)."""
@@ -116,14 +114,15 @@ class QuickstartConfig:
     dagger_soft_labels: bool = True
     """DAgger rounds train on the expert's whole distribution (soft labels)."""
 
-    rollout_episodes: int = 2
-    """Closed-loop episodes per seed of the expert, BC and DAgger."""
+    rollout_episodes: int = 8
+    """Closed-loop episodes per seed of the expert, BC and DAgger, one per held-out layout in
+    turn (eight: each of the eight held-out layouts once)."""
 
     rollout_seeds: int = 2
     """Root seeds of the closed-loop table (mean +/- std over them)."""
 
-    rollout_steps: int = 300
-    """Steps per rollout episode."""
+    rollout_steps: int = 150
+    """Steps per rollout episode (150: about fourteen turns)."""
 
     video_steps: int = 120
     """Steps of the side-by-side rollout GIF."""
@@ -156,7 +155,7 @@ JOB_SET = ("train.architecture", "train.out_dir", "train.checkpoint_every", "tra
 
 
 #: Options that only one step reads, so that changing them reruns that step alone (e.g.
-#: ``mgpi run --rollout-episodes 8`` on a finished folder rolls out again, nothing else).
+#: ``mgpi run --rollout-steps 300`` on a finished folder rolls out again, nothing else).
 STEP_ONLY_OPTIONS: dict[str, tuple[str, ...]] = {
     "rollout": ("rollout_episodes", "rollout_seeds", "rollout_steps", "video_steps"),
     "groups": ("group_frame_every",),
