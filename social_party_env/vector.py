@@ -289,4 +289,11 @@ def _torch_device(device: Any):
         import torch
     except ImportError as error:
         raise ImportError("vector_env(backend='torch') needs PyTorch: pip install torch") from error
-    return torch.device(device if device is not None else "cpu")
+    try:
+        resolved = torch.device(device if device is not None else "cpu")
+    except (RuntimeError, TypeError) as error:
+        raise ValueError(f"vector_env(device={device!r}): not a torch device ({error}); use 'cpu' or 'cuda'") from error
+    if resolved.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"vector_env(device={device!r}): this torch ({torch.__version__}) sees no CUDA device "
+                         "(torch.cuda.is_available() is False): use device='cpu', or a CUDA build of torch on a GPU")
+    return resolved

@@ -121,6 +121,15 @@ def test_torch_cuda_backend_equals_numpy() -> None:
         obs_c, _, _, _, info_c = cuda_env.step(info_c["expert_action"])
 
 
+def test_a_device_torch_cannot_use_is_a_clear_error() -> None:
+    torch = pytest.importorskip("torch")
+    with pytest.raises(ValueError, match="not a torch device"):
+        social_party_v0.vector_env(2, backend="torch", device="tpu")
+    if not torch.cuda.is_available():  # at construction, naming the fix, not torch's assertion at reset
+        with pytest.raises(ValueError, match=r"sees no CUDA device .* use device='cpu'"):
+            social_party_v0.vector_env(2, backend="torch", device="cuda")
+
+
 def test_resetting_some_parties_restarts_them_as_parallel_env_reset_does() -> None:
     vector = social_party_v0.vector_env(3, max_cycles=50)
     observations, info = vector.reset(seed=8)
