@@ -19,9 +19,11 @@ frames of 6, 12, 20 and 50 people standing in small facing groups:
 - references measured in the same run: a bare ``DBSCAN(metric="precomputed").fit``
   on the same matrices, and the pose-only baseline end to end, with ratios.
 
-By default the gate is the SHIPPED default KPM gate
+By default the gate is the SHIPPED KPM gate
 (``mgpi_agent/weights/kpm_gate_default.json``, a :class:`~mgpi_agent.groups.gate.NumpyKPMGate`
-trained by ``mgpi groups train-default``) with the eps stored in its metadata.
+trained by ``mgpi groups train-default``) with the eps stored in its metadata, and the
+``default detect_groups`` column is the package's default detector itself (``detect_groups``
+with no gate: the gate ensemble of ``kpm_gate_ensemble.json``, average linkage).
 ``--gate module:attr`` plugs in any other :class:`~mgpi_agent.groups.detector.GateFunction`
 (or a factory of one), ``--gate PATH.json`` a gate file, ``--gate standin`` the
 NumPy stand-in gate below.
@@ -68,13 +70,13 @@ def load_gate(spec: str | None) -> tuple[GateFunction, str]:
         from mgpi_agent.groups.detector import resolve_default_gate
         from mgpi_agent.groups.gate import DEFAULT_GATE_PATH
 
-        return resolve_default_gate(), f"shipped default KPM gate ({DEFAULT_GATE_PATH.name}, NumpyKPMGate)"
+        return resolve_default_gate("dbscan"), f"shipped KPM gate ({DEFAULT_GATE_PATH.name}, NumpyKPMGate)"
     if spec == "standin":
         return standin_gate, "NumPy stand-in gate (benchmarks.bench_detect_groups.standin_gate)"
     if spec.endswith(".json"):
-        from mgpi_agent.groups.gate import NumpyKPMGate
+        from mgpi_agent.groups.gate import load_gate as load_gate_file
 
-        return NumpyKPMGate.load(spec), f"KPM gate file {spec}"
+        return load_gate_file(spec), f"KPM gate file {spec}"
     module_name, _, attr = spec.partition(":")
     if not attr:
         raise SystemExit(f"--gate must look like module:attr, got {spec!r}")
@@ -145,7 +147,7 @@ def bench_size(
         ms(lambda k: cluster(mats[k], args.eps, backend="numpy")),
         ms(lambda k: cluster(mats[k], threshold, method="average")),
         ms(lambda k: detect_groups(*frames[k], gate, args.eps, backend="numpy", method="dbscan")),
-        ms(lambda k: detect_groups(*frames[k], gate)),
+        ms(lambda k: detect_groups(*frames[k], gate if args.gate else None)),  # no --gate: the package default
         ms(lambda k: detect_groups(*frames[k], context, 0.5, method="average")) if context else float("nan"),
         ms(lambda k: fformation_linkage(gate_distance_matrix(*frames[k], gate), *frames[k], 0.98, 0.4)),
         ms(lambda k: detect_groups(*frames[k], gate, method="fformation")),
@@ -202,7 +204,8 @@ def main(argv: list[str] | None = None) -> None:
     print(
         "Clustering columns exclude the gate; 'distances' includes the gate call; the detect columns "
         "are whole calls (validation, distances, clustering). The pose-only baseline uses the "
-        "sklearn backend; 'default detect_groups' uses the gate's stored default detector."
+        "sklearn backend; 'default detect_groups' is the package's default detector (the gate ensemble, "
+        "average linkage) without --gate, and the gate's stored default detector with it."
     )
 
 

@@ -36,18 +36,20 @@ AGENT_LOOKS_WORDS = {"right": "+x", "left": "-x", "+x": "+x", "-x": "-x"}
 
 
 def load_gate(checkpoint: str | os.PathLike[str] | None = None, gate: str | os.PathLike[str] | None = None) -> Any:
-    """A :class:`~mgpi_agent.groups.gate.NumpyKPMGate` from a checkpoint or a gate JSON file.
+    """A :class:`~mgpi_agent.groups.gate.NumpyKPMGate` from a checkpoint, or a gate (or gate
+    ensemble) JSON file.
 
     Raises:
         ValueError: neither or both given, or the checkpoint's architecture has no KPM gate.
         FileNotFoundError: no such file.
     """
+    from mgpi_agent.groups import gate as gate_files
     from mgpi_agent.groups.gate import NumpyKPMGate
 
     if (checkpoint is None) == (gate is None):
         raise ValueError("give exactly one of a checkpoint (--checkpoint) or a gate JSON file (--gate)")
     if gate is not None:
-        return NumpyKPMGate.load(gate)
+        return gate_files.load_gate(gate)
     run = load_run(checkpoint)
     try:
         return NumpyKPMGate.from_model(run.model, {"checkpoint": str(checkpoint),

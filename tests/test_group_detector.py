@@ -20,6 +20,7 @@ from mgpi_agent.groups.detector import (
     labels_to_groups,
     pose_distance_matrix,
 )
+from mgpi_agent.groups.gate import NumpyKPMGate
 from mgpi_agent.groups.gcff_reference import find_reference_dir, load_gcff_reference
 from mgpi_agent.groups.metric import TOLERANCE_ALL, TOLERANCE_TWO_THIRDS, score_frames
 
@@ -229,6 +230,7 @@ def test_invalid_cluster_arguments() -> None:
 
 def test_no_default_gate_is_a_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(gate_module, "default_gate", lambda: None)
+    monkeypatch.setattr(gate_module, "default_detector_gate", lambda: None)
     pos, ori = ring(3, 0.5)
     with pytest.raises(NoDefaultGateError, match="no default gate weights are installed"):
         detect_groups(pos, ori)
@@ -236,11 +238,16 @@ def test_no_default_gate_is_a_clear_error(monkeypatch: pytest.MonkeyPatch) -> No
         GroupDetector()
 
 
-def test_default_gate_hook_is_used(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(gate_module, "default_gate", lambda: toy_gate)
+def test_default_gate_hooks_are_used(monkeypatch: pytest.MonkeyPatch) -> None:
+    # the default detector's gate when no method is asked for, the shipped single gate otherwise
+    other = NumpyKPMGate(np.zeros((2, 4)), np.zeros(2), np.zeros((1, 2)), np.zeros(1))
+    monkeypatch.setattr(gate_module, "default_detector_gate", lambda: toy_gate)
+    monkeypatch.setattr(gate_module, "default_gate", lambda: other)
     pos, ori = ring(3, 0.5)
     assert detect_groups(pos, ori).tolist() == [0, 0, 0]
     assert GroupDetector().gate is toy_gate
+    assert GroupDetector(method="average").gate is other  # toy_gate stores no average-linkage detector
+    assert GroupDetector.paper().gate is other
 
 
 def test_detect_groups_is_importable_from_the_package() -> None:

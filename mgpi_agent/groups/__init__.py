@@ -7,6 +7,6 @@ see ``docs/groups.md``.
 from __future__ import annotations
 
 from mgpi_agent.groups.detector import GroupDetector, detect_groups
-from mgpi_agent.groups.gate import NumpyKPMGate, default_gate
+from mgpi_agent.groups.gate import GateEnsemble, NumpyKPMGate, default_gate, load_gate
 
-__all__ = ["GroupDetector", "NumpyKPMGate", "default_gate", "detect_groups"]
+__all__ = ["GateEnsemble", "GroupDetector", "NumpyKPMGate", "default_gate", "detect_groups", "load_gate"]

@@ -9,6 +9,7 @@ Actions:
   frames (upper bounds).
 - ``mgpi groups convert MAT OUT``: a ``.mat`` folder as ``people.csv`` + ``groups.csv``.
 - ``mgpi groups choose-threshold``: store a gate's default detector (label-free).
+- ``mgpi groups ensemble GATE GATE ... --out FILE``: one gate file averaging several gates.
 - ``mgpi groups levers --work DIR``: each lever of a transferring detector, measured.
 - ``mgpi groups table --work DIR``: the three training protocols x scenarios x seeds,
   cached in DIR (a rerun resumes), written as Markdown.
@@ -115,12 +116,14 @@ def _check_unique_ids(ids: list[Any], path: Path) -> None:
 # --------------------------------------------------------------------------- gates
 
 
-def _load_gate(spec: str, quantisation_aware: bool = False) -> Any:
-    """``default`` -> the shipped gate, ``pose-only`` -> None, else a gate or context JSON file;
-    ``quantisation_aware`` wraps a gate in :class:`~mgpi_agent.groups.fformation.QuantisationAwareGate`."""
+def _load_gate(spec: str, quantisation_aware: bool = False, method: str | None = None) -> Any:
+    """``default`` -> the shipped gate for ``method`` (:func:`~mgpi_agent.groups.detector.resolve_default_gate`:
+    the default detector's ensemble, or the single shipped gate for another method),
+    ``pose-only`` -> None, else a gate, gate ensemble or context JSON file; ``quantisation_aware``
+    wraps a gate in :class:`~mgpi_agent.groups.fformation.QuantisationAwareGate`."""
     from mgpi_agent.groups.detector import resolve_default_gate
     from mgpi_agent.groups.fformation import QuantisationAwareGate
-    from mgpi_agent.groups.gate import NumpyKPMGate
+    from mgpi_agent.groups.gate import load_gate
     from mgpi_agent.groups.transfer import CONTEXT_FILE_FORMAT, ContextScorer
 
     if spec == "pose-only":
@@ -132,14 +135,14 @@ def _load_gate(spec: str, quantisation_aware: bool = False) -> Any:
         if quantisation_aware:
             raise ValueError(f"{spec}: --quantisation-aware applies to a KPM gate, not a context scorer")
         return ContextScorer.load(path)
-    gate = resolve_default_gate() if spec == "default" else NumpyKPMGate.load(path)
+    gate = resolve_default_gate(method) if spec == "default" else load_gate(path)
     return QuantisationAwareGate(gate) if quantisation_aware else gate
 
 
 def _add_gate_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gate", default="default",
-                        help="'default' (the shipped gate), 'pose-only', or a gate (or context scorer) "
-                        "JSON file")
+                        help="'default' (the shipped gate), 'pose-only', or a gate (a gate ensemble, or a "
+                        "context scorer) JSON file")
     parser.add_argument("--method", choices=CLUSTERINGS, default=None,
                         help="clustering: DBSCAN (the paper's), average linkage, or fformation (average "
                         "distances merging only into groups with an empty o-space, quantisation-aware "
@@ -158,7 +161,7 @@ def run_detect(args: argparse.Namespace) -> int:
     from mgpi_agent.groups.detector import DEFAULT_POSE_EPS, GroupDetector
 
     positions, orientations, ids = read_scene(args.scene)
-    gate = _load_gate(args.gate, args.quantisation_aware)
+    gate = _load_gate(args.gate, args.quantisation_aware, args.method)
     if gate is None:
         detector = GroupDetector.from_pose_only(args.eps if args.eps is not None else DEFAULT_POSE_EPS)
     else:
@@ -246,7 +249,7 @@ def run_score(args: argparse.Namespace) -> int:
     from mgpi_agent.groups import evaluation as ev
     from mgpi_agent.groups.detector import stored_detector
 
-    gate = _load_gate(args.gate, args.quantisation_aware)
+    gate = _load_gate(args.gate, args.quantisation_aware, args.method)
     args.method = "dbscan" if gate is None else stored_detector(gate, args.method)[0]
     real, labels = _scored_sets(args)
     info: dict[str, Any] = {"gate": args.gate, "method": args.method, "protocol_eps": args.protocol_eps,
@@ -535,14 +538,19 @@ def _add_train_default(actions: argparse._SubParsersAction) -> None:
 
 def run_choose_threshold(args: argparse.Namespace) -> int:
     from mgpi_agent.groups import evaluation as ev
-    from mgpi_agent.groups.gate import DEFAULT_GATE_PATH, NumpyKPMGate
+    from mgpi_agent.groups.gate import DEFAULT_GATE_PATH, GateEnsemble, NumpyKPMGate
     from mgpi_agent.groups.transfer import THRESHOLD_SEED, threshold_frames
 
     if args.replace_shipped == (args.out is not None):
         raise ValueError("give exactly one of --out FILE or --replace-shipped")
-    gate = _load_gate(args.gate)
-    if not isinstance(gate, NumpyKPMGate):
-        raise ValueError("choose-threshold stores the detector in a KPM gate file: --gate default or a gate JSON")
+    # 'default' here is the shipped single gate, the file --replace-shipped rewrites
+    gate = _load_gate(args.gate, method="dbscan")
+    if args.replace_shipped and not isinstance(gate, NumpyKPMGate):
+        raise ValueError("--replace-shipped rewrites the shipped single gate: give it a KPM gate, not an ensemble "
+                         "(store an ensemble's detector with --out FILE)")
+    if not isinstance(gate, NumpyKPMGate | GateEnsemble):
+        raise ValueError("choose-threshold stores the detector in a KPM gate file: --gate default, a gate or a "
+                         "gate ensemble JSON")
     frames = threshold_frames(args.threshold_scenes)
     extra: dict[str, Any] = {}
     if args.method == "fformation":
@@ -599,6 +607,35 @@ def _choose_adaptive(gate: Any, frames: list[Any]) -> tuple[float, dict[str, Any
     return threshold, {"lower": lower, "guard": guard, "f1": f1[row, col]}
 
 
+def run_ensemble(args: argparse.Namespace) -> int:
+    from mgpi_agent.groups.gate import GateEnsemble, NumpyKPMGate
+
+    members = [_load_gate(spec, method="dbscan") for spec in args.gates]  # 'default': the shipped single gate
+    for spec, gate in zip(args.gates, members, strict=True):
+        if not isinstance(gate, NumpyKPMGate):
+            raise ValueError(f"{spec}: an ensemble's members are KPM gate files (not an ensemble or a context scorer)")
+    if len(members) < 2:
+        raise ValueError(f"an ensemble needs two or more gates, got {len(members)}")
+    command = "mgpi groups ensemble " + shlex.join([*args.gates, "--out", str(args.out)])
+    metadata = {"members": list(args.gates), "command": command,
+                "protocol": "the mean of label-free gates; choose its detector with `mgpi groups choose-threshold`"}
+    out = GateEnsemble(tuple(members), metadata).save(args.out)
+    print(f"wrote {out}: the mean of {len(members)} gates (no default detector yet: "
+          f"mgpi groups choose-threshold --gate {out} --out FILE)")
+    return 0
+
+
+def _add_ensemble(actions: argparse._SubParsersAction) -> None:
+    ensemble = actions.add_parser(
+        "ensemble", formatter_class=Formatter, help="one gate file that averages several gates",
+        description="Write a gate ensemble: K(g, l) is the mean of the gates' outputs, so its distances are the "
+        "mean of theirs. Use it as any gate (--gate FILE); store its detector with choose-threshold.",
+    )
+    ensemble.add_argument("gates", nargs="+", help="KPM gate JSON files, or 'default' (the shipped single gate)")
+    ensemble.add_argument("--out", required=True, help="ensemble JSON file to write")
+    ensemble.set_defaults(func=run_ensemble)
+
+
 def _add_choose_threshold(actions: argparse._SubParsersAction) -> None:
     choose = actions.add_parser(
         "choose-threshold", formatter_class=Formatter, help="store a gate's default detector (label-free)",
@@ -606,7 +643,8 @@ def _add_choose_threshold(actions: argparse._SubParsersAction) -> None:
         "(label-free: nothing real is read) and store it, with the method, as the gate's default "
         "detector (used by detect_groups and `groups detect` when no --eps/--method is given).",
     )
-    choose.add_argument("--gate", default="default", help="'default' (the shipped gate) or a gate JSON file")
+    choose.add_argument("--gate", default="default", help="'default' (the shipped single gate, which "
+                        "--replace-shipped rewrites), or a gate or gate-ensemble JSON file")
     choose.add_argument("--method", choices=CLUSTERINGS, default="average",
                         help="clustering (fformation: chooses its o-space fraction with the threshold; "
                         "adaptive: its lower bound and guard)")
@@ -673,3 +711,4 @@ def add_groups(subparsers: argparse._SubParsersAction) -> None:
     _add_train_default(actions)
     _add_levers(actions)
     _add_choose_threshold(actions)
+    _add_ensemble(actions)

@@ -464,13 +464,22 @@ def labels_to_groups(
 # --------------------------------------------------------------------------- detection
 
 
-def resolve_default_gate() -> GateFunction:
-    """The shipped default gate (:func:`mgpi_agent.groups.gate.default_gate`).
+def resolve_default_gate(method: str | None = None) -> GateFunction:
+    """The shipped gate a detector uses when given none.
+
+    With no ``method`` or the default detector's own (average linkage), the default
+    detector's gate (:func:`mgpi_agent.groups.gate.default_detector_gate`: the gate
+    ensemble); with another method (DBSCAN, the paper's; ``"fformation"``; ``"adaptive"``)
+    the shipped gate (:func:`mgpi_agent.groups.gate.default_gate`), with which their stored
+    eps and thresholds were chosen.
 
     Raises:
         NoDefaultGateError: no default gate weights are installed.
     """
-    gate = gate_module.default_gate()
+    gate = gate_module.default_detector_gate()
+    stored = (getattr(gate, "metadata", None) or {}).get("default_detector") or {}
+    if method is not None and method != stored.get("method"):
+        gate = gate_module.default_gate()
     if gate is None:
         raise NoDefaultGateError(
             f"no default gate weights are installed ({gate_module.DEFAULT_GATE_PATH} is missing): "
@@ -571,7 +580,7 @@ def detect_groups(
         _validate_eps(DEFAULT_GATE_EPS if eps is None else eps, min_samples)
         return np.zeros(pos.shape[0], dtype=np.int64)
     if gate is None:
-        gate = resolve_default_gate()
+        gate = resolve_default_gate(method)
     method, stored = stored_detector(gate, method)
     eps = stored if eps is None else eps
     _validate_eps(eps, min_samples)
@@ -610,7 +619,7 @@ class GroupDetector:
         self.backend: Backend = backend
         self.pose_only = bool(_pose_only)
         self.gate: GateFunction | None = (
-            None if self.pose_only else (gate if gate is not None else resolve_default_gate())
+            None if self.pose_only else (gate if gate is not None else resolve_default_gate(method))
         )
         if self.pose_only:
             method = method or "dbscan"

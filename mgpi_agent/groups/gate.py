@@ -86,10 +86,9 @@ class NumpyKPMGate:
             self.hidden_weight, self.hidden_bias, self.output_weight, self.output_bias, {**self.metadata, **updates}
         )
 
-    def save(self, path: str | os.PathLike) -> Path:
-        """Write the gate as JSON, atomically."""
-        path = Path(path)
-        payload = {
+    def to_payload(self) -> dict[str, Any]:
+        """The gate file's JSON object."""
+        return {
             "format": GATE_FILE_FORMAT,
             "version": GATE_FILE_VERSION,
             "hidden_weight": self.hidden_weight.tolist(),
@@ -98,22 +97,11 @@ class NumpyKPMGate:
             "output_bias": self.output_bias.tolist(),
             "metadata": self.metadata,
         }
-        write_text(path, json.dumps(payload, indent=1))
-        return path
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> NumpyKPMGate:
-        path = Path(path)
-        try:
-            payload = json.loads(path.read_text())
-        except FileNotFoundError:
-            raise
-        except (OSError, ValueError) as error:
-            raise ValueError(f"{path}: not a readable KPM gate file ({error})") from error
-        if not isinstance(payload, dict) or payload.get("format") != GATE_FILE_FORMAT:
-            raise ValueError(f"{path}: not a KPM gate file (format {GATE_FILE_FORMAT!r} expected)")
-        if payload.get("version") != GATE_FILE_VERSION:
-            raise ValueError(f"{path}: gate file version {payload.get('version')!r}, this code reads {GATE_FILE_VERSION}")
+    def from_payload(cls, payload: Any, where: str) -> NumpyKPMGate:
+        """The gate of a gate file's JSON object (``where`` names it in errors)."""
+        _check_format(payload, GATE_FILE_FORMAT, where)
         try:
             return cls(
                 np.array(payload["hidden_weight"]),
@@ -123,7 +111,94 @@ class NumpyKPMGate:
                 dict(payload.get("metadata", {})),
             )
         except KeyError as error:
-            raise ValueError(f"{path}: gate file lacks field {error}") from error
+            raise ValueError(f"{where}: gate file lacks field {error}") from error
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write the gate as JSON, atomically."""
+        path = Path(path)
+        write_text(path, json.dumps(self.to_payload(), indent=1))
+        return path
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> NumpyKPMGate:
+        return cls.from_payload(_read_json(path), str(path))
+
+
+ENSEMBLE_FILE_FORMAT = "social-party-kpm-gate-ensemble"
+
+
+@dataclass(frozen=True)
+class GateEnsemble:
+    """The mean of several KPM gates: ``K(g, l) = mean_k K_k(g, l)``.
+
+    The distance ``D(n, j)`` is linear in the gate, so the ensemble's distances are the mean
+    of its members' and every detector (DBSCAN, average linkage, the F-formation detector,
+    the adaptive cut) takes it as it takes one gate. Gates trained under other rules or seeds
+    err on different pairs; the mean keeps what they agree on.
+
+    Attributes:
+        members: the gates, each with its own metadata (how it was trained).
+        metadata: the ensemble's (its default detector, the command that built it).
+    """
+
+    members: tuple[NumpyKPMGate, ...]
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        members = tuple(self.members)
+        if len(members) < 2 or not all(isinstance(m, NumpyKPMGate) for m in members):
+            raise ValueError(f"GateEnsemble needs two or more NumpyKPMGate members, got {len(members)}")
+        object.__setattr__(self, "members", members)
+
+    def __call__(self, rel_gaze: np.ndarray, rel_pos: np.ndarray) -> np.ndarray:
+        """Mean gate weight ``(...)`` of the members."""
+        return sum(member(rel_gaze, rel_pos) for member in self.members) / len(self.members)
+
+    def with_metadata(self, **updates: Any) -> GateEnsemble:
+        return GateEnsemble(self.members, {**self.metadata, **updates})
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write the ensemble as JSON (its members' gate files inside), atomically."""
+        path = Path(path)
+        payload = {"format": ENSEMBLE_FILE_FORMAT, "version": GATE_FILE_VERSION,
+                   "members": [m.to_payload() for m in self.members], "metadata": self.metadata}
+        write_text(path, json.dumps(payload, indent=1))
+        return path
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> GateEnsemble:
+        payload = _read_json(path)
+        _check_format(payload, ENSEMBLE_FILE_FORMAT, str(path))
+        members = payload.get("members")
+        if not isinstance(members, list):
+            raise ValueError(f"{path}: gate ensemble file lacks its list of members")
+        return cls(tuple(NumpyKPMGate.from_payload(m, f"{path}, member {k}") for k, m in enumerate(members)),
+                   dict(payload.get("metadata", {})))
+
+
+def load_gate(path: str | os.PathLike) -> NumpyKPMGate | GateEnsemble:
+    """A gate file: one KPM gate or an ensemble of them (by its ``format``)."""
+    payload = _read_json(path)
+    if isinstance(payload, dict) and payload.get("format") == ENSEMBLE_FILE_FORMAT:
+        return GateEnsemble.load(path)
+    return NumpyKPMGate.from_payload(payload, str(path))
+
+
+def _read_json(path: str | os.PathLike) -> Any:
+    path = Path(path)
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise
+    except (OSError, ValueError) as error:
+        raise ValueError(f"{path}: not a readable KPM gate file ({error})") from error
+
+
+def _check_format(payload: Any, expected: str, where: str) -> None:
+    if not isinstance(payload, dict) or payload.get("format") != expected:
+        raise ValueError(f"{where}: not a KPM gate file (format {expected!r} expected)")
+    if payload.get("version") != GATE_FILE_VERSION:
+        raise ValueError(f"{where}: gate file version {payload.get('version')!r}, this code reads {GATE_FILE_VERSION}")
 
 
 #: Where the shipped default gate lives (trained by ``mgpi groups train-default`` under the
@@ -134,9 +209,26 @@ DEFAULT_GATE_PATH = Path(__file__).resolve().parents[1] / "weights" / "kpm_gate_
 ATTENTIVE_GATE_PATH = DEFAULT_GATE_PATH.with_name("kpm_gate_attentive.json")
 
 
+#: The default detector's gate: the mean of the shipped gate and v0.1's (``mgpi groups
+#: ensemble``), with average linkage at the threshold chosen on wide simulated scenes; chosen
+#: among single gates and ensembles by that F1 (label-free; docs/groups.md, "Gate ensembles").
+ENSEMBLE_GATE_PATH = DEFAULT_GATE_PATH.with_name("kpm_gate_ensemble.json")
+
+
 @lru_cache(maxsize=1)
 def default_gate() -> NumpyKPMGate | None:
-    """The shipped KPM gate (label-free protocol), or ``None`` if no weights are installed."""
+    """The shipped KPM gate (label-free protocol), or ``None`` if no weights are installed:
+    the paper's detector's gate (DBSCAN with its stored eps) and the options' (F-formation,
+    adaptive cut)."""
     if not DEFAULT_GATE_PATH.exists():
         return None
     return NumpyKPMGate.load(DEFAULT_GATE_PATH)
+
+
+@lru_cache(maxsize=1)
+def default_detector_gate() -> GateEnsemble | NumpyKPMGate | None:
+    """The default detector's gate (:data:`ENSEMBLE_GATE_PATH`), else the shipped gate, else
+    ``None``."""
+    if not ENSEMBLE_GATE_PATH.exists():
+        return default_gate()
+    return load_gate(ENSEMBLE_GATE_PATH)
