@@ -79,10 +79,14 @@ def test_bad_ensembles_are_clear_errors(tmp_path: Path) -> None:
 def test_the_default_detector_is_the_shipped_ensemble_and_the_options_keep_the_single_gate() -> None:
     assert ENSEMBLE_GATE_PATH.is_file()
     ensemble = default_detector_gate()
-    assert isinstance(ensemble, GateEnsemble) and len(ensemble.members) == 2
-    # its members are the shipped gate and v0.1's, as files of their own
-    assert ensemble.members[0].to_payload() == NumpyKPMGate.load(DEFAULT_GATE_PATH).to_payload()
-    assert ensemble.members[1].to_payload() == NumpyKPMGate.load(ATTENTIVE_GATE_PATH).to_payload()
+    assert isinstance(ensemble, GateEnsemble) and len(ensemble.members) == 3
+    # two gates trained under the attentive rules (seeds 1, 2) and the shipped gate, each with
+    # the label-free command that trained it
+    assert ensemble.members[2].to_payload() == NumpyKPMGate.load(DEFAULT_GATE_PATH).to_payload()
+    for member, seed in zip(ensemble.members[:2], (1, 2), strict=True):
+        assert member.metadata["command"].startswith("mgpi groups train-default")
+        assert "--rules attentive" in member.metadata["command"] and member.metadata["seed"] == seed
+        assert member.metadata["protocol"].startswith("label-free")
     stored = ensemble.metadata["default_detector"]
     assert stored["method"] == "average" and "no real annotation" in stored["chosen_on"]
     assert ensemble.metadata["command"].startswith("mgpi groups ensemble")

@@ -168,6 +168,20 @@ def test_protocol_config_is_checked() -> None:
         ProtocolConfig(protocols=("nope",))
     with pytest.raises(ValueError, match="scenario"):
         ProtocolConfig(scenarios=("moving",))
+    with pytest.raises(ValueError, match="unknown rules 'polite'"):
+        ProtocolConfig(rules="polite")
+    # the rules are part of a gate's identity only when not the default, so that gates cached
+    # before the option (all under the paper's rules) are still recognised
+    assert "rules" not in ProtocolConfig().training()
+    assert ProtocolConfig(rules="attentive").training()["rules"] == "attentive"
+
+
+def test_the_eps_episodes_follow_the_rules() -> None:
+    from mgpi_agent.groups.evaluation import simulate_group_episodes
+
+    paper, attentive = (simulate_group_episodes("static", 1, 30, rules=r)[0] for r in ("paper", "attentive"))
+    np.testing.assert_array_equal(paper["positions"][0], attentive["positions"][0])  # the same layout
+    assert not np.array_equal(paper["orientations"], attentive["orientations"])  # attentive listeners turn
 
 
 # --------------------------------------------------------------------------- the command

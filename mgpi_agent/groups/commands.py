@@ -294,7 +294,7 @@ def _protocol_config(args: argparse.Namespace) -> Any:
              "loo_procedural": "loo_procedural", "eps_scenarios": "eps_scenarios",
              "eps_episodes": "eps_episodes", "eps_steps": "eps_steps", "eps_stride": "eps_stride",
              "over_time_episodes": "over_time_episodes", "over_time_steps": "over_time_steps",
-             "data_dir": "data_dir", "progress": "progress"}
+             "data_dir": "data_dir", "progress": "progress", "rules": "rules"}
     given = {field: getattr(args, option) for option, field in names.items() if hasattr(args, option)}
     seeds = getattr(args, "seeds", (0,))
     given["seeds"] = tuple(range(seeds)) if isinstance(seeds, int) else seeds
@@ -344,7 +344,7 @@ def run_train_default(args: argparse.Namespace) -> int:
     gate = train_gate(work, "default", [("procedural", config.procedural_layouts)], args.scenario,
                       args.seed, config, {"protocol": "label-free"})
     frames = ev.simulate_group_frames(config.eps_scenarios, config.eps_episodes, config.eps_steps,
-                                      config.eps_stride, layout_seed=1, seed=config.demo_seed)
+                                      config.eps_stride, layout_seed=1, seed=config.demo_seed, rules=config.rules)
     fn = ev.gate_distances(gate)
     eps, curve = ev.eps_on_simulated(fn, frames, ev.GATE_EPS_GRID)
     command = "mgpi " + shlex.join(sys.argv[1:]) if sys.argv[1:2] == ["groups"] else args.command_text
@@ -525,6 +525,8 @@ def _add_train_default(actions: argparse._SubParsersAction) -> None:
     default.add_argument("--replace-shipped", action="store_true",
                          help=f"write the package's shipped default gate ({DEFAULT_GATE_PATH.name})")
     default.add_argument("--seed", type=int, default=0, help="training seed")
+    default.add_argument("--rules", choices=("paper", "attentive"), default="paper",
+                         help="the expert's rule set of the demonstrations and eps episodes (attentive: v0.1's)")
     default.add_argument("--scenario", choices=("static", "dynamic"), default="static",
                          help="scenario of the demonstrations")
     _add_training_options(default)

@@ -164,6 +164,7 @@ def simulate_group_episodes(
     seed: int = 0,
     first_layout: int = 0,
     params: Any = None,
+    rules: str = "paper",
 ) -> list[dict[str, np.ndarray]]:
     """Run the expert on procedural scenes; per episode ``positions (T+1, N, 2)``,
     ``orientations (T+1, N)`` and ``group_ids (T+1, N)`` (the simulator's truth).
@@ -176,6 +177,7 @@ def simulate_group_episodes(
             (default 1, so the layouts differ from the demonstrations', drawn with 0).
         seed: root seed of the episodes (episode ``i`` resets with ``[seed, i]``).
         params: :class:`~social_party_env.layouts.ProceduralParams` or ``None``.
+        rules: the expert's rule set (``"paper"`` or ``"attentive"``).
     """
     from mgpi_agent.demonstrations import episode_seed
     from mgpi_agent.recorder import record_episode
@@ -183,7 +185,7 @@ def simulate_group_episodes(
     from social_party_env.layouts import ProceduralLayouts
 
     layouts = ProceduralLayouts(n_layouts=first_layout + n_episodes, seed=layout_seed, params=params)
-    world_params = WorldParams(scenario=scenario)
+    world_params = WorldParams(scenario=scenario, rules=rules)
     episodes = []
     for i in range(n_episodes):
         recording = record_episode(layouts[first_layout + i], world_params, episode_seed(seed, i), steps)
@@ -250,6 +252,7 @@ def simulate_group_frames(
     layout_seed: int = 1,
     seed: int = 0,
     params: Any = None,
+    rules: str = "paper",
 ) -> list[Frame]:
     """Frames sampled every ``stride`` steps from simulated procedural episodes.
 
@@ -258,7 +261,8 @@ def simulate_group_frames(
     """
     frames: list[Frame] = []
     for scenario in scenarios:
-        for episode in simulate_group_episodes(scenario, n_episodes, steps, layout_seed, seed, params=params):
+        for episode in simulate_group_episodes(scenario, n_episodes, steps, layout_seed, seed, params=params,
+                                               rules=rules):
             frames.extend(episode_frames(episode, stride))
     return frames
 

@@ -209,9 +209,10 @@ DEFAULT_GATE_PATH = Path(__file__).resolve().parents[1] / "weights" / "kpm_gate_
 ATTENTIVE_GATE_PATH = DEFAULT_GATE_PATH.with_name("kpm_gate_attentive.json")
 
 
-#: The default detector's gate: the mean of the shipped gate and v0.1's (``mgpi groups
-#: ensemble``), with average linkage at the threshold chosen on wide simulated scenes; chosen
-#: among single gates and ensembles by that F1 (label-free; docs/groups.md, "Gate ensembles").
+#: The default detector's gate: the mean of three label-free gates (two trained under the
+#: attentive rules, seeds 1 and 2, and the shipped one; ``mgpi groups ensemble``), with
+#: average linkage at the threshold chosen on wide simulated scenes; chosen among single gates
+#: and ensembles by that F1 (label-free; docs/groups.md, "Gate ensembles").
 ENSEMBLE_GATE_PATH = DEFAULT_GATE_PATH.with_name("kpm_gate_ensemble.json")
 
 

@@ -51,6 +51,7 @@ from mgpi_agent.demonstrations import (
 from mgpi_agent.groups import evaluation as ev
 from mgpi_agent.groups.gate import NumpyKPMGate
 from social_party_env._io import write_text
+from social_party_env.core.params import RULE_SETS
 
 __all__ = [
     "PAPER_TABLE3",
@@ -117,6 +118,9 @@ class ProtocolConfig:
     """Leave-one-out: add the procedural layouts to the two other sets' layouts."""
     demo_seed: int = 0
     """Root seed of the demonstrations."""
+    rules: str = "paper"
+    """The expert's rule set of the demonstrations and of the eps episodes (``"paper"``, the
+    default; ``"attentive"``: v0.1's, whose listeners turn to the speaker)."""
     eps_scenarios: tuple[str, ...] = ("static",)
     """Scenarios of the simulated episodes eps is chosen on (label-free). Static by
     default: the real data sets are snapshots of standing conversations (in dynamic
@@ -148,6 +152,8 @@ class ProtocolConfig:
         for p in self.protocols:
             if p not in PROTOCOLS:
                 raise ValueError(f"unknown protocol {p!r}: expected one of {PROTOCOLS}")
+        if self.rules not in RULE_SETS:
+            raise ValueError(f"unknown rules {self.rules!r}: expected one of {RULE_SETS}")
         for s in (*self.scenarios, *self.eps_scenarios):
             if s not in ("static", "dynamic"):
                 raise ValueError(f"unknown scenario {s!r}: expected 'static' or 'dynamic'")
@@ -166,10 +172,12 @@ class ProtocolConfig:
         return self.seeds if self.other_seeds is None else self.other_seeds
 
     def training(self) -> dict[str, Any]:
-        """The training hyper-parameters (part of every cached run's identity)."""
+        """The training hyper-parameters (part of every cached run's identity; the rules
+        only when they are not the default, so that runs cached before the option keep theirs)."""
+        rules = {} if self.rules == "paper" else {"rules": self.rules}
         return {"epochs": self.epochs, "samples_per_epoch": self.samples_per_epoch,
                 "batch_size": self.batch_size, "learning_rate": self.learning_rate,
-                "n_neighbours": self.n_neighbours, "history": self.history}
+                "n_neighbours": self.n_neighbours, "history": self.history, **rules}
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -187,9 +195,10 @@ def demo_folder(work: Path, source: str, count: int, config: ProtocolConfig) -> 
     Both scenarios are always simulated (simulation is cheap next to training), so that
     runs of one scenario and of both share the folder.
     """
-    folder = work / "demos" / f"{source}_{count}x{config.steps}_seed{config.demo_seed}"
+    rules = "" if config.rules == "paper" else f"_{config.rules}"
+    folder = work / "demos" / f"{source}_{count}x{config.steps}_seed{config.demo_seed}{rules}"
     demo = DemoConfig(layouts=((source, count),), scenarios=("static", "dynamic"), steps=config.steps,
-                      seed=config.demo_seed, data_dir=config.data_dir)
+                      seed=config.demo_seed, data_dir=config.data_dir, rules=config.rules)
     return simulate(demo, folder, progress=config.progress)
 
 
@@ -346,7 +355,7 @@ def _simulate_eps_frames(run: _Run) -> None:
     """Label-free eps frames: simulated procedural episodes, held-out layouts (seed 1)."""
     t0, c = time.perf_counter(), run.config
     run.eps_frames = ev.simulate_group_frames(c.eps_scenarios, c.eps_episodes, c.eps_steps, c.eps_stride,
-                                              layout_seed=1, seed=c.demo_seed)
+                                              layout_seed=1, seed=c.demo_seed, rules=c.rules)
     run.timed("eps_frames_s", t0)
     run.log(f"{len(run.eps_frames)} simulated frames for the label-free eps ({run.timing['eps_frames_s']:.1f} s)")
 
