@@ -114,9 +114,9 @@ class QuickstartConfig:
     dagger_soft_labels: bool = True
     """DAgger rounds train on the expert's whole distribution (soft labels)."""
 
-    rollout_episodes: int = 8
-    """Closed-loop episodes per seed of the expert, BC and DAgger, one per held-out layout in
-    turn (eight: each of the eight held-out layouts once)."""
+    rollout_episodes: int | None = None
+    """Closed-loop episodes per seed of the expert, BC and DAgger, on the held-out layouts in
+    turn (unset: one per held-out layout, so that every one is rolled out once)."""
 
     rollout_seeds: int = 2
     """Root seeds of the closed-loop table (mean +/- std over them)."""
@@ -134,7 +134,7 @@ class QuickstartConfig:
         if self.n_layouts < 2:
             raise ValueError("--layouts must be >= 2 (half are held out)")
         for name in ("rollout_episodes", "rollout_seeds", "rollout_steps", "dagger_steps"):
-            if getattr(self, name) < 1:
+            if getattr(self, name) is not None and getattr(self, name) < 1:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
 
     def to_dict(self) -> dict[str, Any]:
@@ -146,7 +146,7 @@ class QuickstartConfig:
 #: ``--preset tiny`` (``--tiny``): seconds, for tests.
 TINY = QuickstartConfig(
     train=TINY_TRAINING, n_layouts=4, steps=40, baseline_epochs=1, dagger_rounds=1, dagger_samples=1000,
-    dagger_steps=30, rollout_episodes=1, rollout_seeds=1, rollout_steps=30, video_steps=8, group_frame_every=5,
+    dagger_steps=30, rollout_seeds=1, rollout_steps=30, video_steps=8, group_frame_every=5,
 )
 PRESETS = {"small": QuickstartConfig(), "tiny": TINY}
 #: Training options the job sets itself.
@@ -378,11 +378,12 @@ class _Job:
     def rollouts(self, bc: str, dagger_checkpoint: str, held_out: list[int]) -> dict[str, Any]:
         """Step 5: the expert, BC and DAgger in closed loop on held-out layouts, over seeds."""
         config = self.config
-        layouts = [held_out[i % len(held_out)] for i in range(config.rollout_episodes)]
+        episodes = config.rollout_episodes or len(held_out)
+        layouts = [held_out[i % len(held_out)] for i in range(episodes)]
         env_kwargs = {"scenario": config.train.scenario, "layouts": "procedural", "max_cycles": config.rollout_steps,
                       "n_neighbours": config.train.n_neighbours, "history": config.train.history}
         seeds = [config.train.seed + k for k in range(config.rollout_seeds)]
-        result = closed_loop({"bc": bc, "dagger": dagger_checkpoint}, env_kwargs, episodes=config.rollout_episodes,
+        result = closed_loop({"bc": bc, "dagger": dagger_checkpoint}, env_kwargs, episodes=episodes,
                              seeds=seeds, layouts=layouts, progress=self.progress)
         print("\n".join(closed_loop_lines(result)), flush=True)
         self._video(bc, dagger_checkpoint, env_kwargs, layouts[0])

@@ -250,22 +250,25 @@ def test_run_with_other_rollout_options_rolls_out_again_and_nothing_else(tmp_pat
     assert main(["run", "--tiny", "--out", str(out), "--no-progress"]) == 0
     first = json.loads((out / "report.json").read_text())
     capsys.readouterr()
-    assert main(["run", "--tiny", "--out", str(out), "--no-progress", "--rollout-episodes", "2"]) == 0
+    # by default one episode per held-out layout, each of them once
+    assert first["closed_loop"]["episodes"] == len(first["mgpi"]["test_layouts"]) == 2
+    assert sorted(first["closed_loop"]["layouts"]) == first["mgpi"]["test_layouts"]
+    assert main(["run", "--tiny", "--out", str(out), "--no-progress", "--rollout-episodes", "1"]) == 0
     printed = capsys.readouterr().out
     for step in ("demos", "train_early", "train", "baselines", "dagger", "kpm_map", "groups"):
         assert f"] {step}: done before, reused" in printed, step
     assert "] rollout: done before" not in printed
     second = json.loads((out / "report.json").read_text())
-    assert second["closed_loop"]["episodes"] == 2 and first["closed_loop"]["episodes"] == 1
+    assert second["closed_loop"]["episodes"] == 1
     assert second["dagger"] == first["dagger"] and second["mgpi"] == first["mgpi"]
     # another training option: the job names the step and the options that moved, not only the
     # run folder's own refusal, and the folder stays as it was for its own options
     capsys.readouterr()
-    assert main(["run", "--tiny", "--out", str(out), "--no-progress", "--rollout-episodes", "2", "--lr", "0.002"]) == 2
+    assert main(["run", "--tiny", "--out", str(out), "--no-progress", "--rollout-episodes", "1", "--lr", "0.002"]) == 2
     error = capsys.readouterr().err
     assert f"{out} holds the step 'train_early' made with other options" in error
     assert "train.learning_rate: 0.005 there, 0.002 now" in error and "Traceback" not in error
-    assert main(["run", "--tiny", "--out", str(out), "--no-progress", "--rollout-episodes", "2"]) == 0
+    assert main(["run", "--tiny", "--out", str(out), "--no-progress", "--rollout-episodes", "1"]) == 0
     assert json.loads((out / "report.json").read_text())["closed_loop"] == second["closed_loop"]
 
 
