@@ -92,6 +92,10 @@ def test_the_default_detector_is_the_shipped_ensemble_and_the_options_keep_the_s
     assert ensemble.metadata["command"].startswith("mgpi groups ensemble")
     detector = GroupDetector()
     assert detector.gate is ensemble and (detector.method, detector.eps) == ("average", stored["threshold"])
+    # a short repr, not the weights
+    assert repr(detector) == (f"GroupDetector(gate=GateEnsemble(3 gates, average {stored['threshold']:g}), "
+                              f"method='average', eps={stored['threshold']}, min_samples=2)")
+    assert repr(ensemble.members[0]) == "NumpyKPMGate(4 -> 32 -> 1)"
     paper = GroupDetector.paper()
     assert paper.gate is default_gate() and paper.eps == default_gate().metadata["eps"]
     for method in ("dbscan", "fformation", "adaptive"):

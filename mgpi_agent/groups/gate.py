@@ -60,6 +60,9 @@ class NumpyKPMGate:
                 f"{self.output_weight.shape}, {self.output_bias.shape}"
             )
 
+    def __repr__(self) -> str:  # the weights are hundreds of numbers: say what the gate is
+        return f"NumpyKPMGate(4 -> {self.hidden_weight.shape[0]} -> 1{_detector_note(self.metadata)})"
+
     def __call__(self, rel_gaze: np.ndarray, rel_pos: np.ndarray) -> np.ndarray:
         """Gate weights ``(...)`` for ``rel_gaze, rel_pos`` of shape ``(..., 2)``."""
         x = np.concatenate([np.asarray(rel_gaze, float), np.asarray(rel_pos, float)], axis=-1)
@@ -150,6 +153,9 @@ class GateEnsemble:
             raise ValueError(f"GateEnsemble needs two or more NumpyKPMGate members, got {len(members)}")
         object.__setattr__(self, "members", members)
 
+    def __repr__(self) -> str:
+        return f"GateEnsemble({len(self.members)} gates{_detector_note(self.metadata)})"
+
     def __call__(self, rel_gaze: np.ndarray, rel_pos: np.ndarray) -> np.ndarray:
         """Mean gate weight ``(...)`` of the members."""
         return sum(member(rel_gaze, rel_pos) for member in self.members) / len(self.members)
@@ -182,6 +188,12 @@ def load_gate(path: str | os.PathLike) -> NumpyKPMGate | GateEnsemble:
     if isinstance(payload, dict) and payload.get("format") == ENSEMBLE_FILE_FORMAT:
         return GateEnsemble.load(path)
     return NumpyKPMGate.from_payload(payload, str(path))
+
+
+def _detector_note(metadata: dict[str, Any]) -> str:
+    """``", average 0.72"``: the stored default detector, for a gate's repr."""
+    stored = metadata.get("default_detector") or {}
+    return f", {stored['method']} {stored['threshold']:g}" if "method" in stored and "threshold" in stored else ""
 
 
 def _read_json(path: str | os.PathLike) -> Any:
