@@ -116,11 +116,14 @@ def _check_unique_ids(ids: list[Any], path: Path) -> None:
 # --------------------------------------------------------------------------- gates
 
 
-def _load_gate(spec: str, quantisation_aware: bool = False, method: str | None = None) -> Any:
+def _load_gate(spec: str, quantisation_aware: bool = False, method: str | None = None,
+               single: bool = False) -> Any:
     """``default`` -> the shipped gate for ``method`` (:func:`~mgpi_agent.groups.detector.resolve_default_gate`:
     the default detector's ensemble, or the single shipped gate for another method),
     ``pose-only`` -> None, else a gate, gate ensemble or context JSON file; ``quantisation_aware``
-    wraps a gate in :class:`~mgpi_agent.groups.fformation.QuantisationAwareGate`."""
+    wraps a gate in :class:`~mgpi_agent.groups.fformation.QuantisationAwareGate`; ``single``:
+    ``default`` is the shipped single gate whatever the method (the file ``--replace-shipped``
+    rewrites, and an ensemble's possible member)."""
     from mgpi_agent.groups.detector import resolve_default_gate
     from mgpi_agent.groups.fformation import QuantisationAwareGate
     from mgpi_agent.groups.gate import load_gate
@@ -135,7 +138,7 @@ def _load_gate(spec: str, quantisation_aware: bool = False, method: str | None =
         if quantisation_aware:
             raise ValueError(f"{spec}: --quantisation-aware applies to a KPM gate, not a context scorer")
         return ContextScorer.load(path)
-    gate = resolve_default_gate(method) if spec == "default" else load_gate(path)
+    gate = resolve_default_gate("dbscan" if single else method) if spec == "default" else load_gate(path)
     return QuantisationAwareGate(gate) if quantisation_aware else gate
 
 
@@ -545,8 +548,7 @@ def run_choose_threshold(args: argparse.Namespace) -> int:
 
     if args.replace_shipped == (args.out is not None):
         raise ValueError("give exactly one of --out FILE or --replace-shipped")
-    # 'default' here is the shipped single gate, the file --replace-shipped rewrites
-    gate = _load_gate(args.gate, method="dbscan")
+    gate = _load_gate(args.gate, single=True)
     if args.replace_shipped and not isinstance(gate, NumpyKPMGate):
         raise ValueError("--replace-shipped rewrites the shipped single gate: give it a KPM gate, not an ensemble "
                          "(store an ensemble's detector with --out FILE)")
@@ -612,7 +614,7 @@ def _choose_adaptive(gate: Any, frames: list[Any]) -> tuple[float, dict[str, Any
 def run_ensemble(args: argparse.Namespace) -> int:
     from mgpi_agent.groups.gate import GateEnsemble, NumpyKPMGate
 
-    members = [_load_gate(spec, method="dbscan") for spec in args.gates]  # 'default': the shipped single gate
+    members = [_load_gate(spec, single=True) for spec in args.gates]
     for spec, gate in zip(args.gates, members, strict=True):
         if not isinstance(gate, NumpyKPMGate):
             raise ValueError(f"{spec}: an ensemble's members are KPM gate files (not an ensemble or a context scorer)")
