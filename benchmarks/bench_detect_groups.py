@@ -67,10 +67,10 @@ def standin_gate(rel_gaze: np.ndarray, rel_pos: np.ndarray) -> np.ndarray:
 def load_gate(spec: str | None) -> tuple[GateFunction, str]:
     """The gate to time: shipped default (``None``), ``standin``, a ``.json`` file or ``module:attr``."""
     if spec is None:
-        from mgpi_agent.groups.detector import resolve_default_gate
+        from mgpi_agent.groups.detector import resolve_shipped_gate
         from mgpi_agent.groups.gate import DEFAULT_GATE_PATH
 
-        return resolve_default_gate("dbscan"), f"shipped KPM gate ({DEFAULT_GATE_PATH.name}, NumpyKPMGate)"
+        return resolve_shipped_gate(), f"shipped KPM gate ({DEFAULT_GATE_PATH.name}, NumpyKPMGate)"
     if spec == "standin":
         return standin_gate, "NumPy stand-in gate (benchmarks.bench_detect_groups.standin_gate)"
     if spec.endswith(".json"):

@@ -124,7 +124,7 @@ def _load_gate(spec: str, quantisation_aware: bool = False, method: str | None =
     wraps a gate in :class:`~mgpi_agent.groups.fformation.QuantisationAwareGate`; ``single``:
     ``default`` is the shipped single gate whatever the method (the file ``--replace-shipped``
     rewrites, and an ensemble's possible member)."""
-    from mgpi_agent.groups.detector import resolve_default_gate
+    from mgpi_agent.groups.detector import resolve_default_gate, resolve_shipped_gate
     from mgpi_agent.groups.fformation import QuantisationAwareGate
     from mgpi_agent.groups.gate import load_gate
     from mgpi_agent.groups.transfer import CONTEXT_FILE_FORMAT, ContextScorer
@@ -138,7 +138,10 @@ def _load_gate(spec: str, quantisation_aware: bool = False, method: str | None =
         if quantisation_aware:
             raise ValueError(f"{spec}: --quantisation-aware applies to a KPM gate, not a context scorer")
         return ContextScorer.load(path)
-    gate = resolve_default_gate("dbscan" if single else method) if spec == "default" else load_gate(path)
+    if spec == "default":
+        gate = resolve_shipped_gate() if single else resolve_default_gate(method)
+    else:
+        gate = load_gate(path)
     return QuantisationAwareGate(gate) if quantisation_aware else gate
 
 

@@ -66,6 +66,7 @@ __all__ = [
     "pick_threshold",
     "pose_distance_matrix",
     "resolve_default_gate",
+    "resolve_shipped_gate",
     "silhouettes",
     "stored_detector",
     "sweep_thresholds",
@@ -479,7 +480,21 @@ def resolve_default_gate(method: str | None = None) -> GateFunction:
     gate = gate_module.default_detector_gate()
     stored = (getattr(gate, "metadata", None) or {}).get("default_detector") or {}
     if method is not None and method != stored.get("method"):
-        gate = gate_module.default_gate()
+        return resolve_shipped_gate()
+    return _installed(gate)
+
+
+def resolve_shipped_gate() -> GateFunction:
+    """The shipped single gate (:func:`mgpi_agent.groups.gate.default_gate`): the paper's
+    detector's and the options', the file ``choose-threshold --replace-shipped`` rewrites.
+
+    Raises:
+        NoDefaultGateError: no default gate weights are installed.
+    """
+    return _installed(gate_module.default_gate())
+
+
+def _installed(gate: GateFunction | None) -> GateFunction:
     if gate is None:
         raise NoDefaultGateError(
             f"no default gate weights are installed ({gate_module.DEFAULT_GATE_PATH} is missing): "
