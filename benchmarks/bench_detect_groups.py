@@ -9,7 +9,10 @@ frames of 6, 12, 20 and 50 people standing in small facing groups:
 - clustering: :func:`cluster` with scikit-learn's DBSCAN (``sklearn``), the
   equivalent NumPy backend (``numpy``), and average linkage (SciPy);
 - whole calls (validation, distances, clustering): the paper's detector (DBSCAN,
-  NumPy backend), ``detect_groups`` with the gate's stored default detector, and
+  NumPy backend), ``detect_groups`` with the gate's stored default detector,
+  :func:`steadied_distances` of one frame (``TEMPORAL_WINDOW`` frames each side, on a
+  recording of one scene with a tracker's jitter) and ``detect_groups_over_time`` over that
+  recording, per frame, and
   with ``--context FILE`` the context scorer (average linkage), and the F-formation
   linkage over the gate's distances (threshold 0.98, facing weight 0.4), and the F-formation
   detector (``detect_groups(..., method="fformation")``) on the frames as drawn and with their
@@ -51,6 +54,8 @@ from mgpi_agent.groups.detector import (
     gate_distance_matrix,
     stored_detector,
 )
+from mgpi_agent.groups.frames import Frame
+from mgpi_agent.groups.temporal import TEMPORAL_WINDOW, detect_groups_over_time, steadied_distances
 from mgpi_agent.groups.transfer import fformation_linkage
 from social_party_env.core.observation import pairwise_relative
 
@@ -140,6 +145,15 @@ def bench_size(
         return per_frame_ms(fn, args.frames, args.batches)
 
     method, threshold = stored_detector(gate)
+    # a recording: each frame a small tracker's error away from the one before (all still)
+    jitter = np.random.default_rng(n)
+    track = [frames[0]]
+    for _ in range(args.frames - 1):
+        p, o = track[-1]
+        track.append((frames[0][0] + jitter.normal(0.0, 0.05, p.shape), frames[0][1] + jitter.normal(0.0, 0.2, o.shape)))
+    track_matrices = [gate_distance_matrix(p, o, gate) for p, o in track]
+    ids = [np.arange(n)] * len(track)
+    track_frames = [Frame(p, o, i, []) for (p, o), i in zip(track, ids)]
     cells = [
         ms(lambda k: gate_distance_matrix(*frames[k], gate)),
         ms(lambda k: gate(*pairs[k])),
@@ -148,6 +162,10 @@ def bench_size(
         ms(lambda k: cluster(mats[k], threshold, method="average")),
         ms(lambda k: detect_groups(*frames[k], gate, args.eps, backend="numpy", method="dbscan")),
         ms(lambda k: detect_groups(*frames[k], gate if args.gate else None)),  # no --gate: the package default
+        ms(lambda k: steadied_distances(track_frames[k - 1 : k + 2], track_matrices[k - 1 : k + 2], TEMPORAL_WINDOW)
+           if 0 < k < len(track) - 1 else None),
+        per_frame_ms(lambda _: detect_groups_over_time(*zip(*track), ids, gate if args.gate else None),
+                     1, args.batches) / len(track),
         ms(lambda k: detect_groups(*frames[k], context, 0.5, method="average")) if context else float("nan"),
         ms(lambda k: fformation_linkage(gate_distance_matrix(*frames[k], gate), *frames[k], 0.98, 0.4)),
         ms(lambda k: detect_groups(*frames[k], gate, method="fformation")),
@@ -193,11 +211,12 @@ def main(argv: list[str] | None = None) -> None:
         context = ContextScorer.load(args.context)
     print(
         "| people | distances | gate call | DBSCAN sklearn | DBSCAN numpy | average linkage "
-        "| paper's detector (DBSCAN numpy) | default detect_groups | context scorer detect "
+        "| paper's detector (DBSCAN numpy) | default detect_groups | steadying (window 1) "
+        "| default over a recording | context scorer detect "
         "| F-formation linkage detect | F-formation detect | F-formation detect, 4 directions "
         "| adaptive cut detect | bare DBSCAN.fit | pose-only detect | default method |"
     )
-    print("|" + "---|" * 16)
+    print("|" + "---|" * 18)
     for n in args.sizes:
         print(bench_size(n, [make_frame(n, rng) for _ in range(args.frames)], gate, args, context))
     print()

@@ -205,8 +205,11 @@ def _scored_sets(args: argparse.Namespace) -> tuple[dict[str, list[Any]], dict[s
 
 
 def _choose_eps(args: argparse.Namespace, gate: Any, real: dict[str, list[Any]],
-                info: dict[str, Any]) -> tuple[float | dict[str, float], str]:
-    """eps by ``--eps`` or ``--protocol-eps``; returns it and the choice's name."""
+                info: dict[str, Any], matrices: dict[str, list[Any]] | None = None,
+                ) -> tuple[float | dict[str, float], str]:
+    """eps by ``--eps`` or ``--protocol-eps``; returns it and the choice's name. The choices
+    that read the scored frames (``cv``, ``best``, ``best-per-set``) read them through
+    ``matrices`` (steadied over the temporal window) when given."""
     from mgpi_agent.groups import evaluation as ev
     from mgpi_agent.groups.detector import stored_detector
     from mgpi_agent.groups.transfer import threshold_frames
@@ -229,11 +232,11 @@ def _choose_eps(args: argparse.Namespace, gate: Any, real: dict[str, list[Any]],
         if len(real) < 2:
             raise ValueError("--protocol-eps cv needs several data sets (it chooses each set's eps "
                              "on the others); use simulated, stored, best or --eps for one folder")
-        return ev.eps_cross_validated(fn, real, grid, method=method), choice
+        return ev.eps_cross_validated(fn, real, grid, matrices=matrices, method=method), choice
     if choice == "best":
-        return ev.eps_best_on_scored(fn, real, grid, method=method), choice
+        return ev.eps_best_on_scored(fn, real, grid, matrices=matrices, method=method), choice
     if choice == "best-per-set":
-        return ev.eps_best_per_set(fn, real, grid, method=method), choice
+        return ev.eps_best_per_set(fn, real, grid, matrices=matrices, method=method), choice
     if gate is None:
         raise ValueError("--protocol-eps stored needs a gate (pose-only stores no eps)")
     return stored_detector(gate, method)[1], choice
@@ -257,24 +260,34 @@ def run_score(args: argparse.Namespace) -> int:
 
     gate = _load_gate(args.gate, args.quantisation_aware, args.method)
     args.method = "dbscan" if gate is None else stored_detector(gate, args.method)[0]
+    if args.protocol_eps is None:  # the detector as shipped: the gate's stored threshold
+        args.protocol_eps = "simulated" if gate is None else "stored"
+    if args.temporal_window is None:
+        from mgpi_agent.groups.temporal import TEMPORAL_WINDOW
+
+        args.temporal_window = TEMPORAL_WINDOW
     real, labels = _scored_sets(args)
     info: dict[str, Any] = {"gate": args.gate, "method": args.method, "protocol_eps": args.protocol_eps,
                             "quantisation_aware": args.quantisation_aware or args.method == "fformation",
                             "path": args.path, "scale": args.scale, "orientation": args.orientation}
     options = _adaptive_options(args)
     info["adaptive"] = options
-    eps, choice = _choose_eps(args, gate, real, info)
     fn = ev.pose_distances if gate is None else ev.gate_distances(gate, args.method)
-    result = ev.score_real(fn, real, eps, method=args.method, options=options)
+    matrices, seconds = ev.recording_matrices(fn, real, args.temporal_window)
+    info["temporal_window"] = args.temporal_window
+    eps, choice = _choose_eps(args, gate, real, info, matrices)
+    result = ev.score_real(fn, real, eps, matrices=matrices, method=args.method, options=options)
+    result.seconds_per_frame = seconds
     label = " (UPPER BOUND: eps chosen on the scored frames)" if choice.startswith("best") else ""
-    print(f"{args.gate}, {args.method}, threshold {choice}{label}: {json.dumps(result.eps)}")
+    over = f", distances steadied over {args.temporal_window} frame(s) each side" if args.temporal_window else ""
+    print(f"{args.gate}, {args.method}{over}, threshold {choice}{label}: {json.dumps(result.eps)}")
     print("| data set | frames | P (T=1) | R (T=1) | F1 (T=1) | F1 (T=2/3) |\n|---|---|---|---|---|---|")
     names = [*labels, "mean"] if len(real) > 1 else list(labels)
     for name in names:
         s, s2 = result.scores["T=1"][name], result.scores["T=2/3"][name]
         print(f"| {labels.get(name, 'mean')} | {s.n_frames} | {s.precision:.3f} | {s.recall:.3f} | "
               f"{s.f1:.3f} | {s2.f1:.3f} |")
-    print(f"{result.seconds_per_frame * 1e3:.3f} ms per frame (distances)")
+    print(f"{result.seconds_per_frame * 1e3:.3f} ms per frame (distances{' and steadying' if over else ''})")
     _report(args, {**info, "eps_choice": choice, **result.to_dict()})
     return 0
 
@@ -421,6 +434,17 @@ def _add_protocol_options(parser: argparse.ArgumentParser) -> None:
     _add_data_dir(parser)
 
 
+def _frames_each_side(text: str) -> int:
+    """``--temporal-window``: a whole number of frames >= 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number of frames, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected 0 or more frames, got {value}")
+    return value
+
+
 def _seeds(text: str) -> int | tuple[int, ...]:
     """``N`` -> seeds 0..N-1; ``a,b,c`` -> those seeds."""
     return int(text) if "," not in text else _csv_ints(text)
@@ -464,7 +488,13 @@ def _add_score(actions: argparse._SubParsersAction) -> None:
     score.add_argument("--threshold-scenes", type=int, default=400,
                        help="--protocol-eps wide: held-out wide procedural scenes the threshold is chosen on")
     score.add_argument("--protocol-eps", choices=("simulated", "wide", "stored", "cv", "best", "best-per-set"),
-                       default="simulated", help="how eps is chosen")
+                       default=None, help="how eps is chosen (default: stored, the detector as shipped; "
+                       "simulated for --gate pose-only, which stores none)")
+    score.add_argument("--temporal-window", type=_frames_each_side, default=None, metavar="FRAMES",
+                       help="steady each frame's distances by their median over this many frames on each "
+                       "side in which both people stand still (the folder's frames in time order; 0: frame "
+                       "by frame; default: the shipped detector's, mgpi_agent.groups.temporal.TEMPORAL_WINDOW; "
+                       "docs/groups.md, 'Over a recording')")
     score.add_argument("--eps", type=float, default=None, help="use this eps (overrides --protocol-eps)")
     score.add_argument("--lower", type=float, default=None,
                        help="--method adaptive: the lowest cut tried (default: ADAPTIVE_LOWER, chosen on wide "
@@ -632,6 +662,51 @@ def run_ensemble(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_choose_window(args: argparse.Namespace) -> int:
+    from mgpi_agent.groups import evaluation as ev
+    from mgpi_agent.groups.detector import stored_detector
+    from mgpi_agent.groups.temporal import TEMPORAL_WINDOW, WINDOW_CANDIDATES
+
+    gate = _load_gate(args.gate)
+    if gate is None:
+        raise ValueError("choose-window needs a gate (pose-only has no stored detector)")
+    method, threshold = stored_detector(gate)
+    fn = ev.gate_distances(gate, method)
+    recordings = ev.simulated_recordings(args.episodes, args.steps, seed=args.seed)
+    matrices = [[fn(f.positions, f.orientations) for f in recording] for recording in recordings]
+    strides = ev.SIMULATED_STRIDES
+    rows = {"all": ev.window_f1(recordings, matrices, threshold, method)}
+    for k, stride in enumerate(strides):  # the recordings cycle through the strides
+        rows[f"every {stride} steps"] = ev.window_f1(recordings[k::len(strides)], matrices[k::len(strides)],
+                                                     threshold, method)
+    print(f"{args.gate}: {method} at {threshold:g}; F1 (T=1) on {sum(map(len, recordings))} frames of "
+          f"{len(recordings)} simulated recordings, per temporal window (frames each side)")
+    print("| recordings | " + " | ".join(map(str, WINDOW_CANDIDATES)) + " |\n|---|" + "---|" * len(WINDOW_CANDIDATES))
+    for name, f1 in rows.items():
+        print(f"| {name} | " + " | ".join(f"{f1[w]:.3f}" for w in WINDOW_CANDIDATES) + " |")
+    print(f"the detector's window: mgpi_agent.groups.temporal.TEMPORAL_WINDOW = {TEMPORAL_WINDOW}")
+    _report(args, {"gate": args.gate, "method": method, "threshold": threshold, "episodes": args.episodes,
+                   "steps": args.steps, "seed": args.seed, "f1": {n: {str(w): v for w, v in r.items()}
+                                                                     for n, r in rows.items()}})
+    return 0
+
+
+def _add_choose_window(actions: argparse._SubParsersAction) -> None:
+    choose = actions.add_parser(
+        "choose-window", formatter_class=Formatter, help="F1 of each temporal window on simulated recordings",
+        description="Score the gate's detector over simulated recordings (the expert's dynamic episodes read "
+        "every 5, 20 and 80 steps, with a tracker's orientation noise, quantisation and jitter; label-free: "
+        "nothing real is read) for each temporal window of `mgpi groups score --temporal-window`.",
+    )
+    choose.add_argument("--gate", default="default",
+                        help="gate file, or 'default' (the package's default detector's gate)")
+    choose.add_argument("--episodes", type=int, default=8, help="simulated dynamic episodes")
+    choose.add_argument("--steps", type=int, default=600, help="steps per episode")
+    choose.add_argument("--seed", type=int, default=0, help="seed of the episodes and the tracker's errors")
+    _add_json(choose)
+    choose.set_defaults(func=run_choose_window)
+
+
 def _add_ensemble(actions: argparse._SubParsersAction) -> None:
     ensemble = actions.add_parser(
         "ensemble", formatter_class=Formatter, help="one gate file that averages several gates",
@@ -719,3 +794,4 @@ def add_groups(subparsers: argparse._SubParsersAction) -> None:
     _add_levers(actions)
     _add_choose_threshold(actions)
     _add_ensemble(actions)
+    _add_choose_window(actions)

@@ -72,6 +72,7 @@ from mgpi_agent.groups.metric import (
     GroupScores,
     score_frames,
 )
+from mgpi_agent.groups.temporal import WINDOW_CANDIDATES, steadied_distances
 from social_party_env._io import atomic_path
 
 __all__ = [
@@ -94,11 +95,14 @@ __all__ = [
     "load_real_frames",
     "plot_over_time",
     "recorded_frames",
+    "recording_matrices",
     "pose_distances",
     "score_real",
     "simulate_group_episodes",
     "simulate_group_frames",
+    "simulated_recordings",
     "sweep",
+    "window_f1",
 ]
 
 DATASET_LABELS: dict[str, str] = {
@@ -267,11 +271,76 @@ def simulate_group_frames(
     return frames
 
 
+# --------------------------------------------------------------------------- recordings (the temporal window)
+
+SIMULATED_STRIDES = (5, 20, 80)
+"""Steps between the frames of the simulated recordings: a frame every few seconds to every
+minute or so (a turn of speech is 10-11 steps), since a user's recording may be annotated at
+any rate."""
+
+
+def simulated_recordings(n_episodes: int = 8, steps: int = 600, seed: int = 0, layout_seed: int = 2,
+                         strides: Sequence[int] = SIMULATED_STRIDES) -> list[list[Frame]]:
+    """Recordings to choose the window on, with no real data: the expert's dynamic
+    episodes (people walk between groups; paper rules) on procedural scenes, read every
+    ``stride`` steps, with a tracker's errors drawn per recording from a generator seeded
+    by ``seed``: orientation noise of 0 to 0.5 rad per frame (independent from frame to
+    frame), in a third of them orientations quantised to 4 and in a third to 8 directions,
+    and position jitter of 0 to 0.1 m.
+
+    Returns:
+        One list of :class:`~mgpi_agent.groups.frames.Frame` per (episode, stride), in time
+        order, with the simulator's groups as truth (walkers alone).
+    """
+    rng = np.random.default_rng(seed)
+    recordings = []
+    for episode in simulate_group_episodes("dynamic", n_episodes, steps, layout_seed=layout_seed, seed=seed):
+        for stride in strides:
+            noise, jitter, grid = rng.uniform(0.0, 0.5), rng.uniform(0.0, 0.1), rng.choice([0, 4, 8])
+            frames = []
+            for frame in episode_frames(episode, stride):
+                n = frame.positions.shape[0]
+                orientations = frame.orientations + noise * rng.standard_normal(n)
+                if grid:
+                    orientations = np.round(orientations / (2 * np.pi / grid)) * (2 * np.pi / grid)
+                positions = frame.positions + jitter * rng.standard_normal((n, 2))
+                frames.append(Frame(positions, orientations, frame.person_ids, frame.truth))
+            recordings.append(frames)
+    return recordings
+
+
+def window_f1(recordings: Sequence[Sequence[Frame]], matrices: Sequence[Sequence[np.ndarray]], threshold: float,
+              method: Method, windows: Sequence[int] = WINDOW_CANDIDATES) -> dict[int, float]:
+    """F1 (T=1) over every frame of ``recordings`` for each window."""
+    truths = [frame.truth for recording in recordings for frame in recording]
+    scores = {}
+    for window in windows:
+        detected = []
+        for recording, mats in zip(recordings, matrices):
+            for frame, distance in zip(recording, steadied_distances(recording, mats, window)):
+                labels = cluster(distance, threshold, method=method, positions=frame.positions,
+                                 orientations=frame.orientations)
+                detected.append(labels_to_groups(labels, frame.person_ids))
+        scores[int(window)] = score_frames(detected, truths, TOLERANCE_ALL).f1
+    return scores
+
+
 # --------------------------------------------------------------------------- scoring
 
 
 def _matrices(distance_fn: DistanceFn, frames: Iterable[Frame]) -> list[np.ndarray]:
     return [distance_fn(f.positions, f.orientations) for f in frames]
+
+
+def recording_matrices(
+    distance_fn: DistanceFn, real: dict[str, list[Frame]], window: int = 0
+) -> tuple[dict[str, list[np.ndarray]], float]:
+    """Each data set's distance matrices, steadied over ``window`` frames on each side
+    (:func:`~mgpi_agent.groups.temporal.steadied_distances`; 0: frame by frame), and the
+    seconds per frame they took (distances and steadying)."""
+    started = time.perf_counter()
+    matrices = {n: steadied_distances(fr, _matrices(distance_fn, fr), window) for n, fr in real.items()}
+    return matrices, (time.perf_counter() - started) / max(1, sum(len(f) for f in real.values()))
 
 
 def _detected(matrices: Sequence[np.ndarray], frames: Sequence[Frame], eps: float,
@@ -496,9 +565,7 @@ def score_real(
     eps_per = {n: float(eps[n] if isinstance(eps, dict) else eps) for n in real}
     seconds = 0.0
     if matrices is None:
-        started = time.perf_counter()
-        matrices = {n: _matrices(distance_fn, fr) for n, fr in real.items()}
-        seconds = (time.perf_counter() - started) / max(1, sum(len(f) for f in real.values()))
+        matrices, seconds = recording_matrices(distance_fn, real)
     detected = {n: _detected(matrices[n], real[n], eps_per[n], method, options) for n in real}
     scores: dict[str, dict[str, GroupScores]] = {}
     for key, tol in TOLERANCES.items():

@@ -1,0 +1,131 @@
+"""Group detection over a recording: the steadied distances, the API, ``mgpi groups score
+--temporal-window`` and ``choose-window``."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mgpi_agent.cli import main
+from mgpi_agent.groups import detect_groups, detect_groups_over_time
+from mgpi_agent.groups import evaluation as ev
+from mgpi_agent.groups.frames import Frame
+from mgpi_agent.groups.temporal import STILL_TOLERANCE_M, TEMPORAL_WINDOW, steadied_distances
+
+DATA = os.environ.get("SOCIAL_PARTY_DATA")
+needs_data = pytest.mark.skipif(not (DATA and Path(DATA, "CocktailParty").is_dir()),
+                                reason="needs SOCIAL_PARTY_DATA (the public data sets)")
+
+
+def frame(positions, ids) -> Frame:
+    positions = np.asarray(positions, dtype=float)
+    return Frame(positions, np.zeros(len(positions)), np.asarray(ids), [])
+
+
+def pair_matrix(value: float, n: int = 2) -> np.ndarray:
+    d = np.full((n, n), value)
+    np.fill_diagonal(d, 0.0)
+    return d
+
+
+STILL = [[0.0, 0.0], [1.0, 0.0]]
+
+
+def test_a_one_frame_flip_is_outvoted_and_a_lasting_change_wins() -> None:
+    frames = [frame(STILL, [1, 2])] * 5
+    flip = [pair_matrix(v) for v in (0.2, 0.2, 0.9, 0.2, 0.2)]
+    assert [m[0, 1] for m in steadied_distances(frames, flip, 1)] == [0.2] * 5
+    lasting = [pair_matrix(v) for v in (0.2, 0.2, 0.9, 0.9, 0.9)]
+    # the first changed frame is outvoted by its past, the next ones follow the change
+    assert [m[0, 1] for m in steadied_distances(frames, lasting, 1)] == [0.2, 0.2, 0.9, 0.9, 0.9]
+    # an end frame has two values: their mean
+    assert steadied_distances(frames[:2], [pair_matrix(0.2), pair_matrix(0.6)], 1)[0][0, 1] == pytest.approx(0.4)
+
+
+def test_window_zero_is_the_frames_own_distances() -> None:
+    rng = np.random.default_rng(0)
+    frames = [frame(rng.uniform(0, 3, (4, 2)), [1, 2, 3, 4]) for _ in range(4)]
+    matrices = [rng.random((4, 4)) for _ in frames]
+    out = steadied_distances(frames, matrices, 0)
+    assert all(np.array_equal(a, b) and a is not b for a, b in zip(out, matrices))
+
+
+def test_people_who_walked_or_are_absent_are_not_read() -> None:
+    moved = [[0.0, 0.0], [1.0 + 2 * STILL_TOLERANCE_M, 0.0]]
+    frames = [frame(STILL, [1, 2]), frame(moved, [1, 2]), frame(STILL, [1, 2])]
+    out = steadied_distances(frames, [pair_matrix(v) for v in (0.9, 0.1, 0.9)], 1)
+    assert out[1][0, 1] == 0.1  # person 2 walked: frame 1 is judged on its own
+    assert out[0][0, 1] == 0.9 and out[2][0, 1] == 0.9
+    # ids matched by value, not row: person 2 is row 0 of the middle frame; person 3 absent elsewhere
+    frames = [frame(STILL, [1, 2]), frame([[1.0, 0.0], [0.0, 0.0], [5.0, 5.0]], [2, 1, 3]), frame(STILL, [1, 2])]
+    middle = pair_matrix(0.9, 3)
+    middle[0, 1] = middle[1, 0] = 0.1
+    out = steadied_distances(frames, [pair_matrix(0.1), middle, pair_matrix(0.1)], 1)
+    assert out[1][0, 1] == 0.1 and out[1][0, 2] == 0.9  # person 3's pairs: the frame's own
+    assert out[0][0, 1] == 0.1
+
+
+def test_bad_input_names_the_problem() -> None:
+    frames = [frame(STILL, [1, 2])]
+    with pytest.raises(ValueError, match="whole number of frames"):
+        steadied_distances(frames, [pair_matrix(0.5)], -1)
+    with pytest.raises(ValueError, match="1 frames but 2 distance matrices"):
+        steadied_distances(frames, [pair_matrix(0.5)] * 2, 1)
+    with pytest.raises(ValueError, match="frame 1: person_ids"):
+        detect_groups_over_time([STILL, STILL], [[0.0, 0.0]] * 2, [[1, 2], [1, 1]])
+    with pytest.raises(ValueError, match="one entry per frame"):
+        detect_groups_over_time([STILL], [[0.0, 0.0]] * 2, [[1, 2]])
+
+
+def test_over_time_at_window_zero_is_detect_groups_and_steadies_a_flip() -> None:
+    rng = np.random.default_rng(3)
+    positions = [rng.uniform(0, 4, (7, 2)) for _ in range(3)]
+    orientations = [rng.uniform(-np.pi, np.pi, 7) for _ in range(3)]
+    ids = [np.arange(7)] * 3
+    alone = detect_groups_over_time(positions, orientations, ids, window=0)
+    assert all(np.array_equal(a, detect_groups(p, o)) for a, p, o in zip(alone, positions, orientations))
+    # two people facing each other in every frame but one, where both look away
+    facing = [np.array([0.0, np.pi])] * 5
+    facing[2] = np.array([np.pi, 0.0])
+    still = [np.array(STILL)] * 5
+    per_frame = detect_groups_over_time(still, facing, [[1, 2]] * 5, window=0)
+    assert per_frame[2].tolist() == [0, 1] and per_frame[1].tolist() == [0, 0]
+    assert [labels.tolist() for labels in detect_groups_over_time(still, facing, [[1, 2]] * 5)] == [[0, 0]] * 5
+
+
+def test_simulated_recordings_are_seeded_and_frame_rate_varied() -> None:
+    a = ev.simulated_recordings(n_episodes=1, steps=40, seed=5, strides=(5, 20))
+    b = ev.simulated_recordings(n_episodes=1, steps=40, seed=5, strides=(5, 20))
+    assert [len(r) for r in a] == [9, 3]
+    assert all(np.array_equal(x.orientations, y.orientations) and np.array_equal(x.positions, y.positions)
+               for ra, rb in zip(a, b) for x, y in zip(ra, rb))
+
+
+def test_choose_window_prints_every_window(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "w.json"
+    assert main(["groups", "choose-window", "--episodes", "1", "--steps", "60", "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "| every 80 steps |" in text and f"TEMPORAL_WINDOW = {TEMPORAL_WINDOW}" in text
+    report = json.loads(out.read_text())
+    assert set(report["f1"]["all"]) == {"0", "1", "2", "3", "5", "8"}
+
+
+@needs_data
+def test_score_steadies_by_default_and_window_zero_is_frame_by_frame(capsys: pytest.CaptureFixture[str],
+                                                                     tmp_path: Path) -> None:
+    per_frame, steadied = tmp_path / "0.json", tmp_path / "1.json"
+    assert main(["groups", "score", "--temporal-window", "0", "--json", str(per_frame)]) == 0
+    assert main(["groups", "score", "--json", str(steadied)]) == 0
+    capsys.readouterr()
+    f1 = {name: json.loads(path.read_text())["scores"]["T=1"] for name, path in
+          (("frame", per_frame), ("steadied", steadied))}
+    assert json.loads(steadied.read_text())["temporal_window"] == TEMPORAL_WINDOW == 1
+    # docs/groups.md, "Over a recording": the default detector, frame by frame and over the recordings
+    assert [round(f1["frame"][k]["f1"], 3) for k in ("synthetic", "coffee_break", "cocktail_party", "mean")] == \
+        [0.921, 0.644, 0.628, 0.731]
+    assert [round(f1["steadied"][k]["f1"], 3) for k in ("synthetic", "coffee_break", "cocktail_party", "mean")] == \
+        [0.909, 0.648, 0.654, 0.737]
