@@ -69,7 +69,7 @@ def standin_gate(rel_gaze: np.ndarray, rel_pos: np.ndarray) -> np.ndarray:
     return 1.0 / (1.0 + np.exp(-np.clip(z, -50.0, 50.0)))
 
 
-def load_gate(spec: str | None) -> tuple[GateFunction, str]:
+def gate_of_spec(spec: str | None) -> tuple[GateFunction, str]:
     """The gate to time: shipped default (``None``), ``standin``, a ``.json`` file or ``module:attr``."""
     if spec is None:
         from mgpi_agent.groups.detector import resolve_shipped_gate
@@ -192,7 +192,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
 
-    gate, gate_name = load_gate(args.gate)
+    gate, gate_name = gate_of_spec(args.gate)
     if args.eps is None:
         args.eps = float((getattr(gate, "metadata", None) or {}).get("eps", DEFAULT_GATE_EPS))
     rng = np.random.default_rng(args.seed)

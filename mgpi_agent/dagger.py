@@ -57,6 +57,7 @@ from mgpi_agent.demonstrations import (
     load_demonstrations,
     write_episode,
 )
+from mgpi_agent.errors import OtherRunError
 from mgpi_agent.launch import (
     GridError,
     Task,
@@ -223,7 +224,7 @@ def _check_folder(out: Path, config: DaggerConfig, demos: str, initial: str | No
         saved.get("config", {}).pop("rounds", None)  # written by versions that kept K in the identity
         changed = sorted(k for k in set(saved) | set(wanted) if saved.get(k) != wanted.get(k))
         if changed:
-            raise ValueError(f"{out} holds another DAgger run ({', '.join(changed)} differ: "
+            raise OtherRunError(f"{out} holds another DAgger run ({', '.join(changed)} differ: "
                              f"{json.dumps({k: saved.get(k) for k in changed})} there): use another --out")
     else:
         write_json(path, wanted)

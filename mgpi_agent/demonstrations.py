@@ -51,6 +51,7 @@ import filelock
 import numpy as np
 from tqdm.auto import tqdm
 
+from mgpi_agent.errors import OtherRunError
 from mgpi_agent.recorder import Recording, record_expert_episodes
 from social_party_env._io import atomic_write, write_json
 from social_party_env.core.params import RULE_SETS, WorldParams
@@ -387,7 +388,7 @@ def _check_manifest(out: Path, config: DemoConfig) -> None:
         return
     existing = _read_manifest(out)
     if existing["config"] != config.to_manifest():
-        raise ValueError(
+        raise OtherRunError(
             f"{out} already holds demonstrations of another config:\n"
             f"  on disk:   {json.dumps(existing['config'], sort_keys=True)}\n"
             f"  requested: {json.dumps(config.to_manifest(), sort_keys=True)}\n"

@@ -29,13 +29,13 @@ from mgpi_agent import _cli
 from mgpi_agent.run import load_run
 from social_party_env._io import atomic_write
 
-__all__ = ["add_kpm_map", "gate_grid", "load_gate", "save_kpm_map"]
+__all__ = ["add_kpm_map", "gate_grid", "gate_to_map", "save_kpm_map"]
 
 #: ``--agent-looks`` words (``-x`` alone would read as an option) and their drawing frames.
 AGENT_LOOKS_WORDS = {"right": "+x", "left": "-x", "+x": "+x", "-x": "-x"}
 
 
-def load_gate(checkpoint: str | os.PathLike[str] | None = None, gate: str | os.PathLike[str] | None = None) -> Any:
+def gate_to_map(checkpoint: str | os.PathLike[str] | None = None, gate: str | os.PathLike[str] | None = None) -> Any:
     """A :class:`~mgpi_agent.groups.gate.NumpyKPMGate` from a checkpoint, or a gate (or gate
     ensemble) JSON file.
 
@@ -188,7 +188,7 @@ def add_kpm_map(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run_kpm_map(args: argparse.Namespace) -> int:
-    gate = load_gate(args.checkpoint, args.gate)
+    gate = gate_to_map(args.checkpoint, args.gate)
     summary = save_kpm_map(gate, args.out, args.extent, args.resolution, args.neighbour_gaze, args.face_agent,
                            AGENT_LOOKS_WORDS[args.agent_looks], dpi=args.dpi)
     print(f"wrote {summary['png']}: K in [{summary['k_min']:.3f}, {summary['k_max']:.3f}], "

@@ -50,7 +50,8 @@ from mgpi_agent.config import TINY as TINY_TRAINING
 from mgpi_agent.dagger import DaggerConfig, dagger
 from mgpi_agent.data import two_fold_split
 from mgpi_agent.demonstrations import DemoConfig, DemoSet, load_demonstrations, simulate
-from mgpi_agent.kpm_map import load_gate, save_kpm_map
+from mgpi_agent.errors import OtherRunError
+from mgpi_agent.kpm_map import gate_to_map, save_kpm_map
 from mgpi_agent.metrics import save_confusion_png
 from mgpi_agent.policy import MGpiPolicy
 from mgpi_agent.quickstart_report import render_report
@@ -196,13 +197,13 @@ class _Steps:
         started = time.perf_counter()
         try:
             result = work()
-        except ValueError as error:
+        except OtherRunError as error:  # a refusal of what the step left in the folder, nothing else
             if not isinstance(saved.get("key"), dict):
                 raise
             # the step ran before with other options (or under another version of the job),
             # and what it left in the folder refuses them: say which options moved
             changed = _changed_options(saved["key"], key) or "none of the options, the step's inputs"
-            raise ValueError(
+            raise OtherRunError(
                 f"{self.folder.parent} holds the step {name!r} made with other options ({changed}), and "
                 f"its outputs refuse these: use another --out, the same options, or remove the folder "
                 f"to start over ({error})") from error
@@ -404,7 +405,7 @@ class _Job:
 
     def kpm_map(self, checkpoint: str) -> dict[str, Any]:
         """Step 5: the learned gate around an agent."""
-        summary = save_kpm_map(load_gate(checkpoint=checkpoint), self.out / "kpm_map.png")
+        summary = save_kpm_map(gate_to_map(checkpoint=checkpoint), self.out / "kpm_map.png")
         summary["png"] = "kpm_map.png"
         return summary
 

@@ -26,6 +26,7 @@ from torch import nn
 
 from mgpi_agent.config import RESUMABLE_CHANGES, TrainConfig
 from mgpi_agent.demonstrations import DemoSet
+from mgpi_agent.errors import OtherRunError
 from mgpi_agent.models import ModelConfig, load_checkpoint
 from social_party_env.core.observation import ObservationLayout
 
@@ -98,9 +99,9 @@ _OPTION_FLAGS = {"n_neighbours": "J, --neighbours", "history": "H, --history", "
 
 
 def check_resume(path: Path, saved: dict[str, Any] | None, current: dict[str, Any]) -> None:
-    """``ValueError`` naming each option that differs between the saved run and this one."""
+    """:class:`~mgpi_agent.errors.OtherRunError` naming each option that differs between the saved run and this one."""
     if saved is None:
-        raise ValueError(f"{path} was written by an older version that did not record the run's "
+        raise OtherRunError(f"{path} was written by an older version that did not record the run's "
                          "identity: use another --out (or delete it) to train again")
     # an option newer than the saved run is missing from its identity: it ran at the default
     defaults = TrainConfig().to_dict()
@@ -109,7 +110,7 @@ def check_resume(path: Path, saved: dict[str, Any] | None, current: dict[str, An
     if changed:
         detail = "; ".join(f"{k} ({_OPTION_FLAGS.get(k, '--' + k.replace('_', '-'))}): "
                            f"{saved.get(k)!r} there, {current.get(k)!r} now" for k in changed)
-        raise ValueError(f"{path} holds another run ({detail}): use another --out, or the same options")
+        raise OtherRunError(f"{path} holds another run ({detail}): use another --out, or the same options")
 
 
 def load_run(path: str | os.PathLike[str], map_location: str | torch.device = "cpu") -> Run:

@@ -38,6 +38,7 @@ from mgpi_agent import augment, distributed
 from mgpi_agent.config import TrainConfig, resolve_device
 from mgpi_agent.data import Batch, WindowDataset, two_fold_split
 from mgpi_agent.demonstrations import DemoSet, load_demonstrations
+from mgpi_agent.errors import OtherRunError
 from mgpi_agent.metrics import classification_metrics, evaluate
 from mgpi_agent.models import ModelConfig, build_model, load_checkpoint, save_checkpoint
 from mgpi_agent.run import RunSpec, check_resume, run_identity
@@ -148,7 +149,7 @@ def _resume(path: Path, config: TrainConfig, identity: dict[str, Any], state: _S
     check_resume(path, extra.get("identity"), identity)
     done = int(extra["epoch"])
     if done > config.epochs:
-        raise ValueError(
+        raise OtherRunError(
             f"{path} holds this run trained for {done} epochs; --epochs {config.epochs} is fewer, and "
             f"its result.json stays the {done}-epoch one: ask for --epochs {done} (or more) to report "
             "or extend it, or use another --out"

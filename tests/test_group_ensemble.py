@@ -128,3 +128,13 @@ def test_groups_ensemble_command_builds_a_gate_every_command_reads(tmp_path: Pat
     assert main(["groups", "choose-threshold", "--gate", str(out), "--threshold-scenes", "4",
                  "--replace-shipped"]) == 2
     assert "not an ensemble" in capsys.readouterr().err and DEFAULT_GATE_PATH.read_bytes() == shipped
+
+
+def test_shipped_weights_name_no_path_of_the_machine_they_were_made_on() -> None:
+    # the provenance commands are read by users elsewhere: repo-relative paths or a work folder W
+    import re
+
+    weights = Path(__file__).resolve().parents[1] / "mgpi_agent" / "weights"
+    for path in sorted(weights.glob("*.json")):
+        text = path.read_text()
+        assert not re.search(r'"(?:/|[A-Za-z]:\\\\)[^"]*"|[ =](?:/(?:work|tmp|home|root|Users)/)', text), path.name

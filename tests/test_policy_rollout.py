@@ -279,3 +279,25 @@ def test_run_with_a_decaying_step_size_trains_the_early_mgpi_apart(tmp_path: Pat
                  "--no-progress"]) == 0
     assert (out / "runs" / "mgpi-early" / "checkpoint.pt").is_file()
     assert len(json.loads((out / "report.json").read_text())["mgpi"]["epoch_log"]) == 2
+
+
+def test_a_rerun_step_names_moved_options_only_for_a_folder_refusal(tmp_path: Path) -> None:
+    from dataclasses import replace
+
+    from mgpi_agent.errors import OtherRunError
+    from mgpi_agent.quickstart import QuickstartConfig, _Steps
+
+    config = QuickstartConfig()
+    assert _Steps(tmp_path, config).run(1, "demos", lambda: {"done": 1}) == {"done": 1}
+    moved = _Steps(tmp_path, replace(config, steps=config.steps + 1))
+
+    def refuses() -> dict:
+        raise OtherRunError("the folder holds another run")
+
+    def breaks() -> dict:
+        raise ValueError("a bad value, nothing to do with the folder")
+
+    with pytest.raises(OtherRunError, match=r"made with other options \(steps: "):
+        moved.run(1, "demos", refuses)
+    with pytest.raises(ValueError, match="^a bad value, nothing to do with the folder$"):
+        moved.run(1, "demos", breaks)
