@@ -134,6 +134,12 @@ def test_csv_with_bom_head_and_body_columns(tmp_path: Path) -> None:
     body = read_csv_folder(folder, orientation="body")
     assert body[0].person_ids.tolist() == ["a", "b"] and body[0].truth == [["a", "b"]]
     np.testing.assert_allclose(body[0].orientations, [0.2, 3.1])
+    np.testing.assert_allclose(read_csv_folder(folder)[0].orientations, [0.1, 3.0])  # both: head unless asked
+    # a body-only recording needs no --orientation; asking for the head names the missing column
+    (folder / "people.csv").write_text("frame,id,x,y,body\n0,a,0,0,0.2\n0,b,1,0,3.1\n")
+    np.testing.assert_allclose(read_csv_folder(folder)[0].orientations, [0.2, 3.1])
+    with pytest.raises(ValueError, match="nor a 'head' one"):
+        read_csv_folder(folder, orientation="head")
 
 
 def test_groups_score_path_and_convert(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

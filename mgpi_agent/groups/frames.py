@@ -178,7 +178,9 @@ def _orientation_column(fields: Sequence[str], orientation: str | None, path: Pa
         raise ValueError(f"orientation must be 'head' or 'body', got {orientation!r}")
     if "orientation" in fields:
         return "orientation"
-    wanted = orientation or "head"
+    present = [name for name in ORIENTATIONS if name in fields]
+    # unasked, head where both are given; the one there is when only one is (a body-only recording)
+    wanted = orientation or (present[0] if present else "head")
     if wanted in fields:
         return wanted
     raise ValueError(f"{path}: no 'orientation' column (nor a '{wanted}' one)")
