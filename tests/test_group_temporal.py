@@ -129,3 +129,16 @@ def test_score_steadies_by_default_and_window_zero_is_frame_by_frame(capsys: pyt
         [0.921, 0.644, 0.628, 0.731]
     assert [round(f1["steadied"][k]["f1"], 3) for k in ("synthetic", "coffee_break", "cocktail_party", "mean")] == \
         [0.909, 0.648, 0.654, 0.737]
+
+
+def test_a_recording_in_centimetres_is_warned_about() -> None:
+    centimetres = [np.array([[0.0, 0.0], [80.0, 0.0], [500.0, 500.0], [580.0, 500.0]])] * 2
+    facing = [np.array([0.0, np.pi, 0.0, np.pi])] * 2
+    with pytest.warns(UserWarning, match=r"median 80 from their nearest neighbour.*dividing them by 100"):
+        detect_groups_over_time(centimetres, facing, [[1, 2, 3, 4]] * 2)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # metres: no warning
+        labels = detect_groups_over_time([c / 100 for c in centimetres], facing, [[1, 2, 3, 4]] * 2)
+    assert [x.tolist() for x in labels] == [[0, 0, 1, 1]] * 2

@@ -66,21 +66,36 @@ def median_nearest_neighbour(positions: np.ndarray) -> float:
     return float(np.median(distance.min(axis=1)))
 
 
-def units_warning(frames: Sequence[Frame], scale: float, where: str) -> str | None:
-    """A message when ``frames`` (read at ``scale`` units per metre) look like another
-    unit: their people's median nearest-neighbour distance is implausible in metres."""
+def implausible_spacing(frames: Sequence[Frame]) -> float | None:
+    """The frames' median nearest-neighbour distance (in the units they hold) when it is
+    implausible for people in metres (outside :data:`PLAUSIBLE_NEAREST_NEIGHBOUR_M`), else
+    ``None`` (also when no frame has two people)."""
     spacings = [median_nearest_neighbour(f.positions) for f in frames if len(f.positions) >= 2]
     if not spacings:
         return None
     spacing = float(np.median(spacings))
     low, high = PLAUSIBLE_NEAREST_NEIGHBOUR_M
-    if low <= spacing <= high:
+    return None if low <= spacing <= high else spacing
+
+
+def suggested_scale(spacing: float, scale: float = 1.0) -> float:
+    """The power of ten of units per metre that puts a median spacing (read at ``scale``)
+    near a typical conversational 0.8 m."""
+    suggested = scale * spacing / 0.8
+    return float(10.0 ** round(np.log10(suggested))) if suggested > 0 else scale
+
+
+def units_warning(frames: Sequence[Frame], scale: float, where: str) -> str | None:
+    """A message when ``frames`` (read at ``scale`` units per metre) look like another
+    unit: their people's median nearest-neighbour distance is implausible in metres."""
+    spacing = implausible_spacing(frames)
+    if spacing is None:
         return None
-    suggested = scale * spacing / 0.8  # 0.8 m: a typical conversational spacing
-    suggested = float(10.0 ** round(np.log10(suggested))) if suggested > 0 else scale
+    low, high = PLAUSIBLE_NEAREST_NEIGHBOUR_M
     return (f"{where}: people stand a median {spacing:.3g} m from their nearest neighbour at "
             f"--scale {scale:g} (plausible: {low} to {high} m); if the files are not in the units "
-            f"you meant, pass --scale UNITS_PER_METRE (this spacing suggests --scale {suggested:g})")
+            f"you meant, pass --scale UNITS_PER_METRE (this spacing suggests --scale "
+            f"{suggested_scale(spacing, scale):g})")
 
 
 @dataclass(frozen=True)

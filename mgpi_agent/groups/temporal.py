@@ -19,6 +19,7 @@ The window is chosen label-free (:func:`choose_window` on simulated dynamic epis
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from typing import NamedTuple, Protocol
 
@@ -32,6 +33,11 @@ from mgpi_agent.groups.detector import (
     resolve_default_gate,
     stored_detector,
     validate_frame,
+)
+from mgpi_agent.groups.frames import (
+    PLAUSIBLE_NEAREST_NEIGHBOUR_M,
+    implausible_spacing,
+    suggested_scale,
 )
 
 __all__ = [
@@ -189,7 +195,10 @@ def detect_groups_over_time(
 
     Args:
         positions, orientations, person_ids: per frame, in time order: ``(N_t, 2)``
-            metres, ``(N_t,)`` radians and ``(N_t,)`` ids (a person keeps their id).
+            metres, ``(N_t,)`` radians and ``(N_t,)`` ids (a person keeps their id). A
+            recording whose people stand implausibly far apart for metres (a median
+            nearest-neighbour distance over 5 m, as centimetres would) gets a
+            ``UserWarning`` saying so.
         gate, eps, method: as :func:`~mgpi_agent.groups.detector.detect_groups`.
         window: frames on each side (0: each frame alone, the same labels as
             ``detect_groups``).
@@ -199,6 +208,13 @@ def detect_groups_over_time(
     """
     frames = _recording(positions, orientations, person_ids)
     window = _validate_window(window)
+    spacing = implausible_spacing(frames)
+    if spacing is not None:  # centimetres read as metres would come out as everyone alone, with no other sign
+        low, high = PLAUSIBLE_NEAREST_NEIGHBOUR_M
+        warnings.warn(f"detect_groups_over_time: people stand a median {spacing:.3g} from their nearest "
+                      f"neighbour, implausible in metres ({low} to {high} m): positions must be in metres "
+                      f"(this spacing suggests dividing them by {suggested_scale(spacing):g})",
+                      UserWarning, stacklevel=2)
     if gate is None:
         gate = resolve_default_gate(method)
     method, stored = stored_detector(gate, method)
