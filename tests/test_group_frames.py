@@ -125,6 +125,24 @@ def test_csv_format_errors_name_file_and_line(tmp_path: Path) -> None:
         load_annotated(folder / "people.csv")
 
 
+def test_people_a_tracker_lost_are_not_tracked_there(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    folder = tmp_path / "lost"
+    folder.mkdir()
+    (folder / "people.csv").write_text("frame,id,x,y,orientation\n"
+                                       "0,a,0,0,0\n0,b,0.8,0,3.14\n0,c,,,\n"
+                                       "1,a,0,0,NaN\n1,b,0.8,0,3.14\n1,c,5,5,inf\n")
+    (folder / "groups.csv").write_text("frame,group,id\n0,g,a\n0,g,b\n1,g,a\n1,g,b\n")
+    frames, note = load_annotated(folder)
+    assert [f.person_ids.tolist() for f in frames] == [["a", "b"], ["b"]]
+    assert frames[1].truth == [["a", "b"]]  # the annotation verbatim: a is annotated, not tracked
+    assert "3 rows in 2 frames have no position or orientation" in note and "frame '0', id 'c'" in note
+    assert main(["groups", "score", str(folder), "--gate", "pose-only", "--eps", "0.2"]) == 0
+    assert "3 rows in 2 frames" in capsys.readouterr().err
+    (folder / "people.csv").write_text("frame,id,x,y,orientation\n0,a,0,0,north\n")
+    with pytest.raises(ValueError, match=r"line 2: orientation = 'north' is not a number"):
+        load_annotated(folder)
+
+
 def test_csv_with_bom_head_and_body_columns(tmp_path: Path) -> None:
     folder = tmp_path / "hb"
     folder.mkdir()

@@ -252,7 +252,7 @@ def test_timestamps_match_not_order(tmp_path: Path) -> None:
         ("no_features", FileNotFoundError, "features.mat"),
         ("no_variable", ValueError, "GTtimestamp"),
         ("width", ValueError, "4 columns"),
-        ("nan", ValueError, "non-finite"),
+        ("nan_id", ValueError, "ids \\(column 1\\) must be integers"),
         ("timestamp", ValueError, "no frame in"),
         ("empty_folder", FileNotFoundError, "features.mat"),
         ("duplicate", ValueError, "repeated person ids"),
@@ -263,8 +263,8 @@ def test_validation_errors(tmp_path: Path, change: str, error: type, match: str)
     frames = [f.copy() for f in SCENE]
     if change == "width":
         frames[0] = frames[0][:, :3]
-    if change == "nan":
-        frames[1][0, 2] = np.nan
+    if change == "nan_id":
+        frames[1][0, 0] = np.nan
     if change == "duplicate":
         frames[0][1, 0] = 1
     gts = [1, 7] if change == "timestamp" else None
@@ -278,6 +278,23 @@ def test_validation_errors(tmp_path: Path, change: str, error: type, match: str)
             f.unlink()
     with pytest.raises(error, match=match):
         DatasetLayouts(folder)
+
+
+def test_a_row_without_position_or_orientation_is_a_person_not_tracked(tmp_path: Path) -> None:
+    frames = [f.copy() for f in SCENE]
+    frames[1][0, 2] = np.nan  # person 2 lost by the tracker in frame 2 (annotated there)
+    frames[0] = np.column_stack([frames[0], np.full(4, np.nan)])  # a body column nobody reads
+    frames[0][3, 3] = np.inf  # person 4's head orientation
+    src = DatasetLayouts(write_scene(tmp_path / "lost", frames, SCENE_GROUPS))
+    first, second = src.all_frames[:2]
+    assert first.person_ids.tolist() == [1, 2, 3] and first.untracked_ids == (4,)
+    assert second.person_ids.tolist() == [1, 4] and second.untracked_ids == (2,)
+    assert second.missing_ids == (2, 3) and second.groups == ((1, 2, 3),)  # the annotation verbatim
+    assert np.isfinite(np.stack([f.raw for f in src.all_frames[:1]])).all()
+    assert "2 rows in 2 frames have a NaN or infinite position or orientation" in src.describe_skipped()
+    with pytest.raises(ValueError, match="person ids"):  # but an id must be an id
+        frames[1][1, 0] = np.nan
+        DatasetLayouts(write_scene(tmp_path / "no_id", frames, SCENE_GROUPS))
 
 
 def test_validation_error_names_the_file(tmp_path: Path) -> None:

@@ -178,16 +178,6 @@ def _read_rows(path: Path, required: Sequence[str]) -> list[tuple[int, dict[str,
     return rows
 
 
-def _number(row: dict[str, str], key: str, where: str) -> float:
-    try:
-        value = float(row[key])
-    except ValueError:
-        raise ValueError(f"{where}: {key} = {row[key]!r} is not a number") from None
-    if not np.isfinite(value):
-        raise ValueError(f"{where}: {key} must be finite, got {row[key]!r}")
-    return value
-
-
 def _orientation_column(fields: Sequence[str], orientation: str | None, path: Path) -> str:
     if orientation is not None and orientation not in ORIENTATIONS:
         raise ValueError(f"orientation must be 'head' or 'body', got {orientation!r}")
@@ -201,7 +191,10 @@ def _orientation_column(fields: Sequence[str], orientation: str | None, path: Pa
     raise ValueError(f"{path}: no 'orientation' column (nor a '{wanted}' one)")
 
 
-def _people(path: Path, scale: float, orientation: str | None) -> dict[str, list[tuple[str, float, float, float]]]:
+def _people(path: Path, scale: float, orientation: str | None,
+            untracked: list[tuple[str, str]]) -> dict[str, list[tuple[str, float, float, float]]]:
+    """Tracked people per frame; ``(frame, id)`` of rows with no position or orientation
+    are appended to ``untracked`` (people the tracker lost: not in that frame)."""
     rows = _read_rows(path, ("frame", "id", "x", "y"))
     column = _orientation_column(list(rows[0][1]) if rows else ["orientation"], orientation, path)
     frames: dict[str, list[tuple[str, float, float, float]]] = {}
@@ -214,9 +207,26 @@ def _people(path: Path, scale: float, orientation: str | None) -> dict[str, list
         if (key, person) in seen:
             raise ValueError(f"{where}: person {person!r} appears twice in frame {key!r}")
         seen.add((key, person))
-        x, y = _number(row, "x", where) / scale, _number(row, "y", where) / scale
-        frames.setdefault(key, []).append((person, x, y, _number(row, column, where)))
+        values = [_measured(row, name, where) for name in ("x", "y", column)]
+        people = frames.setdefault(key, [])  # the frame exists even if nobody in it is tracked
+        if None in values:
+            untracked.append((key, person))
+            continue
+        x, y, theta = values
+        people.append((person, x / scale, y / scale, theta))
     return frames
+
+
+def _measured(row: dict[str, str], key: str, where: str) -> float | None:
+    """A tracker's value: a finite number, or ``None`` where it wrote none (empty, NaN or
+    inf, as for a person it lost); any other text is an error naming the line."""
+    if row[key] == "":
+        return None
+    try:
+        value = float(row[key])
+    except ValueError:
+        raise ValueError(f"{where}: {key} = {row[key]!r} is not a number") from None
+    return value if np.isfinite(value) else None
 
 
 def _groups(path: Path) -> dict[str, dict[str, list[str]]]:
@@ -248,11 +258,16 @@ def read_csv_folder(
     """Frames of a plain-text folder (``people.csv`` + ``groups.csv``, see the module doc).
 
     A frame named only in ``groups.csv`` is an annotated frame with no one tracked; its
-    groups still count (GCFF's convention).
+    groups still count (GCFF's convention). A row whose x, y or orientation is empty, NaN or
+    inf is a person the tracker lost: not in that frame (:func:`load_annotated` counts them).
     """
-    folder = Path(path)
+    return _read_csv(Path(path), scale, orientation, [])
+
+
+def _read_csv(folder: Path, scale: float, orientation: str | None,
+              untracked: list[tuple[str, str]]) -> list[Frame]:
     scale = _check_scale(scale)
-    people = _people(folder / PEOPLE_CSV, scale, orientation)
+    people = _people(folder / PEOPLE_CSV, scale, orientation, untracked)
     groups = _groups(folder / GROUPS_CSV)
     keys = list(dict.fromkeys([*people, *groups]))
     frames = []
@@ -306,8 +321,13 @@ def load_annotated(
         raise FileNotFoundError(f"{folder}: not a folder (expected {PEOPLE_CSV} + {GROUPS_CSV}, "
                                 "or features.mat + groundtruth.mat)")
     if (folder / PEOPLE_CSV).is_file() or (folder / GROUPS_CSV).is_file():
-        frames = read_csv_folder(folder, scale, orientation)
+        untracked: list[tuple[str, str]] = []
+        frames = _read_csv(folder, scale, orientation, untracked)
         small = sum(f.positions.shape[0] < 2 for f in frames)
-        note = f"{folder.name}: {small} of {len(frames)} frames have fewer than 2 people" if small else ""
-        return frames, note
+        parts = [f"{small} of {len(frames)} frames have fewer than 2 people"] if small else []
+        if untracked:
+            parts.append(f"{len(untracked)} rows in {len({k for k, _ in untracked})} frames have no position or "
+                         f"orientation (empty, NaN or inf; first: frame {untracked[0][0]!r}, id {untracked[0][1]!r}): "
+                         "read as people not tracked there")
+        return frames, f"{folder.name}: " + "; ".join(parts) if parts else ""
     return read_mat_folder(folder, scale, orientation)

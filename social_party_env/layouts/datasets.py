@@ -153,6 +153,9 @@ class AnnotatedFrame:
         groups: the annotated groups verbatim (ids, annotation order), including ids
             that have no row in this frame's features.
         missing_ids: annotated ids with no row in the features (dropped from the layout).
+        untracked_ids: ids whose row has no position or orientation (NaN or inf, as trackers
+            write for a lost person): read as not tracked in this frame (not in
+            ``person_ids``; in ``missing_ids`` when annotated).
     """
 
     folder: Path
@@ -163,6 +166,7 @@ class AnnotatedFrame:
     raw: np.ndarray
     groups: tuple[tuple[int, ...], ...]
     missing_ids: tuple[int, ...]
+    untracked_ids: tuple[int, ...] = ()
 
     def group_ids(self) -> np.ndarray:
         """``(n,)`` group of each tracked person; people in no group get ids of their own."""
@@ -235,16 +239,18 @@ ORIENTATION_COLUMNS: dict[str, int] = {"head": 3, "body": 4}
 
 def _feature_rows(
     rows: np.ndarray, where: str, orientation: str | None
-) -> tuple[np.ndarray, np.ndarray]:
-    """``(ids (n,), raw (n, 3) [x, y, orientation])`` of one features cell.
+) -> tuple[np.ndarray, np.ndarray, tuple[int, ...]]:
+    """``(ids (n,), raw (n, 3) [x, y, orientation], untracked ids)`` of one features cell.
 
     A frame may hold no one (an empty cell) or one person (a 1-D row of 4 or 5 values):
     such frames are read, kept for scoring, and are no layouts (see :class:`DatasetLayouts`).
     Rows are ``[id, x, y, orientation_rad]`` or ``[id, x, y, head_rad, body_rad]``, the
-    latter read with the orientation named by ``orientation`` (default ``"head"``).
+    latter read with the orientation named by ``orientation`` (default ``"head"``). A row
+    whose position or (chosen) orientation is NaN or inf is a person the tracker lost: it
+    is left out of the frame and its id returned as untracked.
     """
     if rows.size == 0:
-        return np.zeros(0, dtype=np.int64), np.zeros((0, 3))
+        return np.zeros(0, dtype=np.int64), np.zeros((0, 3)), ()
     if rows.ndim == 1 and rows.shape[0] in (4, 5):
         rows = rows.reshape(1, -1)
     if rows.ndim != 2 or rows.shape[1] not in (4, 5):
@@ -255,16 +261,16 @@ def _feature_rows(
     if rows.dtype.kind not in "iuf":
         raise ValueError(f"{where}: must be numeric, got dtype {rows.dtype}")
     rows = rows.astype(np.float64)
-    if not np.isfinite(rows).all():
-        raise ValueError(f"{where}: non-finite values (NaN/inf)")
     ids_f = rows[:, 0]
-    if not np.array_equal(ids_f, np.round(ids_f)):
+    if not (np.isfinite(ids_f).all() and np.array_equal(ids_f, np.round(ids_f))):
         raise ValueError(f"{where}: person ids (column 1) must be integers")
     ids = ids_f.astype(np.int64)
     if np.unique(ids).size != ids.size:
         raise ValueError(f"{where}: repeated person ids {ids.tolist()}")
     column = 3 if rows.shape[1] == 4 else ORIENTATION_COLUMNS[orientation or "head"]
-    return ids, rows[:, [1, 2, column]]
+    raw = rows[:, [1, 2, column]]
+    tracked = np.isfinite(raw).all(axis=1)  # the other orientation column may be NaN: it is not read
+    return ids[tracked], raw[tracked], tuple(int(i) for i in ids[~tracked])
 
 
 def read_sequence(
@@ -325,7 +331,7 @@ def read_sequence(
     frames = []
     for k, (fi, cell) in enumerate(zip(match.tolist(), gt_groups, strict=True)):
         where = f"{feat_path}: features{{{fi + 1}}} (annotated frame {k + 1})"
-        ids, raw = _feature_rows(features[fi], where, orientation)
+        ids, raw, untracked = _feature_rows(features[fi], where, orientation)
         groups = _group_members(cell, gt_path, k)
         annotated = np.array([i for g in groups for i in g], dtype=np.int64)
         missing = tuple(int(i) for i in annotated[~np.isin(annotated, ids)])
@@ -341,6 +347,7 @@ def read_sequence(
                 raw=raw,
                 groups=groups,
                 missing_ids=missing,
+                untracked_ids=untracked,
             )
         )
     return tuple(frames)
@@ -442,13 +449,18 @@ class DatasetLayouts:
         return f"DatasetLayouts({self.name!r}, {len(self)} layouts, scale={self.scale:g})"
 
     def describe_skipped(self) -> str:
-        """One sentence on the frames that are no layouts (empty when none)."""
-        if not self.skipped:
-            return ""
-        return (
-            f"{self.name}: {self.skipped} of {len(self.all_frames)} annotated frames have fewer "
-            f"than {MIN_LAYOUT_PEOPLE} people tracked: no layouts (kept for scoring)"
-        )
+        """One sentence on the frames that are no layouts and on people read as untracked
+        (empty when there are none)."""
+        untracked = sum(len(f.untracked_ids) for f in self.all_frames)
+        parts = []
+        if self.skipped:
+            parts.append(f"{self.skipped} of {len(self.all_frames)} annotated frames have fewer "
+                         f"than {MIN_LAYOUT_PEOPLE} people tracked: no layouts (kept for scoring)")
+        if untracked:
+            frames = sum(bool(f.untracked_ids) for f in self.all_frames)
+            parts.append(f"{untracked} rows in {frames} frames have a NaN or infinite position or "
+                         "orientation: read as people not tracked there")
+        return f"{self.name}: " + "; ".join(parts) if parts else ""
 
     def __len__(self) -> int:
         return len(self.frames)
