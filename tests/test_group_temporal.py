@@ -142,3 +142,14 @@ def test_a_recording_in_centimetres_is_warned_about() -> None:
         warnings.simplefilter("error")  # metres: no warning
         labels = detect_groups_over_time([c / 100 for c in centimetres], facing, [[1, 2, 3, 4]] * 2)
     assert [x.tolist() for x in labels] == [[0, 0, 1, 1]] * 2
+
+
+def test_frames_of_another_sequence_are_not_neighbours_in_time() -> None:
+    def at(sequence: str) -> Frame:
+        return Frame(np.array(STILL), np.zeros(2), np.array([1, 2]), [], sequence)
+
+    values = [pair_matrix(v) for v in (0.2, 0.2, 0.9)]
+    two = steadied_distances([at("seq1"), at("seq1"), at("seq2")], values, 1)
+    assert [m[0, 1] for m in two] == [0.2, 0.2, 0.9]  # the last frame is a sequence of its own
+    one = steadied_distances([at("")] * 3, values, 1)
+    assert [m[0, 1] for m in one] == [0.2, 0.2, pytest.approx(0.55)]  # one recording: its neighbour counts

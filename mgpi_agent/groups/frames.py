@@ -107,12 +107,16 @@ class Frame:
         orientations: ``(N,)`` radians.
         person_ids: ``(N,)`` ids the groups are written with.
         truth: true groups, lists of person ids (singletons may be listed or not).
+        sequence: the recording the frame belongs to (a ``.mat`` sequence folder;
+            ``""`` for one recording): frames of two sequences are never read as neighbours
+            in time (:mod:`~mgpi_agent.groups.temporal`).
     """
 
     positions: np.ndarray
     orientations: np.ndarray
     person_ids: np.ndarray
     truth: list[list]
+    sequence: str = ""
 
 
 # --------------------------------------------------------------------------- MATLAB
@@ -129,7 +133,7 @@ def _frames_of_source(source: object, scale: float) -> list[Frame]:
     """Every annotated frame of a :class:`~social_party_env.layouts.DatasetLayouts`."""
     return [
         Frame(fr.raw[:, :2] / scale, fr.raw[:, 2].copy(), fr.person_ids.copy(),
-              [list(g) for g in fr.groups])
+              [list(g) for g in fr.groups], str(fr.folder))
         for fr in source.all_frames  # type: ignore[attr-defined]
     ]
 

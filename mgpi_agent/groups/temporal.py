@@ -71,7 +71,8 @@ protocol decides *whether* to steady, and the window is the smallest by construc
 
 class TrackedFrame(Protocol):
     """What a frame of a recording needs here: ``positions (N, 2)`` metres and
-    ``person_ids (N,)`` (the same person keeps their id from frame to frame)."""
+    ``person_ids (N,)`` (the same person keeps their id from frame to frame); a frame with
+    a ``sequence`` attribute is read with the frames of its own sequence only."""
 
     positions: np.ndarray
     person_ids: np.ndarray
@@ -106,7 +107,8 @@ def steadied_distances(
     tolerance_m: float = STILL_TOLERANCE_M,
 ) -> list[np.ndarray]:
     """Each frame's distance matrix, every pair's entry the median over the frames of the
-    window in which both people stand still (the module's docstring).
+    window (of its own ``sequence``, where frames have one) in which both people stand
+    still (the module's docstring).
 
     Args:
         frames: the recording in time order (positions in metres, person ids).
@@ -131,8 +133,9 @@ def steadied_distances(
             continue
         stack = np.full((2 * window + 1, n, n), np.nan)
         stack[window] = own
+        sequence = getattr(frame, "sequence", None)
         for s in range(max(0, t - window), min(len(frames), t + window + 1)):
-            if s == t:
+            if s == t or getattr(frames[s], "sequence", None) != sequence:
                 continue
             rows = _matched_rows(frame, frames[s], tolerance_m)
             still = np.flatnonzero(rows >= 0)
