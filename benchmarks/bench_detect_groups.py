@@ -19,6 +19,7 @@ frames of 6, 12, 20 and 50 people standing in small facing groups:
   orientations snapped to 4 directions (its quantisation-aware distances then average the
   gate over 3 x 3 orientation errors), and the adaptive cut (``detect_groups(...,
   method="adaptive")``: the average-linkage dendrogram cut per frame by its silhouette);
+- GCFF (``mgpi_agent.groups.gcff``, its label-free setting) on the same frames;
 - references measured in the same run: a bare ``DBSCAN(metric="precomputed").fit``
   on the same matrices, and the pose-only baseline end to end, with ratios.
 
@@ -55,6 +56,7 @@ from mgpi_agent.groups.detector import (
     stored_detector,
 )
 from mgpi_agent.groups.frames import Frame
+from mgpi_agent.groups.gcff import GCFF
 from mgpi_agent.groups.temporal import TEMPORAL_WINDOW, detect_groups_over_time, steadied_distances
 from mgpi_agent.groups.transfer import fformation_linkage
 from social_party_env.core.observation import pairwise_relative
@@ -171,6 +173,7 @@ def bench_size(
         ms(lambda k: detect_groups(*frames[k], gate, method="fformation")),
         ms(lambda k: detect_groups(*quantised[k], gate, method="fformation")),
         ms(lambda k: detect_groups(*frames[k], gate, method="adaptive")),
+        ms(lambda k: GCFF().labels(*frames[k])),
         ms(lambda k: bare.fit(mats[k])),
         ms(lambda k: pose_only(*frames[k])),
     ]
@@ -214,9 +217,9 @@ def main(argv: list[str] | None = None) -> None:
         "| paper's detector (DBSCAN numpy) | default detect_groups | steadying (window 1) "
         "| default over a recording | context scorer detect "
         "| F-formation linkage detect | F-formation detect | F-formation detect, 4 directions "
-        "| adaptive cut detect | bare DBSCAN.fit | pose-only detect | default method |"
+        "| adaptive cut detect | GCFF (NumPy) | bare DBSCAN.fit | pose-only detect | default method |"
     )
-    print("|" + "---|" * 18)
+    print("|" + "---|" * 19)
     for n in args.sizes:
         print(bench_size(n, [make_frame(n, rng) for _ in range(args.frames)], gate, args, context))
     print()

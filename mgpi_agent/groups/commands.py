@@ -133,6 +133,10 @@ def _load_gate(spec: str, quantisation_aware: bool = False, method: str | None =
         if quantisation_aware:
             raise ValueError("--quantisation-aware needs a gate (the pose-only baseline has no orientations)")
         return None
+    if spec == "gcff" or spec.startswith("gcff:"):
+        if quantisation_aware:
+            raise ValueError("--quantisation-aware applies to a KPM gate, not GCFF")
+        return _gcff(spec)
     path = Path(spec)
     if spec != "default" and path.is_file() and f'"{CONTEXT_FILE_FORMAT}"' in path.read_text()[:200]:
         if quantisation_aware:
@@ -145,10 +149,27 @@ def _load_gate(spec: str, quantisation_aware: bool = False, method: str | None =
     return QuantisationAwareGate(gate) if quantisation_aware else gate
 
 
+def _gcff(spec: str) -> Any:
+    """``gcff`` (its label-free setting) or ``gcff:STRIDE,MDL[,UNITS_PER_METRE]``."""
+    from mgpi_agent.groups.gcff import GCFF
+
+    if spec == "gcff":
+        return GCFF()
+    try:
+        values = [float(v) for v in spec.removeprefix("gcff:").split(",")]
+    except ValueError:
+        values = []
+    if len(values) not in (2, 3):
+        raise ValueError(f"--gate {spec}: expected gcff:STRIDE,MDL or gcff:STRIDE,MDL,UNITS_PER_METRE "
+                         "(e.g. gcff:70,30000 for Cocktail Party's published setting, in centimetres)")
+    return GCFF(*values)
+
+
 def _add_gate_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gate", default="default",
-                        help="'default' (the shipped gate), 'pose-only', or a gate (a gate ensemble, or a "
-                        "context scorer) JSON file")
+                        help="'default' (the shipped gate), 'pose-only', 'gcff' (GCFF, its label-free setting) or "
+                        "'gcff:STRIDE,MDL[,UNITS_PER_METRE]' (GCFF with a setting in the recording's units, "
+                        "default centimetres), or a gate (a gate ensemble, or a context scorer) JSON file")
     parser.add_argument("--method", choices=CLUSTERINGS, default=None,
                         help="clustering: DBSCAN (the paper's), average linkage, or fformation (average "
                         "distances merging only into groups with an empty o-space, quantisation-aware "
@@ -691,6 +712,38 @@ def run_choose_window(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_choose_gcff(args: argparse.Namespace) -> int:
+    from mgpi_agent.groups import evaluation as ev
+    from mgpi_agent.groups.gcff import GCFF
+    from mgpi_agent.groups.transfer import threshold_frames
+
+    frames = threshold_frames(args.threshold_scenes)
+    stride, mdl, f1 = ev.choose_gcff(frames)
+    print(f"GCFF F1 (T=1) on {len(frames)} held-out wide simulated scenes, in centimetres: stride (rows) x mdl")
+    print("| stride \\ mdl | " + " | ".join(f"{m:g}" for m in ev.GCFF_MDLS_CM2) + " |\n|---|"
+          + "---|" * len(ev.GCFF_MDLS_CM2))
+    for s, row in zip(ev.GCFF_STRIDES_CM, f1, strict=True):
+        print(f"| {s:g} | " + " | ".join(f"{v:.3f}" for v in row) + " |")
+    default = GCFF()
+    print(f"best: stride {stride:g} cm, mdl {mdl:g} cm^2 (F1 {f1.max():.3f}); `--gate gcff` runs "
+          f"stride {default.stride:g}, mdl {default.mdl:g}")
+    _report(args, {"threshold_scenes": len(frames), "stride_cm": stride, "mdl_cm2": mdl,
+                   "strides_cm": list(ev.GCFF_STRIDES_CM), "mdls_cm2": list(ev.GCFF_MDLS_CM2), "f1": f1.tolist()})
+    return 0
+
+
+def _add_choose_gcff(actions: argparse._SubParsersAction) -> None:
+    choose = actions.add_parser(
+        "choose-gcff", formatter_class=Formatter, help="GCFF's setting chosen on simulated scenes (label-free)",
+        description="Score GCFF (mgpi_agent/groups/gcff.py) over a grid of strides and group costs on held-out "
+        "wide procedural scenes, in centimetres (nothing real is read): the label-free setting of "
+        "`--gate gcff`, against which the published, per-sequence settings were tuned on annotations.",
+    )
+    choose.add_argument("--threshold-scenes", type=int, default=400, help="held-out wide procedural scenes")
+    _add_json(choose)
+    choose.set_defaults(func=run_choose_gcff)
+
+
 def _add_choose_window(actions: argparse._SubParsersAction) -> None:
     choose = actions.add_parser(
         "choose-window", formatter_class=Formatter, help="F1 of each temporal window on simulated recordings",
@@ -795,3 +848,4 @@ def add_groups(subparsers: argparse._SubParsersAction) -> None:
     _add_choose_threshold(actions)
     _add_ensemble(actions)
     _add_choose_window(actions)
+    _add_choose_gcff(actions)

@@ -85,6 +85,7 @@ __all__ = [
     "OverTime",
     "RealScores",
     "choose_adaptive",
+    "choose_gcff",
     "choose_fformation",
     "eps_best_on_scored",
     "eps_best_per_set",
@@ -406,6 +407,36 @@ def choose_fformation(
     f1 = np.array([[f1_of(r, t) for t in cands] for r in fractions])
     row = int(np.flatnonzero(np.isclose(f1.max(axis=1), f1.max(), rtol=0.0, atol=1e-12))[0])
     return float(fractions[row]), pick_threshold(cands, f1[row]), f1
+
+
+GCFF_STRIDES_CM = (20, 30, 40, 50, 60, 70, 80, 100)
+"""GCFF strides (centimetres) the label-free choice compares (:func:`choose_gcff`)."""
+
+GCFF_MDLS_CM2 = (2500, 5000, 7500, 10000, 15000, 20000, 30000, 45000)
+"""GCFF group costs (square centimetres) the label-free choice compares."""
+
+
+def choose_gcff(
+    frames: Sequence[Frame],
+    strides: Sequence[float] = GCFF_STRIDES_CM,
+    mdls: Sequence[float] = GCFF_MDLS_CM2,
+    units_per_metre: float = 100.0,
+) -> tuple[float, float, np.ndarray]:
+    """GCFF's setting chosen label-free: ``(stride, mdl, f1)``, the pair with the best F1
+    (T=1) on simulated ``frames`` (positions in metres; GCFF run in ``units_per_metre``);
+    ``f1`` has shape ``(strides, mdls)``; ties go to the first in the grids' order."""
+    from mgpi_agent.groups.gcff import gcff_labels
+
+    truth = [f.truth for f in frames]
+
+    def f1_of(stride: float, mdl: float) -> float:
+        detected = [labels_to_groups(gcff_labels(f.positions * units_per_metre, f.orientations, stride, mdl),
+                                     f.person_ids) for f in frames]
+        return score_frames(detected, truth, TOLERANCE_ALL).f1
+
+    f1 = np.array([[f1_of(s, m) for m in mdls] for s in strides])
+    row, col = np.unravel_index(int(np.argmax(f1)), f1.shape)
+    return float(strides[row]), float(mdls[col]), f1
 
 
 def choose_adaptive(

@@ -1,0 +1,102 @@
+"""GCFF in NumPy (``mgpi_agent.groups.gcff``): its published detections reproduced, its
+units, its settings checked, and its use as a frame scorer."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mgpi_agent.groups import detect_groups
+from mgpi_agent.groups.detector import labels_to_groups
+from mgpi_agent.groups.gcff import GCFF, PUBLISHED_SETTINGS, gcff_labels
+from mgpi_agent.groups.gcff_reference import DATASET_FILES, read_gcff_file
+from mgpi_agent.groups.metric import TOLERANCE_ALL, TOLERANCE_TWO_THIRDS, score_frames
+from tests.test_group_metric import REFERENCE, needs_reference
+
+TWO_PAIRS = (np.array([[0.0, 0.0], [0.8, 0.0], [9.0, 9.0], [9.8, 9.0]]), np.array([0.0, np.pi, 0.0, np.pi]))
+
+
+def test_two_facing_pairs_and_a_person_looking_away() -> None:
+    positions, orientations = TWO_PAIRS
+    assert gcff_labels(positions, orientations, 0.4, 1.0).tolist() == [0, 0, 1, 1]
+    # the second pair turns back to back: each votes for a centre of their own
+    assert gcff_labels(positions, np.array([0.0, np.pi, np.pi, 0.0]), 0.4, 1.0).tolist() == [0, 0, 1, 2]
+
+
+def test_it_runs_in_the_recording_s_units() -> None:
+    # the visibility penalty is a pure number added to squared distances: units matter, and the
+    # detector runs in the recording's own units, as the authors ran it
+    rng = np.random.default_rng(0)
+    changed = 0
+    for _ in range(30):
+        metres, orientations = rng.uniform(0, 4, (9, 2)), rng.uniform(-np.pi, np.pi, 9)
+        centimetres = gcff_labels(100 * metres, orientations, 50, 15000)
+        assert np.array_equal(GCFF(50, 15000, 100).labels(metres, orientations), centimetres)
+        changed += not np.array_equal(gcff_labels(metres, orientations, 0.5, 1.5), centimetres)
+    assert changed > 0
+
+
+def test_bad_settings_and_frames_are_named() -> None:
+    positions, orientations = TWO_PAIRS
+    with pytest.raises(ValueError, match="stride must be a positive number"):
+        gcff_labels(positions, orientations, 0.0, 1.0)
+    with pytest.raises(ValueError, match="3 people but orientations has 4"):
+        gcff_labels(positions[:3], orientations, 0.5, 1.0)
+    with pytest.raises(ValueError, match="finite"):
+        gcff_labels(positions, np.array([0.0, np.nan, 0.0, 0.0]), 0.5, 1.0)
+    with pytest.raises(ValueError, match="GCFF.mdl must be a positive number"):
+        GCFF(50, -1.0)
+    assert gcff_labels(np.zeros((0, 2)), np.zeros(0), 0.5, 1.0).tolist() == []
+
+
+def test_as_a_frame_scorer_detect_groups_gives_its_partition() -> None:
+    rng = np.random.default_rng(1)
+    detector = GCFF(40, 20000)
+    for _ in range(20):
+        positions, orientations = rng.uniform(0, 5, (12, 2)), rng.uniform(-np.pi, np.pi, 12)
+        assert np.array_equal(detect_groups(positions, orientations, gate=detector), detector.labels(positions, orientations))
+
+
+@needs_reference
+def test_the_published_detections_are_reproduced() -> None:
+    identical, frames = 0, 0
+    for key, files in DATASET_FILES.items():
+        mine, published, truth = [], [], []
+        for name in files:
+            sequence = read_gcff_file(REFERENCE / name)
+            stride, mdl = sequence.stride, sequence.mdl
+            assert PUBLISHED_SETTINGS[sequence.name][:2] == (stride, mdl)  # the headers' settings
+            for frame in sequence.frames:
+                groups = labels_to_groups(gcff_labels(frame.positions, frame.orientations, stride, mdl), frame.person_ids)
+                identical += sorted(map(sorted, groups)) == sorted(map(sorted, frame.detected))
+                frames += 1
+                mine.append(groups)
+                published.append(frame.detected)
+                truth.append(frame.truth)
+        for tolerance in (TOLERANCE_ALL, TOLERANCE_TWO_THIRDS):
+            assert score_frames(mine, truth, tolerance).f1 == pytest.approx(
+                score_frames(published, truth, tolerance).f1, abs=1e-3), key
+    # one Coffee Break frame (Seq1, frame 27) ends in another local optimum of the same energy search
+    assert (identical, frames) == (538, 539)
+
+
+def test_the_label_free_choice_and_the_command_line(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+
+    from mgpi_agent.cli import main
+    from mgpi_agent.groups import evaluation as ev
+    from mgpi_agent.groups.commands import _gcff
+    from mgpi_agent.groups.transfer import threshold_frames
+
+    frames = threshold_frames(6)
+    stride, mdl, f1 = ev.choose_gcff(frames, strides=(40, 70), mdls=(10000, 30000))
+    assert f1.shape == (2, 2) and f1[(40, 70).index(stride), (10000, 30000).index(mdl)] == f1.max()
+    assert _gcff("gcff") == GCFF() and _gcff("gcff:50,8000") == GCFF(50, 8000, 100)
+    assert _gcff("gcff:30,6000,60") == GCFF(*PUBLISHED_SETTINGS["Synth"])
+    for bad in ("gcff:70", "gcff:a,b", "gcff:70,0"):
+        with pytest.raises(ValueError, match="gcff:STRIDE,MDL|must be a positive number"):
+            _gcff(bad)
+    out = tmp_path / "gcff.json"
+    assert main(["groups", "choose-gcff", "--threshold-scenes", "4", "--json", str(out)]) == 0
+    assert "best: stride" in capsys.readouterr().out
+    assert np.array(json.loads(out.read_text())["f1"]).shape == (len(ev.GCFF_STRIDES_CM), len(ev.GCFF_MDLS_CM2))
