@@ -153,3 +153,38 @@ def test_frames_of_another_sequence_are_not_neighbours_in_time() -> None:
     assert [m[0, 1] for m in two] == [0.2, 0.2, 0.9]  # the last frame is a sequence of its own
     one = steadied_distances([at("")] * 3, values, 1)
     assert [m[0, 1] for m in one] == [0.2, 0.2, pytest.approx(0.55)]  # one recording: its neighbour counts
+
+
+def test_ids_are_matched_by_value_when_a_frame_lists_them_in_another_order() -> None:
+    # same people, same count, other row order: the row of each id must be looked up
+    frames = [frame(STILL, [1, 2]), frame(STILL[::-1], [2, 1]), frame(STILL, [1, 2])]
+    middle = pair_matrix(0.9)
+    out = steadied_distances(frames, [pair_matrix(0.1), middle, pair_matrix(0.1)], 1)
+    assert out[1][0, 1] == 0.1
+    # rows matched by position, not by id, would read person 1 at person 2's place: moved, unread
+    three = [frame([[0, 0], [1, 0], [2, 0]], [1, 2, 3]), frame([[2, 0], [0, 0], [1, 0]], [3, 1, 2])]
+    first = np.array([[0, 0.1, 0.9], [0.1, 0, 0.9], [0.9, 0.9, 0]])
+    second = np.array([[0, 0.9, 0.9], [0.9, 0, 0.5], [0.9, 0.5, 0]])  # rows: 3, 1, 2
+    out = steadied_distances(three, [first, second], 1)
+    assert out[0][0, 1] == pytest.approx(0.3)  # persons 1 and 2: (0.1 + 0.5) / 2
+    assert out[0][0, 2] == pytest.approx(0.9)
+
+
+def test_one_walker_leaves_the_others_steadied() -> None:
+    still = [[0.0, 0.0], [1.0, 0.0], [3.0, 0.0]]
+    walked = [[0.0, 0.0], [1.0, 0.0], [3.0 + 2 * STILL_TOLERANCE_M, 0.0]]
+    frames = [frame(still, [1, 2, 3]), frame(walked, [1, 2, 3]), frame(still, [1, 2, 3])]
+    matrices = [np.full((3, 3), 0.2), np.full((3, 3), 0.8), np.full((3, 3), 0.2)]
+    out = steadied_distances(frames, matrices, 1)
+    assert out[1][0, 1] == 0.2  # 1 and 2 stood still: outvoted
+    assert out[1][0, 2] == 0.8 and out[1][1, 2] == 0.8  # 3 walked: its pairs are the frame's own
+    with pytest.raises(ValueError, match="tolerance_m must be a distance >= 0"):
+        steadied_distances(frames, matrices, 1, tolerance_m=-0.5)
+
+
+def test_over_time_keeps_the_asked_method() -> None:
+    rng = np.random.default_rng(4)
+    positions = [rng.uniform(0, 3, (8, 2)) for _ in range(2)]
+    orientations = [rng.uniform(-np.pi, np.pi, 8) for _ in range(2)]
+    got = detect_groups_over_time(positions, orientations, [np.arange(8)] * 2, method="dbscan", window=0)
+    assert all(np.array_equal(a, detect_groups(p, o, method="dbscan")) for a, p, o in zip(got, positions, orientations))

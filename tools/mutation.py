@@ -72,6 +72,8 @@ MODULES: dict[str, tuple[str, tuple[str, ...], tuple[str, ...] | None]] = {
         None,
     ),
     "expert": ("social_party_env/core/expert.py", ("tests/test_rules_paper.py", "tests/test_rules.py"), None),
+    "temporal": ("mgpi_agent/groups/temporal.py", ("tests/test_group_temporal.py",), None),
+    "gcff": ("mgpi_agent/groups/gcff.py", ("tests/test_group_gcff.py",), None),
 }
 # extra pytest arguments per module: the networks' training tests take seconds per mutant
 # and test nothing the per-neighbour reference tests miss
