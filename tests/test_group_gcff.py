@@ -100,3 +100,21 @@ def test_the_label_free_choice_and_the_command_line(tmp_path, capsys: pytest.Cap
     assert main(["groups", "choose-gcff", "--threshold-scenes", "4", "--json", str(out)]) == 0
     assert "best: stride" in capsys.readouterr().out
     assert np.array(json.loads(out.read_text())["f1"]).shape == (len(ev.GCFF_STRIDES_CM), len(ev.GCFF_MDLS_CM2))
+
+
+def test_an_expansion_move_switches_a_group_whole_only_when_its_cost_is_worth_it() -> None:
+    from mgpi_agent.groups.gcff import _expand
+
+    # label 1's two people: one is 5 cheaper at label 0, the other 0.8 dearer
+    cost = np.array([[0.0, 9.0], [0.0, 5.0], [0.8, 0.0]])
+    labels = np.array([0, 1, 1])
+    # one by one saves 5; all together saves 4.2 plus the group's cost mdl
+    assert _expand(cost, labels, 0, mdl=0.5).tolist() == [0, 0, 1]  # 4.7 < 5: one by one
+    assert _expand(cost, labels, 0, mdl=1.0).tolist() == [0, 0, 0]  # 5.2 > 5: the whole group
+    assert _expand(cost, labels, 1, mdl=5.0).tolist() == [0, 1, 1]  # 9 dearer at label 1, saving 5: stays
+    assert _expand(cost, labels, 1, mdl=10.0).tolist() == [1, 1, 1]  # saving 10 is worth 9
+
+
+def test_one_person_is_a_group_of_one_and_small_settings_are_settings() -> None:
+    assert gcff_labels(np.array([[1.0, 2.0]]), np.array([0.3]), 0.5, 1.0).tolist() == [0]
+    assert GCFF(0.5, 0.5, 1.0).labels(*TWO_PAIRS).tolist() == [0, 0, 1, 1]
