@@ -188,3 +188,33 @@ def test_over_time_keeps_the_asked_method() -> None:
     orientations = [rng.uniform(-np.pi, np.pi, 8) for _ in range(2)]
     got = detect_groups_over_time(positions, orientations, [np.arange(8)] * 2, method="dbscan", window=0)
     assert all(np.array_equal(a, detect_groups(p, o, method="dbscan")) for a, p, o in zip(got, positions, orientations))
+
+
+def test_the_window_the_tolerance_and_eps_are_what_is_asked() -> None:
+    frames = [frame(STILL, [1, 2])] * 3
+    matrices = [pair_matrix(v) for v in (0.2, 0.8, 0.2)]
+    for bad in (1.5, True, "1"):
+        with pytest.raises(ValueError, match="whole number of frames"):
+            steadied_distances(frames, matrices, bad)  # type: ignore[arg-type]
+    # a tolerance of 0 reads only people who did not move at all; exactly the tolerance still counts
+    assert steadied_distances(frames, matrices, 1, tolerance_m=0.0)[1][0, 1] == 0.2
+    moved = [frame([[0.0, 0.0], [1.5, 0.0]], [1, 2]), frame(STILL, [1, 2])]
+    assert steadied_distances(moved, [pair_matrix(0.2), pair_matrix(0.8)], 1, tolerance_m=0.5)[1][0, 1] == \
+        pytest.approx(0.5)
+    # eps is used, not only the stored one
+    positions, facing = [np.array(STILL)] * 2, [np.array([0.0, np.pi])] * 2
+    assert detect_groups_over_time(positions, facing, [[1, 2]] * 2)[0].tolist() == [0, 0]
+    assert detect_groups_over_time(positions, facing, [[1, 2]] * 2, eps=0.01)[0].tolist() == [0, 1]
+
+
+def test_over_time_with_the_fformation_detector_and_its_errors_name_the_frame() -> None:
+    rng = np.random.default_rng(5)
+    positions = [rng.uniform(0, 3, (7, 2)) for _ in range(2)]
+    orientations = [np.round(rng.uniform(-np.pi, np.pi, 7) / (np.pi / 2)) * (np.pi / 2) for _ in range(2)]
+    got = detect_groups_over_time(positions, orientations, [np.arange(7)] * 2, method="fformation", window=0)
+    assert all(np.array_equal(a, detect_groups(p, o, method="fformation"))
+               for a, p, o in zip(got, positions, orientations))
+    with pytest.raises(ValueError, match="^frame 1: "):
+        detect_groups_over_time([STILL, [[0.0, np.nan], [1.0, 0.0]]], [[0.0, 0.0]] * 2, [[1, 2]] * 2)
+    with pytest.raises(ValueError, match="person_ids must be 2 distinct ids"):
+        detect_groups_over_time([STILL], [[0.0, 0.0]], [[1, 2, 3]])
