@@ -42,8 +42,10 @@ def test_bad_settings_and_frames_are_named() -> None:
         gcff_labels(positions, orientations, 0.0, 1.0)
     with pytest.raises(ValueError, match="3 people but orientations has 4"):
         gcff_labels(positions[:3], orientations, 0.5, 1.0)
-    with pytest.raises(ValueError, match="finite"):
+    with pytest.raises(ValueError, match=r"^positions and orientations must be finite \(no NaN or inf\)$"):
         gcff_labels(positions, np.array([0.0, np.nan, 0.0, 0.0]), 0.5, 1.0)
+    with pytest.raises(ValueError, match="^mdl must be a positive number, got -1"):
+        gcff_labels(positions, orientations, 0.5, -1)
     with pytest.raises(ValueError, match="GCFF.mdl must be a positive number"):
         GCFF(50, -1.0)
     assert gcff_labels(np.zeros((0, 2)), np.zeros(0), 0.5, 1.0).tolist() == []
