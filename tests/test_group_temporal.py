@@ -218,3 +218,11 @@ def test_over_time_with_the_fformation_detector_and_its_errors_name_the_frame() 
         detect_groups_over_time([STILL, [[0.0, np.nan], [1.0, 0.0]]], [[0.0, 0.0]] * 2, [[1, 2]] * 2)
     with pytest.raises(ValueError, match="person_ids must be 2 distinct ids"):
         detect_groups_over_time([STILL], [[0.0, 0.0]], [[1, 2, 3]])
+
+
+def test_a_newcomer_in_someone_s_place_is_not_read_as_them() -> None:
+    # person 3 arrives where person 2 stood: a different person, not a still one
+    frames = [frame(STILL, [1, 2]), frame(STILL, [1, 3]), frame(STILL, [1, 2])]
+    out = steadied_distances(frames, [pair_matrix(0.1), pair_matrix(0.9), pair_matrix(0.1)], 1)
+    assert out[1][0, 1] == 0.9  # the pair (1, 3) exists in no other frame
+    assert out[0][0, 1] == 0.1 and out[2][0, 1] == 0.1
