@@ -208,16 +208,18 @@ def test_the_window_the_tolerance_and_eps_are_what_is_asked() -> None:
 
 
 def test_over_time_with_the_fformation_detector_and_its_errors_name_the_frame() -> None:
-    rng = np.random.default_rng(5)
-    positions = [rng.uniform(0, 3, (7, 2)) for _ in range(2)]
-    orientations = [np.round(rng.uniform(-np.pi, np.pi, 7) / (np.pi / 2)) * (np.pi / 2) for _ in range(2)]
-    got = detect_groups_over_time(positions, orientations, [np.arange(7)] * 2, method="fformation", window=0)
+    rng = np.random.default_rng(5)  # 4-direction frames: the F-formation's quantisation-aware distances matter
+    positions, orientations = [], []
+    for _ in range(20):
+        positions.append(rng.uniform(0, 4, (10, 2)))
+        orientations.append(np.round(rng.uniform(-np.pi, np.pi, 10) / (np.pi / 2)) * (np.pi / 2))
+    got = detect_groups_over_time(positions, orientations, [np.arange(10)] * 20, method="fformation", window=0)
     assert all(np.array_equal(a, detect_groups(p, o, method="fformation"))
                for a, p, o in zip(got, positions, orientations))
     with pytest.raises(ValueError, match="^frame 1: "):
         detect_groups_over_time([STILL, [[0.0, np.nan], [1.0, 0.0]]], [[0.0, 0.0]] * 2, [[1, 2]] * 2)
-    with pytest.raises(ValueError, match="person_ids must be 2 distinct ids"):
-        detect_groups_over_time([STILL], [[0.0, 0.0]], [[1, 2, 3]])
+    with pytest.raises(ValueError, match="person_ids must be 3 distinct ids"):
+        detect_groups_over_time([STILL + [[2.0, 0.0]]], [[0.0, 0.0, 0.0]], [[1, 2]])
 
 
 def test_a_newcomer_in_someone_s_place_is_not_read_as_them() -> None:
@@ -226,3 +228,11 @@ def test_a_newcomer_in_someone_s_place_is_not_read_as_them() -> None:
     out = steadied_distances(frames, [pair_matrix(0.1), pair_matrix(0.9), pair_matrix(0.1)], 1)
     assert out[1][0, 1] == 0.9  # the pair (1, 3) exists in no other frame
     assert out[0][0, 1] == 0.1 and out[2][0, 1] == 0.1
+
+
+def test_frames_of_one_person_or_nobody_are_frames_too() -> None:
+    positions = [np.array(STILL), np.array([[0.0, 0.0]]), np.zeros((0, 2)), np.array(STILL)]
+    orientations = [np.array([0.0, np.pi]), np.array([0.0]), np.zeros(0), np.array([0.0, np.pi])]
+    ids = [[1, 2], [1], [], [1, 2]]
+    assert [x.tolist() for x in detect_groups_over_time(positions, orientations, ids)] == [[0, 0], [0], [], [0, 0]]
+
