@@ -236,3 +236,28 @@ def test_frames_of_one_person_or_nobody_are_frames_too() -> None:
     ids = [[1, 2], [1], [], [1, 2]]
     assert [x.tolist() for x in detect_groups_over_time(positions, orientations, ids)] == [[0, 0], [0], [], [0, 0]]
 
+
+
+def test_detect_a_recording_folder_writes_its_groups(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    folder = tmp_path / "party"
+    folder.mkdir()
+    rows = ["frame,id,x,y,orientation"]
+    for t in range(3):  # two facing pairs in centimetres; in frame 1, c and d turn back to back for a moment
+        rows += [f"{t},a,0,0,0", f"{t},b,80,0,3.14159", f"{t},c,900,900,{3.14159 if t == 1 else 0}",
+                 f"{t},d,1050,900,{0 if t == 1 else 3.14159}"]
+    (folder / "people.csv").write_text("\n".join(rows) + "\n")
+    assert main(["groups", "detect", str(folder), "--scale", "100"]) == 0
+    written = (folder / "detected_groups.csv").read_text().splitlines()
+    assert written[0] == "frame,group,id" and len(written) == 1 + 3 * 4  # both pairs in every frame
+    assert "3 frames, 12 person-frames: 6 groups" in capsys.readouterr().out
+    out = tmp_path / "frame_by_frame.csv"
+    assert main(["groups", "detect", str(folder), "--scale", "100", "--temporal-window", "0", "--out", str(out)]) == 0
+    assert len(out.read_text().splitlines()) == 1 + 4 + 2 + 4  # frame 1: only the pair a, b
+    assert main(["groups", "detect", str(folder), "--gate", "pose-only"]) == 2
+    assert "needs a gate" in capsys.readouterr().err
+    scene = tmp_path / "scene.csv"
+    scene.write_text("x,y,orientation\n0,0,0\n0.8,0,3.14159\n")
+    assert main(["groups", "detect", str(scene), "--out", str(out)]) == 2
+    assert "--out applies to a recording" in capsys.readouterr().err
+    assert main(["groups", "detect", str(tmp_path)]) == 2  # a folder without people.csv
+    assert "no people.csv" in capsys.readouterr().err

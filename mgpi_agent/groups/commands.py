@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import io
 import json
 import shlex
 import sys
@@ -187,6 +188,12 @@ def _add_gate_options(parser: argparse.ArgumentParser) -> None:
 def run_detect(args: argparse.Namespace) -> int:
     from mgpi_agent.groups.detector import DEFAULT_POSE_EPS, GroupDetector
 
+    if Path(args.scene).is_dir():
+        return _detect_recording(args)
+    for option in ("out", "scale", "orientation", "temporal_window"):
+        if getattr(args, option) is not None:
+            raise ValueError(f"--{option.replace('_', '-')} applies to a recording (a folder with people.csv), "
+                             f"not to the scene file {args.scene}")
     positions, orientations, ids = read_scene(args.scene)
     gate = _load_gate(args.gate, args.quantisation_aware, args.method)
     if gate is None:
@@ -199,6 +206,49 @@ def run_detect(args: argparse.Namespace) -> int:
     _report(args, {"scene": str(args.scene), "gate": args.gate, "method": detector.method,
                    "eps": detector.eps, "groups": groups})
     return 0
+
+
+def _detect_recording(args: argparse.Namespace) -> int:
+    """``mgpi groups detect FOLDER``: every frame of a recording, written as a groups.csv."""
+    from mgpi_agent.groups.frames import GROUPS_CSV, read_recording, units_warning
+    from mgpi_agent.groups.temporal import TEMPORAL_WINDOW, detect_groups_over_time
+
+    scale = 1.0 if args.scale is None else args.scale
+    keys, frames, note = read_recording(args.scene, scale, args.orientation)
+    for message in (note, units_warning(frames, scale, args.scene)):
+        if message:
+            print(message, file=sys.stderr)
+    gate = _load_gate(args.gate, args.quantisation_aware, args.method)
+    if gate is None:
+        raise ValueError("detecting over a recording needs a gate (the pose-only baseline is per frame: "
+                         "give it a scene file)")
+    window = TEMPORAL_WINDOW if args.temporal_window is None else args.temporal_window
+    labels = detect_groups_over_time([f.positions for f in frames], [f.orientations for f in frames],
+                                     [f.person_ids for f in frames], gate, args.eps, method=args.method,
+                                     window=window)
+    rows, sizes = [], []
+    for key, frame, frame_labels in zip(keys, frames, labels, strict=True):
+        for group, members in enumerate(_groups_of(frame_labels, frame.person_ids)):
+            sizes.append(len(members))
+            rows.extend((key, group, person) for person in members)
+    out = Path(args.out) if args.out else Path(args.scene) / f"detected_{GROUPS_CSV}"
+    text = io.StringIO()
+    writer = csv.writer(text)
+    writer.writerow(["frame", "group", "id"])
+    writer.writerows(rows)
+    write_text(out, text.getvalue())
+    mean = f", {np.mean(sizes):.2f} people on average" if sizes else ""
+    print(f"{len(frames)} frames, {sum(len(f.person_ids) for f in frames)} person-frames: {len(sizes)} groups "
+          f"of two or more{mean} (temporal window {window}); wrote {out}")
+    _report(args, {"recording": str(args.scene), "gate": args.gate, "temporal_window": window, "out": str(out),
+                   "frames": len(frames), "groups": len(sizes)})
+    return 0
+
+
+def _groups_of(labels: np.ndarray, ids: np.ndarray) -> list[list[Any]]:
+    """Groups of two or more people, as ids (annotations list no singletons)."""
+    return [[ids[k] for k in np.flatnonzero(labels == label)] for label in np.unique(labels)
+            if np.count_nonzero(labels == label) >= 2]
 
 
 # --------------------------------------------------------------------------- score
@@ -473,12 +523,23 @@ def _seeds(text: str) -> int | tuple[int, ...]:
 
 def _add_detect(actions: argparse._SubParsersAction) -> None:
     detect = actions.add_parser(
-        "detect", formatter_class=Formatter, help="print the groups of a scene file",
-        description="Groups of one scene. SCENE is a CSV with header x,y,orientation[,id] (metres, "
-        "metres, radians, 0 = +x, counter-clockwise) or a JSON list of {x, y, orientation[, id]} "
-        "objects (or {\"people\": [...]}). Prints one line per group, singletons included.",
+        "detect", formatter_class=Formatter, help="the groups of a scene file, or of every frame of a recording",
+        description="Groups of one scene, or of a recording. SCENE is a CSV with header x,y,orientation[,id] "
+        "(metres, metres, radians, 0 = +x, counter-clockwise) or a JSON list of {x, y, orientation[, id]} "
+        "objects (or {\"people\": [...]}): prints one line per group, singletons included. Or SCENE is a "
+        "folder with people.csv (frame,id,x,y,orientation; no annotation needed): every frame, steadied by "
+        "its neighbours (--temporal-window), written as frame,group,id rows (groups of two or more) to --out.",
     )
-    detect.add_argument("scene", help="scene file (.csv or .json)")
+    detect.add_argument("scene", help="scene file (.csv or .json), or a recording folder with people.csv")
+    detect.add_argument("--out", default=None,
+                        help="a recording's groups CSV to write (default: FOLDER/detected_groups.csv)")
+    detect.add_argument("--scale", type=float, default=None, metavar="UNITS_PER_METRE",
+                        help="a recording's units per metre (1 = metres, the default; 100 = centimetres)")
+    detect.add_argument("--orientation", choices=("head", "body"), default=None,
+                        help="a recording's orientation column where it has both (default head)")
+    detect.add_argument("--temporal-window", type=_frames_each_side, default=None, metavar="FRAMES",
+                        help="a recording: frames on each side that steady each frame's distances "
+                        "(default: the shipped detector's; 0: frame by frame)")
     _add_gate_options(detect)
     detect.add_argument("--eps", type=float, default=None,
                         help="clustering threshold (unitless distance); default: the gate's stored one "

@@ -42,6 +42,7 @@ __all__ = [
     "mat_to_csv",
     "read_csv_folder",
     "read_mat_folder",
+    "read_recording",
 ]
 
 PEOPLE_CSV = "people.csv"
@@ -273,17 +274,41 @@ def _read_csv(folder: Path, scale: float, orientation: str | None,
     scale = _check_scale(scale)
     people = _people(folder / PEOPLE_CSV, scale, orientation, untracked)
     groups = _groups(folder / GROUPS_CSV)
-    keys = list(dict.fromkeys([*people, *groups]))
-    frames = []
-    for key in _frame_order(keys):
-        rows = people.get(key, [])
-        frames.append(Frame(
-            np.array([[r[1], r[2]] for r in rows], dtype=np.float64).reshape(-1, 2),
-            np.array([r[3] for r in rows], dtype=np.float64),
-            np.array([r[0] for r in rows], dtype=object),
-            [list(g) for g in groups.get(key, {}).values()],
-        ))
-    return frames
+    keys = _frame_order(list(dict.fromkeys([*people, *groups])))
+    return [_frame(people.get(key, []), groups.get(key, {})) for key in keys]
+
+
+def _frame(rows: list[tuple[str, float, float, float]], groups: dict[str, list[str]]) -> Frame:
+    return Frame(
+        np.array([[r[1], r[2]] for r in rows], dtype=np.float64).reshape(-1, 2),
+        np.array([r[3] for r in rows], dtype=np.float64),
+        np.array([r[0] for r in rows], dtype=object),
+        [list(g) for g in groups.values()],
+    )
+
+
+def _untracked_note(untracked: list[tuple[str, str]]) -> str:
+    return (f"{len(untracked)} rows in {len({k for k, _ in untracked})} frames have no position or orientation "
+            f"(empty, NaN or inf; first: frame {untracked[0][0]!r}, id {untracked[0][1]!r}): read as people not "
+            "tracked there") if untracked else ""
+
+
+def read_recording(
+    path: str | os.PathLike[str], scale: float = 1.0, orientation: str | None = None
+) -> tuple[list[str], list[Frame], str]:
+    """A recording to detect groups in: ``PATH/people.csv`` alone (no annotation needed;
+    a ``groups.csv`` there is not read). Returns the frame names in time order (numeric
+    when every name is a number, else as they first appear), the frames (empty truth), and
+    a note on rows read as untracked (or ``""``)."""
+    folder = Path(path).expanduser()
+    if not (folder / PEOPLE_CSV).is_file():
+        raise FileNotFoundError(f"{folder}: no {PEOPLE_CSV} (a recording is a folder with {PEOPLE_CSV}: "
+                                "frame,id,x,y,orientation)")
+    untracked: list[tuple[str, str]] = []
+    people = _people(folder / PEOPLE_CSV, _check_scale(scale), orientation, untracked)
+    keys = _frame_order(list(people))
+    note = _untracked_note(untracked)
+    return keys, [_frame(people[key], {}) for key in keys], f"{folder.name}: {note}" if note else ""
 
 
 def mat_to_csv(
@@ -330,8 +355,6 @@ def load_annotated(
         small = sum(f.positions.shape[0] < 2 for f in frames)
         parts = [f"{small} of {len(frames)} frames have fewer than 2 people"] if small else []
         if untracked:
-            parts.append(f"{len(untracked)} rows in {len({k for k, _ in untracked})} frames have no position or "
-                         f"orientation (empty, NaN or inf; first: frame {untracked[0][0]!r}, id {untracked[0][1]!r}): "
-                         "read as people not tracked there")
+            parts.append(_untracked_note(untracked))
         return frames, f"{folder.name}: " + "; ".join(parts) if parts else ""
     return read_mat_folder(folder, scale, orientation)
