@@ -405,7 +405,8 @@ def cluster(
             ``"adaptive"``: the average-linkage dendrogram cut per frame, at ``lower``
             or at a merge height up to ``eps``, wherever the frame's silhouette is highest
             (:func:`pick_adaptive_cut`; with ``eps <= lower``, average linkage at ``eps``).
-        lower, guard: ``method="adaptive"`` only (:data:`ADAPTIVE_LOWER`, :data:`ADAPTIVE_GUARD`).
+        lower: ``method="adaptive"`` only: the lowest cut (:data:`ADAPTIVE_LOWER`).
+        guard: ``method="adaptive"`` only: the score of everyone alone or together (:data:`ADAPTIVE_GUARD`).
 
     Returns:
         ``(N,)`` int64 labels in ``0..k-1`` by order of first appearance; people
@@ -576,7 +577,8 @@ def detect_groups(
             ``None`` uses the shipped default gate (:func:`resolve_default_gate`).
         eps: the clustering threshold; ``None`` takes the one stored with the gate
             (:func:`stored_detector`).
-        min_samples, backend: see :func:`cluster`.
+        min_samples: see :func:`cluster`.
+        backend: see :func:`cluster`.
         method: ``"dbscan"`` (the paper's), ``"average"``, ``"fformation"`` (the
             F-formation detector, :mod:`mgpi_agent.groups.fformation`) or ``"adaptive"``
             (a cut per frame, :func:`cluster`); ``None``: the gate's
@@ -611,7 +613,8 @@ class GroupDetector:
             ``None`` resolves the package's default gate now (raising
             :class:`NoDefaultGateError` if none is installed).
         eps: clustering threshold; ``None``: the gate's stored one (:func:`stored_detector`).
-        min_samples, backend: see :func:`cluster`.
+        min_samples: see :func:`cluster`.
+        backend: see :func:`cluster`.
         method: ``"dbscan"``, ``"average"``, ``"fformation"`` or ``"adaptive"``; ``None``: the
             gate's stored default.
 

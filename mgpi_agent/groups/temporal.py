@@ -197,12 +197,14 @@ def detect_groups_over_time(
     frame's clustering, as :func:`~mgpi_agent.groups.detector.detect_groups` does.
 
     Args:
-        positions, orientations, person_ids: per frame, in time order: ``(N_t, 2)``
-            metres, ``(N_t,)`` radians and ``(N_t,)`` ids (a person keeps their id). A
-            recording whose people stand implausibly far apart for metres (a median
-            nearest-neighbour distance over 5 m, as centimetres would) gets a
-            ``UserWarning`` saying so.
-        gate, eps, method: as :func:`~mgpi_agent.groups.detector.detect_groups`.
+        positions: per frame, in time order, ``(N_t, 2)`` metres. A recording whose people
+            stand implausibly far apart for metres (a median nearest-neighbour distance
+            over 5 m, as centimetres would) gets a ``UserWarning`` saying so.
+        orientations: per frame, ``(N_t,)`` radians.
+        person_ids: per frame, ``(N_t,)`` ids (a person keeps their id from frame to frame).
+        gate: as :func:`~mgpi_agent.groups.detector.detect_groups`.
+        eps: as :func:`~mgpi_agent.groups.detector.detect_groups`.
+        method: as :func:`~mgpi_agent.groups.detector.detect_groups`.
         window: frames on each side (0: each frame alone, the same labels as
             ``detect_groups``).
 
