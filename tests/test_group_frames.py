@@ -3,6 +3,7 @@ converter, ``mgpi groups score PATH`` / ``convert`` / ``detect`` / ``train-defau
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -179,10 +180,16 @@ def test_groups_score_path_and_convert(tmp_path: Path, capsys: pytest.CaptureFix
 
 def test_a_folder_read_in_the_wrong_units_is_named_with_the_scale_to_pass(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """Frame 0 stands 80 cm apart: read as metres (no --scale) that is 80 m, and the scorer
-    says so and suggests --scale 100; at --scale 100 it says nothing."""
+    """Frame 0 stands 80 cm apart. With no --scale the scorer reads it in centimetres and says
+    so; with --scale 1 (metres: 80 m) it scores what it is told and suggests --scale 100; at
+    --scale 100 it says nothing."""
     mat = write_mat(tmp_path / "party", FRAMES, GROUPS)
-    assert main(["groups", "score", str(mat), "--gate", "pose-only", "--eps", "0.2"]) == 0
+    out = tmp_path / "auto.json"
+    assert main(["groups", "score", str(mat), "--gate", "pose-only", "--eps", "0.2", "--json", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "median 80 units from their nearest neighbour, implausible in metres: read at --scale 100" in err
+    assert json.loads(out.read_text())["scale"] == 100.0
+    assert main(["groups", "score", str(mat), "--scale", "1", "--gate", "pose-only", "--eps", "0.2"]) == 0
     err = capsys.readouterr().err
     assert "median 80 m from their nearest neighbour at --scale 1" in err and "--scale 100)" in err
     assert main(["groups", "score", str(mat), "--scale", "100", "--gate", "pose-only", "--eps", "0.2"]) == 0

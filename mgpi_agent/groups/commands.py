@@ -210,14 +210,13 @@ def run_detect(args: argparse.Namespace) -> int:
 
 def _detect_recording(args: argparse.Namespace) -> int:
     """``mgpi groups detect FOLDER``: every frame of a recording, written as a groups.csv."""
-    from mgpi_agent.groups.frames import GROUPS_CSV, read_recording, units_warning
+    from mgpi_agent.groups.frames import GROUPS_CSV, read_recording
     from mgpi_agent.groups.temporal import TEMPORAL_WINDOW, detect_groups_over_time
 
-    scale = 1.0 if args.scale is None else args.scale
-    keys, frames, note = read_recording(args.scene, scale, args.orientation)
-    for message in (note, units_warning(frames, scale, args.scene)):
-        if message:
-            print(message, file=sys.stderr)
+    keys, frames, note = read_recording(args.scene, 1.0 if args.scale is None else args.scale, args.orientation)
+    if note:
+        print(note, file=sys.stderr)
+    frames, args.scale = _in_metres(frames, args.scale, args.scene)
     gate = _load_gate(args.gate, args.quantisation_aware, args.method)
     if gate is None:
         raise ValueError("detecting over a recording needs a gate (the pose-only baseline is per frame: "
@@ -257,22 +256,45 @@ def _groups_of(labels: np.ndarray, ids: np.ndarray) -> list[list[Any]]:
 def _scored_sets(args: argparse.Namespace) -> tuple[dict[str, list[Any]], dict[str, str]]:
     """The frames to score: a user's annotated folder, else the three public data sets."""
     from mgpi_agent.groups import evaluation as ev
-    from mgpi_agent.groups.frames import load_annotated, units_warning
+    from mgpi_agent.groups.frames import load_annotated
 
     if args.path is None:
         if args.scale is not None:
             raise ValueError("--scale applies to an annotated folder PATH (the public data sets "
                              "have their own scales)")
         return ev.load_real_frames(args.data_dir), dict(ev.DATASET_LABELS)
-    scale = 1.0 if args.scale is None else args.scale
-    frames, note = load_annotated(args.path, scale, args.orientation)
-    for message in (note, units_warning(frames, scale, args.path)):
-        if message:
-            print(message, file=sys.stderr)
+    frames, note = load_annotated(args.path, 1.0 if args.scale is None else args.scale, args.orientation)
+    if note:
+        print(note, file=sys.stderr)
+    frames, args.scale = _in_metres(frames, args.scale, args.path)
     if not frames:
         raise ValueError(f"{args.path}: no annotated frame")
     name = Path(args.path).expanduser().resolve().name or "frames"
     return {name: frames}, {name: name}
+
+
+def _in_metres(frames: list[Any], scale: float | None, where: str) -> tuple[list[Any], float]:
+    """``frames`` read at ``scale`` units per metre; with no ``--scale`` given, a folder whose
+    spacing is implausible in metres is read in the power of ten of units that makes it a
+    conversation's (centimetres read as metres would score as if everyone stood alone), and
+    says so. Returns the frames and the scale they were read at."""
+    import dataclasses
+
+    from mgpi_agent.groups.frames import implausible_spacing, suggested_scale, units_warning
+
+    if scale is not None:
+        message = units_warning(frames, scale, where)
+        if message:
+            print(message, file=sys.stderr)
+        return frames, scale
+    spacing = implausible_spacing(frames)
+    if spacing is None or suggested_scale(spacing) == 1.0:
+        return frames, 1.0
+    factor = suggested_scale(spacing)
+    print(f"{where}: people stand a median {spacing:.3g} units from their nearest neighbour, implausible in "
+          f"metres: read at --scale {factor:g} ({factor:g} units per metre); pass --scale 1 to read metres",
+          file=sys.stderr)
+    return [dataclasses.replace(f, positions=f.positions / factor) for f in frames], factor
 
 
 def _choose_eps(args: argparse.Namespace, gate: Any, real: dict[str, list[Any]],
@@ -534,7 +556,7 @@ def _add_detect(actions: argparse._SubParsersAction) -> None:
     detect.add_argument("--out", default=None,
                         help="a recording's groups CSV to write (default: FOLDER/detected_groups.csv)")
     detect.add_argument("--scale", type=float, default=None, metavar="UNITS_PER_METRE",
-                        help="a recording's units per metre (1 = metres, the default; 100 = centimetres)")
+                        help="a recording's units per metre (1 = metres, 100 = centimetres); default as for score")
     detect.add_argument("--orientation", choices=("head", "body"), default=None,
                         help="a recording's orientation column where it has both (default head)")
     detect.add_argument("--temporal-window", type=_frames_each_side, default=None, metavar="FRAMES",
@@ -562,7 +584,8 @@ def _add_score(actions: argparse._SubParsersAction) -> None:
     score.add_argument("path", nargs="?", default=None,
                        help="annotated folder to score (default: the three public data sets)")
     score.add_argument("--scale", type=float, default=None, metavar="UNITS_PER_METRE",
-                       help="the folder's units per metre (1 = metres, 100 = centimetres; default 1)")
+                       help="the folder's units per metre (1 = metres, 100 = centimetres); default: metres, "
+                       "or the power of ten that makes an implausible spacing a conversation's (said on stderr)")
     score.add_argument("--orientation", choices=("head", "body"), default=None,
                        help="which orientation to read where the files hold both (5-column .mat "
                        "rows [id, x, y, head, body], or head and body CSV columns; default head)")
