@@ -3,6 +3,9 @@ units, its settings checked, and its use as a frame scorer."""
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -120,3 +123,23 @@ def test_an_expansion_move_switches_a_group_whole_only_when_its_cost_is_worth_it
 def test_one_person_is_a_group_of_one_and_small_settings_are_settings() -> None:
     assert gcff_labels(np.array([[1.0, 2.0]]), np.array([0.3]), 0.5, 1.0).tolist() == [0]
     assert GCFF(0.5, 0.5, 1.0).labels(*TWO_PAIRS).tolist() == [0, 0, 1, 1]
+
+
+DATA = os.environ.get("SOCIAL_PARTY_DATA")
+
+
+@pytest.mark.skipif(not (DATA and Path(DATA, "CocktailParty").is_dir()),
+                    reason="needs SOCIAL_PARTY_DATA (the public data sets)")
+def test_gcff_held_to_the_label_free_rule_scores_the_documented_row(tmp_path, capsys) -> None:
+    import json
+
+    from mgpi_agent.cli import main
+
+    out = tmp_path / "gcff.json"
+    assert main(["groups", "score", "--gate", "gcff", "--temporal-window", "0", "--json", str(out)]) == 0
+    capsys.readouterr()
+    scores = json.loads(out.read_text())["scores"]
+    # docs/groups.md, "GCFF, label-free and as published"
+    assert [round(scores["T=1"][k]["f1"], 3) for k in ("synthetic", "coffee_break", "cocktail_party", "mean")] == \
+        [0.717, 0.435, 0.640, 0.598]
+    assert round(scores["T=2/3"]["mean"]["f1"], 3) == 0.814
