@@ -919,8 +919,9 @@ def _add_levers(actions: argparse._SubParsersAction) -> None:
 def add_groups(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "groups", formatter_class=Formatter, help="conversational-group detection with the KPM gate",
-        description="Detect conversational groups (KPM gate distances + DBSCAN), score detectors on "
-        "the real data sets, regenerate the group-identification table, train the default gate.",
+        description="Detect conversational groups (KPM gate distances, then average linkage; the paper's "
+        "DBSCAN and GCFF as options) in a scene or a recording, score detectors on annotated recordings "
+        "(the public data sets by default), regenerate the group-identification table, train the default gate.",
     )
     actions = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
     _add_detect(actions)
