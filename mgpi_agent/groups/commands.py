@@ -210,6 +210,7 @@ def run_detect(args: argparse.Namespace) -> int:
 
 def _detect_recording(args: argparse.Namespace) -> int:
     """``mgpi groups detect FOLDER``: every frame of a recording, written as a groups.csv."""
+    from mgpi_agent.groups.detector import labels_to_groups
     from mgpi_agent.groups.frames import GROUPS_CSV, read_recording
     from mgpi_agent.groups.temporal import TEMPORAL_WINDOW, detect_groups_over_time
 
@@ -227,7 +228,7 @@ def _detect_recording(args: argparse.Namespace) -> int:
                                      window=window)
     rows, sizes = [], []
     for key, frame, frame_labels in zip(keys, frames, labels, strict=True):
-        for group, members in enumerate(_groups_of(frame_labels, frame.person_ids)):
+        for group, members in enumerate(labels_to_groups(frame_labels, frame.person_ids, min_size=2)):
             sizes.append(len(members))
             rows.extend((key, group, person) for person in members)
     out = Path(args.out) if args.out else Path(args.scene) / f"detected_{GROUPS_CSV}"
@@ -242,12 +243,6 @@ def _detect_recording(args: argparse.Namespace) -> int:
     _report(args, {"recording": str(args.scene), "gate": args.gate, "temporal_window": window, "out": str(out),
                    "frames": len(frames), "groups": len(sizes)})
     return 0
-
-
-def _groups_of(labels: np.ndarray, ids: np.ndarray) -> list[list[Any]]:
-    """Groups of two or more people, as ids (annotations list no singletons)."""
-    return [[ids[k] for k in np.flatnonzero(labels == label)] for label in np.unique(labels)
-            if np.count_nonzero(labels == label) >= 2]
 
 
 # --------------------------------------------------------------------------- score

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Sequence
-from typing import NamedTuple, Protocol
+from typing import Protocol
 
 import numpy as np
 
@@ -36,6 +36,7 @@ from mgpi_agent.groups.detector import (
 )
 from mgpi_agent.groups.frames import (
     PLAUSIBLE_NEAREST_NEIGHBOUR_M,
+    Frame,
     implausible_spacing,
     suggested_scale,
 )
@@ -156,15 +157,8 @@ def _median_of_present(stack: np.ndarray) -> np.ndarray:
     return (low + high) / 2
 
 
-
-class _Tracked(NamedTuple):
-    positions: np.ndarray
-    orientations: np.ndarray
-    person_ids: np.ndarray
-
-
 def _recording(positions: Sequence[object], orientations: Sequence[object],
-               person_ids: Sequence[object]) -> list[_Tracked]:
+               person_ids: Sequence[object]) -> list[Frame]:
     if not (len(positions) == len(orientations) == len(person_ids)):
         raise ValueError(f"positions, orientations and person_ids must have one entry per frame, got "
                          f"{len(positions)}, {len(orientations)} and {len(person_ids)} frames")
@@ -178,7 +172,7 @@ def _recording(positions: Sequence[object], orientations: Sequence[object],
         if ids.shape != (pos.shape[0],) or len(set(ids.tolist())) != ids.size:
             raise ValueError(f"frame {t}: person_ids must be {pos.shape[0]} distinct ids (one per person), "
                              f"got shape {ids.shape}")
-        frames.append(_Tracked(pos, ori, ids))
+        frames.append(Frame(pos, ori, ids, []))
     return frames
 
 
