@@ -13,7 +13,10 @@ detector"):
 - the mix ``(1 - w) D_gate + w D_GCFF`` of the default ensemble's distances and GCFF's
   partition (its label-free setting);
 - the gate and GCFF on the simulated recordings: F1 at each one's stored threshold, the
-  gate's best threshold there, and what that threshold scores on the real frames.
+  gate's best threshold there, and what that threshold scores on the real frames;
+- the public recordings themselves: how far a person moves between consecutive annotated
+  frames (median and 90th percentile, metres), and the frames whose detected groups the
+  temporal window changes (of them, how many it puts right and wrong at T=1).
 
 A diagnosis tool, not part of the package: nothing here is a default.
 """
@@ -127,6 +130,35 @@ def main() -> None:
         if name == "gate ensemble":
             line += f"; on the real sets at {best:g}: {real_row(real, {n: real_g[n] for n in real}, best)}"
         print(line)
+
+    recordings(real, gate_d)
+
+
+def recordings(real: dict, distances: Distances) -> None:
+    """Movement between frames, and the frames the default temporal window changes."""
+    from mgpi_agent.groups.temporal import TEMPORAL_WINDOW, steadied_distances
+
+    print(f"\nThe public recordings (window {TEMPORAL_WINDOW} against frame by frame):")
+    for name, frames in real.items():
+        moves = []
+        for before, after in zip(frames, frames[1:]):
+            rows = {person: k for k, person in enumerate(before.person_ids.tolist())}
+            moves += [float(np.linalg.norm(after.positions[k] - before.positions[rows[person]]))
+                      for k, person in enumerate(after.person_ids.tolist()) if person in rows]
+        alone = [distances(f.positions, f.orientations) for f in frames]
+        steady = steadied_distances(frames, alone, TEMPORAL_WINDOW)
+        changed = better = worse = 0
+        for frame, a, b in zip(frames, alone, steady):
+            one, other = (sorted(map(sorted, labels_to_groups(cluster(d, 0.72, method="average"), frame.person_ids,
+                                                              min_size=2))) for d in (a, b))
+            if one != other:
+                changed += 1
+                right = sorted(map(sorted, (g for g in frame.truth if len(g) > 1)))
+                better += (other == right) and (one != right)
+                worse += (one == right) and (other != right)
+        print(f"- {name}: a person moves a median {np.median(moves):.2f} m between frames (90 %: "
+              f"{np.percentile(moves, 90):.2f} m); the window changes {changed} of {len(frames)} frames' groups, "
+              f"{better} to the annotation's, {worse} away from it")
 
 
 if __name__ == "__main__":
