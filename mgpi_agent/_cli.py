@@ -5,8 +5,8 @@ convention of CleanRL's ``Args``); :func:`add_options` turns them into ``argpars
 options (``--field-name``, the docstring as help, the default of a preset shown) and
 :func:`from_args` turns the parsed namespace back into the dataclass, starting from a
 preset and replacing only the options given. A field's ``metadata`` may set other
-flags (``flags=("-J", "--neighbours")``), ``choices``, ``required`` or ``metavar``
-(see :func:`cli`). :func:`options_markdown` renders the same declarations for the docs,
+flags (``flags=("-J", "--neighbours")``), ``choices``, ``required``, ``metavar`` or
+the ``type`` that parses the text (see :func:`cli`). :func:`options_markdown` renders the same declarations for the docs,
 so ``--help`` and ``docs/`` cannot drift apart.
 
 This module imports nothing of ``mgpi_agent``: every subcommand module can use it.
@@ -36,6 +36,7 @@ __all__ = [
     "csv_ints",
     "csv_strs",
     "field_docs",
+    "seed_list",
     "from_args",
     "options_markdown",
     "report_json",
@@ -64,6 +65,20 @@ def csv_strs(text: str) -> tuple[str, ...]:
     return tuple(part.strip() for part in text.split(",") if part.strip())
 
 
+def seed_list(text: str) -> tuple[int, ...]:
+    """``"N"`` -> seeds ``0 .. N-1``; ``"a,b,c"`` -> those seeds."""
+    if "," in text:
+        return csv_ints(text)
+    try:
+        count = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seeds N (seeds 0..N-1) or a comma-separated "
+                                         f"list of seeds, got {text!r}") from None
+    if count < 1:
+        raise argparse.ArgumentTypeError(f"expected at least one seed, got {text!r}")
+    return tuple(range(count))
+
+
 def add_json_option(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", metavar="PATH", default=None,
                         help="also write the reported numbers to this JSON file (atomically)")
@@ -76,9 +91,14 @@ def report_json(args: argparse.Namespace, payload: Any) -> None:
 
 
 def cli(*flags: str, choices: Sequence[Any] | None = None, required: bool = False,
-        metavar: str | None = None) -> dict[str, Any]:
-    """``field(metadata=cli("-J", "--neighbours"))``: how a field appears on the command line."""
-    return {"cli": {"flags": flags, "choices": choices, "required": required, "metavar": metavar}}
+        metavar: str | None = None, type: Any = None) -> dict[str, Any]:  # noqa: A002 (argparse's name)
+    """``field(metadata=cli("-J", "--neighbours"))``: how a field appears on the command line.
+
+    ``type``: the function that parses the option's text, when the field's type alone does
+    not say (``seed_list``: ``5`` means seeds 0..4).
+    """
+    return {"cli": {"flags": flags, "choices": choices, "required": required, "metavar": metavar,
+                    "type": type}}
 
 
 # --------------------------------------------------------------------------- declarations
@@ -184,7 +204,7 @@ def add_options(parser: argparse.ArgumentParser, cls: type, defaults: Any,
         if option.kind is bool:
             parser.add_argument(*option.flags, action=argparse.BooleanOptionalAction, **common)
             continue
-        convert, _ = _converter(option.kind)
+        convert = option.setting("type") or _converter(option.kind)[0]
         parser.add_argument(*option.flags, type=convert, choices=option.setting("choices"),
                             required=must,
                             metavar=option.setting("metavar") or option.path[-1].upper(), **common)

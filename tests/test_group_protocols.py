@@ -236,3 +236,43 @@ def test_groups_help_documents_every_option(capsys: pytest.CaptureFixture[str]) 
         main(["groups", "table", "--help"])
     text = capsys.readouterr().out
     assert "(default: 20)" in text and "--samples-per-epoch" in text
+
+
+# --------------------------------------------------------------------------- options declared once
+
+
+def test_protocol_commands_read_their_options_from_protocol_config() -> None:
+    """`table`, `train-default` and `score` build their options from ProtocolConfig's fields:
+    the defaults are the dataclass's, `--seeds N` means seeds 0..N-1, `--lr` sets learning_rate."""
+    from mgpi_agent.cli import build_parser
+    from mgpi_agent.groups.commands import _protocol_config
+    from mgpi_agent.groups.levers import LeversConfig
+
+    parser = build_parser()
+    args = parser.parse_args(["groups", "table", "--work", "W"])
+    assert _protocol_config(args) == ProtocolConfig()
+    args = parser.parse_args(["groups", "table", "--work", "W", "--seeds", "3", "--other-seeds", "4,7",
+                              "--lr", "0.01", "--loo-procedural", "--eps-scenarios", "static,dynamic"])
+    config = _protocol_config(args)
+    assert config.seeds == (0, 1, 2) and config.other_seeds == (4, 7)
+    assert config.learning_rate == 0.01 and config.loo_procedural
+    assert config.eps_scenarios == ("static", "dynamic")
+    args = parser.parse_args(["groups", "train-default", "--rules", "attentive", "--epochs", "3"])
+    config = _protocol_config(args)
+    assert (config.rules, config.epochs, config.procedural_layouts) == ("attentive", 3, 300)
+    with pytest.raises(SystemExit):  # train-default trains one gate: no protocol list
+        parser.parse_args(["groups", "train-default", "--protocols", "paper"])
+    args = parser.parse_args(["groups", "score", "--eps-episodes", "5"])
+    assert _protocol_config(args).eps_episodes == 5
+    args = parser.parse_args(["groups", "levers", "--work", "W", "--gate-epochs", "2"])
+    from mgpi_agent._cli import from_args
+
+    assert from_args(args, LeversConfig()) == LeversConfig(gate_epochs=2)
+
+
+def test_seed_option_refuses_what_is_not_seeds() -> None:
+    from mgpi_agent.cli import build_parser
+
+    for bad in ("0", "x", "-2"):
+        with pytest.raises(SystemExit):
+            build_parser().parse_args(["groups", "table", "--work", "W", "--seeds", bad])

@@ -35,10 +35,8 @@ from typing import Any
 
 import numpy as np
 
-from mgpi_agent._cli import Formatter
+from mgpi_agent._cli import Formatter, add_options, from_args
 from mgpi_agent._cli import add_json_option as _add_json
-from mgpi_agent._cli import csv_ints as _csv_ints
-from mgpi_agent._cli import csv_strs as _csv_strs
 from mgpi_agent._cli import report_json as _report
 from mgpi_agent.launch import add_launch_options, launch_config
 from social_party_env._io import write_text
@@ -309,9 +307,10 @@ def _choose_eps(args: argparse.Namespace, gate: Any, real: dict[str, list[Any]],
     if args.eps is not None:
         return args.eps, "given"
     if choice in ("simulated", "wide"):
+        config = _protocol_config(args)
         frames = (threshold_frames(args.threshold_scenes) if choice == "wide" else
-                  ev.simulate_group_frames(args.eps_scenarios, args.eps_episodes, args.eps_steps,
-                                           args.eps_stride, layout_seed=1))
+                  ev.simulate_group_frames(config.eps_scenarios, config.eps_episodes, config.eps_steps,
+                                           config.eps_stride, layout_seed=1))
         eps, curve = ev.eps_on_simulated(fn, frames, grid, method=method)
         info["simulated_frames"] = len(frames)
         info["simulated_f1_curve"] = dict(zip(map(float, grid), map(float, curve), strict=True))
@@ -392,22 +391,10 @@ def run_convert(args: argparse.Namespace) -> int:
 
 
 def _protocol_config(args: argparse.Namespace) -> Any:
-    """A :class:`ProtocolConfig` from the options a command has (others keep their defaults)."""
+    """The :class:`ProtocolConfig` of a command's options (those not given keep their defaults)."""
     from mgpi_agent.groups.protocols import ProtocolConfig
 
-    names = {"protocols": "protocols", "scenarios": "scenarios", "epochs": "epochs",
-             "samples_per_epoch": "samples_per_epoch", "batch_size": "batch_size", "lr": "learning_rate",
-             "steps": "steps", "procedural_layouts": "procedural_layouts", "real_layouts": "real_layouts",
-             "loo_procedural": "loo_procedural", "eps_scenarios": "eps_scenarios",
-             "eps_episodes": "eps_episodes", "eps_steps": "eps_steps", "eps_stride": "eps_stride",
-             "over_time_episodes": "over_time_episodes", "over_time_steps": "over_time_steps",
-             "data_dir": "data_dir", "progress": "progress", "rules": "rules"}
-    given = {field: getattr(args, option) for option, field in names.items() if hasattr(args, option)}
-    seeds = getattr(args, "seeds", (0,))
-    given["seeds"] = tuple(range(seeds)) if isinstance(seeds, int) else seeds
-    other = getattr(args, "other_seeds", None)
-    given["other_seeds"] = tuple(range(other)) if isinstance(other, int) else other
-    return ProtocolConfig(**given)
+    return from_args(args, ProtocolConfig())
 
 
 def run_table(args: argparse.Namespace) -> int:
@@ -483,43 +470,24 @@ def _add_data_dir(parser: argparse.ArgumentParser) -> None:
                         help="folder of the public data sets (default: $SOCIAL_PARTY_DATA)")
 
 
-def _add_eps_frames(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--eps-scenarios", type=_csv_strs, default="static",
-                        help="scenarios of the simulated procedural episodes the label-free eps is "
-                        "chosen on (comma-separated: static, dynamic)")
-    parser.add_argument("--eps-episodes", type=int, default=12,
-                        help="simulated procedural episodes per scenario for the label-free eps")
-    parser.add_argument("--eps-steps", type=int, default=300, help="steps per eps episode")
-    parser.add_argument("--eps-stride", type=int, default=25, help="a frame every this many steps")
+#: the ProtocolConfig fields of the simulated episodes a label-free eps is chosen on
+_EPS_FRAMES = ("eps_scenarios", "eps_episodes", "eps_steps", "eps_stride")
+#: ProtocolConfig fields `train-default` has no use for (it trains one gate, label-free)
+_NOT_FOR_TRAIN_DEFAULT = ("protocols", "scenarios", "seeds", "other_seeds", "real_layouts", "loo_procedural",
+                          "over_time_episodes", "over_time_steps", "include_default_gate", "data_dir")
 
 
-def _add_training_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--epochs", type=int, default=20, help="training epochs per gate (paper: 20)")
-    parser.add_argument("--samples-per-epoch", type=int, default=None,
-                        help="samples drawn per epoch (default: all of them)")
-    parser.add_argument("--batch-size", type=int, default=4096, help="samples per mini-batch")
-    parser.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate")
-    parser.add_argument("--steps", type=int, default=600, help="T, steps per demonstration episode")
+def _add_protocol_fields(parser: argparse.ArgumentParser, only: tuple[str, ...] | None = None,
+                         exclude: tuple[str, ...] = ()) -> None:
+    """Options of :class:`ProtocolConfig`'s fields (``only`` those, or all but ``exclude``), declared
+    once there; :func:`_protocol_config` reads them back."""
+    import dataclasses
 
+    from mgpi_agent.groups.protocols import ProtocolConfig
 
-def _add_protocol_options(parser: argparse.ArgumentParser) -> None:
-    _add_training_options(parser)
-    parser.add_argument("--procedural-layouts", type=int, default=300,
-                        help="procedural layouts of the label-free demonstrations")
-    parser.add_argument("--real-layouts", type=int, default=100,
-                        help="layouts per real data set (leave-one-out and paper protocols)")
-    parser.add_argument("--loo-procedural", action="store_true",
-                        help="leave-one-out: add the procedural layouts to the two other sets'")
-    parser.add_argument("--protocols", type=_csv_strs, default="label-free,leave-one-out,paper",
-                        help="comma-separated subset of label-free, leave-one-out, paper")
-    parser.add_argument("--scenarios", type=_csv_strs, default="static,dynamic",
-                        help="demonstration scenarios, comma-separated (one gate per scenario and seed)")
-    parser.add_argument("--over-time-episodes", type=int, default=8,
-                        help="dynamic simulated episodes of the F1-over-time figure")
-    parser.add_argument("--over-time-steps", type=int, default=600, help="steps per over-time episode")
-    parser.add_argument("--progress", action="store_true", help="per-run progress bars")
-    _add_eps_frames(parser)
-    _add_data_dir(parser)
+    if only is not None:
+        exclude = tuple(f.name for f in dataclasses.fields(ProtocolConfig) if f.name not in only)
+    add_options(parser, ProtocolConfig, ProtocolConfig(), exclude=exclude)
 
 
 def _frames_each_side(text: str) -> int:
@@ -531,11 +499,6 @@ def _frames_each_side(text: str) -> int:
     if value < 0:
         raise argparse.ArgumentTypeError(f"expected 0 or more frames, got {value}")
     return value
-
-
-def _seeds(text: str) -> int | tuple[int, ...]:
-    """``N`` -> seeds 0..N-1; ``a,b,c`` -> those seeds."""
-    return int(text) if "," not in text else _csv_ints(text)
 
 
 def _add_detect(actions: argparse._SubParsersAction) -> None:
@@ -602,7 +565,7 @@ def _add_score(actions: argparse._SubParsersAction) -> None:
     score.add_argument("--guard", type=float, default=None,
                        help="--method adaptive: the score of everyone alone / everyone together (default: "
                        "ADAPTIVE_GUARD)")
-    _add_eps_frames(score)
+    _add_protocol_fields(score, only=_EPS_FRAMES)
     _add_data_dir(score)
     _add_json(score)
     score.set_defaults(func=run_score)
@@ -631,15 +594,10 @@ def _add_table(actions: argparse._SubParsersAction) -> None:
         "the full paper-sized version (days on a laptop CPU).",
     )
     table.add_argument("--work", required=True, help="cache folder (demos/, runs/, results.json, table.md)")
-    table.add_argument("--seeds", type=_seeds, default=5,
-                       help="training seeds: N for 0..N-1, or a comma-separated list")
-    table.add_argument("--other-seeds", type=_seeds, default=None,
-                       help="seeds of the leave-one-out and paper protocols, N or a list "
-                       "(default: the same as --seeds)")
     table.add_argument("--markdown", default=None, help="also write the table to this Markdown file")
     table.add_argument("--figure", default=None,
                        help="PNG of F1 vs step over dynamic episodes (default: WORK/over_time.png)")
-    _add_protocol_options(table)
+    _add_protocol_fields(table)
     add_launch_options(table)  # gates and demonstrations through the launcher
     _add_json(table)
     table.set_defaults(func=run_table)
@@ -661,15 +619,9 @@ def _add_train_default(actions: argparse._SubParsersAction) -> None:
     default.add_argument("--replace-shipped", action="store_true",
                          help=f"write the package's shipped default gate ({DEFAULT_GATE_PATH.name})")
     default.add_argument("--seed", type=int, default=0, help="training seed")
-    default.add_argument("--rules", choices=("paper", "attentive"), default="paper",
-                         help="the expert's rule set of the demonstrations and eps episodes (attentive: v0.1's)")
     default.add_argument("--scenario", choices=("static", "dynamic"), default="static",
                          help="scenario of the demonstrations")
-    _add_training_options(default)
-    default.add_argument("--procedural-layouts", type=int, default=300,
-                         help="procedural layouts of the demonstrations")
-    default.add_argument("--progress", action="store_true", help="progress bars")
-    _add_eps_frames(default)
+    _add_protocol_fields(default, exclude=_NOT_FOR_TRAIN_DEFAULT)
     _add_json(default)
     default.set_defaults(func=run_train_default, command_text="")
 
@@ -872,11 +824,8 @@ def _add_choose_threshold(actions: argparse._SubParsersAction) -> None:
 def run_levers_command(args: argparse.Namespace) -> int:
     from mgpi_agent.groups.levers import LeversConfig, run_levers
 
-    config = LeversConfig(train_scenes=args.train_scenes, small_train_scenes=args.small_train_scenes,
-                          threshold_scenes=args.threshold_scenes, gate_epochs=args.gate_epochs,
-                          gate_samples_per_epoch=args.gate_samples_per_epoch,
-                          context_epochs=args.context_epochs, seed=args.seed, data_dir=args.data_dir)
-    results = run_levers(config, args.work, log=lambda m: print(m, file=sys.stderr, flush=True))
+    results = run_levers(from_args(args, LeversConfig()), args.work,
+                         log=lambda m: print(m, file=sys.stderr, flush=True))
     print(results["markdown"])
     _report(args, {k: v for k, v in results.items() if k != "markdown"})
     return 0
@@ -892,21 +841,8 @@ def _add_levers(actions: argparse._SubParsersAction) -> None:
         "scenes, and score each with DBSCAN and average linkage on the three public data sets (with "
         "the labelled upper bounds beside). Trained models are cached in --work (training resumes).",
     )
-    defaults = LeversConfig()
     levers.add_argument("--work", required=True, help="cache folder (models, runs/, results.json, levers.md)")
-    levers.add_argument("--train-scenes", type=int, default=defaults.train_scenes,
-                        help="procedural scenes each model is trained on")
-    levers.add_argument("--small-train-scenes", type=int, default=defaults.small_train_scenes,
-                        help="scenes of the small-budget reference gate")
-    levers.add_argument("--threshold-scenes", type=int, default=defaults.threshold_scenes,
-                        help="held-out wide scenes the label-free thresholds are chosen on")
-    levers.add_argument("--gate-epochs", type=int, default=defaults.gate_epochs, help="reference gate epochs")
-    levers.add_argument("--gate-samples-per-epoch", type=int, default=defaults.gate_samples_per_epoch,
-                        help="pairs drawn per reference-gate epoch")
-    levers.add_argument("--context-epochs", type=int, default=defaults.context_epochs,
-                        help="context scorer epochs")
-    levers.add_argument("--seed", type=int, default=defaults.seed, help="training seed")
-    _add_data_dir(levers)
+    add_options(levers, LeversConfig, LeversConfig())
     _add_json(levers)
     levers.set_defaults(func=run_levers_command)
 

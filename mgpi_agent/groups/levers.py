@@ -60,7 +60,7 @@ class LeversConfig:
     seed: int = 0
     """Training seed."""
     data_dir: str | None = None
-    """Folder of the public data sets (scoring only)."""
+    """Folder of the public data sets, for scoring only (default ``$SOCIAL_PARTY_DATA``)."""
 
 
 def _default_frames(n_layouts: int, seed: int) -> list[Frame]:

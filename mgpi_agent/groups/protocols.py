@@ -35,12 +35,13 @@ import json
 import os
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from mgpi_agent._cli import cli, seed_list
 from mgpi_agent.demonstrations import (
     DemoConfig,
     DemoSet,
@@ -91,9 +92,9 @@ class ProtocolConfig:
     """Which protocols (of :data:`PROTOCOLS`)."""
     scenarios: tuple[str, ...] = ("static", "dynamic")
     """Scenarios of the demonstrations (one gate per scenario and seed)."""
-    seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
-    """Training seeds (paper: 5 runs)."""
-    other_seeds: tuple[int, ...] | None = None
+    seeds: tuple[int, ...] = field(default=(0, 1, 2, 3, 4), metadata=cli(type=seed_list))
+    """Training seeds (paper: 5 runs): N for seeds 0..N-1, or a comma-separated list."""
+    other_seeds: tuple[int, ...] | None = field(default=None, metadata=cli(type=seed_list))
     """Seeds of the leave-one-out and paper protocols; ``None``: the same as ``seeds``
     (fewer saves CPU: leave-one-out trains three gates per seed)."""
     epochs: int = 20
@@ -102,7 +103,7 @@ class ProtocolConfig:
     """Samples per epoch (``None``: all, as in the paper)."""
     batch_size: int = 4096
     """Samples per mini-batch (paper: 4096)."""
-    learning_rate: float = 1e-3
+    learning_rate: float = field(default=1e-3, metadata=cli("--lr"))
     """Adam step size."""
     n_neighbours: int = 12
     """``J`` (paper: 12 for group identification)."""
@@ -118,7 +119,7 @@ class ProtocolConfig:
     """Leave-one-out: add the procedural layouts to the two other sets' layouts."""
     demo_seed: int = 0
     """Root seed of the demonstrations."""
-    rules: str = "paper"
+    rules: str = field(default="paper", metadata=cli(choices=RULE_SETS))
     """The expert's rule set of the demonstrations and of the eps episodes (``"paper"``, the
     default; ``"attentive"``: v0.1's, whose listeners turn to the speaker)."""
     eps_scenarios: tuple[str, ...] = ("static",)
