@@ -1,7 +1,7 @@
 """Regenerate the documentation's figures: ``python docs/make_figures.py``.
 
 Writes ``docs/figures/party_frame.png``: one ``rgb_array`` frame of the static scenario
-(procedural layout, ``reset(seed=3)``), after 25 steps of the scripted expert.
+(procedural layout, ``reset(seed=3)``), after 23 steps of the scripted expert.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from pathlib import Path
 FIGURES = Path(__file__).resolve().parent / "figures"
 
 
-def party_frame(path: Path, seed: int = 3, steps: int = 25) -> Path:
+def party_frame(path: Path, seed: int = 3, steps: int = 23) -> Path:
     import imageio.v3 as iio
 
     from social_party_env import social_party_v0

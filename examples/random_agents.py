@@ -15,12 +15,19 @@ import numpy as np
 from social_party_env import social_party_v0
 
 
+def _positive(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return value
+
+
 def main(argv: list[str] | None = None) -> float:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--scenario", default="static", choices=["static", "dynamic"])
     parser.add_argument("--layouts", default="procedural", help="layout source (name or folder)")
-    parser.add_argument("--episodes", type=int, default=2)
-    parser.add_argument("--max-cycles", type=int, default=600, help="steps per episode")
+    parser.add_argument("--episodes", type=_positive, default=2)
+    parser.add_argument("--max-cycles", type=_positive, default=600, help="steps per episode")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
 
@@ -28,8 +35,8 @@ def main(argv: list[str] | None = None) -> float:
     means = []
     for episode in range(args.episodes):
         observations, infos = env.reset(seed=args.seed + episode)
-        for agent in env.agents:
-            env.action_space(agent).seed(args.seed + episode + int(agent.split("_")[1]))
+        for slot, agent in enumerate(env.agents):  # every agent its own stream, per seed and episode
+            env.action_space(agent).seed(int(np.random.SeedSequence([args.seed, episode, slot]).generate_state(1)[0]))
         total, count = 0.0, 0
         while env.agents:
             actions = {agent: env.action_space(agent).sample() for agent in env.agents}

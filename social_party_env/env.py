@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import operator
+import warnings
 from collections.abc import Mapping
 from numbers import Integral
 from typing import Any
@@ -66,6 +67,9 @@ class SocialPartyEnv(ParallelEnv):
         from social_party_env.layouts import make_layout_source
 
         scenario_n_actions(scenario)  # clear error for an unknown scenario
+        if params is not None and not isinstance(params, WorldParams):
+            raise TypeError(f"params must be a WorldParams (social_party_env.WorldParams(scenario=..., ...)) "
+                            f"or None, got {type(params).__name__} {params!r}")
         if params is None:
             params = WorldParams(scenario=scenario, rules="paper" if rules is None else rules)
         elif params.scenario != scenario:
@@ -100,15 +104,14 @@ class SocialPartyEnv(ParallelEnv):
         self.possible_agents = [f"guest_{i}" for i in range(self.layout_source.max_agents)]
         self.agent_name_mapping = {name: i for i, name in enumerate(self.possible_agents)}
         self.agents: list[str] = []
-        self._observation_space = _observation_space(self.observation_layout, observation_format)
-        self._action_space = spaces.Discrete(self.n_actions)
+        # a space per agent, as PettingZoo's envs have: seeding one agent's space leaves the others'
+        self.observation_spaces = {a: _observation_space(self.observation_layout, observation_format)
+                                   for a in self.possible_agents}
+        self.action_spaces = {a: spaces.Discrete(self.n_actions) for a in self.possible_agents}
         n_max = len(self.possible_agents)
         self.state_space = spaces.Box(
             -STATE_BOUND_M, STATE_BOUND_M, shape=(n_max * (5 + self.n_actions),), dtype=np.float32
         )
-        # PettingZoo's dict attributes, for libraries that read them instead of the methods
-        self.observation_spaces = {a: self._observation_space for a in self.possible_agents}
-        self.action_spaces = {a: self._action_space for a in self.possible_agents}
         self._seed_sequence = np.random.SeedSequence()
         self._make_generators(None)
         self.world: World | None = None
@@ -119,13 +122,14 @@ class SocialPartyEnv(ParallelEnv):
 
     def observation_space(self, agent: str) -> spaces.Space:
         self._check_agent_name(agent)
-        return self._observation_space
+        return self.observation_spaces[agent]
 
     def action_space(self, agent: str) -> spaces.Space:
         self._check_agent_name(agent)
-        return self._action_space
+        return self.action_spaces[agent]
 
     def reset(self, seed: int | None = None, options: Mapping[str, Any] | None = None):
+        options = check_reset_options(options)
         if seed is not None:
             self._make_generators(_check_seed(seed))
         index = choose_layout(self.layout_source, self._layout_rng, options)
@@ -364,6 +368,21 @@ def party_generators(seed: int | None) -> tuple[np.random.Generator, np.random.G
     """A party's three generators from its seed: layouts, world, expert (in that order)."""
     layout_seq, world_seq, expert_seq = np.random.SeedSequence(seed).spawn(3)
     return np.random.default_rng(layout_seq), np.random.default_rng(world_seq), np.random.default_rng(expert_seq)
+
+
+def check_reset_options(options: Any, known: tuple[str, ...] = ("layout",)) -> dict[str, Any]:
+    """``reset(options=...)`` as a dict, or a clear error for what is not a mapping of known keys
+    (a misspelt key is ignored with a warning that says so, not silently)."""
+    if options is None:
+        return {}
+    if not isinstance(options, Mapping):
+        raise TypeError(f"reset(options=...) takes a dict such as {{'layout': 3}} or None, got "
+                        f"{type(options).__name__} {options!r}")
+    unknown = sorted(map(str, set(options) - set(known)))
+    if unknown:  # PettingZoo's API test passes keys of its own, so a warning, not an error
+        warnings.warn(f"reset(options=...): ignoring unknown key(s) {unknown}; the known ones are {list(known)}",
+                      UserWarning, stacklevel=3)
+    return dict(options)
 
 
 def choose_layout(source: Any, rng: np.random.Generator, options: Mapping[str, Any] | None) -> int:

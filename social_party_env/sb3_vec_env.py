@@ -26,6 +26,7 @@ present slots only. Importing this module imports SB3 (the ``sb3`` extra), not S
 from __future__ import annotations
 
 from collections.abc import Generator, Sequence
+from numbers import Integral
 from typing import Any
 
 import numpy as np
@@ -47,6 +48,11 @@ def sb3_vec_env(num_parties: int = 4, **env_kwargs: Any) -> PartySlotsVecEnv:
     """
     from social_party_env import social_party_v0
 
+    if "num_envs" in env_kwargs:
+        raise TypeError("sb3_vec_env counts parties: give num_parties=B (SB3 then sees B * max_agents envs), "
+                        "not num_envs")
+    if isinstance(num_parties, bool) or not isinstance(num_parties, Integral) or num_parties < 1:
+        raise ValueError(f"num_parties must be an integer >= 1, got {num_parties!r}")
     return PartySlotsVecEnv(social_party_v0.vector_env(num_envs=num_parties, **env_kwargs))
 
 
@@ -86,8 +92,10 @@ class PartySlotsVecEnv(VecEnv):
 
     def seed(self, seed: int | None = None) -> list[int | None]:
         """Seed the next reset: party ``b`` (slots ``b * max_agents ...``) gets ``seed + b``."""
-        if seed is None:
-            seed = int(np.random.randint(0, np.iinfo(np.uint32).max, dtype=np.uint32))  # as SB3's VecEnv.seed
+        if seed is None:  # fresh entropy, as SB3's VecEnv.seed (but not from NumPy's global state)
+            seed = int(np.random.SeedSequence().generate_state(1, np.uint32)[0])
+        if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, Integral) or int(seed) < 0:
+            raise ValueError(f"seed(...) must be None or a non-negative integer, got {seed!r}")
         self._seeds = [int(seed)] * self.num_envs
         return [int(seed) + index // self.max_agents for index in range(self.num_envs)]
 

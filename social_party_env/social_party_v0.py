@@ -17,7 +17,7 @@ simulator; it is no agent, and nothing about it is observed.
 | Parallel API         | Yes                                                     |
 | Manual Control       | No                                                      |
 | Agents               | `agents = ['guest_0', ..., 'guest_{n-1}']`              |
-| Agents (max)         | 14 (procedural); the largest scene of the layout source |
+| Agents (max)         | 14 (procedural), 20 (procedural-wide); else the largest scene |
 | Action Shape         | (1)                                                     |
 | Action Values        | Discrete(6) static, Discrete(7) dynamic                 |
 | Observation Shape    | (J·H·(4+A) + H·A + J,): 2097 for J=12, H=15, A=7        |
@@ -57,15 +57,18 @@ runs the expert.
 ``` python
 social_party_v0.parallel_env(scenario="static", layouts="procedural", data_dir=None,
     n_neighbours=12, history=15, max_cycles=600, reward="expert",
-    observation_format="flat", params=None, render_mode=None)
+    observation_format="flat", params=None, render_mode=None, rules=None,
+    pad_agents=False)
 ```
 
 `scenario`: `"static"` or `"dynamic"`.
-`layouts`: `"procedural"`, `"synthetic"`, `"coffee_break"`, `"cocktail_party"`, `"real"`,
+`layouts`: `"procedural"`, `"procedural-wide"` (scenes of every density, up to 20 people),
+`"synthetic"`, `"coffee_break"`, `"cocktail_party"`, `"real"`,
 a folder of `.mat` files in the public format, or a sequence of `Layout`.
 `data_dir`: folder of the data sets (default: `$SOCIAL_PARTY_DATA`).
 `n_neighbours`: J. `history`: H (steps). `max_cycles`: steps before truncation.
 `params`: a `WorldParams` with every rule's constant.
+`rules`: the expert's rule set, `"paper"` (default) or `"attentive"`.
 `render_mode`: `None`, `"rgb_array"` or `"human"`.
 `pad_agents`: `True` lists every possible agent at every step (see "Fixed agent set").
 
@@ -132,8 +135,8 @@ def parallel_env(
 
     Args:
         scenario: ``"static"`` (6 actions) or ``"dynamic"`` (adds walking to another group).
-        layouts: ``"procedural"``, ``"synthetic"``, ``"coffee_break"``, ``"cocktail_party"``,
-            ``"real"``, a folder of ``.mat`` files in the public format, or a sequence of
+        layouts: ``"procedural"``, ``"procedural-wide"``, ``"synthetic"``, ``"coffee_break"``,
+            ``"cocktail_party"``, ``"real"``, a folder of ``.mat`` files in the public format, or a sequence of
             :class:`~social_party_env.Layout`.
         data_dir: folder of the data sets (default: ``$SOCIAL_PARTY_DATA``).
         n_neighbours: J, neighbour slots per observation (1 .. 64).
@@ -159,6 +162,8 @@ def parallel_env(
         history=history, max_cycles=max_cycles, reward=reward, observation_format=observation_format,
         params=params, render_mode=render_mode, rules=rules,
     )
+    if not isinstance(pad_agents, bool):
+        raise TypeError(f"pad_agents must be True or False, got {pad_agents!r}")
     return pad_agents_v0(base) if pad_agents else base
 
 
@@ -180,7 +185,8 @@ def vector_env(num_envs: int = 8, *, backend: str = "numpy", device: Any = None,
 def raw_env(**kwargs: Any):
     """The bare AEC (turn-based) conversion of :func:`parallel_env`, without any wrapper.
 
-    Arguments as for :func:`parallel_env` (but ``pad_agents``). Returns PettingZoo's
+    Arguments as for :func:`parallel_env` (``pad_agents=True``: every possible agent takes its
+    turn, absent slots zero-filled). Returns PettingZoo's
     ``pettingzoo.utils.conversions.parallel_to_aec_wrapper`` over the parallel env, as is
     (``pettingzoo.utils.parallel_to_aec`` would add an ``OrderEnforcingWrapper``);
     :func:`env` adds PettingZoo's standard wrappers.
@@ -193,7 +199,7 @@ def env(**kwargs: Any):
     ``AssertOutOfBoundsWrapper`` (actions checked) and ``OrderEnforcingWrapper`` (``reset``
     before ``step``).
 
-    Arguments as for :func:`parallel_env` (but ``pad_agents``).
+    Arguments as for :func:`parallel_env` (``pad_agents=True`` too, as for :func:`raw_env`).
     """
     return wrappers.OrderEnforcingWrapper(wrappers.AssertOutOfBoundsWrapper(raw_env(**kwargs)))
 

@@ -43,7 +43,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Categorical, Composite, OneHot, Unbounded
 from torchrl.envs import EnvBase
 
-from social_party_env.vector import SocialPartyVectorEnv
+from social_party_env.vector import SocialPartyVectorEnv, torch_device
 
 __all__ = ["SocialPartyTorchRLEnv"]
 
@@ -63,7 +63,7 @@ class SocialPartyTorchRLEnv(EnvBase):
     ) -> None:
         from social_party_env import social_party_v0
 
-        device = torch.device(device)
+        device = torch_device(device)  # a clear error for a name torch does not know, or CUDA without a GPU
         if backend is None:  # on a CPU NumPy computes the observations faster; tensors share its memory
             backend = "numpy" if device.type == "cpu" else "torch"
         if backend == "numpy" and device.type != "cpu":

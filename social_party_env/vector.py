@@ -9,14 +9,16 @@ episodes never depend on ``B`` or on the other parties.
 
 Arrays follow Gymnasium's vector conventions, with an agent axis: observations
 ``(B, max_agents, obs_dim)``, actions ``(B, max_agents)`` integers, rewards, terminations
-and truncations ``(B, max_agents)``. Slot ``i`` of party b is ``guest_i`` of its party;
+and truncations ``(B, max_agents)`` (a party's flags are the same on all its slots, absent
+ones too: ``truncations.all(axis=1)`` says which parties ended). Slot ``i`` of party b is
+``guest_i`` of its party;
 slots with nobody in the scene are absent (``infos["present"]`` False): their actions are
 ignored, their observations and rewards are zeros. A party that ends restarts at once
 (same-step auto-reset, as Stable-Baselines3 and Gymnasium's ``SAME_STEP`` mode do): the
 arrays returned are the new episode's, and the last observation and infos of the episode
 that ended are ``infos["final_observation"]`` and ``infos["final_info"]`` (rows where
-``infos["_final_observation"]``). ``reset(options={"parties": mask})`` restarts some
-parties only.
+``infos["_final_observation"]``; ``infos["final_obs"]`` is the same array, Gymnasium 1.1's
+name). ``reset(options={"parties": mask})`` restarts some parties only.
 
 ``backend="torch"`` returns torch tensors on ``device``: the observations, the bulk of the
 work, are computed there by the same array-API code as on NumPy (the sliding window of
@@ -43,9 +45,17 @@ from social_party_env.env import (
     _check_int,
     _check_layout_span,
     _check_seed,
+    check_reset_options,
     choose_layout,
     party_generators,
 )
+
+try:  # Gymnasium's own value, so that wrappers that read metadata["autoreset_mode"] recognise it
+    from gymnasium.vector import AutoresetMode
+
+    SAME_STEP: Any = AutoresetMode.SAME_STEP
+except ImportError:  # Gymnasium 1.0 has no AutoresetMode yet
+    SAME_STEP = "SameStep"
 
 BACKENDS = ("numpy", "torch")
 MAX_ENVS = 1 << 16
@@ -54,7 +64,7 @@ MAX_ENVS = 1 << 16
 class SocialPartyVectorEnv:
     """``num_envs`` parties stepped as one batch (see the module docs)."""
 
-    metadata = {"name": "social_party_v0", "autoreset_mode": "same-step"}
+    metadata = {"name": "social_party_v0", "autoreset_mode": SAME_STEP}
 
     def __init__(self, num_envs: int = 8, backend: str = "numpy", device: Any = None, **env_kwargs: Any) -> None:
         _check_int("num_envs", num_envs, 1, MAX_ENVS)
@@ -67,7 +77,10 @@ class SocialPartyVectorEnv:
         self._template = SocialPartyEnv(**env_kwargs)  # validates every argument, as parallel_env does
         self.num_envs = int(num_envs)
         self.backend = backend
-        self.device = _torch_device(device) if backend == "torch" else None
+        if backend == "numpy" and device is not None and str(device) != "cpu":
+            raise ValueError(f"vector_env(device={device!r}) needs backend='torch' (the NumPy backend runs on "
+                             "the CPU): use vector_env(backend='torch', device=...)")
+        self.device = torch_device(device) if backend == "torch" else None
         self.params = self._template.params
         self.layout_source = self._template.layout_source
         self.observation_layout = self._template.observation_layout
@@ -100,7 +113,7 @@ class SocialPartyVectorEnv:
         without a seed does; with ``seed``, party b of the mask is seeded with ``seed + b``);
         the others go on where they are. ``options={"layout": k}`` starts every restarted
         party from layout ``k``."""
-        options = dict(options or {})
+        options = check_reset_options(options, ("layout", "parties"))
         if options.get("parties") is not None:
             return self._reset_parties(np.asarray(options.pop("parties")), seed, options)
         if seed is not None:
@@ -120,7 +133,8 @@ class SocialPartyVectorEnv:
     def step(self, actions: Any):
         """Advance every party one step; ``actions (B, max_agents)`` integers (absent slots ignored)."""
         if self.world is None:
-            raise RuntimeError("step() called before reset()")
+            raise RuntimeError("step() called after close(): make a new vector_env" if getattr(self, "_closed", False)
+                               else "step() called before reset()")
         people = self._checked_actions(actions)
         taken = np.take_along_axis(self._expert_probs[:, : self.max_agents], people[..., None], axis=-1)[..., 0]
         present = self._present()
@@ -135,8 +149,12 @@ class SocialPartyVectorEnv:
             infos["final_observation"] = self._observations()
             infos["final_info"] = self._infos()
             infos["_final_observation"] = infos["_final_info"] = self._to_backend(done)
+            # Gymnasium >= 1.1's names of the same arrays in its SAME_STEP mode (not copies)
+            infos["final_obs"], infos["_final_obs"] = infos["final_observation"], infos["_final_observation"]
             self._restart(np.flatnonzero(done), None)
-        truncations = np.broadcast_to(done[:, None], present.shape) & present
+        # a party's flags cover all its slots, absent ones too (as pad_agents' and the SB3 adapter's
+        # do), so that truncations.all(axis=1) says which parties ended
+        truncations = np.broadcast_to(done[:, None], present.shape).copy()
         observations = self._observations()
         infos.update(self._infos())
         return (observations, self._to_backend(rewards, float_array=self.backend == "torch"),
@@ -144,6 +162,7 @@ class SocialPartyVectorEnv:
 
     def close(self) -> None:
         self.world = None
+        self._closed = True
 
     def _reset_parties(self, mask: np.ndarray, seed: int | None, options: dict):
         if self.world is None:
@@ -232,15 +251,15 @@ class SocialPartyVectorEnv:
             )
         if array.dtype.kind not in "iu":
             raise TypeError(f"actions must be integers in [0, {self.n_actions - 1}], got dtype {array.dtype}")
-        array = np.where(self._present(), array.astype(np.int64), 0)  # absent slots: ignored
-        bad = np.argwhere((array < 0) | (array >= self.n_actions))
+        array = np.where(self._present(), array, 0)  # absent slots: ignored
+        bad = np.argwhere((array < 0) | (array >= self.n_actions))  # in the given dtype: no wrap-around
         if bad.size:
             b, i = bad[0]
             raise ValueError(
-                f"action {int(array[b, i])} of party {b}, slot {i} is out of range: the {self.params.scenario} "
+                f"action {array[b, i].item()} of party {b}, slot {i} is out of range: the {self.params.scenario} "
                 f"scenario has actions 0 .. {self.n_actions - 1}"
             )
-        return array
+        return array.astype(np.int64)
 
     def _observations(self):
         present = self._present()
@@ -284,7 +303,8 @@ def _expand(mask: np.ndarray, like: np.ndarray) -> np.ndarray:
     return mask.reshape(mask.shape + (1,) * (like.ndim - mask.ndim))
 
 
-def _torch_device(device: Any):
+def torch_device(device: Any):
+    """``device`` as a ``torch.device`` (``None``: the CPU), or a ``ValueError`` that says what to give."""
     try:
         import torch
     except ImportError as error:
@@ -292,8 +312,8 @@ def _torch_device(device: Any):
     try:
         resolved = torch.device(device if device is not None else "cpu")
     except (RuntimeError, TypeError) as error:
-        raise ValueError(f"vector_env(device={device!r}): not a torch device ({error}); use 'cpu' or 'cuda'") from error
+        raise ValueError(f"device={device!r} is not a torch device ({error}); use 'cpu' or 'cuda'") from error
     if resolved.type == "cuda" and not torch.cuda.is_available():
-        raise ValueError(f"vector_env(device={device!r}): this torch ({torch.__version__}) sees no CUDA device "
+        raise ValueError(f"device={device!r}: this torch ({torch.__version__}) sees no CUDA device "
                          "(torch.cuda.is_available() is False): use device='cpu', or a CUDA build of torch on a GPU")
     return resolved

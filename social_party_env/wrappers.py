@@ -48,6 +48,12 @@ class PadAgents(BaseParallelWrapper):
         return self._pad(observations, infos)
 
     def step(self, actions: dict[str, Any]):
+        if not isinstance(actions, dict):
+            raise TypeError(f"step() expects a dict {{agent name: action}}, got {type(actions).__name__}")
+        unknown = sorted(set(actions) - set(self.possible_agents))
+        if unknown:
+            raise KeyError(f"unknown agent name(s) {unknown}: the agents are {self.possible_agents[0]!r} .. "
+                           f"{self.possible_agents[-1]!r}")
         live = self.env.agents
         missing = [a for a in live if a not in actions]
         if missing:

@@ -249,3 +249,70 @@ def test_render_modes() -> None:
     frame = env.render()
     assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
     pickle.loads(pickle.dumps(env))  # a rendering env still pickles
+
+
+# --------------------------------------------------------------------------- user mistakes
+
+
+def test_reset_options_and_params_of_the_wrong_kind_say_so() -> None:
+    env = social_party_v0.parallel_env()
+    with pytest.raises(TypeError, match="reset\\(options=...\\) takes a dict"):
+        env.reset(seed=0, options=3)
+    with pytest.warns(UserWarning, match="unknown key\\(s\\) \\['layot'\\]"):
+        env.reset(seed=0, options={"layot": 3})  # ignored, but not silently
+    with pytest.raises(TypeError, match="params must be a WorldParams"):
+        social_party_v0.parallel_env(params={"p_move": 0.2})
+    with pytest.raises(TypeError, match="pad_agents must be True or False"):
+        social_party_v0.parallel_env(pad_agents="yes")
+    vector = social_party_v0.vector_env(num_envs=2)
+    with pytest.raises(TypeError, match="reset\\(options=...\\) takes a dict"):
+        vector.reset(options=5)
+
+
+def test_each_agent_has_its_own_spaces() -> None:
+    """Seeding one agent's action space leaves the others' streams alone (as in PettingZoo's envs)."""
+    env = social_party_v0.parallel_env()
+    env.reset(seed=0)
+    assert env.action_space("guest_0") is not env.action_space("guest_1")
+    assert env.action_space("guest_0") == env.action_space("guest_1")
+    env.action_space("guest_0").seed(1)
+    env.action_space("guest_1").seed(2)
+    first = [env.action_space("guest_0").sample() for _ in range(20)]
+    env.action_space("guest_0").seed(1)
+    assert [env.action_space("guest_0").sample() for _ in range(20)] == first
+
+
+def test_padded_env_refuses_unknown_agents_and_non_dicts() -> None:
+    env = social_party_v0.parallel_env(pad_agents=True)
+    env.reset(seed=0)
+    with pytest.raises(KeyError, match="unknown agent name\\(s\\) \\['gest_0'\\]"):
+        env.step({**{a: 0 for a in env.agents}, "gest_0": 1})
+    with pytest.raises(TypeError, match="expects a dict"):
+        env.step([0] * len(env.agents))
+
+
+def test_dict_observations_flatten_to_the_flat_ones() -> None:
+    flat_env, dict_env = social_party_v0.parallel_env(), social_party_v0.parallel_env(observation_format="dict")
+    flat, _ = flat_env.reset(seed=3)
+    named, _ = dict_env.reset(seed=3)
+    assert np.array_equal(dict_env.observation_layout.flatten(named["guest_0"]), flat["guest_0"])
+    with pytest.raises(ValueError, match="lacks \\['mask'\\]"):
+        dict_env.observation_layout.flatten({k: v for k, v in named["guest_0"].items() if k != "mask"})
+
+
+def test_vector_env_flags_cover_absent_slots_and_mistakes_are_named() -> None:
+    vector = social_party_v0.vector_env(num_envs=2, max_cycles=2)
+    _, info = vector.reset(seed=0)
+    assert not info["present"].all()  # a party smaller than max_agents: absent slots exist
+    for _ in range(2):
+        _, _, terminations, truncations, info = vector.step(info["expert_action"])
+    assert truncations.all() and not terminations.any()  # both parties ended, on every slot
+    assert np.array_equal(info["final_obs"], info["final_observation"])
+    huge = np.full((2, vector.max_agents), 2**63, dtype=np.uint64)
+    with pytest.raises(ValueError, match="action 9223372036854775808 of party 0, slot 0"):
+        vector.step(huge)
+    with pytest.raises(ValueError, match="needs backend='torch'"):
+        social_party_v0.vector_env(num_envs=2, device="cuda")
+    vector.close()
+    with pytest.raises(RuntimeError, match="after close"):
+        vector.step(info["expert_action"])

@@ -712,3 +712,20 @@ def test_state_helpers_edge_cases() -> None:
     # a World built from float32 gazes stores float64 home gazes
     world = hand_world([SP, LI], gazes=np.array([[1.0, 0.0], [-1.0, 0.0]], dtype=np.float32))
     assert world.home_gazes.dtype == np.float64
+
+
+@pytest.mark.parametrize("field, value, error", [
+    ("look_offset_m", -1.0, ValueError), ("distraction_onset_steps", 0, ValueError),
+    ("distraction_onset_steps", 2.5, TypeError), ("min_group_to_leave", -3, ValueError),
+    ("join_distance_m", 0.0, ValueError), ("look_ahead_m", -1.0, ValueError),
+    ("arrive_distance_m", -1.0, ValueError), ("min_join_radius_m", -1.0, ValueError),
+    ("lone_join_distance_m", 0.0, ValueError), ("distraction_distance_m", 0.0, ValueError),
+    ("walk_speed_m", 100.0, ValueError), ("speak_steps", "10", TypeError),
+    ("p_move", float("nan"), ValueError), ("gaze_shift", 0.0, ValueError), ("rules", 3, TypeError),
+])
+def test_world_params_refuse_values_the_rules_cannot_run(field: str, value: object, error: type) -> None:
+    """A value no rule can use is refused when WorldParams is built, naming the field (not deep in
+    NumPy at the first hand-over); whole-number fields take NumPy integers, numbers take NumPy floats."""
+    with pytest.raises(error, match=f"WorldParams.{field}" if field != "rules" else "rules"):
+        WorldParams(**{field: value})
+    WorldParams(distraction_onset_steps=np.int64(3), look_offset_m=np.float32(0.25), walk_speed_m=None)

@@ -237,3 +237,25 @@ def test_torchrl_collector(torchrl_env) -> None:
         mask = batch["agents", "mask"]
         assert not batch["next", "agents", "reward"][~mask].any()
     assert sum(int(batch["next", "done"].sum()) for batch in batches) == 6  # 12 steps a party, 4 per episode
+
+
+def test_sb3_seed_and_size_mistakes_are_named() -> None:
+    pytest.importorskip("stable_baselines3")
+    from social_party_env.sb3_vec_env import sb3_vec_env
+
+    vec = sb3_vec_env(num_parties=2)
+    for bad in (1.5, "3", -1, True):
+        with pytest.raises(ValueError, match="non-negative integer"):
+            vec.seed(bad)
+    with pytest.raises(ValueError, match="num_parties must be an integer >= 1"):
+        sb3_vec_env(num_parties=0)
+    with pytest.raises(TypeError, match="give num_parties"):
+        sb3_vec_env(num_envs=4)
+
+
+def test_torchrl_env_names_a_device_torch_does_not_know() -> None:
+    pytest.importorskip("torchrl")
+    from social_party_env.torchrl_env import SocialPartyTorchRLEnv
+
+    with pytest.raises(ValueError, match="device='gpu' is not a torch device"):
+        SocialPartyTorchRLEnv(device="gpu")

@@ -29,7 +29,7 @@ the step is past.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Any, NamedTuple
@@ -455,8 +455,16 @@ class ObservationLayout:
     def size(self) -> int:
         return sum(int(np.prod(s)) for s in self.shapes.values())
 
-    def flatten(self, observation: Observation) -> Array:
-        """``Observation`` with leading dims ``(*batch)`` -> ``(*batch, size)``."""
+    def flatten(self, observation: Observation | Mapping[str, Array]) -> Array:
+        """``Observation`` (or a dict observation, ``observation_format="dict"``) with leading
+        dims ``(*batch)`` -> ``(*batch, size)``."""
+        if isinstance(observation, Mapping):
+            missing = [name for name in FIELDS if name not in observation]
+            if missing:
+                raise ValueError(f"flatten: the dict observation lacks {missing} (its fields are {list(FIELDS)})")
+            observation = Observation(*(observation[name] for name in FIELDS))
+        elif not isinstance(observation, Observation):
+            raise TypeError(f"flatten takes an Observation or a dict observation, got {type(observation).__name__}")
         xp = _namespace(*observation)
         batch = observation.mask.shape[:-1]
         parts = [

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass
 
 from social_party_env.core.actions import SCENARIO_ACTIONS, n_actions
@@ -21,6 +22,51 @@ _RULE_DEFAULTS = {
     "paper": {"walk_speed_m": 0.05, "personal_space_m": 0.2},
     "attentive": {"walk_speed_m": 0.15, "personal_space_m": 0.5},
 }
+
+
+#: Each numeric field's kind and range: (int or float, lowest value, whether the lowest
+#: itself is refused, highest value or None). ``None`` values (rule-set defaults) pass.
+_FIELD_RANGES: dict[str, tuple[type, float, bool, float | None]] = {
+    "speak_steps": (float, 0.0, True, None),
+    "response_delay_steps": (float, 0.0, True, None),
+    "respond_steps": (float, 0.0, True, None),
+    "duration_noise": (float, 0.0, False, 1.0),
+    "distraction_onset_steps": (int, 1, False, None),
+    "p_distract": (float, 0.0, False, 1.0),
+    "p_move": (float, 0.0, False, 1.0),
+    "min_group_to_leave": (int, 1, False, None),
+    "gaze_shift": (float, 0.0, True, 1.0),
+    # a person walks a few centimetres a step; a metre a step leaves the scene's bounds in a few steps
+    "walk_speed_m": (float, 0.0, True, 1.0),
+    "arrive_distance_m": (float, 0.0, True, None),
+    "join_distance_m": (float, 0.0, True, None),
+    "personal_space_m": (float, 0.0, True, None),
+    "p_keep_home_gaze": (float, 0.0, False, 1.0),
+    "p_look_offset": (float, 0.0, False, 1.0),
+    "look_offset_m": (float, 0.0, False, None),
+    "look_ahead_m": (float, 0.0, True, None),
+    "lone_join_distance_m": (float, 0.0, True, None),
+    "min_join_radius_m": (float, 0.0, False, None),
+    "distraction_distance_m": (float, 0.0, True, None),
+    "observable_steps": (int, 1, False, None),
+}
+
+
+def _check_field(name: str, value: object, kind: type, low: float, low_open: bool, high: float | None) -> None:
+    """``TypeError`` / ``ValueError`` naming the field unless ``value`` is of ``kind`` and in range."""
+    if value is None and name in ("gaze_shift", "walk_speed_m", "personal_space_m"):
+        return
+    whole = isinstance(value, numbers.Integral) and not isinstance(value, bool)
+    if not (whole if kind is int else (whole or isinstance(value, numbers.Real) and not isinstance(value, bool))):
+        wanted = "a whole number" if kind is int else "a number"
+        raise TypeError(f"WorldParams.{name} must be {wanted}, got {value!r} ({type(value).__name__})")
+    if value != value:  # NaN
+        raise ValueError(f"WorldParams.{name} must be a number, got NaN")
+    below = value <= low if low_open else value < low
+    if below or (high is not None and value > high):
+        left = "(" if low_open else "["
+        right = f"{high:g}]" if high is not None else "inf)"
+        raise ValueError(f"WorldParams.{name} must be in {left}{low:g}, {right}, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -98,21 +144,14 @@ class WorldParams:
     rules of what it observes (docs/closed_loop.md)."""
 
     def __post_init__(self) -> None:
+        for name in ("scenario", "rules"):
+            if not isinstance(getattr(self, name), str):
+                raise TypeError(f"WorldParams.{name} must be a string, got {getattr(self, name)!r}")
         n_actions(self.scenario)  # validates the scenario name
         if self.rules not in RULE_SETS:
             raise ValueError(f"unknown rules {self.rules!r}: expected one of {RULE_SETS}")
-        for name in ("speak_steps", "response_delay_steps", "respond_steps", "walk_speed_m", "personal_space_m"):
-            if getattr(self, name) is not None and not getattr(self, name) > 0:
-                raise ValueError(f"WorldParams.{name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("p_distract", "p_move", "duration_noise", "p_keep_home_gaze", "p_look_offset"):
-            value = getattr(self, name)
-            if not 0.0 <= value <= 1.0:
-                raise ValueError(f"WorldParams.{name} must be in [0, 1], got {value!r}")
-        if isinstance(self.observable_steps, bool) or not isinstance(self.observable_steps, int) \
-                or self.observable_steps < 1:
-            raise ValueError(f"WorldParams.observable_steps must be an integer >= 1, got {self.observable_steps!r}")
-        if self.gaze_shift is not None and not 0.0 < self.gaze_shift <= 1.0:
-            raise ValueError(f"WorldParams.gaze_shift must be in (0, 1], got {self.gaze_shift!r}")
+        for name, (kind, low, low_open, high) in _FIELD_RANGES.items():
+            _check_field(name, getattr(self, name), kind, low, low_open, high)
 
     @property
     def n_actions(self) -> int:
