@@ -187,13 +187,13 @@ def test_a_folder_read_in_the_wrong_units_is_named_with_the_scale_to_pass(
     out = tmp_path / "auto.json"
     assert main(["groups", "score", str(mat), "--gate", "pose-only", "--eps", "0.2", "--json", str(out)]) == 0
     err = capsys.readouterr().err
-    assert "median 80 units from their nearest neighbour, implausible in metres: read at --scale 100" in err
+    assert "stand about 80 units apart, implausible in metres: read at --scale 100" in err
     assert json.loads(out.read_text())["scale"] == 100.0
     assert main(["groups", "score", str(mat), "--scale", "1", "--gate", "pose-only", "--eps", "0.2"]) == 0
     err = capsys.readouterr().err
-    assert "median 80 m from their nearest neighbour at --scale 1" in err and "--scale 100)" in err
+    assert "stand about 80 m apart at --scale 1" in err and "suggests --scale 100)" in err
     assert main(["groups", "score", str(mat), "--scale", "100", "--gate", "pose-only", "--eps", "0.2"]) == 0
-    assert "nearest neighbour" not in capsys.readouterr().err
+    assert "apart" not in capsys.readouterr().err
     frames, _ = read_mat_folder(mat, 10_000.0)  # read as if in 0.1 mm: 8 mm apart
     assert "suggests --scale 100" in units_warning(frames, 10_000.0, "x")
     assert units_warning(frames[1:], 1.0, "x") is None  # no frame of two people: nothing to say
@@ -227,3 +227,136 @@ def test_train_default_writes_a_user_file_unless_told(capsys: pytest.CaptureFixt
     assert out("--work", "W") == Path("W") / "gate.json"
     assert out("--replace-shipped") == DEFAULT_GATE_PATH
     assert out("--out", "g.json") == Path("g.json")
+
+
+# --------------------------------------------------------------------------- a user's mistakes
+
+
+def _csv_folder(folder: Path, people: str, groups: str) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "people.csv").write_text(people)
+    (folder / "groups.csv").write_text(groups)
+    return folder
+
+
+PAIRS = "".join(f"{t},{i},{x},0,{th}\n" for t in range(4)
+                for i, x, th in ((1, 0.0, 0.0), (2, 0.8, 3.14159), (3, 5.0, 0.0), (4, 5.8, 3.14159)))
+
+
+def test_only_the_frames_groups_csv_names_are_annotated(tmp_path: Path) -> None:
+    """people.csv tracks 4 frames, groups.csv annotates 2: the other 2 are not scored (they
+    would score as 'annotated, nobody in a group'), and the note says so; numbers match by value."""
+    folder = _csv_folder(tmp_path / "sparse", "frame,id,x,y,orientation\n" + PAIRS,
+                         "frame,group,id\n0.0,a,1\n0.0,a,2\n2,a,1\n2,a,2\n2,b,3\n2,b,4\n")
+    frames, note = load_annotated(folder)
+    assert len(frames) == 2 and [len(f.truth) for f in frames] == [1, 2]
+    assert len(frames[0].person_ids) == 4  # "0.0" in groups.csv is frame "0" of people.csv
+    assert "2 of 4 frames of people.csv have no row in groups.csv" in note
+
+
+def test_an_annotation_that_matches_nothing_is_refused(tmp_path: Path) -> None:
+    header = "frame,id,x,y,orientation\n" + PAIRS
+    with pytest.raises(ValueError, match="no rows, so no frame is annotated"):
+        load_annotated(_csv_folder(tmp_path / "empty", header, "frame,group,id\n"))
+    with pytest.raises(ValueError, match="ids are matched as text, so 'p0' is not '0'"):
+        load_annotated(_csv_folder(tmp_path / "ids", header, "frame,group,id\n0,a,p1\n0,a,p2\n"))
+    with pytest.raises(ValueError, match="none of the 1 frames of groups.csv is a frame of people.csv"):
+        load_annotated(_csv_folder(tmp_path / "frames", header, "frame,group,id\ncam_0,a,1\n"))
+    _, note = load_annotated(_csv_folder(tmp_path / "some", header, "frame,group,id\n0,a,1\n0,a,9\n"))
+    assert "1 annotated ids have no row in their frame of people.csv (first: frame '0', id '9')" in note
+
+
+def test_csv_dialects_and_malformed_rows(tmp_path: Path) -> None:
+    semicolons = _csv_folder(tmp_path / "semi", "Frame;ID;X;Y;Orientation\n" + PAIRS.replace(",", ";"),
+                             "FRAME;GROUP;ID\n0;a;1\n0;a;2\n")
+    assert len(load_annotated(semicolons)[0][0].person_ids) == 4
+    short = _csv_folder(tmp_path / "short", "frame,id,x,y,orientation\n0,1,0,0,0\n0,2,1.0\n", "frame,group,id\n0,a,1\n")
+    with pytest.raises(ValueError, match="people.csv, line 3: 3 values, but the header names 5 columns"):
+        load_annotated(short)
+    with pytest.raises(ValueError, match="--orientation body asks for a 'body' column"):
+        load_annotated(semicolons, orientation="body")
+    latin = tmp_path / "latin"
+    _csv_folder(latin, "frame,id,x,y,orientation\n", "frame,group,id\n0,a,1\n")
+    (latin / "people.csv").write_bytes("frame,id,x,y,orientation\n0,Jos\xe9,0,0,0\n".encode("latin-1"))
+    with pytest.raises(ValueError, match="people.csv: not UTF-8 text"):
+        load_annotated(latin)
+    scipy.io.savemat(semicolons / "features.mat", {"features": _cells([np.zeros((1, 4))])})
+    with pytest.raises(ValueError, match="holds both people.csv/groups.csv and features.mat"):
+        load_annotated(semicolons)
+
+
+def test_frames_named_by_text_come_in_natural_order(tmp_path: Path) -> None:
+    rows = "".join(f"t{t},{i},{x},0,{th}\n" for t in (10, 9, 100) for i, x, th in ((1, 0.0, 0.0), (2, 0.8, 3.1)))
+    folder = _csv_folder(tmp_path / "named", "frame,id,x,y,orientation\n" + rows,
+                         "".join(["frame,group,id\n"] + [f"t{t},a,1\nt{t},a,2\n" for t in (100, 10, 9)]))
+    frames = read_csv_folder(folder)
+    assert len(frames) == 3
+    from mgpi_agent.groups.frames import _frame_order
+
+    assert _frame_order(["t10", "t9", "t100"]) == ["t9", "t10", "t100"]
+    assert _frame_order(["2024-01-01T10:00:50", "2024-01-01T10:00:05"])[0].endswith("05")
+
+
+def test_mat_to_csv_keeps_every_annotated_frame(tmp_path: Path) -> None:
+    """A .mat frame with nobody tracked and no group, and people alone, survive the conversion:
+    the CSV names every annotated frame (singletons as groups of one, 'frame,,' for an empty one)."""
+    mat = write_mat(tmp_path / "seq", [FRAMES[0], np.zeros((0, 0)), FRAMES[2]], [[[1, 2]], [], []])
+    people, groups = mat_to_csv(mat, tmp_path / "csv")
+    assert "1,," in groups.read_text().splitlines()
+    before, after = read_mat_folder(mat, 100.0)[0], read_csv_folder(tmp_path / "csv", 100.0)
+    assert len(before) == len(after) == 3
+    assert [sorted(sorted(map(str, map(int, g))) for g in f.truth) for f in before] == [
+        sorted(sorted(g) for g in f.truth if len(g) > 1) for f in after]  # CSV ids are text
+
+
+def test_units_and_angles_that_look_wrong_are_said(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    feet = _csv_folder(tmp_path / "feet", "frame,id,x,y,orientation\n" + "".join(
+        f"{t},{i},{x * 3.28084},0,{th}\n" for t in range(4)
+        for i, x, th in ((1, 0.0, 0.0), (2, 0.8, 3.1), (3, 5.0, 0.0), (4, 5.8, 3.1))),
+        "frame,group,id\n0,a,1\n0,a,2\n")
+    assert main(["groups", "score", str(feet), "--gate", "pose-only", "--eps", "0.2"]) == 0
+    assert "no power of ten of metres fits: feet are --scale 3.28084" in capsys.readouterr().err
+    degrees = _csv_folder(tmp_path / "deg", "frame,id,x,y,orientation\n" + PAIRS.replace("3.14159", "180"),
+                          "frame,group,id\n0,a,1\n0,a,2\n")
+    assert main(["groups", "score", str(degrees), "--gate", "pose-only", "--eps", "0.2"]) == 0
+    assert "look like degrees" in capsys.readouterr().err
+    out_deg, out_rad = tmp_path / "deg.json", tmp_path / "rad.json"
+    radians = _csv_folder(tmp_path / "rad", "frame,id,x,y,orientation\n" + PAIRS.replace("3.14159", "3.141592653589793"),
+                          "frame,group,id\n0,a,1\n0,a,2\n")
+    assert main(["groups", "score", str(degrees), "--degrees", "--json", str(out_deg)]) == 0
+    assert main(["groups", "score", str(radians), "--json", str(out_rad)]) == 0
+    assert "look like degrees" not in capsys.readouterr().err
+    f1 = [json.loads(p.read_text())["scores"]["T=1"] for p in (out_deg, out_rad)]
+    assert f1[0]["deg"] == f1[1]["rad"]
+    mixed = _csv_folder(tmp_path / "mixed", "frame,id,x,y,orientation\n" + "".join(
+        f"{t},{i},{x * (100 if t % 2 else 1)},{y * (100 if t % 2 else 1)},0\n" for t in range(6)
+        for i, x, y in ((1, 0.0, 0.0), (2, 0.8, 0.0), (3, 0.0, 0.9))), "frame,group,id\n"
+        + "".join(f"{t},a,1\n{t},a,2\n{t},a,3\n" for t in range(6)))
+    assert main(["groups", "score", str(mixed), "--gate", "pose-only", "--eps", "0.2"]) == 0
+    assert "farther apart in some frames than in others (3 of 6 frames)" in capsys.readouterr().err
+
+
+def test_sequences_in_different_units_are_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    write_mat(tmp_path / "two" / "Seq1", [FRAMES[0]], [GROUPS[0]])  # centimetres
+    write_mat(tmp_path / "two" / "Seq2", [FRAMES[0][:, :] / np.array([1, 100, 100, 1])], [GROUPS[0]])  # metres
+    assert main(["groups", "score", str(tmp_path / "two"), "--gate", "pose-only", "--eps", "0.2"]) == 2
+    assert "its sequences look like different units" in capsys.readouterr().err
+
+
+def test_detect_scene_options_and_thresholds(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    scene = tmp_path / "scene_cm.csv"
+    scene.write_text("x,y,orientation\n0,0,0\n80,0,3.14159\n500,500,0\n580,500,3.14159\n")
+    assert main(["groups", "detect", str(scene), "--scale", "100"]) == 0
+    assert capsys.readouterr().out.count("group") == 2  # two pairs, read in metres
+    assert main(["groups", "detect", str(scene)]) == 0  # no --scale: guessed, and said
+    captured = capsys.readouterr()
+    assert "read at --scale 100" in captured.err and captured.out.count("group") == 2
+    people = _csv_folder(tmp_path / "rec", "frame,id,x,y,orientation\n" + PAIRS, "frame,group,id\n0,a,1\n")
+    assert main(["groups", "detect", str(people / "people.csv")]) == 2
+    assert "pass its folder" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["groups", "score", "--eps", "2"])
+    from mgpi_agent.groups.gcff import GCFF
+
+    with pytest.warns(UserWarning, match="is 7 m, implausible"):
+        GCFF(700, 3_000_000)

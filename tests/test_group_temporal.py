@@ -134,7 +134,7 @@ def test_score_steadies_by_default_and_window_zero_is_frame_by_frame(capsys: pyt
 def test_a_recording_in_centimetres_is_warned_about() -> None:
     centimetres = [np.array([[0.0, 0.0], [80.0, 0.0], [500.0, 500.0], [580.0, 500.0]])] * 2
     facing = [np.array([0.0, np.pi, 0.0, np.pi])] * 2
-    with pytest.warns(UserWarning, match=r"median 80 from their nearest neighbour.*dividing them by 100"):
+    with pytest.warns(UserWarning, match=r"stand about 80 apart.*dividing them by 100"):
         detect_groups_over_time(centimetres, facing, [[1, 2, 3, 4]] * 2)
     import warnings
 

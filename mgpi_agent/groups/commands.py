@@ -84,6 +84,9 @@ def read_scene(path: str | Path) -> tuple[np.ndarray, np.ndarray, list[Any]]:
     else:
         reader = csv.DictReader(line for line in text.splitlines() if line.strip())
         fields = [f.strip() for f in (reader.fieldnames or [])]
+        if "frame" in fields:
+            raise ValueError(f"{path}: has a frame column, so it is a recording's people.csv, not one scene: "
+                             f"pass its folder ({path.parent}) to detect every frame")
         missing = [k for k in ("x", "y", "orientation") if k not in fields]
         if missing:
             raise ValueError(f"{path}: the CSV header must name x, y, orientation (missing {missing})")
@@ -167,8 +170,9 @@ def _gcff(spec: str) -> Any:
 def _add_gate_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gate", default="default",
                         help="'default' (the shipped gate), 'pose-only', 'gcff' (GCFF, its label-free setting) or "
-                        "'gcff:STRIDE,MDL[,UNITS_PER_METRE]' (GCFF with a setting in the recording's units, "
-                        "default centimetres), or a gate (a gate ensemble, or a context scorer) JSON file")
+                        "'gcff:STRIDE,MDL[,UNITS_PER_METRE]' (GCFF with its stride and group cost in units of "
+                        "UNITS_PER_METRE per metre, default 100: centimetres, whatever the files' own units, "
+                        "which --scale gives), or a gate (a gate ensemble, or a context scorer) JSON file")
     parser.add_argument("--method", choices=CLUSTERINGS, default=None,
                         help="clustering: DBSCAN (the paper's), average linkage, or fformation (average "
                         "distances merging only into groups with an empty o-space, quantisation-aware "
@@ -185,14 +189,23 @@ def _add_gate_options(parser: argparse.ArgumentParser) -> None:
 
 def run_detect(args: argparse.Namespace) -> int:
     from mgpi_agent.groups.detector import DEFAULT_POSE_EPS, GroupDetector
+    from mgpi_agent.groups.frames import Frame
 
     if Path(args.scene).is_dir():
         return _detect_recording(args)
-    for option in ("out", "scale", "orientation", "temporal_window"):
+    for option in ("out", "orientation", "temporal_window"):
         if getattr(args, option) is not None:
             raise ValueError(f"--{option.replace('_', '-')} applies to a recording (a folder with people.csv), "
                              f"not to the scene file {args.scene}")
     positions, orientations, ids = read_scene(args.scene)
+    if args.scale is not None:
+        from mgpi_agent.groups.frames import _check_scale
+
+        positions = positions / _check_scale(args.scale)
+    (scene,), args.scale = _in_metres([Frame(positions, orientations, np.asarray(ids, dtype=object), [])],
+                                      args.scale, args.scene)
+    (scene,) = _in_radians([scene], args.degrees, args.scene)
+    positions, orientations = scene.positions, scene.orientations
     gate = _load_gate(args.gate, args.quantisation_aware, args.method)
     if gate is None:
         detector = GroupDetector.from_pose_only(args.eps if args.eps is not None else DEFAULT_POSE_EPS)
@@ -216,6 +229,7 @@ def _detect_recording(args: argparse.Namespace) -> int:
     if note:
         print(note, file=sys.stderr)
     frames, args.scale = _in_metres(frames, args.scale, args.scene)
+    frames = _in_radians(frames, args.degrees, args.scene)
     gate = _load_gate(args.gate, args.quantisation_aware, args.method)
     if gate is None:
         raise ValueError("detecting over a recording needs a gate (the pose-only baseline is per frame: "
@@ -260,6 +274,7 @@ def _scored_sets(args: argparse.Namespace) -> tuple[dict[str, list[Any]], dict[s
     if note:
         print(note, file=sys.stderr)
     frames, args.scale = _in_metres(frames, args.scale, args.path)
+    frames = _in_radians(frames, args.degrees, args.path)
     if not frames:
         raise ValueError(f"{args.path}: no annotated frame")
     name = Path(args.path).expanduser().resolve().name or "frames"
@@ -270,24 +285,60 @@ def _in_metres(frames: list[Any], scale: float | None, where: str) -> tuple[list
     """``frames`` read at ``scale`` units per metre; with no ``--scale`` given, a folder whose
     spacing is implausible in metres is read in the power of ten of units that makes it a
     conversation's (centimetres read as metres would score as if everyone stood alone), and
-    says so. Returns the frames and the scale they were read at."""
+    says so. Sequences that look like different units are refused (one scale reads them all).
+    Returns the frames and the scale they were read at."""
     import dataclasses
 
-    from mgpi_agent.groups.frames import implausible_spacing, suggested_scale, units_warning
+    from mgpi_agent.groups.frames import mixed_units_note, typical_spacing, units_warning
 
-    if scale is not None:
-        message = units_warning(frames, scale, where)
-        if message:
-            print(message, file=sys.stderr)
-        return frames, scale
+    if scale is None:
+        sequences: dict[str, list[Any]] = {}
+        for frame in frames:
+            sequences.setdefault(frame.sequence, []).append(frame)
+        guesses = {name: _guessed_scale(part) for name, part in sequences.items()}
+        if len(set(guesses.values())) > 1:
+            listed = ", ".join(f"{Path(name).name or name!r}: {value:g}" for name, value in guesses.items())
+            raise ValueError(f"{where}: its sequences look like different units (units per metre guessed from "
+                             f"how far people stand apart: {listed}); convert them to one unit, or score each "
+                             "sequence folder with its own --scale")
+        factor = next(iter(guesses.values()), 1.0)
+        if factor != 1.0:
+            print(f"{where}: conversation partners stand about {typical_spacing(frames):.3g} units apart, "
+                  f"implausible in metres: read at --scale {factor:g} ({factor:g} units per metre); pass "
+                  "--scale 1 to read metres", file=sys.stderr)
+            frames = [dataclasses.replace(f, positions=f.positions / factor) for f in frames]
+        scale = factor
+    message = units_warning(frames, scale, where)  # given, or guessed: still implausible (feet, inches)
+    if message:
+        print(message, file=sys.stderr)
+    mixed = mixed_units_note(frames)
+    if mixed:
+        print(f"{where}: {mixed}", file=sys.stderr)
+    return frames, scale
+
+
+def _in_radians(frames: list[Any], degrees: bool, where: str) -> list[Any]:
+    """``frames`` with orientations in radians: converted from degrees with ``--degrees``, else
+    as read, with a note when they look like degrees."""
+    import dataclasses
+
+    from mgpi_agent.groups.frames import degrees_note
+
+    if degrees:
+        return [dataclasses.replace(f, orientations=np.deg2rad(f.orientations)) for f in frames]
+    note = degrees_note([f.orientations for f in frames])
+    if note:
+        print(f"{where}: {note}", file=sys.stderr)
+    return frames
+
+
+def _guessed_scale(frames: list[Any]) -> float:
+    """The power of ten of units per metre a recording's spacing suggests (1: it is plausible
+    in metres, or no power of ten fits better)."""
+    from mgpi_agent.groups.frames import implausible_spacing, suggested_scale
+
     spacing = implausible_spacing(frames)
-    if spacing is None or suggested_scale(spacing) == 1.0:
-        return frames, 1.0
-    factor = suggested_scale(spacing)
-    print(f"{where}: people stand a median {spacing:.3g} units from their nearest neighbour, implausible in "
-          f"metres: read at --scale {factor:g} ({factor:g} units per metre); pass --scale 1 to read metres",
-          file=sys.stderr)
-    return [dataclasses.replace(f, positions=f.positions / factor) for f in frames], factor
+    return 1.0 if spacing is None else suggested_scale(spacing)
 
 
 def _choose_eps(args: argparse.Namespace, gate: Any, real: dict[str, list[Any]],
@@ -490,6 +541,24 @@ def _add_protocol_fields(parser: argparse.ArgumentParser, only: tuple[str, ...] 
     add_options(parser, ProtocolConfig, ProtocolConfig(), exclude=exclude)
 
 
+def _distance_threshold(text: str) -> float:
+    """``--eps``: the detectors' distances lie in [0, 1] (the gate's 1 - affinity, pose-only's
+    fraction of the frame's largest distance), so a threshold is in (0, 1)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number in (0, 1), got {text!r}") from None
+    if not 0.0 < value < 1.0:
+        raise argparse.ArgumentTypeError(f"expected a threshold in (0, 1) (distances lie in [0, 1]), got {value:g}")
+    return value
+
+
+def _add_degrees(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--degrees", action="store_true",
+                        help="the files' orientations are in degrees (default: radians; a recording whose "
+                        "orientations look like degrees is said so on stderr)")
+
+
 def _frames_each_side(text: str) -> int:
     """``--temporal-window``: a whole number of frames >= 0."""
     try:
@@ -514,14 +583,16 @@ def _add_detect(actions: argparse._SubParsersAction) -> None:
     detect.add_argument("--out", default=None,
                         help="a recording's groups CSV to write (default: FOLDER/detected_groups.csv)")
     detect.add_argument("--scale", type=float, default=None, metavar="UNITS_PER_METRE",
-                        help="a recording's units per metre (1 = metres, 100 = centimetres); default as for score")
+                        help="the file's units per metre (1 = metres, 100 = centimetres); default: metres, or the "
+                        "power of ten that makes an implausible spacing a conversation's (said on stderr)")
+    _add_degrees(detect)
     detect.add_argument("--orientation", choices=("head", "body"), default=None,
                         help="a recording's orientation column where it has both (default head)")
     detect.add_argument("--temporal-window", type=_frames_each_side, default=None, metavar="FRAMES",
                         help="a recording: frames on each side that steady each frame's distances "
                         "(default: the shipped detector's; 0: frame by frame)")
     _add_gate_options(detect)
-    detect.add_argument("--eps", type=float, default=None,
+    detect.add_argument("--eps", type=_distance_threshold, default=None,
                         help="clustering threshold (unitless distance); default: the gate's stored one "
                         "(pose-only: 0.2 of the frame's largest distance)")
     _add_json(detect)
@@ -544,6 +615,7 @@ def _add_score(actions: argparse._SubParsersAction) -> None:
     score.add_argument("--scale", type=float, default=None, metavar="UNITS_PER_METRE",
                        help="the folder's units per metre (1 = metres, 100 = centimetres); default: metres, "
                        "or the power of ten that makes an implausible spacing a conversation's (said on stderr)")
+    _add_degrees(score)
     score.add_argument("--orientation", choices=("head", "body"), default=None,
                        help="which orientation to read where the files hold both (5-column .mat "
                        "rows [id, x, y, head, body], or head and body CSV columns; default head)")
@@ -558,7 +630,8 @@ def _add_score(actions: argparse._SubParsersAction) -> None:
                        "side in which both people stand still (the folder's frames in time order; 0: frame "
                        "by frame; default: the shipped detector's, mgpi_agent.groups.temporal.TEMPORAL_WINDOW; "
                        "docs/groups.md, 'Over a recording')")
-    score.add_argument("--eps", type=float, default=None, help="use this eps (overrides --protocol-eps)")
+    score.add_argument("--eps", type=_distance_threshold, default=None,
+                       help="use this eps, in (0, 1) like the distances (overrides --protocol-eps)")
     score.add_argument("--lower", type=float, default=None,
                        help="--method adaptive: the lowest cut tried (default: ADAPTIVE_LOWER, chosen on wide "
                        "simulated scenes)")

@@ -9,8 +9,10 @@ ids the groups are written with) and its true groups. Two folder formats are rea
 * **plain text**: ``people.csv`` with the header ``frame,id,x,y,orientation`` (one row per
   person and frame; instead of ``orientation`` the columns ``head`` and ``body`` may be
   given, read as ``--orientation`` says) and ``groups.csv`` with the header
-  ``frame,group,id`` (one row per member of an annotated group). :func:`mat_to_csv`
-  writes a ``.mat`` folder in this format.
+  ``frame,group,id`` (one row per member of an annotated group; the frames it names are the
+  annotated ones; a person alone may be listed as a group of one, and ``frame,,`` annotates a
+  frame with nobody in it).
+  :func:`mat_to_csv` writes a ``.mat`` folder in this format.
 
 Conventions (GCFF's, under which its published detections score their published
 numbers): every annotated frame is scored, also one with no one or one person tracked;
@@ -25,6 +27,7 @@ from __future__ import annotations
 import csv
 import io
 import os
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -50,10 +53,17 @@ GROUPS_CSV = "groups.csv"
 ORIENTATIONS = ("head", "body")
 
 
-#: Median distances from a person to their nearest neighbour, metres, outside of which a
-#: recording is unlikely to be in the units it was read in (people in real recordings
-#: stand 0.3 to 2 m from their nearest neighbour; the public sets: 0.6 to 1.3 m).
-PLAUSIBLE_NEAREST_NEIGHBOUR_M = (0.15, 5.0)
+#: The typical spacing (:func:`typical_spacing`) of people in metres outside of which a
+#: recording is unlikely to be in the units it was read in: conversation partners stand 0.45
+#: to 1.2 m apart (Hall's personal distance). Measured: the public sets 0.68 to 0.74 m,
+#: procedural scenes 0.61 m; feet read as metres give about 2.2, inches read as centimetres 0.26.
+PLAUSIBLE_SPACING_M = (0.3, 1.5)
+#: The spacing a guessed power of ten of units puts nearest (metres).
+TYPICAL_SPACING_M = 0.7
+#: The quantile of the nearest-neighbour distances that :func:`typical_spacing` reads: low
+#: enough to be a conversation partner's whenever a quarter of the people stand in groups,
+#: however many others stand apart.
+SPACING_QUANTILE = 0.25
 
 
 def median_nearest_neighbour(positions: np.ndarray) -> float:
@@ -61,42 +71,92 @@ def median_nearest_neighbour(positions: np.ndarray) -> float:
     units: how far apart people stand (1.0 for fewer than two people)."""
     if positions.shape[0] < 2:
         return 1.0
+    return float(np.median(_nearest_distances(positions)))
+
+
+def _nearest_distances(positions: np.ndarray) -> np.ndarray:
     diff = positions[:, None, :] - positions[None, :, :]
     distance = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
     np.fill_diagonal(distance, np.inf)
-    return float(np.median(distance.min(axis=1)))
+    return distance.min(axis=1)
+
+
+def typical_spacing(frames: Sequence[Frame]) -> float | None:
+    """How far conversation partners stand apart in ``frames``, in their units: the
+    :data:`SPACING_QUANTILE` quantile of every tracked person's distance to their nearest
+    neighbour, pooled over the frames (``None`` when no frame has two people)."""
+    nearest = [_nearest_distances(f.positions) for f in frames if len(f.positions) >= 2]
+    return float(np.quantile(np.concatenate(nearest), SPACING_QUANTILE)) if nearest else None
 
 
 def implausible_spacing(frames: Sequence[Frame]) -> float | None:
-    """The frames' median nearest-neighbour distance (in the units they hold) when it is
-    implausible for people in metres (outside :data:`PLAUSIBLE_NEAREST_NEIGHBOUR_M`), else
-    ``None`` (also when no frame has two people)."""
-    spacings = [median_nearest_neighbour(f.positions) for f in frames if len(f.positions) >= 2]
-    if not spacings:
+    """The frames' :func:`typical_spacing` (in the units they hold) when it is implausible for
+    people in metres (outside :data:`PLAUSIBLE_SPACING_M`), else ``None`` (also when no frame
+    has two people)."""
+    spacing = typical_spacing(frames)
+    if spacing is None:
         return None
-    spacing = float(np.median(spacings))
-    low, high = PLAUSIBLE_NEAREST_NEIGHBOUR_M
+    low, high = PLAUSIBLE_SPACING_M
     return None if low <= spacing <= high else spacing
 
 
 def suggested_scale(spacing: float, scale: float = 1.0) -> float:
-    """The power of ten of units per metre that puts a median spacing (read at ``scale``)
-    near a typical conversational 0.8 m."""
-    suggested = scale * spacing / 0.8
+    """The power of ten of units per metre that puts a typical spacing (read at ``scale``)
+    nearest :data:`TYPICAL_SPACING_M`."""
+    suggested = scale * spacing / TYPICAL_SPACING_M
     return float(10.0 ** round(np.log10(suggested))) if suggested > 0 else scale
 
 
 def units_warning(frames: Sequence[Frame], scale: float, where: str) -> str | None:
     """A message when ``frames`` (read at ``scale`` units per metre) look like another
-    unit: their people's median nearest-neighbour distance is implausible in metres."""
+    unit: their people's typical spacing is implausible in metres."""
     spacing = implausible_spacing(frames)
     if spacing is None:
         return None
-    low, high = PLAUSIBLE_NEAREST_NEIGHBOUR_M
-    return (f"{where}: people stand a median {spacing:.3g} m from their nearest neighbour at "
-            f"--scale {scale:g} (plausible: {low} to {high} m); if the files are not in the units "
-            f"you meant, pass --scale UNITS_PER_METRE (this spacing suggests --scale "
-            f"{suggested_scale(spacing, scale):g})")
+    low, high = PLAUSIBLE_SPACING_M
+    return (f"{where}: conversation partners stand about {spacing:.3g} m apart at --scale {scale:g} "
+            f"(the {SPACING_QUANTILE:.0%} quantile of the nearest-neighbour distances; plausible: {low} to "
+            f"{high} m); if the files are not in the units you meant, pass --scale UNITS_PER_METRE "
+            f"({_scale_hint(spacing, scale)})")
+
+
+#: Frames whose people stand this many times farther apart than in other frames of the same
+#: recording (90th against 10th percentile of the frames' median spacings) are in other units.
+MIXED_UNITS_RATIO = 20.0
+
+
+def mixed_units_note(frames: Sequence[Frame]) -> str:
+    """A note when some frames of one recording look like another unit than the others (the
+    frames' median nearest-neighbour distances spread by over :data:`MIXED_UNITS_RATIO`), else ``""``."""
+    spacings = np.array([median_nearest_neighbour(f.positions) for f in frames if len(f.positions) >= 3])
+    if spacings.size < 2:
+        return ""
+    low, high = np.quantile(spacings, [0.1, 0.9])
+    if low <= 0 or high / low <= MIXED_UNITS_RATIO:
+        return ""
+    far = int((spacings > np.sqrt(low * high)).sum())
+    return (f"people stand {high / low:.0f} times farther apart in some frames than in others ({far} of "
+            f"{spacings.size} frames): are some frames in other units (centimetres among metres)? One scale "
+            "reads them all: convert them to one unit")
+
+
+def degrees_note(orientations: Sequence[np.ndarray]) -> str:
+    """A note when orientations look like degrees (a quarter of them beyond one turn in
+    radians, 2 pi), else ``""``: radians may be unwrapped, but rarely by whole turns."""
+    values = np.abs(np.concatenate([np.ravel(o) for o in orientations])) if len(orientations) else np.zeros(0)
+    values = values[np.isfinite(values)]
+    if values.size == 0 or np.mean(values > 2 * np.pi + 1e-6) < 0.25:
+        return ""
+    return (f"orientations reach {values.max():.4g} (a quarter or more beyond 2 pi): these look like degrees, "
+            "but orientations are read in radians; pass --degrees to convert them")
+
+
+def _scale_hint(spacing: float, scale: float) -> str:
+    suggested = suggested_scale(spacing, scale)
+    low, high = PLAUSIBLE_SPACING_M
+    if low <= spacing * scale / suggested <= high:
+        return f"this spacing suggests --scale {suggested:g}"
+    return "no power of ten of metres fits: feet are --scale 3.28084, inches --scale 39.3701"
 
 
 @dataclass(frozen=True)
@@ -166,20 +226,30 @@ def load_public_frames(
 
 
 def _read_rows(path: Path, required: Sequence[str]) -> list[tuple[int, dict[str, str]]]:
-    """``(line number, row)`` of a CSV with a header; a UTF-8 BOM is accepted."""
+    """``(line number, row)`` of a CSV with a header (names matched case-blind; a UTF-8 BOM is
+    accepted, and ``;`` or tab separators are recognised from the header line)."""
     if not path.is_file():
         raise FileNotFoundError(f"{path}: file not found")
-    text = path.read_text(encoding="utf-8-sig")
-    reader = csv.DictReader(io.StringIO(text))
-    fields = [f.strip() for f in (reader.fieldnames or [])]
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError as error:
+        raise ValueError(f"{path}: not UTF-8 text ({error}): save it as UTF-8") from None
+    header = next((line for line in text.splitlines() if line.strip()), "")
+    delimiter = max(",;\t", key=header.count) if header else ","
+    reader = csv.reader(io.StringIO(text), delimiter=delimiter)
+    fields = [f.strip().lower() for f in next(reader, [])]
     missing = [k for k in required if k not in fields]
     if missing:
-        raise ValueError(f"{path}: the header must name {', '.join(required)} (missing {', '.join(missing)})")
+        raise ValueError(f"{path}: the header must name {', '.join(required)} (missing {', '.join(missing)}; "
+                         f"found {fields or 'no header'})")
     rows = []
-    for row in reader:
-        clean = {(k or "").strip(): (v or "").strip() for k, v in row.items()}
-        if any(clean.values()):
-            rows.append((reader.line_num, clean))
+    for values in reader:
+        if not any(v.strip() for v in values):
+            continue
+        if len(values) != len(fields):
+            raise ValueError(f"{path}, line {reader.line_num}: {len(values)} values, but the header names "
+                             f"{len(fields)} columns ({', '.join(fields)})")
+        rows.append((reader.line_num, {k: v.strip() for k, v in zip(fields, values, strict=True)}))
     return rows
 
 
@@ -187,6 +257,9 @@ def _orientation_column(fields: Sequence[str], orientation: str | None, path: Pa
     if orientation is not None and orientation not in ORIENTATIONS:
         raise ValueError(f"orientation must be 'head' or 'body', got {orientation!r}")
     if "orientation" in fields:
+        if orientation is not None and orientation not in fields:
+            raise ValueError(f"{path}: --orientation {orientation} asks for a '{orientation}' column, but the file "
+                             "has one 'orientation' column: leave --orientation out")
         return "orientation"
     present = [name for name in ORIENTATIONS if name in fields]
     # unasked, head where both are given; the one there is when only one is (a body-only recording)
@@ -239,8 +312,12 @@ def _groups(path: Path) -> dict[str, dict[str, list[str]]]:
     owner: dict[tuple[str, str], str] = {}
     for line, row in _read_rows(path, ("frame", "group", "id")):
         key, group, person = row["frame"], row["group"], row["id"]
+        if key and not group and not person:  # "frame,,": an annotated frame with nobody in it
+            frames.setdefault(key, {})
+            continue
         if not key or not group or not person:
-            raise ValueError(f"{path}, line {line}: frame, group and id must not be empty")
+            raise ValueError(f"{path}, line {line}: frame, group and id must not be empty (a frame annotated "
+                             "with nobody in it is one row 'frame,,')")
         if owner.setdefault((key, person), group) != group:
             raise ValueError(f"{path}, line {line}: person {person!r} is in two groups of frame {key!r}")
         members = frames.setdefault(key, {}).setdefault(group, [])
@@ -250,11 +327,21 @@ def _groups(path: Path) -> dict[str, dict[str, list[str]]]:
 
 
 def _frame_order(keys: Sequence[str]) -> list[str]:
-    """Numeric order when every frame key is a number, else order of first appearance."""
+    """Numeric order when every frame key is a number, else natural order (runs of digits
+    compared as numbers: ``t9`` before ``t10``; ISO timestamps in time order)."""
     try:
         return sorted(keys, key=float)
     except ValueError:
-        return list(keys)
+        return sorted(keys, key=lambda key: [(0, int(part), "") if part.isdigit() else (1, 0, part)
+                                             for part in re.split(r"(\d+)", key) if part])
+
+
+def _frame_key(name: str) -> str:
+    """The name two files' frames are matched by: a number's value (``0.0`` is ``0``), else the text."""
+    try:
+        return repr(float(name))
+    except ValueError:
+        return name
 
 
 def read_csv_folder(
@@ -262,20 +349,61 @@ def read_csv_folder(
 ) -> list[Frame]:
     """Frames of a plain-text folder (``people.csv`` + ``groups.csv``, see the module doc).
 
-    A frame named only in ``groups.csv`` is an annotated frame with no one tracked; its
-    groups still count (GCFF's convention). A row whose x, y or orientation is empty, NaN or
-    inf is a person the tracker lost: not in that frame (:func:`load_annotated` counts them).
+    The frames named in ``groups.csv`` are the annotated ones, and every one of them is
+    scored (GCFF's convention): one named only there has no one tracked, its groups still
+    count; a frame of ``people.csv`` with no row in ``groups.csv`` is not annotated and not
+    read (a frame in which everyone stands alone lists each person as a group of one). Frames
+    are matched by name (numbers by value: ``0.0`` is ``0``), ids as text. A row whose x, y
+    or orientation is empty, NaN or inf is a person the tracker lost: not in that frame
+    (:func:`load_annotated` counts them and notes what matches nothing).
     """
     return _read_csv(Path(path), scale, orientation, [])
 
 
 def _read_csv(folder: Path, scale: float, orientation: str | None,
-              untracked: list[tuple[str, str]]) -> list[Frame]:
+              untracked: list[tuple[str, str]], notes: list[str] | None = None) -> list[Frame]:
     scale = _check_scale(scale)
     people = _people(folder / PEOPLE_CSV, scale, orientation, untracked)
     groups = _groups(folder / GROUPS_CSV)
-    keys = _frame_order(list(dict.fromkeys([*people, *groups])))
-    return [_frame(people.get(key, []), groups.get(key, {})) for key in keys]
+    notes = [] if notes is None else notes
+    _check_annotation(folder, people, groups, notes)
+    tracked = {_frame_key(k): rows for k, rows in people.items()}
+    annotated = {_frame_key(k): k for k in groups}
+    keys = _frame_order(list(groups))  # the annotated frames: every one is scored (GCFF's convention)
+    return [_frame(tracked.get(_frame_key(key), []), groups[key]) for key in keys if _frame_key(key) in annotated]
+
+
+def _check_annotation(folder: Path, people: dict[str, list[tuple[str, float, float, float]]],
+                      groups: dict[str, dict[str, list[str]]], notes: list[str]) -> None:
+    """Errors for an annotation that matches nothing tracked; notes (appended to ``notes``) for
+    tracked frames with no annotation and annotated ids or frames with no tracked row."""
+    if not groups:
+        raise ValueError(f"{folder / GROUPS_CSV}: no rows, so no frame is annotated (one row per member of "
+                         "each group, frame,group,id; a frame where everyone stands alone lists each person "
+                         "as a group of one)")
+    tracked = {_frame_key(k): {r[0] for r in rows} for k, rows in people.items()}
+    frames_without = [k for k in groups if _frame_key(k) not in tracked]
+    if len(frames_without) == len(groups) and people:
+        raise ValueError(f"{folder}: none of the {len(groups)} frames of {GROUPS_CSV} is a frame of {PEOPLE_CSV} "
+                         f"(e.g. {frames_without[0]!r} against {next(iter(people))!r}): frames are matched by name")
+    ids = [(k, pid) for k, members in groups.items() for g in members.values() for pid in g]
+    missing = [(k, pid) for k, pid in ids if pid not in tracked.get(_frame_key(k), set())]
+    if ids and len(missing) == len(ids) and people:
+        raise ValueError(f"{folder}: none of the {len(ids)} annotated ids of {GROUPS_CSV} has a row in the same "
+                         f"frame of {PEOPLE_CSV} (e.g. frame {missing[0][0]!r}, id {missing[0][1]!r}): ids are "
+                         "matched as text, so 'p0' is not '0'")
+    if frames_without:
+        notes.append(f"{len(frames_without)} annotated frames have no row in {PEOPLE_CSV} (first: "
+                     f"{frames_without[0]!r}): scored with no one tracked")
+    if missing:
+        notes.append(f"{len(missing)} annotated ids have no row in their frame of {PEOPLE_CSV} (first: frame "
+                     f"{missing[0][0]!r}, id {missing[0][1]!r}): people the tracker missed, kept in the truth "
+                     "(GCFF's convention)")
+    annotated = {_frame_key(k) for k in groups}
+    unannotated = [k for k in people if _frame_key(k) not in annotated]
+    if unannotated:
+        notes.append(f"{len(unannotated)} of {len(people)} frames of {PEOPLE_CSV} have no row in {GROUPS_CSV} "
+                     f"(first: {unannotated[0]!r}): not annotated, not scored")
 
 
 def _frame(rows: list[tuple[str, float, float, float]], groups: dict[str, list[str]]) -> Frame:
@@ -327,9 +455,13 @@ def mat_to_csv(
     for k, frame in enumerate(frames):
         for pid, (x, y), theta in zip(frame.person_ids, frame.positions, frame.orientations, strict=True):
             people_writer.writerow([k, pid, repr(float(x)), repr(float(y)), repr(float(theta))])
-        for g, members in enumerate(frame.truth):
+        grouped = {pid for members in frame.truth for pid in members}
+        alone = [[pid] for pid in frame.person_ids if pid not in grouped]  # so that the frame reads as annotated
+        for g, members in enumerate([*frame.truth, *alone]):
             for pid in members:
                 groups_writer.writerow([k, g, pid])
+        if not frame.truth and not alone:
+            groups_writer.writerow([k, "", ""])  # annotated, and nobody in it
     out = Path(out)
     write_text(out / PEOPLE_CSV, people.getvalue())
     write_text(out / GROUPS_CSV, groups.getvalue())
@@ -349,11 +481,17 @@ def load_annotated(
     if not folder.is_dir():
         raise FileNotFoundError(f"{folder}: not a folder (expected {PEOPLE_CSV} + {GROUPS_CSV}, "
                                 "or features.mat + groundtruth.mat)")
-    if (folder / PEOPLE_CSV).is_file() or (folder / GROUPS_CSV).is_file():
+    has_csv = (folder / PEOPLE_CSV).is_file() or (folder / GROUPS_CSV).is_file()
+    if has_csv and ((folder / "features.mat").is_file() or (folder / "groundtruth.mat").is_file()):
+        raise ValueError(f"{folder}: holds both {PEOPLE_CSV}/{GROUPS_CSV} and features.mat/groundtruth.mat; "
+                         "move one of the two recordings to its own folder")
+    if has_csv:
         untracked: list[tuple[str, str]] = []
-        frames = _read_csv(folder, scale, orientation, untracked)
+        parts: list[str] = []
+        frames = _read_csv(folder, scale, orientation, untracked, parts)
         small = sum(f.positions.shape[0] < 2 for f in frames)
-        parts = [f"{small} of {len(frames)} frames have fewer than 2 people"] if small else []
+        if small:
+            parts.append(f"{small} of {len(frames)} frames have fewer than 2 people")
         if untracked:
             parts.append(_untracked_note(untracked))
         return frames, f"{folder.name}: " + "; ".join(parts) if parts else ""

@@ -32,6 +32,7 @@ for ``detect_groups``, ``mgpi groups score --gate gcff``).
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -198,6 +199,12 @@ class GCFF:
             value = getattr(self, name)
             if isinstance(value, bool) or not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
                 raise ValueError(f"GCFF.{name} must be a positive number, got {value!r}")
+        stride_m = self.stride / self.units_per_metre
+        if not 0.1 <= stride_m <= 3.0:  # an o-space centre lies 0.2 to 1.5 m in front of a person
+            warnings.warn(f"GCFF stride {self.stride:g} at {self.units_per_metre:g} units per metre is {stride_m:g} m, "
+                          "implausible for the distance to an o-space centre (0.1 to 3 m): stride and mdl are in "
+                          "units of units_per_metre (default 100: centimetres), whatever the recording's units",
+                          UserWarning, stacklevel=3)
 
     def labels(self, positions: np.ndarray, orientations: np.ndarray) -> np.ndarray:
         """GCFF's groups of a frame (positions in metres)."""

@@ -35,7 +35,7 @@ from mgpi_agent.groups.detector import (
     validate_frame,
 )
 from mgpi_agent.groups.frames import (
-    PLAUSIBLE_NEAREST_NEIGHBOUR_M,
+    PLAUSIBLE_SPACING_M,
     Frame,
     implausible_spacing,
     suggested_scale,
@@ -192,8 +192,8 @@ def detect_groups_over_time(
 
     Args:
         positions: per frame, in time order, ``(N_t, 2)`` metres. A recording whose people
-            stand implausibly far apart for metres (a median nearest-neighbour distance
-            over 5 m, as centimetres would) gets a ``UserWarning`` saying so.
+            stand implausibly for metres (conversation partners under 0.3 or over 1.5 m
+            apart, as centimetres would) gets a ``UserWarning`` saying so.
         orientations: per frame, ``(N_t,)`` radians.
         person_ids: per frame, ``(N_t,)`` ids (a person keeps their id from frame to frame).
         gate: as :func:`~mgpi_agent.groups.detector.detect_groups`.
@@ -209,10 +209,11 @@ def detect_groups_over_time(
     window = _validate_window(window)
     spacing = implausible_spacing(frames)
     if spacing is not None:  # centimetres read as metres would come out as everyone alone, with no other sign
-        low, high = PLAUSIBLE_NEAREST_NEIGHBOUR_M
-        warnings.warn(f"detect_groups_over_time: people stand a median {spacing:.3g} from their nearest "
-                      f"neighbour, implausible in metres ({low} to {high} m): positions must be in metres "
-                      f"(this spacing suggests dividing them by {suggested_scale(spacing):g})",
+        low, high = PLAUSIBLE_SPACING_M
+        warnings.warn(f"detect_groups_over_time: conversation partners stand about {spacing:.3g} apart (the "
+                      f"quarter of people nearest to someone), implausible in metres ({low} to {high} m): "
+                      f"positions must be in metres (this spacing suggests dividing them by "
+                      f"{suggested_scale(spacing):g})",
                       UserWarning, stacklevel=2)
     if gate is None:
         gate = resolve_default_gate(method)
