@@ -14,9 +14,6 @@ from collections.abc import Callable, Sequence
 
 from mgpi_agent import _cli
 from mgpi_agent._cli import Formatter, add_json_option, add_options, from_args, report_json
-from mgpi_agent.config import PAPER, TRAIN_PRESETS, TrainConfig
-from mgpi_agent.demonstrations import PRESETS, DemoConfig
-from mgpi_agent.launch import add_launch_options, launch_config
 
 # the old private names, still imported by mgpi_agent/groups/commands.py (which should import
 # mgpi_agent._cli instead: then nothing imports this module back)
@@ -27,6 +24,9 @@ _add_json, _report, _csv_ints, _csv_strs = add_json_option, report_json, _cli.cs
 
 
 def add_simulate(subparsers: argparse._SubParsersAction) -> None:
+    from mgpi_agent.demonstrations import PRESETS, DemoConfig
+    from mgpi_agent.launch import add_launch_options
+
     parser = subparsers.add_parser(
         "simulate", formatter_class=Formatter,
         help="record expert demonstrations (one .npz per episode; resumable)",
@@ -49,8 +49,9 @@ def add_simulate(subparsers: argparse._SubParsersAction) -> None:
 def run_simulate(args: argparse.Namespace) -> int:
     import dataclasses
 
-    from mgpi_agent.demonstrations import load_demonstrations
+    from mgpi_agent.demonstrations import PRESETS, load_demonstrations
     from mgpi_agent.grids import simulate_spread
+    from mgpi_agent.launch import launch_config
 
     config = from_args(args, PRESETS[args.preset])
     if args.layouts_per_source is not None:
@@ -68,6 +69,8 @@ def run_simulate(args: argparse.Namespace) -> int:
 
 
 def add_train(subparsers: argparse._SubParsersAction) -> None:
+    from mgpi_agent.config import PAPER, TRAIN_PRESETS, TrainConfig
+
     parser = subparsers.add_parser(
         "train", formatter_class=Formatter, help="behaviour-clone the expert (resumable)",
         description="Train one network on demonstrations; rerunning with the same --out resumes. "
@@ -90,6 +93,7 @@ def add_train(subparsers: argparse._SubParsersAction) -> None:
 def run_train(args: argparse.Namespace) -> int:
     import dataclasses
 
+    from mgpi_agent.config import TRAIN_PRESETS
     from mgpi_agent.train import result_summary, train
 
     config = from_args(args, TRAIN_PRESETS[args.preset])
@@ -154,6 +158,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
 
 def add_tables(subparsers: argparse._SubParsersAction) -> None:
     from mgpi_agent.experiments import PER_CELL, TablesConfig
+    from mgpi_agent.launch import add_launch_options
 
     parser = subparsers.add_parser(
         "tables", formatter_class=Formatter, help="regenerate the paper's Tables 1, 2 and A1, A2",
@@ -171,6 +176,7 @@ def add_tables(subparsers: argparse._SubParsersAction) -> None:
 def run_tables(args: argparse.Namespace) -> int:
     from mgpi_agent.experiments import TablesConfig
     from mgpi_agent.grids import run_tables as run_table_cells
+    from mgpi_agent.launch import launch_config
 
     payload = run_table_cells(args.demos, from_args(args, TablesConfig()), args.out, launch_config(args))
     print(payload["markdown"])
@@ -222,7 +228,9 @@ SUBCOMMANDS: dict[str, Callable[[argparse._SubParsersAction], None]] = {
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The ``mgpi`` parser; with ``command`` (a name of :data:`SUBCOMMANDS`) only that
+    subcommand is built, so that ``mgpi groups ...`` does not import torch to say what it does."""
     parser = argparse.ArgumentParser(
         prog="mgpi", formatter_class=Formatter,
         description="MGpi (AAMAS 2020): expert demonstrations, behaviour cloning, evaluation.",
@@ -230,8 +238,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--debug", action="store_true",
                         help="show the Python traceback of an error instead of one line")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for add in SUBCOMMANDS.values():
-        add(subparsers)
+    for name, add in SUBCOMMANDS.items():
+        if command is None or name == command:
+            add(subparsers)
     return parser
 
 
@@ -321,7 +330,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
     rest = [a for a in argv if a != "--debug"]  # a global flag, also accepted after the command
-    args = build_parser().parse_args(["--debug", *rest] if debug else rest)
+    command = rest[0] if rest and rest[0] in SUBCOMMANDS else None  # else: the whole parser's help or error
+    args = build_parser(command).parse_args(["--debug", *rest] if debug else rest)
     try:
         _check_device(args)
         return int(args.func(args) or 0)

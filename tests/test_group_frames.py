@@ -360,3 +360,17 @@ def test_detect_scene_options_and_thresholds(tmp_path: Path, capsys: pytest.Capt
 
     with pytest.warns(UserWarning, match="is 7 m, implausible"):
         GCFF(700, 3_000_000)
+
+
+def test_groups_commands_start_without_torch_or_sklearn(tmp_path: Path) -> None:
+    """`mgpi groups detect` builds only its own parser and the default detector needs neither
+    torch nor scikit-learn: a user's first command answers in a fraction of a second."""
+    import subprocess
+    import sys
+
+    scene = tmp_path / "scene.csv"
+    scene.write_text("x,y,orientation\n0,0,0\n0.8,0,3.14159\n")
+    code = ("import sys; from mgpi_agent.cli import main; assert main(['groups', 'detect', sys.argv[1]]) == 0; "
+            "print(sorted(m for m in ('torch', 'sklearn') if m in sys.modules))")
+    result = subprocess.run([sys.executable, "-c", code, str(scene)], capture_output=True, text=True, check=True)
+    assert result.stdout.strip().splitlines()[-1] == "[]"

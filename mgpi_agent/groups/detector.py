@@ -34,10 +34,8 @@ from collections.abc import Callable, Hashable, Sequence
 from typing import Literal, Protocol, runtime_checkable
 
 import numpy as np
-import sklearn
 from scipy.cluster.hierarchy import fcluster, linkage
 from scipy.spatial.distance import squareform
-from sklearn.cluster import DBSCAN
 
 from social_party_env.core.observation import pairwise_relative
 
@@ -267,6 +265,9 @@ def _relabel(raw: np.ndarray) -> np.ndarray:
 
 
 def _dbscan_sklearn(distance: np.ndarray, eps: float, min_samples: int) -> np.ndarray:
+    import sklearn  # here, not at import: the default detector (average linkage) never needs it
+    from sklearn.cluster import DBSCAN
+
     model = DBSCAN(eps=eps, min_samples=min_samples, metric="precomputed")
     # inputs were validated above: skip scikit-learn's own (costly) re-validation
     with sklearn.config_context(assume_finite=True, skip_parameter_validation=True):
