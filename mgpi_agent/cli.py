@@ -273,16 +273,20 @@ def _file_in_traceback(error: BaseException) -> str | None:
 
 
 #: Longest message printed; the rest of a library's long explanation is in ``--debug``.
-_MESSAGE_CHARS = 400
+_MESSAGE_CHARS = 1200
 
 
 def describe_error(error: BaseException) -> str:
-    """One line that says what is wrong and with which file or option."""
+    """One line that says what is wrong and with which file or option (a message of several
+    lines is joined into one, so that none of its details is lost)."""
     text = _describe(error)
-    first = next((line.strip() for line in text.splitlines() if line.strip()), type(error).__name__)
-    if len(first) > _MESSAGE_CHARS:
-        first = first[: _MESSAGE_CHARS - 3].rstrip() + "..."
-    return first
+    lines = [line.strip() for line in text.splitlines() if line.strip()] or [type(error).__name__]
+    joined = lines[0]
+    for line in lines[1:]:
+        joined += (" " if joined.endswith((":", ",", "(")) else "; ") + line
+    if len(joined) > _MESSAGE_CHARS:
+        joined = joined[: _MESSAGE_CHARS - 3].rstrip() + "..."
+    return joined
 
 
 def _describe(error: BaseException) -> str:

@@ -45,7 +45,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from mgpi_agent import _cli
-from mgpi_agent.config import SMALL, TrainConfig
+from mgpi_agent.config import SMALL, TrainConfig, resolve_device
 from mgpi_agent.data import two_fold_split
 from mgpi_agent.demonstrations import (
     FORMAT,
@@ -57,7 +57,7 @@ from mgpi_agent.demonstrations import (
     load_demonstrations,
     write_episode,
 )
-from mgpi_agent.errors import OtherRunError
+from mgpi_agent.errors import OtherRunError, describe_differences
 from mgpi_agent.launch import (
     GridError,
     Task,
@@ -69,7 +69,7 @@ from mgpi_agent.launch import (
 from mgpi_agent.metrics import evaluate
 from mgpi_agent.policy import MGpiPolicy
 from mgpi_agent.recorder import record_episode
-from mgpi_agent.run import load_run
+from mgpi_agent.run import checkpoint_fingerprint, demo_fingerprint, load_run
 from mgpi_agent.train import model_config_of, train
 from social_party_env._io import write_json
 from social_party_env.core.params import WorldParams
@@ -208,8 +208,13 @@ def _round_config(config: DaggerConfig, out: Path, round_index: int, epochs: int
     return dataclasses.replace(config.train, epochs=epochs, out_dir=str(out / f"round_{round_index:02d}" / "run"))
 
 
-def _check_folder(out: Path, config: DaggerConfig, demos: str, initial: str | None, rules: str) -> None:
-    """Write ``dagger.json``, or refuse a folder of another DAgger run."""
+def _check_folder(out: Path, config: DaggerConfig, demo_set: DemoSet, initial: str | None, rules: str) -> None:
+    """Write ``dagger.json``, or refuse a folder of another DAgger run, naming what differs.
+
+    The demonstrations and the initial checkpoint are identified by content (fingerprints),
+    not by the paths they were given as: the same data typed another way, or a copied folder,
+    is the same run.
+    """
     values = json.loads(json.dumps(config.to_dict()))
     for name in ("progress", "device", "out_dir", "checkpoint_every"):  # they do not change the rounds
         values["train"].pop(name)
@@ -217,17 +222,54 @@ def _check_folder(out: Path, config: DaggerConfig, demos: str, initial: str | No
     values.pop("rounds")  # round k never depends on K: a longer run extends a shorter one
     # the expert's constants label every recorded state: a folder labelled under others is another run
     expert = dataclasses.asdict(WorldParams(scenario=config.train.scenario, rules=rules))
-    wanted = {"config": values, "demos": demos, "initial_checkpoint": initial, "expert": expert}
+    wanted = {"config": values, "demos": demo_fingerprint(demo_set),
+              "initial_checkpoint": None if initial is None else checkpoint_fingerprint(initial), "expert": expert}
     path = out / CONFIG_NAME
-    if path.is_file():
-        saved = json.loads(path.read_text())
-        saved.get("config", {}).pop("rounds", None)  # written by versions that kept K in the identity
-        changed = sorted(k for k in set(saved) | set(wanted) if saved.get(k) != wanted.get(k))
-        if changed:
-            raise OtherRunError(f"{out} holds another DAgger run ({', '.join(changed)} differ: "
-                             f"{json.dumps({k: saved.get(k) for k in changed})} there): use another --out")
-    else:
+    if not path.is_file():
         write_json(path, wanted)
+        return
+    try:
+        saved = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise ValueError(f"{path} is not readable JSON ({error}): delete the folder {out} (or this file) "
+                         "to start the DAgger run again") from None
+    saved.get("config", {}).pop("rounds", None)  # written by versions that kept K in the identity
+    if _legacy_paths_match(saved, wanted):  # written by versions that kept the paths as typed
+        saved.update(demos=wanted["demos"], initial_checkpoint=wanted["initial_checkpoint"])
+        write_json(path, saved)
+    if saved != wanted:
+        raise OtherRunError(f"{out} holds another DAgger run ({describe_differences(saved, wanted)}): use "
+                            "another --out, or the same options")
+
+
+def _legacy_paths_match(saved: dict[str, Any], wanted: dict[str, Any]) -> bool:
+    """Whether a ``dagger.json`` that names its demonstrations and initial checkpoint by path
+    names the data this run has (then it is rewritten with their fingerprints)."""
+    demos, initial = saved.get("demos"), saved.get("initial_checkpoint")
+    if not (isinstance(demos, str) and Path(demos).is_dir()):
+        return False
+    try:
+        same_demos = demo_fingerprint(load_demonstrations(demos)) == wanted["demos"]
+        same_initial = (initial is None and wanted["initial_checkpoint"] is None) or (
+            isinstance(initial, str) and Path(initial).is_file()
+            and checkpoint_fingerprint(initial) == wanted["initial_checkpoint"])
+    except (OSError, ValueError):
+        return False
+    return same_demos and same_initial
+
+
+def _stored_path(path: str, out: Path) -> str:
+    """A round's checkpoint as ``round.json`` keeps it: relative to the DAgger folder when it
+    lies inside (a copied or moved folder then points into itself), else as given."""
+    try:
+        return Path(path).resolve().relative_to(out.resolve()).as_posix()
+    except ValueError:
+        return str(path)
+
+
+def _resolved_path(path: str, out: Path) -> str:
+    """The inverse of :func:`_stored_path`: a relative path is the DAgger folder's."""
+    return str(out / path) if not Path(path).is_absolute() and (out / path).is_file() else path
 
 
 def _check_initial(path: str, config: DaggerConfig, rules: str) -> None:
@@ -297,10 +339,12 @@ def dagger(config: DaggerConfig, demos: str | os.PathLike[str], out_dir: str | o
         data_dir: folder of the data-set layouts (for layout sources other than procedural).
         on_round: called with each round's summary as it finishes (or is reused).
     """
+    resolve_device(config.rollout_device)  # before any round is trained: a clear error for CUDA without a GPU
+    resolve_device(config.train.device)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     demo_set = load_demonstrations(demos, scenario=config.train.scenario)
-    _check_folder(out, config, str(demos), None if initial_checkpoint is None else str(initial_checkpoint),
+    _check_folder(out, config, demo_set, None if initial_checkpoint is None else str(initial_checkpoint),
                   demo_set.rules)
     summaries: list[dict[str, Any]] = []
     aggregate, held_out = _folds(config, demo_set)
@@ -310,6 +354,8 @@ def dagger(config: DaggerConfig, demos: str | os.PathLike[str], out_dir: str | o
     for k in range(config.rounds + 1):
         folder = out / f"round_{k:02d}"
         saved = _read_round(folder / ROUND_NAME)
+        if saved is not None and isinstance(saved.get("checkpoint"), str):
+            saved["checkpoint"] = _resolved_path(saved["checkpoint"], out)
         if k == 0 and checkpoint is not None:
             summary = {"round": 0, "beta": 1.0, "checkpoint": checkpoint, "recorded_episodes": 0,
                        "aggregate_episodes": len(demo_set), "aggregate_samples": demo_set.n_samples, "test": None}
@@ -328,7 +374,7 @@ def dagger(config: DaggerConfig, demos: str | os.PathLike[str], out_dir: str | o
                 trained, test = _retrain(config, out, k, aggregate, checkpoint, held_out)
                 summary = _round_summary(k, beta(config, k), trained, data, aggregate, test)
         if k > 0 or initial_checkpoint is None:
-            write_json(folder / ROUND_NAME, summary)
+            write_json(folder / ROUND_NAME, {**summary, "checkpoint": _stored_path(summary["checkpoint"], out)})
         checkpoint = summary["checkpoint"]
         summaries.append(summary)
         if on_round is not None:

@@ -519,7 +519,10 @@ def load_episode(path: str | os.PathLike[str]) -> Episode:
         with np.load(path, allow_pickle=False) as data:
             values = {key: data[key] for key in data.files}
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as error:
-        raise ValueError(f"{path} is not a readable demonstration episode: {error}") from error
+        # NumPy's own text suggests allow_pickle=True (running the file's code): not ours to give
+        detail = type(error).__name__ if "allow_pickle" in str(error) else str(error)
+        raise ValueError(f"{path} is not a readable demonstration episode ({detail}): delete it and run "
+                         "`mgpi simulate` again (it records the missing episodes)") from error
     missing = [k for k in (*ARRAY_KEYS, "format_version", "scenario") if k not in values]
     if missing:
         raise ValueError(f"{path} is not a demonstration episode (lacks {missing})")

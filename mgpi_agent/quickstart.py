@@ -50,7 +50,7 @@ from mgpi_agent.config import TINY as TINY_TRAINING
 from mgpi_agent.dagger import DaggerConfig, dagger
 from mgpi_agent.data import two_fold_split
 from mgpi_agent.demonstrations import DemoConfig, DemoSet, load_demonstrations, simulate
-from mgpi_agent.errors import OtherRunError
+from mgpi_agent.errors import OtherRunError, describe_differences
 from mgpi_agent.kpm_map import gate_to_map, save_kpm_map
 from mgpi_agent.metrics import save_confusion_png
 from mgpi_agent.policy import MGpiPolicy
@@ -216,21 +216,7 @@ class _Steps:
 
 def _changed_options(before: dict[str, Any], now: dict[str, Any]) -> str:
     """``"a.b: x there, y now; c: new since"``: the options in which two step keys differ."""
-    def flat(value: Any, prefix: str = "") -> dict[str, Any]:
-        if not isinstance(value, dict):
-            return {prefix: value}
-        out: dict[str, Any] = {}
-        for k, v in value.items():
-            out.update(flat(v, f"{prefix}.{k}" if prefix else str(k)))
-        return out
-
-    old, new = flat(before.get("config", {})), flat(now.get("config", {}))
-    parts = [f"{name}: {old[name]!r} there, {new[name]!r} now" for name in sorted(old.keys() & new.keys())
-             if old[name] != new[name]]
-    parts += [f"{name}: new since" for name in sorted(new.keys() - old.keys())]
-    parts += [f"{name}: no longer read by this step" for name in sorted(old.keys() - new.keys())]
-    shown = "; ".join(parts[:3])
-    return shown + (f"; {len(parts) - 3} more" if len(parts) > 3 else "")
+    return describe_differences(before.get("config", {}), now.get("config", {}), shown=3)
 
 
 def _scalar_metrics(metrics: dict[str, Any]) -> dict[str, Any]:

@@ -84,6 +84,20 @@ def demo_fingerprint(demo_set: DemoSet) -> str:
     return hashlib.sha256(json.dumps(rows).encode()).hexdigest()[:16]
 
 
+def checkpoint_fingerprint(path: str | os.PathLike[str]) -> str:
+    """A hash of a checkpoint's weights (names, shapes, values): the identity of a warm start,
+    the same wherever the file lies (a copied folder is the same run)."""
+    payload = torch.load(Path(path), map_location="cpu", weights_only=True)
+    weights = payload.get("state_dict", payload) if isinstance(payload, dict) else {}
+    digest = hashlib.sha256()
+    for name in sorted(weights):
+        tensor = weights[name]
+        if isinstance(tensor, torch.Tensor):
+            digest.update(f"{name}:{tuple(tensor.shape)}:{tensor.dtype}".encode())
+            digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return digest.hexdigest()[:16]
+
+
 def run_identity(config: TrainConfig, demo_set: DemoSet, fold: int | None) -> dict[str, Any]:
     """Everything that defines a run; two runs with the same identity train the same weights."""
     # more epochs extend a run, unless its step size decays over the epochs it was asked for

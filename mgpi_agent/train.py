@@ -41,7 +41,7 @@ from mgpi_agent.demonstrations import DemoSet, load_demonstrations
 from mgpi_agent.errors import OtherRunError
 from mgpi_agent.metrics import classification_metrics, evaluate
 from mgpi_agent.models import ModelConfig, build_model, load_checkpoint, save_checkpoint
-from mgpi_agent.run import RunSpec, check_resume, run_identity
+from mgpi_agent.run import RunSpec, check_resume, checkpoint_fingerprint, run_identity
 from social_party_env._io import write_json, write_text
 from social_party_env.core.observation import ObservationLayout
 
@@ -337,7 +337,8 @@ def train(
             tests on the other (``TrainResult.test_metrics``).
         on_epoch_end: called with each epoch's log row, after its checkpoint is written.
         warm_start: a checkpoint of the same architecture whose weights the run starts
-            from (its path is part of the run's identity; the optimizer starts fresh).
+            from (its weights' fingerprint is part of the run's identity; the optimizer
+            starts fresh).
 
     Raises:
         ValueError: bad config, J/H/scenario that do not fit the demonstrations, an
@@ -347,8 +348,8 @@ def train(
     train_set, test_set = _split(config, whole, fold)
     check_windows(config, train_set)
     identity = run_identity(config, whole, fold)
-    if warm_start is not None:
-        identity["warm_start"] = str(warm_start)
+    if warm_start is not None:  # its weights, not its path: a copied folder resumes as the same run
+        identity["warm_start"] = checkpoint_fingerprint(warm_start)
     device = resolve_device(config.device)
     train_set = augment.with_input_noise(train_set, config.position_noise_m, config.gaze_noise, config.seed)
     dataset = WindowDataset(train_set, config.n_neighbours, config.history, device)

@@ -225,3 +225,39 @@ def test_a_seed_sweep_runs_each_seed_as_its_own_task(tiny_demos: Path, bc_checkp
     swept = json.loads((sweep / "seed1" / "round_01" / "round.json").read_text())
     assert swept["test"] == single["test"] and swept["recorded_episodes"] == single["recorded_episodes"]
     assert report["seed0"][1]["test"] != report["seed1"][1]["test"]  # the seeds differ
+
+
+def test_a_copied_folder_is_the_same_run_and_trains_from_its_own_rounds(
+        tiny_demos: Path, bc_checkpoint: str, tmp_path: Path) -> None:
+    """DAgger's identity is its data's and weights' fingerprints, not the paths as typed, and
+    round.json keeps round checkpoints relative to the folder: a copy extended by a round trains
+    from the copy's last round (the original may be gone), and bit for bit as the original would."""
+    import shutil
+
+    one = DaggerConfig(train=TINY, rounds=1, steps=25, round_epochs=1)
+    two = dataclasses.replace(one, rounds=2)
+    original = tmp_path / "original"
+    dagger(one, tiny_demos, original, initial_checkpoint=bc_checkpoint)
+    assert json.loads((original / "round_01" / "round.json").read_text())["checkpoint"] == \
+        "round_01/run/checkpoint.pt"
+    copy = tmp_path / "copy"
+    shutil.copytree(original, copy)
+    shutil.copytree(tiny_demos, tmp_path / "demos_copy")
+    reference = dagger(two, tiny_demos, original, initial_checkpoint=bc_checkpoint)
+    shutil.rmtree(original)
+    grown = dagger(two, tmp_path / "demos_copy", copy, initial_checkpoint=bc_checkpoint)  # other paths, same data
+    assert Path(grown[2]["checkpoint"]).resolve().is_relative_to(copy.resolve())
+    assert grown[2]["test"] == reference[2]["test"]
+
+
+def test_a_refusal_names_what_differs_and_a_corrupt_record_its_file(
+        tiny_demos: Path, bc_checkpoint: str, tmp_path: Path) -> None:
+    config = DaggerConfig(train=TINY, rounds=1, steps=25, round_epochs=1)
+    folder = tmp_path / "run"
+    dagger(dataclasses.replace(config, rounds=0), tiny_demos, folder, initial_checkpoint=bc_checkpoint)
+    other = dataclasses.replace(config, train=dataclasses.replace(TINY, learning_rate=0.01))
+    with pytest.raises(ValueError, match=r"config\.train\.learning_rate: 0\.001 there, 0\.01 now"):
+        dagger(other, tiny_demos, folder, initial_checkpoint=bc_checkpoint)
+    (folder / "dagger.json").write_text("{x")
+    with pytest.raises(ValueError, match="dagger.json is not readable JSON"):
+        dagger(config, tiny_demos, folder, initial_checkpoint=bc_checkpoint)

@@ -74,6 +74,8 @@ MODULES: dict[str, tuple[str, tuple[str, ...], tuple[str, ...] | None]] = {
     "expert": ("social_party_env/core/expert.py", ("tests/test_rules_paper.py", "tests/test_rules.py"), None),
     "temporal": ("mgpi_agent/groups/temporal.py", ("tests/test_group_temporal.py",), None),
     "gcff": ("mgpi_agent/groups/gcff.py", ("tests/test_group_gcff.py",), None),
+    "frames": ("mgpi_agent/groups/frames.py", ("tests/test_group_frames.py",), None),
+    "params": ("social_party_env/core/params.py", ("tests/test_rules_paper.py",), None),
 }
 # extra pytest arguments per module: the networks' training tests take seconds per mutant
 # and test nothing the per-neighbour reference tests miss

@@ -99,7 +99,10 @@ def load_checkpoint(
     try:
         payload = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as error:
-        raise ValueError(f"checkpoint {path} is corrupt or not a torch file: {error}") from error
+        # torch's own text suggests weights_only=False (running the file's code): not ours to give
+        detail = str(error).split("\n", 1)[0] if "weights_only" not in str(error) else type(error).__name__
+        raise ValueError(f"checkpoint {path} is corrupt, truncated or not an MGpi checkpoint ({detail}): "
+                         "delete it and rerun the command that wrote it") from error
     if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
         raise ValueError(
             f"{path} is not an MGpi checkpoint (no format={CHECKPOINT_FORMAT!r} entry)"
