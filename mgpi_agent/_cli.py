@@ -179,6 +179,14 @@ def _converter(kind: Any) -> tuple[Any, bool]:
     return kind, optional
 
 
+def _or_none(convert: Any) -> Any:
+    def parse(text: str) -> Any:
+        return None if text.strip().lower() == "none" else convert(text)
+
+    parse.__name__ = getattr(convert, "__name__", "value")  # argparse names the type in its errors
+    return parse
+
+
 def _shown(value: Any) -> str:
     if isinstance(value, tuple):
         return ",".join(str(v) for v in value) or "''"
@@ -204,7 +212,11 @@ def add_options(parser: argparse.ArgumentParser, cls: type, defaults: Any,
         if option.kind is bool:
             parser.add_argument(*option.flags, action=argparse.BooleanOptionalAction, **common)
             continue
-        convert = option.setting("type") or _converter(option.kind)[0]
+        convert, optional = _converter(option.kind)
+        convert = option.setting("type") or convert
+        if optional:  # an option that may be unset takes 'none' for it (e.g. --fold none: every layout)
+            convert = _or_none(convert)
+            help_text += " ('none' unsets it)"
         parser.add_argument(*option.flags, type=convert, choices=option.setting("choices"),
                             required=must,
                             metavar=option.setting("metavar") or option.path[-1].upper(), **common)

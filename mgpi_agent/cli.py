@@ -134,6 +134,7 @@ def add_evaluate(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--batch-size", type=int, default=4096, help="samples per evaluation batch")
     parser.add_argument("--device", default="auto", help="torch device; auto = cuda if available, else cpu")
     parser.add_argument("--confusion-png", default=None, help="save the confusion matrix as this PNG")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_json_option(parser)
     parser.set_defaults(func=run_evaluate)
 
@@ -144,7 +145,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
     metrics = evaluate_checkpoint(
         args.checkpoint, args.demos, fold=args.fold, n_neighbours=args.neighbours,
         history=args.history, batch_size=args.batch_size, device=args.device,
-        confusion_png=args.confusion_png,
+        confusion_png=args.confusion_png, progress=not args.no_progress,
     )
     print(f"{metrics['architecture']} on {metrics['n_samples']:,} {metrics['scenario']} samples: "
           f"mAP {metrics['map']:.4f}  CE {metrics['cross_entropy']:.4f}  acc {metrics['accuracy']:.4f}  "

@@ -106,7 +106,8 @@ class TrainConfig:
     """Torch device; auto is cuda when available, else cpu."""
 
     out_dir: str | None = field(default=None, metadata=cli("--out", metavar="DIR"))
-    """Run folder: checkpoint.pt, log.jsonl, result.json (unset: keep nothing, no resume)."""
+    """Run folder: checkpoint.pt, log.jsonl, result.json (required by ``mgpi train``; from Python,
+    unset keeps nothing and cannot resume)."""
 
     checkpoint_every: int = 1
     """Write the checkpoint every this many epochs (and always after the last)."""

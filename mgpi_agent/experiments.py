@@ -24,7 +24,7 @@ from mgpi_agent.data import two_fold_split
 from mgpi_agent.demonstrations import DemoSet, load_demonstrations
 from mgpi_agent.metrics import SCALARS, evaluate, save_confusion_png
 from mgpi_agent.paper import paper_value
-from mgpi_agent.run import load_run
+from mgpi_agent.run import demo_fingerprint, load_run
 from mgpi_agent.train import finished_result, train
 from social_party_env._io import write_json, write_text
 
@@ -40,8 +40,9 @@ def evaluate_checkpoint(
     batch_size: int = 4096,
     device: str = "auto",
     confusion_png: str | os.PathLike[str] | None = None,
+    progress: bool = False,
 ) -> dict[str, Any]:
-    """Evaluate a training checkpoint on demonstrations of its scenario.
+    """Evaluate a training checkpoint on demonstrations of its scenario (``progress``: a bar).
 
     J and H are the run's unless given (the networks accept any; within the env's limits).
     With a ``fold`` the test set is the OTHER fold of the run's split (the one the run
@@ -55,13 +56,30 @@ def evaluate_checkpoint(
     scenario = run.spec.scenario
     demo_set = demos.select(scenario=scenario) if isinstance(demos, DemoSet) else load_demonstrations(demos, scenario=scenario)
     if fold is not None:
+        _check_fold(checkpoint, run.identity, fold, demo_set)
         demo_set = two_fold_split(demo_set, run.train_config.split_seed)[1 - fold]
-    metrics = evaluate(run.model, demo_set, J, H, batch_size=batch_size, device=target)
+    metrics = evaluate(run.model, demo_set, J, H, batch_size=batch_size, device=target, progress=progress)
     metrics["architecture"] = run.model_config.architecture
     if confusion_png is not None:
         save_confusion_png(metrics["confusion"], confusion_png, f"{run.model_config.architecture} ({scenario})")
         metrics["confusion_png"] = str(confusion_png)
     return metrics
+
+
+def _check_fold(checkpoint: Any, identity: dict[str, Any], fold: int, demo_set: DemoSet) -> None:
+    """``--fold`` tests on the other fold of the run's own split: refuse a fold the run did not
+    train on, or demonstrations it was not trained on (the held-out layouts would be others')."""
+    trained_fold = identity.get("fold")
+    if trained_fold is not None and trained_fold != fold:
+        raise ValueError(f"{checkpoint} was trained on fold {trained_fold}: --fold {fold} would test it on its own "
+                         f"training layouts; give --fold {trained_fold}")
+    if trained_fold is None and "fold" in identity:
+        raise ValueError(f"{checkpoint} was trained on every layout: no fold of these demonstrations is held out "
+                         "from it; leave --fold out (and read the scores as training scores)")
+    fingerprint = identity.get("demonstrations")
+    if fingerprint is not None and fingerprint != demo_fingerprint(demo_set):
+        raise ValueError(f"{checkpoint} was trained on other demonstrations than these: its fold split does "
+                         "not apply to them; leave --fold out to evaluate on all of them")
 
 
 def _mean_metrics(per_fold: list[dict[str, Any]]) -> dict[str, Any]:

@@ -80,16 +80,23 @@ def classification_metrics(
 
 
 @torch.no_grad()
-def predict(model: nn.Module, dataset: WindowDataset, batch_size: int = 4096) -> dict[str, np.ndarray]:
+def predict(model: nn.Module, dataset: WindowDataset, batch_size: int = 4096,
+            progress: bool = False) -> dict[str, np.ndarray]:
     """Predicted probabilities, targets and expert probabilities of every sample
-    (window by window, in order; see :meth:`WindowDataset.window_batches`)."""
+    (window by window, in order; see :meth:`WindowDataset.window_batches`); ``progress``
+    shows a bar of the samples done."""
+    from tqdm.auto import tqdm
+
     was_training = model.training
     model.eval()
     probs, targets, expert = [], [], []
+    bar = tqdm(total=len(dataset), desc="evaluate", unit="sample", unit_scale=True, disable=not progress)
     for batch in dataset.window_batches(batch_size):
+        bar.update(int(batch.real_target.shape[0]))
         probs.append(torch.softmax(batch.logits(model), dim=-1).float().cpu())
         targets.append(batch.real_target.cpu())
         expert.append(batch.real_expert_probs.cpu())
+    bar.close()
     model.train(was_training)
     return {
         "probs": torch.cat(probs).numpy(),
@@ -105,8 +112,10 @@ def evaluate(
     history: int,
     batch_size: int = 4096,
     device: str | torch.device | None = None,
+    progress: bool = False,
 ) -> dict[str, Any]:
-    """Every metric of ``model`` on ``demos`` (one scenario), expert floor included."""
+    """Every metric of ``model`` on ``demos`` (one scenario), expert floor included
+    (``progress``: a bar of the samples done)."""
     if device is None:
         device = next(model.parameters()).device
     dataset = (
@@ -118,7 +127,7 @@ def evaluate(
             f"the model predicts A={model_actions} actions but the {dataset.scenario!r} "
             f"demonstrations have A={dataset.n_actions}: evaluate it on its own scenario"
         )
-    out = predict(model, dataset, batch_size)
+    out = predict(model, dataset, batch_size, progress)
     metrics = classification_metrics(out["probs"], out["targets"], dataset.n_actions, out["expert_probs"])
     metrics["scenario"] = dataset.scenario
     metrics["n_neighbours"], metrics["history"] = n_neighbours, history

@@ -132,11 +132,27 @@ class QuickstartConfig:
     """Every this many steps of a simulated episode is one group-identification frame."""
 
     def __post_init__(self) -> None:
+        """Every option checked here, before the job spends minutes on the steps before it."""
+        from mgpi_agent.models import ARCHITECTURES
+
         if self.n_layouts < 2:
             raise ValueError("--layouts must be >= 2 (half are held out)")
-        for name in ("rollout_episodes", "rollout_seeds", "rollout_steps", "dagger_steps"):
+        for name in ("rollout_episodes", "rollout_seeds", "rollout_steps", "dagger_steps", "dagger_samples",
+                     "baseline_epochs", "dagger_epochs", "video_steps", "group_frame_every"):
             if getattr(self, name) is not None and getattr(self, name) < 1:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
+        if self.dagger_rounds < 0:
+            raise ValueError(f"--dagger-rounds must be >= 0, got {self.dagger_rounds}")
+        if not 0.0 <= self.dagger_beta_decay <= 1.0:
+            raise ValueError(f"--dagger-beta-decay must be in [0, 1], got {self.dagger_beta_decay}")
+        unknown = [b for b in self.baselines if b not in ARCHITECTURES or b == "mgpi"]
+        if unknown:
+            raise ValueError(f"--baselines {','.join(unknown)}: not a baseline; choose among "
+                             f"{', '.join(a for a in ARCHITECTURES if a != 'mgpi')}")
+        for name in ("steps", "dagger_steps"):  # a window of H steps must fit in an episode
+            if getattr(self, name) <= self.train.history:
+                raise ValueError(f"--{name.replace('_', '-')} {getattr(self, name)} must exceed the history "
+                                 f"H = {self.train.history} (--history)")
 
     def to_dict(self) -> dict[str, Any]:
         values = dataclasses.asdict(self)
@@ -397,7 +413,12 @@ class _Job:
 
 
 def _real_data_dir(data_dir: str | None) -> str | None:
+    """The data sets' folder: ``--data-dir`` (checked now, not at the groups step minutes later),
+    else ``$SOCIAL_PARTY_DATA`` when it names a folder, else ``None`` (no real-data scores)."""
     if data_dir is not None:
+        if not Path(data_dir).expanduser().is_dir():
+            raise FileNotFoundError(f"--data-dir {data_dir}: no such folder (the folder holding the public "
+                                    "data sets, e.g. Synthetic/, CoffeeBreak/, CocktailParty/)")
         return data_dir
     env_dir = os.environ.get("SOCIAL_PARTY_DATA", "").strip()
     return env_dir if env_dir and Path(env_dir).is_dir() else None

@@ -317,6 +317,13 @@ def _run_folder(config: TrainConfig) -> Path | None:
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out} is a file, not a folder")
     out.mkdir(parents=True, exist_ok=True)
+    probe = out / ".write-test"
+    try:  # now, not after the first epoch's minutes: a folder the run cannot write its checkpoint to
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as error:
+        raise PermissionError(error.errno, f"--out {out} is not writable ({error.strerror}): choose another --out",
+                              str(out)) from None
     return out
 
 
@@ -379,7 +386,7 @@ def train(
     test_metrics = None
     if test_set is not None:
         test_metrics = evaluate(state.model, test_set, config.n_neighbours, config.history,
-                                batch_size=config.batch_size, device=device)
+                                batch_size=config.batch_size, device=device, progress=config.progress)
     result = TrainResult(state.model, state.model_config, config, epoch_log, identity, test_metrics,
                          str(out / CHECKPOINT_NAME) if out is not None else None, start_epoch)
     if out is not None:

@@ -397,3 +397,16 @@ def test_a_run_saved_before_an_option_existed_resumes_at_its_default(tmp_path: P
     check_resume(tmp_path, {"architecture": "mgpi"}, current)  # the older run trained at the defaults
     with pytest.raises(ValueError, match=r"decision_weight \(--decision-weight\): None there, 2.0 now"):
         check_resume(tmp_path, {"architecture": "mgpi"}, {**current, "decision_weight": 2.0})
+
+
+def test_evaluate_fold_must_be_the_runs_own(tiny_demos: Path, tmp_path: Path) -> None:
+    """--fold tests on the other fold of the run's own split: the other fold of a fold-0 run is
+    its training layouts, and another demonstration set's folds are not the run's."""
+    run = train(tiny_train_config(epochs=1, out_dir=str(tmp_path / "run")), tiny_demos, fold=0)
+    assert evaluate_checkpoint(run.checkpoint, tiny_demos, fold=0)["n_samples"] > 0
+    with pytest.raises(ValueError, match="was trained on fold 0: --fold 1 would test it on its own training"):
+        evaluate_checkpoint(run.checkpoint, tiny_demos, fold=1)
+    other = simulate(dataclasses.replace(TINY, seed=7), tmp_path / "other", progress=False)
+    with pytest.raises(ValueError, match="trained on other demonstrations"):
+        evaluate_checkpoint(run.checkpoint, other, fold=0)
+    assert evaluate_checkpoint(run.checkpoint, other)["n_samples"] > 0  # no --fold: any data
