@@ -294,7 +294,7 @@ def _describe(error: BaseException) -> str:
     where = _file_in_traceback(error)
     if isinstance(error, OSError) and error.filename:
         hints = {
-            PermissionError: "check its permissions, or write somewhere else (--out)",
+            PermissionError: "check its permissions, or write somewhere else",
             FileExistsError: "a file is in the way where a folder is needed: remove it or choose another --out",
             NotADirectoryError: "a file is in the way where a folder is needed: choose another --out",
             IsADirectoryError: "this is a folder where a file is expected",
@@ -318,6 +318,21 @@ def _describe(error: BaseException) -> str:
     return message
 
 
+def _check_json_path(args: argparse.Namespace) -> None:
+    """Refuse a ``--json`` file that cannot be written before the work, not after it."""
+    path = getattr(args, "json", None)
+    if not path:
+        return
+    target = os.path.abspath(os.fspath(path))
+    if os.path.isdir(target):
+        raise IsADirectoryError(21, "--json names a folder; give a file name", target)
+    folder = os.path.dirname(target)
+    while not os.path.isdir(folder) and os.path.dirname(folder) != folder:
+        folder = os.path.dirname(folder)  # the folders write_json would create start at the first that exists
+    if not os.access(folder, os.W_OK):
+        raise PermissionError(13, f"--json {path}: its folder is not writable", folder)
+
+
 def _check_device(args: argparse.Namespace) -> None:
     """Refuse an unusable ``--device`` before any data is loaded."""
     device = getattr(args, "device", None)
@@ -339,6 +354,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser(command).parse_args(["--debug", *rest] if debug else rest)
     try:
         _check_device(args)
+        _check_json_path(args)
         return int(args.func(args) or 0)
     except KeyboardInterrupt:
         if debug:

@@ -184,6 +184,7 @@ class _Steps:
     (all of them, less those only another step reads: :data:`STEP_ONLY_OPTIONS`)."""
 
     def __init__(self, out: Path, config: QuickstartConfig) -> None:
+        self.out = out
         self.folder = out / "steps"
         self.folder.mkdir(parents=True, exist_ok=True)
         self.config = config.to_dict()
@@ -208,7 +209,7 @@ class _Steps:
             if saved.get("key") == key:
                 print(f"{label}: done before, reused ({path})", flush=True)
                 self.timings[name] = float(saved.get("seconds", 0.0))
-                return saved["result"]
+                return _located(saved["result"], self.out)
         print(f"{label} ...", flush=True)
         started = time.perf_counter()
         try:
@@ -225,9 +226,39 @@ class _Steps:
                 f"to start over ({error})") from error
         seconds = time.perf_counter() - started
         self.timings[name] = seconds
-        write_json(path, {"key": key, "seconds": seconds, "result": result})
+        write_json(path, {"key": key, "seconds": seconds, "result": _portable(result, self.out)})
         print(f"{label}: {seconds:.1f} s", flush=True)
         return result
+
+
+#: How a step's saved result names a file of the job folder: relative to it, so that a copied
+#: or moved job folder reuses its own files (not the ones where it was made).
+_JOB = "$JOB/"
+
+
+def _portable(value: Any, out: Path) -> Any:
+    """``value`` with every path inside the job folder ``out`` written as ``$JOB/...``."""
+    if isinstance(value, dict):
+        return {k: _portable(v, out) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_portable(v, out) for v in value]
+    if isinstance(value, str) and os.sep in value and Path(value).exists():  # a file the step made, not text
+        try:
+            return _JOB + Path(value).resolve().relative_to(out.resolve()).as_posix()
+        except (ValueError, OSError):
+            return value
+    return value
+
+
+def _located(value: Any, out: Path) -> Any:
+    """The inverse of :func:`_portable`, for the job folder where it is now."""
+    if isinstance(value, dict):
+        return {k: _located(v, out) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_located(v, out) for v in value]
+    if isinstance(value, str) and value.startswith(_JOB):
+        return str(out / value[len(_JOB):])
+    return value
 
 
 def _changed_options(before: dict[str, Any], now: dict[str, Any]) -> str:

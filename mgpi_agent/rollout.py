@@ -420,6 +420,10 @@ def compare(
         ``{"learned": stats, "expert": stats, "distance": stats_distance, "video": path}``.
     """
     kwargs = dict(env_kwargs or {})
+    if video is not None:
+        from social_party_env.video import check_video_path
+
+        check_video_path(video)  # before the rollouts, not after them
     if isinstance(checkpoint, MGpiPolicy):
         policy, source = checkpoint, "policy"
         if policy.scenario is None and "scenario" not in kwargs:
@@ -429,6 +433,9 @@ def compare(
     else:
         run = load_run(checkpoint, map_location=device)
         kwargs.setdefault("scenario", run.spec.scenario)
+        if kwargs["scenario"] != run.spec.scenario:
+            raise ValueError(f"{checkpoint} imitated the {run.spec.scenario} scenario, not {kwargs['scenario']}: "
+                             "roll it out in its own scenario (leave --scenario out)")
         layout = ObservationLayout(kwargs.get("n_neighbours", run.n_neighbours), kwargs.get("history", run.history),
                                    run.model_config.n_actions)
         policy = MGpiPolicy(run.model, layout, device=device, sample=sample, seed=seed, scenario=run.spec.scenario,

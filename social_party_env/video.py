@@ -32,6 +32,24 @@ def _check_frames(frames: Sequence[np.ndarray]) -> np.ndarray:
     return stack[..., :3]
 
 
+def check_video_path(path: str | os.PathLike[str]) -> Path:
+    """``path`` if :func:`save_video` can write it (``.gif``, or ``.mp4`` with imageio-ffmpeg), else
+    the error it would raise: callers check before the minutes of rendering, not after."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in (".gif", ".mp4"):
+        raise ValueError(
+            f"save_video: unsupported video type {path.suffix!r} for {path}: use .gif or .mp4"
+        )
+    if suffix == ".mp4" and importlib.util.find_spec("imageio_ffmpeg") is None:
+        raise ModuleNotFoundError(
+            f"save_video: writing {path.name} needs the imageio-ffmpeg package, which is not installed: "
+            "`pip install 'social-party[video]'` (or `pip install imageio-ffmpeg`), or save a .gif instead",
+            name="imageio_ffmpeg",
+        )
+    return path
+
+
 def save_video(frames: Sequence[np.ndarray], path: str | os.PathLike[str], fps: int = 5) -> Path:
     """Write ``frames`` to ``path`` as a GIF (``.gif``) or MP4 (``.mp4``), atomically.
 
@@ -45,20 +63,10 @@ def save_video(frames: Sequence[np.ndarray], path: str | os.PathLike[str], fps: 
     """
     import imageio.v2 as imageio
 
-    path = Path(path)
+    path = check_video_path(path)
     suffix = path.suffix.lower()
-    if suffix not in (".gif", ".mp4"):
-        raise ValueError(
-            f"save_video: unsupported video type {path.suffix!r} for {path}: use .gif or .mp4"
-        )
     if fps < 1:
         raise ValueError(f"save_video: fps must be at least 1, got {fps}")
-    if suffix == ".mp4" and importlib.util.find_spec("imageio_ffmpeg") is None:
-        raise ModuleNotFoundError(
-            f"save_video: writing {path.name} needs the imageio-ffmpeg package, which is not installed: "
-            "`pip install 'social-party[video]'` (or `pip install imageio-ffmpeg`), or save a .gif instead",
-            name="imageio_ffmpeg",
-        )
     stack = _check_frames(frames)
     with atomic_path(path) as temp:
         if suffix == ".gif":

@@ -216,7 +216,7 @@ def test_wrong_scenario_checkpoint_is_a_clear_error(tmp_path: Path, capsys: pyte
     code = main(["rollout", "--checkpoint", str(path), "--scenario", "static", "--episodes", "1",
                  "--steps", "5", "--no-progress"])
     assert code == 2
-    assert "A=7" in capsys.readouterr().err
+    assert "imitated the dynamic scenario, not static" in capsys.readouterr().err  # before any rollout
 
 
 def test_run_tiny_writes_the_report(tmp_path: Path) -> None:
@@ -242,6 +242,16 @@ def test_run_tiny_writes_the_report(tmp_path: Path) -> None:
     # a second run reuses every finished step
     assert main(["run", "--tiny", "--out", str(out), "--no-progress"]) == 0
     assert json.loads((out / "report.json").read_text())["mgpi"] == payload["mgpi"]
+    # a copied job folder reuses its own steps and names its own files, not the original's
+    import shutil
+
+    copy = tmp_path / "copied"
+    shutil.copytree(out, copy)
+    shutil.rmtree(out)
+    assert main(["run", "--tiny", "--out", str(copy), "--no-progress"]) == 0
+    moved = (copy / "report.json").read_text()
+    assert str(out) not in moved and json.loads(moved)["closed_loop"] == payload["closed_loop"]
+    assert Path(json.loads(moved)["dagger"]["checkpoint"]).is_file()
 
 
 def test_run_with_other_rollout_options_rolls_out_again_and_nothing_else(tmp_path: Path,
