@@ -374,3 +374,78 @@ def test_groups_commands_start_without_torch_or_sklearn(tmp_path: Path) -> None:
             "print(sorted(m for m in ('torch', 'sklearn') if m in sys.modules))")
     result = subprocess.run([sys.executable, "-c", code, str(scene)], capture_output=True, text=True, check=True)
     assert result.stdout.strip().splitlines()[-1] == "[]"
+
+
+def test_reader_messages_and_blank_lines(tmp_path: Path) -> None:
+    """The CSV reader's refusals name the file, what is missing and what was found; a blank line
+    in the middle of a file is skipped, not the end of it."""
+    from mgpi_agent.groups.frames import _read_rows
+
+    path = tmp_path / "people.csv"
+    path.write_text("frame,id,y\n0,1,0\n")
+    with pytest.raises(ValueError, match=r"people\.csv: the header must name frame, id, x, y \(missing x; found "
+                                         r"\['frame', 'id', 'y'\]\)"):
+        _read_rows(path, ("frame", "id", "x", "y"))
+    path.write_text("")
+    with pytest.raises(ValueError, match=r"missing frame, id; found no header"):
+        _read_rows(path, ("frame", "id"))
+    path.write_text("\ufeffFRAME,Id\n0,1\n\n1,2\n")
+    assert [row for _, row in _read_rows(path, ("frame", "id"))] == [{"frame": "0", "id": "1"},
+                                                                     {"frame": "1", "id": "2"}]
+    with pytest.raises(FileNotFoundError, match="nothing.csv: file not found"):
+        _read_rows(tmp_path / "nothing.csv", ("frame",))
+    groups = tmp_path / "groups.csv"
+    groups.write_text("frame,group,id\n0,a,\n")
+    from mgpi_agent.groups.frames import _groups
+
+    with pytest.raises(ValueError, match=r"groups\.csv, line 2: frame, group and id must not be empty"):
+        _groups(groups)
+    groups.write_text("frame,group,id\n0,,1\n")
+    with pytest.raises(ValueError, match="line 2: frame, group and id must not be empty"):
+        _groups(groups)
+    groups.write_text("frame,group,id\n3,,\n")
+    assert _groups(groups) == {"3": {}}
+
+
+def test_one_annotated_frame_of_four(tmp_path: Path) -> None:
+    folder = _csv_folder(tmp_path / "one", "frame,id,x,y,orientation\n" + PAIRS, "frame,group,id\n2,a,1\n2,a,2\n")
+    frames, note = load_annotated(folder)
+    assert len(frames) == 1 and frames[0].truth == [["1", "2"]]
+    assert "3 of 4 frames of people.csv have no row in groups.csv (first: '0')" in note
+    assert frames[0].positions.dtype == np.float64 and frames[0].positions.shape == (4, 2)
+
+
+def test_notes_on_angles_and_mixed_units_at_their_bounds() -> None:
+    from mgpi_agent.groups.frames import Frame, degrees_note, mixed_units_note
+
+    turn = 2 * np.pi
+    assert degrees_note([np.array([turn + 0.01, 0.0, 0.0, 0.0])]) != ""  # a quarter beyond one turn
+    assert degrees_note([np.array([turn + 0.01, 0.0, 0.0, 0.0, 0.0])]) == ""  # a fifth
+    assert degrees_note([np.array([turn, turn, turn, turn])]) == ""  # exactly one turn is radians
+    assert degrees_note([np.array([])]) == "" and degrees_note([]) == ""
+    assert "reach 200" in degrees_note([np.array([200.0, 10.0])])
+    pair = np.array([[0.0, 0.0], [0.8, 0.0], [0.0, 0.9]])
+
+    def frame(scale: float) -> Frame:
+        return Frame(pair * scale, np.zeros(3), np.arange(3), [])
+
+    assert mixed_units_note([frame(1.0), frame(1.0), frame(20.0)]) == ""  # 20 times: not yet other units
+    note = mixed_units_note([frame(1.0), frame(1.0), frame(100.0), frame(100.0)])
+    assert "people stand 100 times farther apart in some frames than in others" in note
+    assert "(2 of 4 frames)" in note
+    assert mixed_units_note([frame(1.0)]) == ""
+
+
+def test_read_recording_orders_names_and_reads_units(tmp_path: Path) -> None:
+    from mgpi_agent.groups.frames import read_recording
+
+    folder = tmp_path / "rec"
+    folder.mkdir()
+    (folder / "people.csv").write_text("frame,id,x,y,orientation\nt10,1,80,0,0\nt10,2,,0,0\nt9,1,0,0,0\n"
+                                       "t9,2,80,0,3.1\n")
+    keys, frames, note = read_recording(folder, scale=100.0)
+    assert keys == ["t9", "t10"] and [len(f.person_ids) for f in frames] == [2, 1]
+    assert np.allclose(frames[0].positions, [[0.0, 0.0], [0.8, 0.0]]) and frames[1].truth == []
+    assert note.startswith("rec: 1 rows in 1 frames have no position or orientation")
+    with pytest.raises(FileNotFoundError, match="no people.csv"):
+        read_recording(tmp_path)

@@ -714,18 +714,32 @@ def test_state_helpers_edge_cases() -> None:
     assert world.home_gazes.dtype == np.float64
 
 
-@pytest.mark.parametrize("field, value, error", [
-    ("look_offset_m", -1.0, ValueError), ("distraction_onset_steps", 0, ValueError),
-    ("distraction_onset_steps", 2.5, TypeError), ("min_group_to_leave", -3, ValueError),
-    ("join_distance_m", 0.0, ValueError), ("look_ahead_m", -1.0, ValueError),
-    ("arrive_distance_m", -1.0, ValueError), ("min_join_radius_m", -1.0, ValueError),
-    ("lone_join_distance_m", 0.0, ValueError), ("distraction_distance_m", 0.0, ValueError),
-    ("walk_speed_m", 100.0, ValueError), ("speak_steps", "10", TypeError),
-    ("p_move", float("nan"), ValueError), ("gaze_shift", 0.0, ValueError), ("rules", 3, TypeError),
+@pytest.mark.parametrize("field, value, error, message", [
+    ("look_offset_m", -1.0, ValueError, "must be in [0, inf), got -1.0"),
+    ("distraction_onset_steps", 0, ValueError, "must be in [1, inf), got 0"),
+    ("distraction_onset_steps", 2.5, TypeError, "must be a whole number, got 2.5 (float)"),
+    ("min_group_to_leave", -3, ValueError, "must be in [1, inf), got -3"),
+    ("join_distance_m", 0.0, ValueError, "must be in (0, inf), got 0.0"),
+    ("look_ahead_m", -1.0, ValueError, "must be in (0, inf)"),
+    ("arrive_distance_m", -1.0, ValueError, "must be in (0, inf)"),
+    ("min_join_radius_m", -1.0, ValueError, "must be in [0, inf)"),
+    ("lone_join_distance_m", 0.0, ValueError, "must be in (0, inf)"),
+    ("distraction_distance_m", 0.0, ValueError, "must be in (0, inf)"),
+    ("walk_speed_m", 100.0, ValueError, "must be in (0, 1], got 100.0"),
+    ("speak_steps", "10", TypeError, "must be a number, got '10' (str)"),
+    ("p_move", float("nan"), ValueError, "must be a number, got NaN"),
+    ("p_move", 1.5, ValueError, "must be in [0, 1], got 1.5"),
+    ("gaze_shift", 0.0, ValueError, "must be in (0, 1], got 0.0"),
+    ("rules", 3, TypeError, "must be a string"),
 ])
-def test_world_params_refuse_values_the_rules_cannot_run(field: str, value: object, error: type) -> None:
-    """A value no rule can use is refused when WorldParams is built, naming the field (not deep in
-    NumPy at the first hand-over); whole-number fields take NumPy integers, numbers take NumPy floats."""
-    with pytest.raises(error, match=f"WorldParams.{field}" if field != "rules" else "rules"):
+def test_world_params_refuse_values_the_rules_cannot_run(field: str, value: object, error: type, message: str) -> None:
+    """A value no rule can use is refused when WorldParams is built, naming the field and the
+    range (not deep in NumPy at the first hand-over); whole-number fields take NumPy integers,
+    numbers take NumPy floats, and the bounds themselves are in range where the range says so."""
+    import re
+
+    with pytest.raises(error, match=re.escape(f"WorldParams.{field} {message}")):
         WorldParams(**{field: value})
+    WorldParams(p_move=0.0, p_distract=1.0, look_offset_m=0.0, min_join_radius_m=0.0, walk_speed_m=1.0,
+                gaze_shift=1.0, distraction_onset_steps=1, min_group_to_leave=1, observable_steps=1)
     WorldParams(distraction_onset_steps=np.int64(3), look_offset_m=np.float32(0.25), walk_speed_m=None)
