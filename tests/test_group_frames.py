@@ -449,3 +449,22 @@ def test_read_recording_orders_names_and_reads_units(tmp_path: Path) -> None:
     assert note.startswith("rec: 1 rows in 1 frames have no position or orientation")
     with pytest.raises(FileNotFoundError, match="no people.csv"):
         read_recording(tmp_path)
+
+
+def test_defaults_read_metres_and_orientation_reaches_every_reader(tmp_path: Path) -> None:
+    """With no scale the files are metres (load_annotated, read_recording); --orientation reaches
+    the .mat reader through load_annotated and the converter; a CSV frame of one person is counted."""
+    from mgpi_agent.groups.frames import read_recording
+
+    rows = np.array([[1, 0, 0, 0.5, 1.5], [2, 1, 0, 2.5, 3.0]])
+    mat = write_mat(tmp_path / "hb", [rows], [[[1, 2]]])
+    assert np.allclose(load_annotated(mat, orientation="body")[0][0].orientations, [1.5, 3.0])
+    _, groups = mat_to_csv(mat, tmp_path / "csv", orientation="body")
+    converted = read_csv_folder(tmp_path / "csv")
+    assert np.allclose(converted[0].orientations, [1.5, 3.0])
+    assert np.allclose(converted[0].positions, [[0.0, 0.0], [1.0, 0.0]])  # metres: the values as written
+    frames, note = load_annotated(_csv_folder(tmp_path / "single", "frame,id,x,y,orientation\n0,1,2.5,0,0\n"
+                                              "1,1,0,0,0\n1,2,0.8,0,3.1\n", "frame,group,id\n0,a,1\n1,a,1\n1,a,2\n"))
+    assert np.allclose(frames[0].positions, [[2.5, 0.0]]) and "1 of 2 frames have fewer than 2 people" in note
+    keys, recorded, _ = read_recording(tmp_path / "single")
+    assert keys == ["0", "1"] and np.allclose(recorded[1].positions, [[0.0, 0.0], [0.8, 0.0]])
