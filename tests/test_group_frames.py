@@ -468,3 +468,10 @@ def test_defaults_read_metres_and_orientation_reaches_every_reader(tmp_path: Pat
     assert np.allclose(frames[0].positions, [[2.5, 0.0]]) and "1 of 2 frames have fewer than 2 people" in note
     keys, recorded, _ = read_recording(tmp_path / "single")
     assert keys == ["0", "1"] and np.allclose(recorded[1].positions, [[0.0, 0.0], [0.8, 0.0]])
+
+
+def test_body_orientation_of_rows_that_hold_one_is_refused(tmp_path: Path) -> None:
+    mat = write_mat(tmp_path / "four", [FRAMES[0]], [GROUPS[0]])
+    with pytest.raises(ValueError, match="orientation 'body' asked for, but the rows"):
+        read_mat_folder(mat, 100.0, orientation="body")
+    assert len(read_mat_folder(mat, 100.0, orientation="head")[0]) == 1

@@ -267,6 +267,9 @@ def _feature_rows(
     ids = ids_f.astype(np.int64)
     if np.unique(ids).size != ids.size:
         raise ValueError(f"{where}: repeated person ids {ids.tolist()}")
+    if rows.shape[1] == 4 and orientation == "body":
+        raise ValueError(f"{where}: orientation 'body' asked for, but the rows [id, x, y, orientation] hold one "
+                         "orientation (5-column rows [id, x, y, head, body] hold both): leave --orientation out")
     column = 3 if rows.shape[1] == 4 else ORIENTATION_COLUMNS[orientation or "head"]
     raw = rows[:, [1, 2, column]]
     tracked = np.isfinite(raw).all(axis=1)  # the other orientation column may be NaN: it is not read
