@@ -132,6 +132,7 @@ class _Option:
     field: dataclasses.Field
     kind: Any  # the resolved type
     doc: str
+    owner: str  # the name of the dataclass the field belongs to
 
     @property
     def dest(self) -> str:
@@ -157,7 +158,7 @@ def _options(cls: type, exclude: frozenset[str], prefix: tuple[str, ...] = ()) -
         if dataclasses.is_dataclass(kind):
             yield from _options(kind, exclude, path)
         else:
-            yield _Option(path, item, kind, docs.get(item.name, ""))
+            yield _Option(path, item, kind, docs.get(item.name, ""), cls.__name__)
 
 
 def _value_at(config: Any, path: Sequence[str]) -> Any:
@@ -193,6 +194,22 @@ def _shown(value: Any) -> str:
     return "unset" if value is None else str(value)
 
 
+#: ``"TrainConfig.epochs" -> "--epochs"``: the options :func:`add_options` made, so that an
+#: error naming a config field can name the option too (:func:`with_flags`).
+_FLAGS: dict[str, str] = {}
+
+
+def with_flags(message: str) -> str:
+    """``message`` with each ``SomeConfig.field`` it names followed by its option, e.g.
+    ``TrainConfig.epochs (--epochs) must be ...``, for the options built in this process."""
+    def named(match: re.Match[str]) -> str:
+        flag = _FLAGS.get(match.group(0))
+        return f"{match.group(0)} ({flag})" if flag and not message[match.end():].startswith(f" ({flag})") \
+            else match.group(0)
+
+    return re.sub(r"\b[A-Z]\w*Config\.\w+\b", named, message)
+
+
 def add_options(parser: argparse.ArgumentParser, cls: type, defaults: Any,
                 exclude: Sequence[str] = (), required: Sequence[str] = ()) -> None:
     """Add an option per field of ``cls`` (nested dataclass fields too, by their own names).
@@ -203,6 +220,7 @@ def add_options(parser: argparse.ArgumentParser, cls: type, defaults: Any,
     ``required``: field paths that must be given here.
     """
     for option in _options(cls, frozenset(exclude)):
+        _FLAGS[f"{option.owner}.{option.path[-1]}"] = option.flags[-1]
         default = _value_at(defaults, option.path)
         help_text = _plain(option.doc).replace("%", "%%")
         must = bool(option.setting("required")) or option.dest in required

@@ -280,7 +280,7 @@ _MESSAGE_CHARS = 1200
 def describe_error(error: BaseException) -> str:
     """One line that says what is wrong and with which file or option (a message of several
     lines is joined into one, so that none of its details is lost)."""
-    text = _describe(error)
+    text = _cli.with_flags(_describe(error))
     lines = [line.strip() for line in text.splitlines() if line.strip()] or [type(error).__name__]
     joined = lines[0]
     for line in lines[1:]:

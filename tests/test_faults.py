@@ -359,3 +359,10 @@ def test_result_files_are_atomic_with_ordinary_permissions(tmp_path: Path) -> No
             raise RuntimeError("killed while writing")
     assert (tmp_path / "a.json").read_text() == "{}"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.json", "b.gif"]
+
+
+def test_errors_naming_a_config_field_name_its_option_too(capsys: pytest.CaptureFixture[str], tmp_path) -> None:
+    from mgpi_agent.cli import main
+
+    assert main(["dagger", "--demos", str(tmp_path), "--out", str(tmp_path / "d"), "--rounds", "-1"]) == 2
+    assert "DaggerConfig.rounds (--rounds) must be an integer >= 0, got -1" in capsys.readouterr().err
