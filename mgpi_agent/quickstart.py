@@ -199,7 +199,7 @@ class _Steps:
     ) -> dict[str, Any]:
         path = self.folder / f"{name}.json"
         key = {"config": self._options(name), "extra": extra_key}
-        label = f"[{index}/{len(STEPS)}] {name}"
+        label = f"[{index}/{len(STEPS)}] {_STEP_LABELS.get(name, name)}"
         saved: dict[str, Any] = {}
         if path.is_file():
             try:
@@ -230,6 +230,10 @@ class _Steps:
         print(f"{label}: {seconds:.1f} s", flush=True)
         return result
 
+
+#: Step names shown otherwise than their cache names (step 2 trains MGpi in two parts).
+_STEP_LABELS = {"train_early": "train, part 1 (MGpi after --baseline-epochs, as the baselines)",
+                "train": "train, part 2 (MGpi at its --epochs)"}
 
 #: How a step's saved result names a file of the job folder: relative to it, so that a copied
 #: or moved job folder reuses its own files (not the ones where it was made).
