@@ -475,3 +475,19 @@ def test_body_orientation_of_rows_that_hold_one_is_refused(tmp_path: Path) -> No
     with pytest.raises(ValueError, match="orientation 'body' asked for, but the rows"):
         read_mat_folder(mat, 100.0, orientation="body")
     assert len(read_mat_folder(mat, 100.0, orientation="head")[0]) == 1
+
+
+def test_scales_empty_ids_and_spacing_helpers(tmp_path: Path) -> None:
+    from mgpi_agent.groups.frames import median_nearest_neighbour, suggested_scale
+
+    folder = _csv_folder(tmp_path / "f", "frame,id,x,y,orientation\n" + PAIRS, "frame,group,id\n0,a,1\n0,a,2\n")
+    for bad in (0.0, -100.0, float("nan")):
+        with pytest.raises(ValueError, match="scale \\(units per metre\\) must be a positive number"):
+            load_annotated(folder, bad)
+    blank = _csv_folder(tmp_path / "blank", "frame,id,x,y,orientation\n0,,0,0,0\n", "frame,group,id\n0,a,1\n")
+    with pytest.raises(ValueError, match="line 2: frame and id must not be empty"):
+        load_annotated(blank)
+    assert median_nearest_neighbour(np.array([[1.0, 1.0], [1.6, 1.8]])) == pytest.approx(1.0)  # 0.6, 0.8 apart
+    assert median_nearest_neighbour(np.array([[0.0, 0.0], [3.0, 4.0], [3.0, 4.5]])) == pytest.approx(0.5)
+    assert median_nearest_neighbour(np.zeros((1, 2))) == 1.0
+    assert suggested_scale(80.0) == 100.0 and suggested_scale(0.0007) == 0.001 and suggested_scale(0.0, 5.0) == 5.0
