@@ -265,8 +265,10 @@ def test_run_with_other_rollout_options_rolls_out_again_and_nothing_else(tmp_pat
     assert sorted(first["closed_loop"]["layouts"]) == first["mgpi"]["test_layouts"]
     assert main(["run", "--tiny", "--out", str(out), "--no-progress", "--rollout-episodes", "1"]) == 0
     printed = capsys.readouterr().out
+    from mgpi_agent.quickstart import _STEP_LABELS
+
     for step in ("demos", "train_early", "train", "baselines", "dagger", "kpm_map", "groups"):
-        assert f"] {step}: done before, reused" in printed, step
+        assert f"] {_STEP_LABELS.get(step, step)}: done before, reused" in printed, step
     assert "] rollout: done before" not in printed
     second = json.loads((out / "report.json").read_text())
     assert second["closed_loop"]["episodes"] == 1
