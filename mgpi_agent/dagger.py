@@ -71,7 +71,7 @@ from mgpi_agent.policy import MGpiPolicy
 from mgpi_agent.recorder import record_episode
 from mgpi_agent.run import checkpoint_fingerprint, demo_fingerprint, load_run
 from mgpi_agent.train import model_config_of, train
-from social_party_env._io import write_json
+from social_party_env._io import folder_relative, write_json
 from social_party_env.core.params import WorldParams
 
 __all__ = ["DaggerConfig", "add_dagger", "beta", "dagger", "record_round", "round_seed"]
@@ -261,10 +261,8 @@ def _legacy_paths_match(saved: dict[str, Any], wanted: dict[str, Any]) -> bool:
 def _stored_path(path: str, out: Path) -> str:
     """A round's checkpoint as ``round.json`` keeps it: relative to the DAgger folder when it
     lies inside (a copied or moved folder then points into itself), else as given."""
-    try:
-        return Path(path).resolve().relative_to(out.resolve()).as_posix()
-    except ValueError:
-        return str(path)
+    relative = folder_relative(path, out)
+    return str(path) if relative is None else relative
 
 
 def _resolved_path(path: str, out: Path) -> str:

@@ -58,7 +58,7 @@ from mgpi_agent.quickstart_report import render_report
 from mgpi_agent.rollout import EXPERT, closed_loop, closed_loop_lines, rollout
 from mgpi_agent.run import load_run
 from mgpi_agent.train import train
-from social_party_env._io import write_json, write_text
+from social_party_env._io import folder_relative, write_json, write_text
 
 __all__ = ["PRESETS", "QuickstartConfig", "TINY", "add_run", "run_quickstart"]
 
@@ -247,10 +247,8 @@ def _portable(value: Any, out: Path) -> Any:
     if isinstance(value, list):
         return [_portable(v, out) for v in value]
     if isinstance(value, str) and os.sep in value and Path(value).exists():  # a file the step made, not text
-        try:
-            return _JOB + Path(value).resolve().relative_to(out.resolve()).as_posix()
-        except (ValueError, OSError):
-            return value
+        relative = folder_relative(value, out)
+        return value if relative is None else _JOB + relative
     return value
 
 

@@ -22,7 +22,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
 
-__all__ = ["FILE_MODE", "atomic_path", "atomic_write", "remove_stale_temporaries", "write_json", "write_text"]
+__all__ = ["FILE_MODE", "atomic_path", "atomic_write", "folder_relative", "remove_stale_temporaries", "write_json",
+           "write_text"]
 
 #: Permissions of every file written (owner read/write, everyone read).
 FILE_MODE = 0o644
@@ -116,3 +117,12 @@ def write_text(path: str | os.PathLike[str], text: str) -> Path:
 def write_json(path: str | os.PathLike[str], payload: Any) -> Path:
     """``payload`` as indented, key-sorted JSON to ``path`` through :func:`atomic_write`."""
     return write_text(path, json.dumps(payload, indent=2, sort_keys=True) + "\n")
+
+
+def folder_relative(path: str | os.PathLike[str], folder: str | os.PathLike[str]) -> str | None:
+    """``path`` relative to ``folder`` (POSIX separators) when it lies inside it, else ``None``:
+    how a folder's records name its own files, so that a copied or moved folder names its copies."""
+    try:
+        return Path(path).resolve().relative_to(Path(folder).resolve()).as_posix()
+    except (ValueError, OSError):
+        return None

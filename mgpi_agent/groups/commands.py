@@ -199,9 +199,9 @@ def run_detect(args: argparse.Namespace) -> int:
                              f"not to the scene file {args.scene}")
     positions, orientations, ids = read_scene(args.scene)
     if args.scale is not None:
-        from mgpi_agent.groups.frames import _check_scale
+        from mgpi_agent.groups.frames import check_scale
 
-        positions = positions / _check_scale(args.scale)
+        positions = positions / check_scale(args.scale)
     (scene,), args.scale = _in_metres([Frame(positions, orientations, np.asarray(ids, dtype=object), [])],
                                       args.scale, args.scene)
     (scene,) = _in_radians([scene], args.degrees, args.scene)

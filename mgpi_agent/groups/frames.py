@@ -183,7 +183,8 @@ class Frame:
 # --------------------------------------------------------------------------- MATLAB
 
 
-def _check_scale(scale: float) -> float:
+def check_scale(scale: float) -> float:
+    """``scale`` (units per metre) as a float, or a ``ValueError`` unless it is finite and > 0."""
     value = float(scale)
     if not (np.isfinite(value) and value > 0):
         raise ValueError(f"scale (units per metre) must be a positive number, got {scale!r}")
@@ -205,7 +206,7 @@ def read_mat_folder(
     """Frames of a ``.mat`` folder and a note on frames that are no layouts (or ``""``)."""
     from social_party_env.layouts import DatasetLayouts
 
-    source = DatasetLayouts(Path(path), scale=_check_scale(scale), orientation=orientation)
+    source = DatasetLayouts(Path(path), scale=check_scale(scale), orientation=orientation)
     return _frames_of_source(source, source.scale), source.describe_skipped()
 
 
@@ -362,7 +363,7 @@ def read_csv_folder(
 
 def _read_csv(folder: Path, scale: float, orientation: str | None,
               untracked: list[tuple[str, str]], notes: list[str] | None = None) -> list[Frame]:
-    scale = _check_scale(scale)
+    scale = check_scale(scale)
     people = _people(folder / PEOPLE_CSV, scale, orientation, untracked)
     groups = _groups(folder / GROUPS_CSV)
     notes = [] if notes is None else notes
@@ -433,7 +434,7 @@ def read_recording(
         raise FileNotFoundError(f"{folder}: no {PEOPLE_CSV} (a recording is a folder with {PEOPLE_CSV}: "
                                 "frame,id,x,y,orientation)")
     untracked: list[tuple[str, str]] = []
-    people = _people(folder / PEOPLE_CSV, _check_scale(scale), orientation, untracked)
+    people = _people(folder / PEOPLE_CSV, check_scale(scale), orientation, untracked)
     keys = _frame_order(list(people))
     note = _untracked_note(untracked)
     return keys, [_frame(people[key], {}) for key in keys], f"{folder.name}: {note}" if note else ""
