@@ -231,7 +231,7 @@ def test_a_copied_folder_is_the_same_run_and_trains_from_its_own_rounds(
         tiny_demos: Path, bc_checkpoint: str, tmp_path: Path) -> None:
     """DAgger's identity is its data's and weights' fingerprints, not the paths as typed, and
     round.json keeps round checkpoints relative to the folder: a copy extended by a round trains
-    from the copy's last round (the original may be gone), and bit for bit as the original would."""
+    from the copy's last round (not the original's), and bit for bit as the original would."""
     import shutil
 
     one = DaggerConfig(train=TINY, rounds=1, steps=25, round_epochs=1)
@@ -244,8 +244,13 @@ def test_a_copied_folder_is_the_same_run_and_trains_from_its_own_rounds(
     shutil.copytree(original, copy)
     shutil.copytree(tiny_demos, tmp_path / "demos_copy")
     reference = dagger(two, tiny_demos, original, initial_checkpoint=bc_checkpoint)
-    shutil.rmtree(original)
+    # the original's round 1 now holds other weights: a copy that still read the original's
+    # files would train its round 2 from them, and differ from the reference
+    shutil.copyfile(bc_checkpoint, original / "round_01" / "run" / "checkpoint.pt")
+    round_one = copy / "round_01" / "run" / "checkpoint.pt"
+    written = round_one.stat().st_mtime_ns
     grown = dagger(two, tmp_path / "demos_copy", copy, initial_checkpoint=bc_checkpoint)  # other paths, same data
+    assert round_one.stat().st_mtime_ns == written  # the copy's round 1 reused, not trained again
     assert Path(grown[2]["checkpoint"]).resolve().is_relative_to(copy.resolve())
     assert grown[2]["test"] == reference[2]["test"]
 

@@ -55,8 +55,9 @@ ORIENTATIONS = ("head", "body")
 
 #: The typical spacing (:func:`typical_spacing`) of people in metres outside of which a
 #: recording is unlikely to be in the units it was read in: conversation partners stand 0.45
-#: to 1.2 m apart (Hall's personal distance). Measured: the public sets 0.68 to 0.74 m,
-#: procedural scenes 0.61 m; feet read as metres give about 2.2, inches read as centimetres 0.26.
+#: to 1.2 m apart (Hall's personal distance). Measured (tools/typical_spacing.py): the public
+#: sets 0.66 to 0.74 m, procedural scenes 0.61 to 0.62 m; so feet read as metres give about 2.2,
+#: inches read as centimetres about 0.26.
 PLAUSIBLE_SPACING_M = (0.3, 1.5)
 #: The spacing a guessed power of ten of units puts nearest (metres).
 TYPICAL_SPACING_M = 0.7
