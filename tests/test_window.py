@@ -7,6 +7,7 @@ import pytest
 
 from social_party_env import social_party_v0
 from social_party_env.core.observation import ObservationLayout, observe_flat, window_times
+from social_party_env.core import window as window_module
 from social_party_env.core.window import ObservationWindow
 
 
@@ -50,17 +51,23 @@ def test_the_envs_observations_are_observe_flat_of_their_history() -> None:
 
 
 @pytest.mark.parametrize("backend", ["numpy", "torch"])
-def test_the_window_is_observe_flat_of_the_last_steps(backend) -> None:
+@pytest.mark.parametrize("block_parties", [None, 2])
+def test_the_window_is_observe_flat_of_the_last_steps(backend, block_parties, monkeypatch) -> None:
     """Random steps of parties with absent slots, signed zeros and restarts of some parties
-    (their windows start again from their new first step): the window's observations are
-    ``observe_flat`` of the last H steps (clamped at each party's start), bit for bit."""
+    (their windows start again from their new first step), steps pushed and never observed,
+    more parties than slots, and the parties observed in blocks of 2 (the last one short) as
+    well as in one block: the window's observations are ``observe_flat`` of the last H steps
+    (clamped at each party's start), bit for bit."""
     xp = np if backend == "numpy" else pytest.importorskip("torch")
 
     def to(array):
         return array if backend == "numpy" else xp.from_numpy(np.ascontiguousarray(array))
 
     rng = np.random.default_rng(3)
-    B, N, H, A = 5, 7, 4, 6
+    B, N, H, A = 9, 7, 4, 6
+    if block_parties is not None:
+        elements = block_parties * N * N * H
+        monkeypatch.setattr(window_module, "WINDOW_BLOCK_ELEMENTS", {"numpy": elements, "cpu": elements})
     layout = ObservationLayout(4, H, A)
     present = rng.random((B, N)) < 0.8
     present[0] = True  # one full party, one nearly empty
@@ -89,6 +96,8 @@ def test_the_window_is_observe_flat_of_the_last_steps(backend) -> None:
             window.start(to(parties), *(to(part[parties]) for part in restart))
             for b in parties.tolist():
                 history[b] = [tuple(part[b] for part in restart)]
+        if step % 5 == 1:
+            continue  # a step pushed and never observed: the next push must still write it
         got = _as_numpy(window.observe(to(present)))
         for b in range(B):
             times = window_times(np.array([len(history[b]) - 1]), H)[0]

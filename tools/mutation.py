@@ -76,6 +76,8 @@ MODULES: dict[str, tuple[str, tuple[str, ...], tuple[str, ...] | None]] = {
     "gcff": ("mgpi_agent/groups/gcff.py", ("tests/test_group_gcff.py",), None),
     "frames": ("mgpi_agent/groups/frames.py", ("tests/test_group_frames.py",), None),
     "params": ("social_party_env/core/params.py", ("tests/test_rules_paper.py",), None),
+    "window": ("social_party_env/core/window.py", ("tests/test_window.py",), None),
+    "vector": ("social_party_env/vector.py", ("tests/test_vector_env.py", "tests/test_window.py"), None),
 }
 # extra pytest arguments per module: the networks' training tests take seconds per mutant
 # and test nothing the per-neighbour reference tests miss
