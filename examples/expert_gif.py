@@ -13,15 +13,30 @@ from pathlib import Path
 
 from social_party_env import social_party_v0
 from social_party_env.rendering import save_video
+from social_party_env.video import check_video_path
+
+
+def _positive(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return value
+
+
+def _video_path(text: str) -> Path:
+    try:
+        return check_video_path(text)  # before the rendering, not after it
+    except (ValueError, ModuleNotFoundError) as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
 
 
 def main(argv: list[str] | None = None) -> Path:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--scenario", default="dynamic", choices=["static", "dynamic"])
     parser.add_argument("--layouts", default="procedural", help="layout source (name or folder)")
-    parser.add_argument("--steps", type=int, default=120, help="steps to record")
+    parser.add_argument("--steps", type=_positive, default=120, help="steps to record")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", type=Path, default=Path("outputs/expert.gif"), help=".gif or .mp4")
+    parser.add_argument("--out", type=_video_path, default=Path("outputs/expert.gif"), help=".gif or .mp4")
     args = parser.parse_args(argv)
 
     env = social_party_v0.parallel_env(
@@ -42,4 +57,7 @@ def main(argv: list[str] | None = None) -> Path:
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except (ValueError, TypeError, OSError) as error:  # a bad --layouts: one line, not a traceback
+        raise SystemExit(f"error: {error}") from None

@@ -50,4 +50,7 @@ def main(argv: list[str] | None = None) -> float:
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except (ValueError, TypeError, OSError) as error:  # a bad --layouts: one line, not a traceback
+        raise SystemExit(f"error: {error}") from None

@@ -64,19 +64,26 @@ def evaluate(policy: Policy, scenario: str, seeds: Sequence[int], history: int, 
     return mean_expert_reward(policy, seeds, scenario=scenario, history=history, max_cycles=max_cycles)
 
 
+def _positive(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return value
+
+
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--timesteps", type=int, default=200_000,
+    parser.add_argument("--timesteps", type=_positive, default=200_000,
                         help="agent-steps of training (party steps x 14 slots, padded ones included)")
     parser.add_argument("--scenario", choices=("static", "dynamic"), default="static")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("outputs/torchrl_ppo"))
-    parser.add_argument("--n-envs", type=int, default=4, help="parties stepped as one batch")
-    parser.add_argument("--history", type=int, default=15, help="H, steps of history observed")
-    parser.add_argument("--max-cycles", type=int, default=200, help="steps per episode")
-    parser.add_argument("--frames-per-batch", type=int, default=600,
+    parser.add_argument("--n-envs", type=_positive, default=4, help="parties stepped as one batch")
+    parser.add_argument("--history", type=_positive, default=15, help="H, steps of history observed")
+    parser.add_argument("--max-cycles", type=_positive, default=200, help="steps per episode")
+    parser.add_argument("--frames-per-batch", type=_positive, default=600,
                         help="party steps per PPO batch (all parties together; a multiple of --n-envs)")
-    parser.add_argument("--eval-episodes", type=int, default=8)
+    parser.add_argument("--eval-episodes", type=_positive, default=8)
     parser.add_argument("--device", default="cpu", help="where the env's observations and the networks live")
     parser.add_argument("--tiny", action="store_true", help="a handful of steps (tests)")
     args = parser.parse_args(argv)

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from social_party_env.core.actions import SCENARIO_ACTIONS, Action
+from social_party_env.core.world import visible_world
 
 if TYPE_CHECKING:
     from social_party_env.core.world import World
@@ -240,7 +241,9 @@ class FrameRenderer:
     def render(
         self, world: World, *, bounds: Bounds | None = None, title: str | None = None
     ) -> np.ndarray:
-        """The frame of ``world`` as an ``(size_px, size_px, 3)`` uint8 array."""
+        """The frame of ``world`` as an ``(size_px, size_px, 3)`` uint8 array (its people: the
+        invisible partners of the paper's rules are never drawn, whichever world is given)."""
+        world = visible_world(world)
         if title is not None:
             self.set_title(title)
         positions = np.asarray(world.positions, dtype=np.float64)
@@ -535,6 +538,7 @@ def render_frame(
     if renderer is None:
         renderer = _CACHE[key] = FrameRenderer(scenario, size_px=size_px)
     renderer.set_title(title)
+    world = visible_world(world)  # the view fits the people, not the invisible partners
     if bounds is None:  # fit this world; unchanged bounds keep the cached background
         bounds = episode_bounds(world.positions, renderer.margin_m)
     return renderer.render(world, bounds=bounds).copy()

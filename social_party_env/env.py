@@ -93,6 +93,7 @@ class SocialPartyEnv(ParallelEnv):
         self.rules = params.rules
         self.params = params
         self.layout_source = make_layout_source(layouts, data_dir=data_dir)
+        check_layout_source(self.layout_source)
         self.n_neighbours = int(n_neighbours)
         self.history = int(history)
         self.max_cycles = int(max_cycles)
@@ -135,7 +136,7 @@ class SocialPartyEnv(ParallelEnv):
         index = choose_layout(self.layout_source, self._layout_rng, options)
         self.layout_index = index
         self.layout = self.layout_source[index]
-        _check_layout_span(self.layout)
+        check_layout(self.layout, self.layout_source)
         self.world = world_rules.initial(self.layout, self.params, self._world_rng)
         n = self.world.n_people
         self.agents = self.possible_agents[:n]
@@ -343,12 +344,50 @@ def _check_seed(seed: Any) -> int:
     return int(seed)
 
 
-def _check_layout_span(layout: Any) -> None:
-    """A clear error for a layout the observation Box cannot hold (e.g. millimetres read as metres)."""
+def check_layout_source(source: Any) -> None:
+    """A clear error, when the env is built, for a source no episode can start from: no
+    layouts, a ``max_agents`` below 1, and, for the sources that hold their layouts (a list
+    of layouts, a data-set folder, several of them), any layout :func:`check_layout`
+    refuses, all counted at once (rather than one at a time, when a reset happens to draw
+    it). Procedural scenes are sound by construction; a user's own :class:`LayoutSource`
+    is checked layout by layout as its layouts are drawn."""
+    from social_party_env.layouts import ConcatLayouts, DatasetLayouts, InMemoryLayouts
+
+    name = getattr(source, "name", type(source).__name__)
+    if len(source) < 1:
+        skipped = source.describe_skipped() if isinstance(source, DatasetLayouts) else ""
+        raise ValueError(f"layout source {name!r} has no layouts" + (f" ({skipped})" if skipped else ""))
+    max_agents = source.max_agents
+    if isinstance(max_agents, bool) or not isinstance(max_agents, Integral) or max_agents < 1:
+        raise ValueError(f"layout source {name!r}: max_agents must be a positive integer "
+                         f"(the most people in any of its layouts), got {max_agents!r}")
+    parts = source.sources if isinstance(source, ConcatLayouts) else (source,)
+    if not all(isinstance(part, DatasetLayouts | InMemoryLayouts) for part in parts):
+        return
+    errors = []
+    for index in range(len(source)):
+        try:
+            check_layout(source[index], source)
+        except ValueError as error:
+            errors.append(str(error))
+    if errors:
+        more = f" ({len(errors)} of its {len(source)} layouts are refused; the first:)" if len(errors) > 1 else ""
+        raise ValueError(f"layout source {name!r}{more} {errors[0]}")
+
+
+def check_layout(layout: Any, source: Any) -> None:
+    """A clear error for a layout the env cannot run: more people than ``source.max_agents``
+    (the env's agents), or a span the observation Box cannot hold (e.g. millimetres read as
+    metres)."""
+    where = f"layout {layout.source}[{layout.index}]"
+    if layout.n_agents > source.max_agents:
+        raise ValueError(f"{where} has {layout.n_agents} people, but its source "
+                         f"{getattr(source, 'name', type(source).__name__)!r} says max_agents = "
+                         f"{source.max_agents} (the env's number of agents): max_agents must bound "
+                         "every layout's people")
     positions = np.asarray(layout.positions, dtype=np.float64)
     offsets = positions[:, None, :] - positions[None, :, :]
     span = float(np.sqrt((offsets**2).sum(axis=-1).max()))
-    where = f"layout {layout.source}[{layout.index}]"
     if span > MAX_LAYOUT_SPAN_M:
         raise ValueError(
             f"{where} spans {span:,.1f} m (its two farthest people), more than the "
@@ -411,11 +450,10 @@ def _observation_space(layout: ObservationLayout, observation_format: str) -> sp
         "mask": (0.0, 1.0),
     }
     if observation_format == "dict":
+        # pairs, not a dict: Gymnasium sorts a dict's keys, and the flat layout's order (that of
+        # ``spaces.flatten`` and ``observation_layout.split``) is ``layout.slices``'
         return spaces.Dict(
-            {
-                name: spaces.Box(low, high, shape=layout.shapes[name], dtype=np.float32)
-                for name, (low, high) in bounds.items()
-            }
+            [(name, spaces.Box(*bounds[name], shape=layout.shapes[name], dtype=np.float32)) for name in layout.slices]
         )
     low = np.empty(layout.size, dtype=np.float32)
     high = np.empty(layout.size, dtype=np.float32)

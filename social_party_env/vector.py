@@ -43,8 +43,8 @@ from social_party_env.core.window import ObservationWindow
 from social_party_env.env import (
     SocialPartyEnv,
     _check_int,
-    _check_layout_span,
     _check_seed,
+    check_layout,
     check_reset_options,
     choose_layout,
     party_generators,
@@ -185,7 +185,7 @@ class SocialPartyVectorEnv:
         layout_rng, world_rng, _ = self._generators[b]
         index = choose_layout(self.layout_source, layout_rng, options)
         layout = self.layout_source[index]
-        _check_layout_span(layout)
+        check_layout(layout, self.layout_source)
         self.layout_indices[b] = index
         return world_rules.initial(layout, self.params, world_rng)
 

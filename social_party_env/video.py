@@ -27,9 +27,28 @@ def _check_frames(frames: Sequence[np.ndarray]) -> np.ndarray:
         raise ValueError(
             f"save_video: frames must be (H, W, 3) or (H, W, 4), got {stack.shape[1:]}"
         )
-    if stack.dtype != np.uint8:
-        stack = np.clip(stack, 0, 255).astype(np.uint8)
-    return stack[..., :3]
+    return _as_uint8(stack)[..., :3]
+
+
+def _as_uint8(stack: np.ndarray) -> np.ndarray:
+    """Frames as uint8: floats are read as matplotlib reads them, 0 to 1, and whole numbers as
+    0 to 255; anything else is refused (clipping floats in [0, 1] to 0..255 wrote black videos)."""
+    if stack.dtype == np.uint8:
+        return stack
+    if stack.dtype.kind in "iu":
+        low, high = int(stack.min()), int(stack.max())
+        if low < 0 or high > 255:
+            raise ValueError(f"save_video: integer frames must lie in 0..255, got values {low}..{high}")
+        return stack.astype(np.uint8)
+    if stack.dtype.kind == "f":
+        if not np.isfinite(stack).all():
+            raise ValueError("save_video: frames hold NaN or inf")
+        low, high = float(stack.min()), float(stack.max())
+        if low < 0.0 or high > 1.0:
+            raise ValueError(f"save_video: float frames are read as 0 to 1 (as matplotlib draws them), got "
+                             f"values {low:g} to {high:g}: divide by 255, or pass uint8 frames")
+        return np.round(stack * 255.0).astype(np.uint8)
+    raise TypeError(f"save_video: frames must be uint8, whole numbers or floats in [0, 1], got dtype {stack.dtype}")
 
 
 def check_video_path(path: str | os.PathLike[str]) -> Path:

@@ -316,3 +316,18 @@ def test_vector_env_flags_cover_absent_slots_and_mistakes_are_named() -> None:
     vector.close()
     with pytest.raises(RuntimeError, match="after close"):
         vector.step(info["expert_action"])
+
+
+def test_the_dict_space_flattens_to_the_flat_observation() -> None:
+    """The Dict space keeps the flat layout's field order (Gymnasium sorts a plain dict's
+    keys, which put ``mask`` first), so ``spaces.flatten`` of a dict observation is the flat
+    observation and ``observation_layout.split`` labels its fields right."""
+    from gymnasium import spaces
+
+    dict_env = social_party_v0.parallel_env(observation_format="dict")
+    flat_env = social_party_v0.parallel_env()
+    dict_obs, _ = dict_env.reset(seed=3)
+    flat_obs, _ = flat_env.reset(seed=3)
+    agent = dict_env.agents[0]
+    assert list(dict_env.observation_space(agent).spaces) == list(dict_env.observation_layout.slices)
+    assert np.array_equal(spaces.flatten(dict_env.observation_space(agent), dict_obs[agent]), flat_obs[agent])

@@ -266,12 +266,32 @@ def test_position_bounds_are_realistic() -> None:
     assert all(env.observation_space(a).contains(o) for a, o in observations.items())
 
 
+class _Source:
+    """A user's own LayoutSource (not a list): its layouts are checked as they are drawn."""
+
+    name = "mine"
+
+    def __init__(self, layouts, max_agents=None):
+        self.layouts = layouts
+        self.max_agents = max(lay.n_agents for lay in layouts) if max_agents is None else max_agents
+
+    def __len__(self):
+        return len(self.layouts)
+
+    def __getitem__(self, index):
+        return self.layouts[index]
+
+
 def test_layout_in_millimetres_is_refused() -> None:
     people = np.array([[0.0, 0.0], [0.8, 0.1], [3.0, 2.5]])
     layout = Layout(people * 1000.0, np.zeros(3), np.array([0, 0, 1]), source="mm")
-    env = social_party_v0.parallel_env(layouts=[layout])
     with pytest.raises(ValueError, match=r"layout mm\[0\] spans 3,9\d\d\.\d m.*metres"):
-        env.reset(seed=0)
+        social_party_v0.parallel_env(layouts=[layout])  # a list: every layout checked when the env is built
+    env = social_party_v0.parallel_env(layouts=_Source([layout]))
+    with pytest.raises(ValueError, match=r"layout mm\[0\] spans 3,9\d\d\.\d m.*metres"):
+        env.reset(seed=0)  # a source of the user's own: when drawn
+    with pytest.raises(ValueError, match=r"layout mm\[0\] spans"):
+        social_party_v0.vector_env(2, layouts=_Source([layout])).reset(seed=0)
 
 
 def test_folder_in_millimetres_read_at_scale_one_fails_clearly(tmp_path: Path) -> None:
@@ -279,13 +299,48 @@ def test_folder_in_millimetres_read_at_scale_one_fails_clearly(tmp_path: Path) -
 
     frame = np.array([[1, 0.0, 0.0, 0.0], [2, 800.0, 0.0, np.pi], [3, 4000.0, 3000.0, 1.0]])
     folder = write_scene(tmp_path / "mm", [frame], [[[1, 2]]])
-    env = social_party_v0.parallel_env(layouts=str(folder))
     with pytest.raises(ValueError, match="scale=1000 for millimetres"):
-        env.reset(seed=0)
+        social_party_v0.parallel_env(layouts=str(folder))
     from social_party_env.layouts.datasets import DatasetLayouts
 
     metres = social_party_v0.parallel_env(layouts=DatasetLayouts(folder, scale=1000.0))
     metres.reset(seed=0)
+
+
+def test_a_folder_some_of_whose_frames_are_too_wide_is_refused_with_the_count(tmp_path: Path) -> None:
+    """A slightly wrong scale refuses some layouts only: the env says how many when it is
+    built, instead of failing at random resets (perhaps mid-training)."""
+    from test_layouts import write_scene
+
+    small = np.array([[1, 0.0, 0.0, 0.0], [2, 0.8, 0.0, np.pi], [3, 2.0, 2.0, 1.0]])
+    wide = np.array([[1, 0.0, 0.0, 0.0], [2, 0.8, 0.0, np.pi], [3, 30.0, 2.0, 1.0]])
+    folder = write_scene(tmp_path / "mixed", [small, wide, small, wide, wide], [[[1, 2]]] * 5)
+    with pytest.raises(ValueError, match=r"3 of its 5 layouts are refused; the first:\) layout mixed\[1\] spans"):
+        social_party_v0.parallel_env(layouts=str(folder))
+
+
+def test_a_source_no_episode_can_start_from_is_refused_when_the_env_is_built(tmp_path: Path) -> None:
+    from test_layouts import write_scene
+
+    one = Layout(np.zeros((1, 2)), np.zeros(1), [0])
+    with pytest.raises(ValueError, match="'mine' has no layouts"):
+        social_party_v0.parallel_env(layouts=_Source([], max_agents=3))
+    with pytest.raises(ValueError, match="max_agents must be a positive integer.*got 0"):
+        social_party_v0.parallel_env(layouts=_Source([one], max_agents=0))
+    with pytest.raises(ValueError, match="max_agents must be a positive integer.*got 2.5"):
+        social_party_v0.vector_env(2, layouts=_Source([one], max_agents=2.5))
+    lonely = write_scene(tmp_path / "lonely", [np.array([[1, 0.0, 0.0, 0.0]])], [[[1]]])
+    with pytest.raises(ValueError, match=r"has no layouts \(lonely: 1 of 1 annotated frames have fewer than 2"):
+        social_party_v0.parallel_env(layouts=str(lonely))
+
+
+def test_a_layout_with_more_people_than_max_agents_is_refused_at_reset() -> None:
+    five = Layout(np.array([[0, 0], [0.9, 0], [0.45, 0.7], [3, 3], [3.8, 3]]), np.zeros(5), [0, 0, 0, 1, 1])
+    env = social_party_v0.parallel_env(layouts=_Source([five], max_agents=3))
+    with pytest.raises(ValueError, match=r"custom\[0\] has 5 people, but its source 'mine' says max_agents = 3"):
+        env.reset(seed=0)
+    with pytest.raises(ValueError, match="has 5 people, but its source 'mine' says max_agents = 3"):
+        social_party_v0.vector_env(2, layouts=_Source([five], max_agents=3)).reset(seed=0)
 
 
 # --------------------------------------------------------------------------- the shim and padding

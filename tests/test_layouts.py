@@ -417,3 +417,47 @@ def test_layout_statistics_on_a_known_scene() -> None:
     assert stats["people_per_scene"] == {"min": 3, "mean": 3.0, "max": 3}
     table = markdown_table([stats, layout_statistics(ProceduralLayouts(n_layouts=50), 20)])
     assert "| statistic | toy | procedural |" in table
+
+
+def test_a_layout_owns_read_only_copies_of_its_arrays() -> None:
+    """Layouts built from one reused buffer stay different layouts, and nothing can change a
+    layout after the env has it (``source[k]`` is the same layout every time)."""
+    rng = np.random.default_rng(0)
+    positions, orientations, layouts = np.zeros((4, 2)), np.zeros(4), []
+    for _ in range(3):
+        positions[:] = rng.uniform(0, 5, (4, 2))
+        orientations[:] = rng.uniform(-3, 3, 4)
+        layouts.append(Layout(positions, orientations, [0, 0, 1, 1]))
+    assert not np.array_equal(layouts[0].positions, layouts[2].positions)
+    assert not np.shares_memory(layouts[2].positions, positions)
+    for name in ("positions", "orientations", "group_ids", "person_ids"):
+        with pytest.raises(ValueError, match="read-only"):
+            getattr(layouts[0], name)[0] = 1
+
+
+def test_group_ids_are_whole_numbers_names_or_minus_one_for_no_group() -> None:
+    positions = np.array([[0, 0], [0.9, 0], [5, 5], [9, 1.0]])
+    assert Layout(positions, np.zeros(4), [0, 0, -1, -1]).groups() == [[0, 1], [2], [3]]
+    assert Layout(positions, np.zeros(4), [7.0, 7.0, -1, 2.0]).groups() == [[0, 1], [2], [3]]
+    assert Layout(positions, np.zeros(4), ["b", "b", "a", "c"]).group_ids.tolist() == [0, 0, 1, 2]
+    for bad in ([0, 0, np.nan, np.nan], [0, 0.5, 1, 1], [0, 0, np.inf, 1]):
+        with pytest.raises(ValueError, match=r"custom\[0\]: group_ids must be whole numbers"):
+            Layout(positions, np.zeros(4), bad)
+    with pytest.raises(ValueError, match="person_ids must be whole numbers"):
+        Layout(positions, np.zeros(4), [0, 0, 1, 1], person_ids=[1.7, 2, 3, 4])
+    with pytest.raises(ValueError, match=r"person_ids must be distinct; repeated: \[1\]"):
+        Layout(positions, np.zeros(4), [0, 0, 1, 1], person_ids=[1, 1, 2, 3])
+
+
+def test_layouts_given_as_a_list_are_named_by_their_place_in_it() -> None:
+    from social_party_env.layouts.source import InMemoryLayouts
+
+    people = np.array([[0.0, 0.0], [0.8, 0.0]])
+    source = InMemoryLayouts([Layout(people, np.zeros(2), [0, 0]), Layout(people, np.zeros(2), [0, 0]),
+                              Layout(people, np.zeros(2), [0, 0], source="mine", index=7)])
+    assert [(source[k].source, source[k].index) for k in range(3)] == [("custom", 0), ("custom", 1), ("mine", 7)]
+    from social_party_env import social_party_v0
+
+    env = social_party_v0.parallel_env(layouts=[source[k] for k in range(2)])
+    env.reset(seed=0, options={"layout": 1})
+    assert (env.layout.index, env.layout_index) == (1, 1)

@@ -170,6 +170,21 @@ def test_gif_round_trip_and_atomic_write(tmp_path: Path) -> None:
     assert sorted(p.name for p in path.parent.iterdir()) == ["episode.gif"]
 
 
+def test_frames_of_floats_in_0_1_and_of_other_integers_are_read_as_drawn(tmp_path: Path) -> None:
+    """Float frames are 0 to 1 (as matplotlib draws them), not 0 to 255 clipped into black;
+    values outside their range are refused, naming it."""
+    frames = _distinct_frames(3)
+    want = imageio.imread(save_video(frames, tmp_path / "uint8.gif"), index=None)
+    floats = imageio.imread(save_video([f / 255.0 for f in frames], tmp_path / "float.gif"), index=None)
+    wide = imageio.imread(save_video([f.astype(np.int64) for f in frames], tmp_path / "int.gif"), index=None)
+    assert np.array_equal(floats, want) and np.array_equal(wide, want)
+    with pytest.raises(ValueError, match="float frames are read as 0 to 1.*0 to 255"):
+        save_video([f.astype(np.float32) for f in frames], tmp_path / "bad.gif")
+    with pytest.raises(ValueError, match=r"integer frames must lie in 0\.\.255, got values -1\.\.254"):
+        save_video([f.astype(np.int16) - 1 for f in frames], tmp_path / "bad.gif")
+    assert not (tmp_path / "bad.gif").exists()
+
+
 def test_failed_write_leaves_nothing(tmp_path: Path) -> None:
     with pytest.raises(ValueError):
         save_video(
@@ -264,3 +279,17 @@ def test_core_does_not_import_matplotlib() -> None:
         [sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True
     )
     assert result.returncode == 0, result.stderr
+
+
+def test_render_frame_of_the_world_draws_its_people_only() -> None:
+    """The paper's rules give people alone an invisible partner; ``render_frame(env.world)``
+    must draw what ``render_frame(env.people)`` draws (no partner discs, the same view)."""
+    import numpy as np
+
+    from social_party_env import social_party_v0
+    from social_party_env.drawing import render_frame
+
+    env = social_party_v0.parallel_env()
+    env.reset(seed=0)
+    assert env.world.n_agents > env.world.n_people  # the scene has someone alone
+    assert np.array_equal(render_frame(env.world, scenario="static"), render_frame(env.people, scenario="static"))

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from social_party_env import social_party_v0
-from social_party_env.core.observation import ObservationLayout, observe_flat, window_times
 from social_party_env.core import window as window_module
+from social_party_env.core.observation import ObservationLayout, observe_flat, window_times
 from social_party_env.core.window import ObservationWindow
 
 

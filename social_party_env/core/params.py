@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import numbers
 from dataclasses import dataclass
 
@@ -60,12 +61,12 @@ def _check_field(name: str, value: object, kind: type, low: float, low_open: boo
     if not (whole if kind is int else (whole or isinstance(value, numbers.Real) and not isinstance(value, bool))):
         wanted = "a whole number" if kind is int else "a number"
         raise TypeError(f"WorldParams.{name} must be {wanted}, got {value!r} ({type(value).__name__})")
-    if value != value:  # NaN
-        raise ValueError(f"WorldParams.{name} must be a number, got NaN")
+    if not math.isfinite(value):  # NaN, and inf, which no duration or distance can be
+        raise ValueError(f"WorldParams.{name} must be a finite number, got {value!r}")
     below = value <= low if low_open else value < low
     if below or (high is not None and value > high):
         left = "(" if low_open else "["
-        right = f"{high:g}]" if high is not None else "inf)"
+        right = f"{high:g}]" if high is not None else "inf)"  # finite values: inf itself is refused above
         raise ValueError(f"WorldParams.{name} must be in {left}{low:g}, {right}, got {value!r}")
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from typing import Protocol, runtime_checkable
 
@@ -41,6 +42,8 @@ class InMemoryLayouts:
                 raise TypeError(
                     f"layouts[{i}] is a {type(layout).__name__}, expected social_party_env.Layout"
                 )
+            if (layout.source, layout.index) == ("custom", 0):  # no provenance given: its place here
+                self._layouts[i] = dataclasses.replace(layout, source=name, index=i)
         self.name = name
 
     def __len__(self) -> int:
