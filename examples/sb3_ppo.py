@@ -172,7 +172,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, float]:
                       args.out / "sb3_ppo_reward.png")
     write_text(
         args.out / "sb3_ppo_results.json",
-        json.dumps({**results, "curve": callback.curve, "args": {k: str(v) for k, v in vars(args).items()}}, indent=1)
+        json.dumps({**results, "curve": callback.curve, "args": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}}, indent=1)
     )
 
     print(

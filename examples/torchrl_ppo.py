@@ -226,7 +226,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, float]:
                       args.out / "torchrl_ppo_reward.png")
     write_text(
         args.out / "torchrl_ppo_results.json",
-        json.dumps({**results, "curve": curve, "args": {k: str(v) for k, v in vars(args).items()}}, indent=1)
+        json.dumps({**results, "curve": curve, "args": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}}, indent=1)
     )
     print(
         f"mean expert reward per agent-step: random {results['random']:.3f}, "
