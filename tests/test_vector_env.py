@@ -162,3 +162,51 @@ def test_the_final_info_is_the_ended_episodes() -> None:
         _, _, _, truncations, info = vector.step(info["expert_action"])
     assert truncations[before["present"]].all() and info["_final_info"].all()
     np.testing.assert_array_equal(info["final_info"]["present"], before["present"])
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_seeded_and_layout_resets_of_some_or_all_parties_are_parallel_env_resets(backend) -> None:
+    """``reset(seed=s, options={"parties": mask, "layout": k})`` restarts party b (masked) as
+    ``parallel_env().reset(seed=s + b, options={"layout": k})``; the others go on. The layout
+    option alone applies to every party."""
+    if backend == "torch":
+        pytest.importorskip("torch")
+    vector = social_party_v0.vector_env(3, max_cycles=50, backend=backend)
+    _, info = vector.reset(seed=2, options={"layout": 11})
+    assert vector.layout_indices.tolist() == [11, 11, 11]
+    for _ in range(3):
+        _, _, _, _, info = vector.step(info["expert_action"])
+    observations, info = vector.reset(seed=40, options={"parties": np.array([True, False, True]), "layout": 5})
+    assert vector.layout_indices.tolist() == [5, 11, 5]
+    for b in (0, 2):
+        env = social_party_v0.parallel_env(max_cycles=50)
+        alone, alone_info = env.reset(seed=40 + b, options={"layout": 5})
+        for step in range(3):
+            for k, agent in enumerate(env.agents):
+                np.testing.assert_array_equal(_as_numpy(observations[b, k]), alone[agent])
+                assert int(info["expert_action"][b, k]) == alone_info[agent]["expert_action"]
+            if step < 2:
+                actions = _as_numpy(info["expert_action"])
+                observations, _, _, _, info = vector.step(actions)
+                alone, _, _, _, alone_info = env.step({a: int(actions[b, k]) for k, a in enumerate(env.agents)})
+        observations, info = vector.reset(seed=40, options={"parties": np.array([True, False, True]), "layout": 5})
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_the_step_arrays_types_rewards_and_gymnasium_names(backend) -> None:
+    """Rewards are floats (zeros with ``reward="none"``), terminations and truncations bools,
+    and the ended episodes' observations are under Gymnasium 1.1's name ``final_obs`` as well."""
+    if backend == "torch":
+        torch = pytest.importorskip("torch")
+    for reward in ("expert", "none"):
+        vector = social_party_v0.vector_env(2, max_cycles=3, reward=reward, backend=backend)
+        _, info = vector.reset(seed=1)
+        for _ in range(3):
+            _, rewards, terminations, truncations, info = vector.step(info["expert_action"])
+        kinds = [_as_numpy(x).dtype.kind for x in (rewards, terminations, truncations)]
+        assert kinds == ["f", "b", "b"]
+        if backend == "torch":
+            assert rewards.dtype == torch.float32
+        assert (_as_numpy(rewards) == 0).all() == (reward == "none")
+        assert info["final_obs"] is info["final_observation"] and info["_final_obs"] is info["_final_observation"]
+        assert _as_numpy(info["_final_obs"]).all()
