@@ -53,11 +53,12 @@ from mgpi_agent.demonstrations import DemoConfig, DemoSet, load_demonstrations, 
 from mgpi_agent.errors import OtherRunError, describe_differences
 from mgpi_agent.kpm_map import gate_to_map, save_kpm_map
 from mgpi_agent.metrics import save_confusion_png
+from mgpi_agent.models.checkpoint import load_checkpoint
 from mgpi_agent.policy import MGpiPolicy
 from mgpi_agent.quickstart_report import render_report
 from mgpi_agent.rollout import EXPERT, closed_loop, closed_loop_lines, rollout
-from mgpi_agent.run import load_run
-from mgpi_agent.train import train
+from mgpi_agent.run import check_resume, load_run, run_identity
+from mgpi_agent.train import CHECKPOINT_NAME, train
 from social_party_env._io import folder_relative, write_json, write_text
 
 __all__ = ["PRESETS", "QuickstartConfig", "TINY", "add_run", "run_quickstart"]
@@ -171,32 +172,59 @@ JOB_SET = ("train.architecture", "train.out_dir", "train.checkpoint_every", "tra
            "train.split_seed")
 
 
-#: Options that only one step reads, so that changing them reruns that step alone (e.g.
-#: ``mgpi run --rollout-steps 300`` on a finished folder rolls out again, nothing else).
-STEP_ONLY_OPTIONS: dict[str, tuple[str, ...]] = {
-    "rollout": ("rollout_episodes", "rollout_seeds", "rollout_steps", "video_steps"),
-    "groups": ("group_frame_every",),
-}
+_DAGGER_OPTIONS = ("dagger_rounds", "dagger_beta_decay", "dagger_epochs", "dagger_samples", "dagger_steps",
+                   "dagger_soft_labels")
+_ROLLOUT_OPTIONS = ("rollout_episodes", "rollout_seeds", "rollout_steps", "video_steps")
+
+
+def step_options(name: str, config: QuickstartConfig) -> dict[str, Any]:
+    """The options step ``name`` depends on: those it reads and those of the steps whose
+    results it uses. A step reruns when one of them changes, and only then: ``mgpi run
+    --rollout-steps 300`` on a finished folder rolls out again, ``--dagger-rounds 16``
+    continues DAgger (and reruns what follows it), and ``--epochs 8`` continues MGpi's
+    training without touching its first part (which reads ``min(--baseline-epochs,
+    --epochs)`` epochs only)."""
+    values = config.to_dict()
+    train = values["train"]
+    demos = {"n_layouts": values["n_layouts"], "steps": values["steps"], "scenario": train["scenario"],
+             "seed": train["seed"]}
+    early_epochs = min(values["baseline_epochs"], train["epochs"])
+    mgpi = {**demos, "train": train, "early_epochs": early_epochs}  # its result carries part 1's metrics
+    dagger = {**mgpi, **{k: values[k] for k in _DAGGER_OPTIONS}}
+    options = {
+        "demos": demos,
+        "train_early": {**demos, "train": {**train, "epochs": early_epochs}},
+        "train": mgpi,
+        "baselines": {**mgpi, "baseline_epochs": values["baseline_epochs"], "baselines": values["baselines"]},
+        "dagger": dagger,
+        "rollout": {**dagger, **{k: values[k] for k in _ROLLOUT_OPTIONS}},
+        "kpm_map": dagger,
+        "groups": {**dagger, "group_frame_every": values["group_frame_every"]},
+    }
+    return options[name]
 
 
 class _Steps:
     """Finished steps as JSON files under ``DIR/steps``, keyed by the options that made them
-    (all of them, less those only another step reads: :data:`STEP_ONLY_OPTIONS`)."""
+    (:func:`step_options`) and checked for the files they made."""
 
     def __init__(self, out: Path, config: QuickstartConfig) -> None:
         self.out = out
         self.folder = out / "steps"
         self.folder.mkdir(parents=True, exist_ok=True)
-        self.config = config.to_dict()
+        self.config = config
         self.timings: dict[str, float] = {}
 
     def _options(self, name: str) -> dict[str, Any]:
-        others = {option for step, options in STEP_ONLY_OPTIONS.items() if step != name for option in options}
-        return {k: v for k, v in self.config.items() if k not in others}
+        return step_options(name, self.config)
 
     def run(
-        self, index: int, name: str, work: Callable[[], dict[str, Any]], extra_key: Any = None
+        self, index: int, name: str, work: Callable[[], dict[str, Any]], extra_key: Any = None,
+        files: tuple[str, ...] = (),
     ) -> dict[str, Any]:
+        """Step ``name``: its saved result when its options are the same and the files it made
+        are there (``files``, relative to the job folder, and every file its result names),
+        else ``work()``, saved."""
         path = self.folder / f"{name}.json"
         key = {"config": self._options(name), "extra": extra_key}
         label = f"[{index}/{len(STEPS)}] {_STEP_LABELS.get(name, name)}"
@@ -207,9 +235,13 @@ class _Steps:
             except json.JSONDecodeError:
                 saved = {}
             if saved.get("key") == key:
-                print(f"{label}: done before, reused ({path})", flush=True)
-                self.timings[name] = float(saved.get("seconds", 0.0))
-                return _located(saved["result"], self.out)
+                result = _located(saved["result"], self.out)
+                missing = _missing_files(result, [self.out / f for f in files])
+                if not missing:
+                    print(f"{label}: done before, reused ({path})", flush=True)
+                    self.timings[name] = float(saved.get("seconds", 0.0))
+                    return result
+                print(f"{label}: done before, but {missing} is missing or empty: running it again", flush=True)
         print(f"{label} ...", flush=True)
         started = time.perf_counter()
         try:
@@ -220,16 +252,20 @@ class _Steps:
             # the step ran before with other options (or under another version of the job),
             # and what it left in the folder refuses them: say which options moved
             changed = _changed_options(saved["key"], key) or "none of the options, the step's inputs"
+            remedy = _REMEDIES.get(name, "remove the folder to start over").format(out=self.folder.parent)
             raise OtherRunError(
                 f"{self.folder.parent} holds the step {name!r} made with other options ({changed}), and "
-                f"its outputs refuse these: use another --out, the same options, or remove the folder "
-                f"to start over ({error})") from error
+                f"its outputs refuse these: use another --out, the same options, or {remedy} ({error})") from error
         seconds = time.perf_counter() - started
         self.timings[name] = seconds
         write_json(path, {"key": key, "seconds": seconds, "result": _portable(result, self.out)})
         print(f"{label}: {seconds:.1f} s", flush=True)
         return result
 
+
+#: What to remove so that a step whose folder holds another run can run with the new options
+#: (DAgger's rounds start from the BC policy: new training options make them another run).
+_REMEDIES = {"dagger": "remove {out}/dagger to run DAgger again from the new BC policy"}
 
 #: Step names shown otherwise than their cache names (step 2 trains MGpi in two parts).
 _STEP_LABELS = {"train_early": "train, part 1 (MGpi after --baseline-epochs, as the baselines)",
@@ -261,6 +297,32 @@ def _located(value: Any, out: Path) -> Any:
     if isinstance(value, str) and value.startswith(_JOB):
         return str(out / value[len(_JOB):])
     return value
+
+
+def _missing_files(result: Any, files: list[Path]) -> Path | None:
+    """The first of ``files`` and of the job folder's files ``result`` names (after
+    :func:`_located`) that is missing or empty, else ``None``."""
+    named: list[Path] = []
+
+    def collect(value: Any) -> None:
+        if isinstance(value, dict):
+            for item in value.values():
+                collect(item)
+        elif isinstance(value, list):
+            for item in value:
+                collect(item)
+        elif isinstance(value, str) and Path(value).suffix in _STEP_FILE_SUFFIXES:
+            named.append(Path(value))
+
+    collect(result)
+    for file in [*files, *named]:
+        if not (file.is_file() and file.stat().st_size > 0):
+            return file
+    return None
+
+
+#: Which strings of a step's result are files it made (checkpoints; the figures are given by name).
+_STEP_FILE_SUFFIXES = (".pt",)
 
 
 def _changed_options(before: dict[str, Any], now: dict[str, Any]) -> str:
@@ -372,8 +434,24 @@ class _Job:
         """Step 2a: MGpi after ``baseline_epochs``: the same run folder, continued by step 2b,
         unless the step size decays over the epochs (then a run of its own, as the baselines')."""
         epochs = min(self.config.baseline_epochs, self.config.train.epochs)
-        folder = "mgpi" if self.config.train.lr_schedule == "constant" else "mgpi-early"
-        return _scalar_metrics(train(self.train_config("mgpi", epochs, folder), demo_set, fold=0).test_metrics)
+        config = self.train_config("mgpi", epochs)
+        if self.config.train.lr_schedule != "constant":
+            return self._train_early_apart(config, demo_set)  # its epochs define it: a run of its own
+        shared = Path(config.out_dir) / CHECKPOINT_NAME
+        if shared.is_file():
+            _, _, extra = load_checkpoint(shared)
+            # another run there: refused before anything is trained (the step's record stays)
+            check_resume(shared, extra.get("identity"), run_identity(config, demo_set.select(
+                scenario=config.scenario), 0))
+            if int(extra["epoch"]) > epochs:  # part 1 rerun after --baseline-epochs changed
+                return self._train_early_apart(config, demo_set)
+        return _scalar_metrics(train(config, demo_set, fold=0).test_metrics)
+
+    def _train_early_apart(self, config: TrainConfig, demo_set: DemoSet) -> dict[str, Any]:
+        """MGpi's part 1 as a run of its own, ``runs/mgpi-epochs-K``: with a constant step size,
+        training is deterministic, so its weights are the shared run's at epoch K."""
+        folder = str(self.out / "runs" / f"mgpi-epochs-{config.epochs}")
+        return _scalar_metrics(train(dataclasses.replace(config, out_dir=folder), demo_set, fold=0).test_metrics)
 
     def train_mgpi(self, demo_set: DemoSet, train_fold: DemoSet, test_fold: DemoSet,
                    early: dict[str, Any]) -> dict[str, Any]:
@@ -482,16 +560,18 @@ def run_quickstart(
         "data_dir": job.data_dir,
         "demos": demo_info,
         "mgpi": {k: v for k, v in mgpi.items() if k != "confusion"},
-        "baselines": steps.run(3, "baselines", lambda: job.baselines(demo_set, mgpi["confusion"])),
+        "baselines": steps.run(3, "baselines", lambda: job.baselines(demo_set, mgpi["confusion"]),
+                               files=("confusion.png",)),
     }
     payload["dagger"] = steps.run(4, "dagger", lambda: job.dagger(checkpoint))
     payload["closed_loop"] = steps.run(
-        5, "rollout", lambda: job.rollouts(checkpoint, payload["dagger"]["checkpoint"], mgpi["test_layouts"]))
+        5, "rollout", lambda: job.rollouts(checkpoint, payload["dagger"]["checkpoint"], mgpi["test_layouts"]),
+        files=("rollout.gif",))
     # the gate of the job's final policy: DAgger's rounds train it on about ten times BC's
     # samples, and its groups are far better (docs/closed_loop.md, "The gate of the final policy")
     final = payload["dagger"]["checkpoint"]
     payload |= {
-        "kpm_map": steps.run(6, "kpm_map", lambda: job.kpm_map(final)),
+        "kpm_map": steps.run(6, "kpm_map", lambda: job.kpm_map(final), files=("kpm_map.png",)),
         "groups": steps.run(7, "groups", lambda: _identify_groups(final, train_fold, test_fold, config,
                                                                   job.out, job.data_dir),
                             extra_key={"data_dir": job.data_dir}),

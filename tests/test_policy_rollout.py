@@ -282,6 +282,26 @@ def test_run_with_other_rollout_options_rolls_out_again_and_nothing_else(tmp_pat
     assert "train.learning_rate: 0.005 there, 0.002 now" in error and "Traceback" not in error
     assert main(["run", "--tiny", "--out", str(out), "--no-progress", "--rollout-episodes", "1"]) == 0
     assert json.loads((out / "report.json").read_text())["closed_loop"] == second["closed_loop"]
+    # more DAgger rounds continue DAgger and rerun what follows it, never the training before it
+    more_rounds = ["run", "--tiny", "--out", str(out), "--no-progress", "--rollout-episodes", "1", "--dagger-rounds", "2"]
+    capsys.readouterr()
+    assert main(more_rounds) == 0
+    printed = capsys.readouterr().out
+    for step in ("demos", "train_early", "train", "baselines"):
+        assert f"] {_STEP_LABELS.get(step, step)}: done before, reused" in printed, step
+    assert "] dagger ..." in printed
+    third = json.loads((out / "report.json").read_text())
+    assert third["mgpi"] == first["mgpi"] and len(third["dagger"]["rounds"]) == 3
+    assert third["dagger"]["rounds"][:2] == first["dagger"]["rounds"]
+    # a figure that went missing is drawn again, by its step alone
+    (out / "kpm_map.png").unlink()
+    assert main(more_rounds) == 0
+    printed = capsys.readouterr().out
+    assert f"kpm_map: done before, but {out / 'kpm_map.png'} is missing" in printed and "] dagger: done before" in printed
+    assert (out / "kpm_map.png").is_file()
+    # more MGpi epochs make DAgger another run: the job says which folder to remove
+    assert main(["run", "--tiny", "--out", str(out), "--no-progress", "--dagger-rounds", "2", "--epochs", "2"]) == 2
+    assert f"or remove {out}/dagger to run DAgger again from the new BC policy" in capsys.readouterr().err
 
 
 def test_run_with_a_decaying_step_size_trains_the_early_mgpi_apart(tmp_path: Path) -> None:
@@ -289,7 +309,7 @@ def test_run_with_a_decaying_step_size_trains_the_early_mgpi_apart(tmp_path: Pat
     out = tmp_path / "cosine"
     assert main(["run", "--tiny", "--epochs", "2", "--lr-schedule", "cosine", "--out", str(out),
                  "--no-progress"]) == 0
-    assert (out / "runs" / "mgpi-early" / "checkpoint.pt").is_file()
+    assert (out / "runs" / "mgpi-epochs-1" / "checkpoint.pt").is_file()
     assert len(json.loads((out / "report.json").read_text())["mgpi"]["epoch_log"]) == 2
 
 
