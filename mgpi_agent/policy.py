@@ -24,6 +24,7 @@ toward the arg-max) -- a rollout option, never used in training.
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Mapping
 from typing import Any
 
@@ -175,6 +176,12 @@ class MGpiPolicy:
         policy = cls.from_model(run.model, env, n_neighbours=run.n_neighbours, history=run.history,
                                 device=device, sample=sample, seed=seed, num_threads=num_threads,
                                 temperature=temperature)
+        trained = (run.n_neighbours, run.history)
+        if env is not None and (policy.layout.n_neighbours, policy.layout.history) != trained:
+            warnings.warn(f"checkpoint {path} was trained with J = {trained[0]} neighbours and H = {trained[1]} "
+                          f"steps, and this env observes J = {policy.layout.n_neighbours}, H = "
+                          f"{policy.layout.history}: the policy runs, but on observations it was not trained on "
+                          f"(make the env with n_neighbours={trained[0]}, history={trained[1]})", stacklevel=2)
         policy.scenario = run.spec.scenario
         policy.rules = run.spec.rules
         return policy

@@ -414,7 +414,10 @@ def compare(
     scenario, J and H (:func:`~mgpi_agent.run.load_run`). With ``video`` the first
     ``video_steps`` steps of episode 0 are written side by side (expert left, learned
     right) as a GIF. ``temperature``: the learned policy samples from
-    ``softmax(logits / temperature)`` (:class:`MGpiPolicy`; a path's policy only).
+    ``softmax(logits / temperature)`` (:class:`MGpiPolicy`; a path's policy only: an
+    :class:`MGpiPolicy` given keeps its own ``sample``, ``temperature`` and device). Both
+    sides run under the rule set the policy imitated (its run's), unless ``env_kwargs``
+    names another, which is an error.
 
     Returns:
         ``{"learned": stats, "expert": stats, "distance": stats_distance, "video": path}``.
@@ -440,7 +443,9 @@ def compare(
                                    run.model_config.n_actions)
         policy = MGpiPolicy(run.model, layout, device=device, sample=sample, seed=seed, scenario=run.spec.scenario,
                             temperature=temperature)
+        policy.rules = run.spec.rules
         source = str(checkpoint)
+    kwargs = _with_policies_rules(kwargs, {"learned": policy})  # the world the policy imitated, both sides
     kwargs.setdefault("n_neighbours", policy.layout.n_neighbours)
     kwargs.setdefault("history", policy.layout.history)
     video_episode = 0 if video is not None else None
@@ -451,8 +456,8 @@ def compare(
     result: dict[str, Any] = {
         "checkpoint": source,
         "env_kwargs": {k: v for k, v in kwargs.items() if isinstance(v, (str, int, float, bool))},
-        "sample": sample,
-        "temperature": policy.temperature if sample else None,
+        "sample": policy.sample,  # the policy's own (an MGpiPolicy given keeps its settings)
+        "temperature": policy.temperature if policy.sample else None,
         "expert": expert,
         "learned": learned,
         "distance": stats_distance(expert, learned),

@@ -182,6 +182,33 @@ def test_closed_loop_compares_with_the_expert_of_the_rules_the_policy_imitated(t
         closed_loop({"a": attentive}, {**env, "rules": "paper"}, episodes=1, seeds=(0,))
 
 
+def test_compare_runs_both_sides_under_the_policys_rules_and_reports_its_sampling(tiny_checkpoint: Path) -> None:
+    """``compare`` with an attentive-rules policy rolls the expert out under those rules too; a
+    path's policy brings its run's rules (paper here), so asking for others is refused; and an
+    MGpiPolicy given keeps (and reports) its own sampling."""
+    from mgpi_agent.rollout import compare, rollout
+
+    env = {"scenario": "static", "max_cycles": 20}
+    attentive = MGpiPolicy.from_checkpoint(tiny_checkpoint, sample=False)
+    attentive.rules = "attentive"
+    result = compare(attentive, env, episodes=1)
+
+    def untimed(stats: dict) -> dict:
+        return {k: v for k, v in stats.items() if k != "seconds"}
+
+    assert untimed(result["expert"]) == untimed(rollout(EXPERT, {**env, "rules": "attentive"}, episodes=1))
+    assert untimed(result["expert"]) != untimed(rollout(EXPERT, env, episodes=1))
+    assert result["sample"] is False and result["temperature"] is None
+    with pytest.raises(ValueError, match="env: attentive"):
+        compare(tiny_checkpoint, {**env, "rules": "attentive"}, episodes=1)
+
+
+def test_a_policy_in_an_env_of_another_j_or_h_warns(tiny_checkpoint: Path) -> None:
+    run_j = MGpiPolicy.from_checkpoint(tiny_checkpoint).layout.n_neighbours
+    with pytest.warns(UserWarning, match=f"trained with J = {run_j} neighbours.*make the env with n_neighbours={run_j}"):
+        MGpiPolicy.from_checkpoint(tiny_checkpoint, env=social_party_v0.parallel_env(n_neighbours=run_j + 1))
+
+
 def test_trajectory_stats_on_a_hand_made_conversation() -> None:
     # agent 0 speaks 3 steps, weakly addresses agent 1 for 2 steps, who responds then speaks
     actions = np.array([[1, 0, 0, 0, 4, 4, 1, 1],
