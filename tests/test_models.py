@@ -405,6 +405,21 @@ def test_corrupt_and_foreign_files_are_value_errors(tmp_path: Path) -> None:
 
     with pytest.raises(FileNotFoundError):
         load_checkpoint(tmp_path / "missing.pt")
+    with pytest.raises(FileNotFoundError, match="a run folder: its checkpoint is"):
+        load_checkpoint(tmp_path)
+
+
+def test_a_device_the_machine_lacks_is_said_so_not_called_corruption(tmp_path: Path) -> None:
+    from mgpi_agent.devices import DeviceError
+
+    path = tmp_path / "good.pt"
+    config = small_config("mgpi")
+    save_checkpoint(path, build_model(config), config)
+    with pytest.raises(DeviceError, match="'cdua' is not a torch device name"):
+        load_checkpoint(path, map_location="cdua")
+    if not torch.cuda.is_available():
+        with pytest.raises(DeviceError, match="no CUDA"):
+            load_checkpoint(path, map_location="cuda")
 
 
 def test_other_format_version_is_a_value_error(tmp_path: Path) -> None:

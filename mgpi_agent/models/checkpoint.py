@@ -28,6 +28,7 @@ from typing import Any
 import torch
 from torch import nn
 
+from mgpi_agent.devices import resolve_device
 from mgpi_agent.models.config import ModelConfig
 from mgpi_agent.models.networks import build_model
 from social_party_env._io import atomic_write
@@ -95,7 +96,10 @@ def load_checkpoint(
     """
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"no checkpoint file at {path}")
+        hint = f" (a run folder: its checkpoint is {path / 'checkpoint.pt'})" if path.is_dir() else ""
+        raise FileNotFoundError(f"no checkpoint file at {path}{hint}")
+    # a device this machine lacks is the caller's mistake, not a corrupt file: say so first
+    map_location = resolve_device(map_location) if isinstance(map_location, str | torch.device) else map_location
     try:
         payload = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as error:
