@@ -14,6 +14,7 @@ from collections.abc import Callable, Sequence
 
 from mgpi_agent import _cli
 from mgpi_agent._cli import Formatter, add_json_option, add_options, from_args, report_json
+from social_party_env._io import check_writable_file
 
 # the old private names, still imported by mgpi_agent/groups/commands.py (which should import
 # mgpi_agent._cli instead: then nothing imports this module back)
@@ -323,23 +324,29 @@ def _check_json_path(args: argparse.Namespace) -> None:
     path = getattr(args, "json", None)
     if not path:
         return
-    target = os.path.abspath(os.fspath(path))
-    if os.path.isdir(target):
-        raise IsADirectoryError(21, "--json names a folder; give a file name", target)
-    folder = os.path.dirname(target)
-    while not os.path.isdir(folder) and os.path.dirname(folder) != folder:
-        folder = os.path.dirname(folder)  # the folders write_json would create start at the first that exists
-    if not os.access(folder, os.W_OK):
-        raise PermissionError(13, f"--json {path}: its folder is not writable", folder)
+    check_writable_file(path, "--json")
 
 
 def _check_device(args: argparse.Namespace) -> None:
-    """Refuse an unusable ``--device`` before any data is loaded."""
-    device = getattr(args, "device", None)
-    if isinstance(device, str):
-        from mgpi_agent.devices import resolve_device
+    """Refuse an unusable ``--device`` (or ``--rollout-device``) before any data is loaded, in
+    every command that takes one (``tables`` and ``dagger`` keep it as ``train.device``)."""
+    from mgpi_agent.devices import DeviceError, resolve_device
 
-        resolve_device(device)
+    for dest, flag in (("device", "--device"), ("train.device", "--device"), ("rollout_device", "--rollout-device")):
+        device = getattr(args, dest, None)
+        if isinstance(device, str):
+            try:
+                resolve_device(device)
+            except DeviceError as error:
+                raise DeviceError(str(error).replace("--device", flag, 1)) from None
+
+
+def _check_folders(args: argparse.Namespace) -> None:
+    """An empty ``--out`` (``--out ""``) would write a job's folders into the current one."""
+    for dest in ("out", "out_dir", "work"):
+        value = getattr(args, dest, None)
+        if isinstance(value, str | os.PathLike) and not os.fspath(value).strip():
+            raise ValueError(f"--{dest.replace('_', '-')}: an empty path; give a folder")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -354,6 +361,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser(command).parse_args(["--debug", *rest] if debug else rest)
     try:
         _check_device(args)
+        _check_folders(args)
         _check_json_path(args)
         return int(args.func(args) or 0)
     except KeyboardInterrupt:

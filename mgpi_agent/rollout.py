@@ -57,6 +57,7 @@ from mgpi_agent.demonstrations import episode_seed, layout_indices
 from mgpi_agent.policy import MGpiPolicy, check_policy_actions
 from mgpi_agent.recorder import record_episode
 from mgpi_agent.run import load_run
+from social_party_env._io import check_writable_file
 from social_party_env.core.actions import SCENARIO_ACTIONS, TALKING_ACTIONS, Action
 from social_party_env.core.observation import ObservationLayout
 from social_party_env.core.params import WorldParams
@@ -688,7 +689,9 @@ def add_rollout(subparsers: argparse._SubParsersAction) -> None:
                         help="with --policy: draw the statistics against the policies in order (e.g. DAgger rounds)")
     parser.add_argument("--layout-indices", type=_cli.csv_ints, default=None,
                         help="layout index of each episode, e.g. held-out layouts (default: evenly spaced)")
-    parser.add_argument("--episodes", type=int, default=2, help="episodes of each policy")
+    parser.add_argument("--episodes", type=int, default=None,
+                        help="episodes of each policy (default: one per --layout-indices, else 2); more than the "
+                        "layouts given take them in turn")
     parser.add_argument("--steps", type=int, default=600, help="steps per episode (max_cycles)")
     parser.add_argument("--scenario", choices=("static", "dynamic"), default=None,
                         help="env scenario (default: the checkpoint's)")
@@ -697,13 +700,14 @@ def add_rollout(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("-J", "--neighbours", type=int, default=None, help="J (default: the training J)")
     parser.add_argument("-H", "--history", type=int, default=None, help="H (default: the training H)")
     parser.add_argument("--seed", type=int, default=0, help="root seed of the episodes and of sampling")
-    parser.add_argument("--greedy", action="store_true", help="arg-max actions instead of sampling")
+    parser.add_argument("--greedy", action="store_true", help="arg-max actions instead of sampling (--checkpoint)")
     parser.add_argument("--temperature", type=float, default=1.0,
                         help="sample from softmax(logits / T): below 1 sharper, toward --greedy (docs/closed_loop.md)")
     parser.add_argument("--device", default="cpu", help="torch device of the policy")
-    parser.add_argument("--video", default=None, help="write expert | learned side by side (episode 0) to this .gif")
-    parser.add_argument("--video-steps", type=int, default=150, help="steps of the video")
-    parser.add_argument("--fps", type=int, default=10, help="frames per second of the video")
+    parser.add_argument("--video", default=None,
+                        help="with --checkpoint: write expert | learned side by side (episode 0) to this .gif")
+    parser.add_argument("--video-steps", type=int, default=None, help="steps of the video (default 150)")
+    parser.add_argument("--fps", type=int, default=None, help="frames per second of the video (default 10)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     _cli.add_json_option(parser)
     parser.set_defaults(func=run_rollout)
@@ -728,9 +732,7 @@ def _run_table(args: argparse.Namespace, kwargs: dict[str, Any]) -> int:
     first = load_run(next(iter(policies.values())))
     kwargs.setdefault("scenario", first.spec.scenario)
     seeds = args.seeds if args.seeds else (args.seed,)
-    layouts = args.layout_indices
-    if layouts is not None:
-        layouts = [layouts[i % len(layouts)] for i in range(args.episodes)]
+    layouts = _layouts_in_turn(args)
     result = closed_loop(policies, kwargs, episodes=args.episodes, seeds=seeds, layouts=layouts,
                          device=args.device, progress=not args.no_progress, temperature=args.temperature)
     print(f"{args.episodes} episode(s) of {args.steps} steps per seed, seeds {list(seeds)}, layouts "
@@ -743,13 +745,53 @@ def _run_table(args: argparse.Namespace, kwargs: dict[str, Any]) -> int:
     return 0
 
 
-def run_rollout(args: argparse.Namespace) -> int:
-    if args.episodes < 1 or args.steps < 1:
-        raise ValueError("--episodes and --steps must be >= 1")
-    if not args.temperature > 0:
-        raise ValueError(f"--temperature must be > 0, got {args.temperature}")
+def _layouts_in_turn(args: argparse.Namespace) -> list[int] | None:
+    """Each episode's layout: ``--layout-indices`` in turn (``args.episodes`` already checked)."""
+    layouts = args.layout_indices
+    return None if layouts is None else [layouts[i % len(layouts)] for i in range(args.episodes)]
+
+
+#: Options that only one mode reads: given in the other, they are refused rather than ignored.
+_TABLE_ONLY = {"seeds": "--seeds", "figure": "--figure"}
+_CHECKPOINT_ONLY = {"greedy": "--greedy", "video": "--video", "video_steps": "--video-steps", "fps": "--fps"}
+
+
+def _check_rollout_args(args: argparse.Namespace) -> None:
+    """Every option checked before any rollout: ranges, the mode's own options, the output paths."""
     if (args.checkpoint is None) == (not args.policy):
         raise ValueError("give either --checkpoint (one policy vs the expert) or --policy NAME=CHECKPOINT (a table)")
+    others = _CHECKPOINT_ONLY if args.policy else _TABLE_ONLY
+    given = [flag for name, flag in others.items() if getattr(args, name) not in (None, False)]
+    if given:
+        mode = "--policy (a table)" if args.policy else "--checkpoint (one policy)"
+        raise ValueError(f"{', '.join(given)}: not read with {mode}; leave {'it' if len(given) == 1 else 'them'} out")
+    layouts = args.layout_indices
+    if args.episodes is None:
+        args.episodes = len(layouts) if layouts else 2
+    elif layouts and args.episodes < len(layouts):
+        raise ValueError(f"--layout-indices gives {len(layouts)} layouts but --episodes {args.episodes} would roll out "
+                         f"only the first {args.episodes}: leave --episodes out (one episode per layout) or give as "
+                         "many as the layouts")
+    for flag, value in (("--episodes", args.episodes), ("--steps", args.steps), ("--video-steps", args.video_steps),
+                        ("--fps", args.fps)):
+        if value is not None and value < 1:
+            raise ValueError(f"{flag} must be >= 1, got {value}")
+    if not args.temperature > 0:
+        raise ValueError(f"--temperature must be > 0, got {args.temperature}")
+    if args.seed < 0 or any(seed < 0 for seed in args.seeds or ()):
+        raise ValueError(f"--seed and --seeds must be >= 0, got {args.seeds or args.seed}")
+    if args.seeds is not None and len(set(args.seeds)) != len(args.seeds):
+        raise ValueError(f"--seeds {','.join(map(str, args.seeds))}: a seed given twice (the std would count it twice)")
+    if args.video is not None:
+        from social_party_env.video import check_video_path
+
+        check_video_path(args.video)  # before the rollouts, not after them
+    if args.figure is not None:
+        check_writable_file(args.figure, "--figure")
+
+
+def run_rollout(args: argparse.Namespace) -> int:
+    _check_rollout_args(args)
     kwargs: dict[str, Any] = {"max_cycles": args.steps, "layouts": args.layouts}
     if args.data_dir is not None:
         kwargs["data_dir"] = args.data_dir
@@ -760,13 +802,9 @@ def run_rollout(args: argparse.Namespace) -> int:
         return _run_table(args, kwargs)
     if not Path(args.checkpoint).is_file():
         raise FileNotFoundError(f"no checkpoint file at {args.checkpoint}")
-    layouts = args.layout_indices
-    if layouts is not None:
-        layouts = [layouts[i % len(layouts)] for i in range(args.episodes)]
-    result = compare(args.checkpoint, kwargs, episodes=args.episodes, seed=args.seed, layouts=layouts,
-                     sample=not args.greedy, temperature=args.temperature,
-                     device=args.device, video=args.video, video_steps=args.video_steps, fps=args.fps,
-                     progress=not args.no_progress)
+    result = compare(args.checkpoint, kwargs, episodes=args.episodes, seed=args.seed, layouts=_layouts_in_turn(args),
+                     sample=not args.greedy, temperature=args.temperature, device=args.device, video=args.video,
+                     video_steps=args.video_steps or 150, fps=args.fps or 10, progress=not args.no_progress)
     print("\n".join(summary_lines(result)))
     if result["video"]:
         print(f"video: {result['video']}")

@@ -126,3 +126,21 @@ def folder_relative(path: str | os.PathLike[str], folder: str | os.PathLike[str]
         return Path(path).resolve().relative_to(Path(folder).resolve()).as_posix()
     except (ValueError, OSError):
         return None
+
+
+def check_writable_file(path: str | os.PathLike[str], what: str) -> Path:
+    """``path`` if a file can be written there (the folders it needs made), else a clear
+    error naming ``what`` (e.g. ``"--json"``): checked before the work, not after it."""
+    target = Path(os.path.abspath(os.fspath(path)))
+    if not os.fspath(path):
+        raise ValueError(f"{what}: an empty path; give a file name")
+    if target.is_dir():
+        raise ValueError(f"{what} {path} names a folder; give a file name")
+    folder = target.parent
+    while not folder.exists() and folder.parent != folder:
+        folder = folder.parent  # the folders a write would create start at the first that exists
+    if not folder.is_dir():
+        raise ValueError(f"{what} {path}: {folder} is a file, not a folder; choose another path")
+    if not os.access(folder, os.W_OK):
+        raise ValueError(f"{what} {path}: the folder {folder} is not writable; choose another path")
+    return Path(path)

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from social_party_env._io import atomic_path
+from social_party_env._io import atomic_path, check_writable_file
 
 
 def _check_frames(frames: Sequence[np.ndarray]) -> np.ndarray:
@@ -66,7 +66,7 @@ def check_video_path(path: str | os.PathLike[str]) -> Path:
             "`pip install 'social-party[video]'` (or `pip install imageio-ffmpeg`), or save a .gif instead",
             name="imageio_ffmpeg",
         )
-    return path
+    return check_writable_file(path, "save_video: the video")
 
 
 def save_video(frames: Sequence[np.ndarray], path: str | os.PathLike[str], fps: int = 5) -> Path:

@@ -360,3 +360,41 @@ def test_a_rerun_step_names_moved_options_only_for_a_folder_refusal(tmp_path: Pa
         moved.run(1, "demos", refuses)
     with pytest.raises(ValueError, match="^a bad value, nothing to do with the folder$"):
         moved.run(1, "demos", breaks)
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--greedy"], "--greedy: not read with --policy (a table)"),
+    (["--video", "v.gif", "--fps", "5"], "--video, --fps: not read with --policy (a table); leave them out"),
+    (["--layout-indices", "0,1,2", "--episodes", "2"], "--layout-indices gives 3 layouts but --episodes 2"),
+    (["--seeds", "0,0"], "--seeds 0,0: a seed given twice"),
+    (["--json", "FILE/x.json"], "is a file, not a folder"),
+])
+def test_rollout_table_refuses_options_it_would_ignore(tiny_checkpoint: Path, tmp_path: Path, capsys, extra,
+                                                       message) -> None:
+    """Before any rollout: an option of the other mode, layouts that --episodes would cut, a
+    seed given twice, an output path under a file."""
+    (tmp_path / "FILE").write_text("a file")
+    extra = [e.replace("FILE", str(tmp_path / "FILE")) for e in extra]
+    assert main(["rollout", "--policy", f"bc={tiny_checkpoint}", "--steps", "5", "--no-progress", *extra]) == 2
+    assert message in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--seeds", "0,1"], "--seeds: not read with --checkpoint (one policy)"),
+    (["--figure", "f.png"], "--figure: not read with --checkpoint"),
+    (["--video", "v.gif", "--fps", "0"], "--fps must be >= 1, got 0"),
+    (["--video", "FILE/v.gif"], "is a file, not a folder"),
+])
+def test_rollout_of_one_checkpoint_refuses_options_it_would_ignore(tiny_checkpoint: Path, tmp_path: Path, capsys,
+                                                                  extra, message) -> None:
+    (tmp_path / "FILE").write_text("a file")
+    extra = [e.replace("FILE", str(tmp_path / "FILE")) for e in extra]
+    assert main(["rollout", "--checkpoint", str(tiny_checkpoint), "--steps", "5", "--no-progress", *extra]) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_rollout_layout_indices_set_the_episodes(tiny_checkpoint: Path, tmp_path: Path) -> None:
+    out = tmp_path / "r.json"
+    assert main(["rollout", "--checkpoint", str(tiny_checkpoint), "--steps", "5", "--no-progress",
+                 "--layout-indices", "0,7,9", "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["learned"]["layouts"] == [0, 7, 9]
