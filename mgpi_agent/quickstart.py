@@ -38,6 +38,7 @@ import argparse
 import dataclasses
 import json
 import os
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -526,12 +527,23 @@ class _Job:
 def _real_data_dir(data_dir: str | None) -> str | None:
     """The data sets' folder: ``--data-dir`` (checked now, not at the groups step minutes later),
     else ``$SOCIAL_PARTY_DATA`` when it names a folder, else ``None`` (no real-data scores)."""
+    from social_party_env.layouts.datasets import DATASET_SEQUENCES
+
+    wanted = [folder for folders in DATASET_SEQUENCES.values() for folder in folders]
     if data_dir is not None:
-        if not Path(data_dir).expanduser().is_dir():
+        root = Path(data_dir).expanduser()
+        if not root.is_dir():
             raise FileNotFoundError(f"--data-dir {data_dir}: no such folder (the folder holding the public "
-                                    "data sets, e.g. Synthetic/, CoffeeBreak/, CocktailParty/)")
+                                    f"data sets: {', '.join(wanted)})")
+        missing = [folder for folder in wanted if not (root / folder).is_dir()]
+        if missing:
+            raise FileNotFoundError(f"--data-dir {data_dir} holds no {', '.join(missing)}: give the folder holding "
+                                    f"the public data sets ({', '.join(wanted)})")
         return data_dir
     env_dir = os.environ.get("SOCIAL_PARTY_DATA", "").strip()
+    if env_dir and not Path(env_dir).is_dir():  # set, but wrong: said, not silently skipped
+        print(f"warning: SOCIAL_PARTY_DATA={env_dir} is not a folder: the gate is not scored on the real data sets",
+              file=sys.stderr, flush=True)
     return env_dir if env_dir and Path(env_dir).is_dir() else None
 
 
@@ -555,8 +567,12 @@ def run_quickstart(
     early = steps.run(2, "train_early", lambda: job.train_early(demo_set))
     mgpi = steps.run(2, "train", lambda: job.train_mgpi(demo_set, train_fold, test_fold, early))
     checkpoint = mgpi["checkpoint"]
+    import torch
+
     payload: dict[str, Any] = {
         "config": config.to_dict(),
+        # the weights' last bits depend on torch's threads (docs/scale.md): resume with the same --threads
+        "torch_threads": torch.get_num_threads(),
         "data_dir": job.data_dir,
         "demos": demo_info,
         "mgpi": {k: v for k, v in mgpi.items() if k != "confusion"},
@@ -613,8 +629,9 @@ def add_run(subparsers: argparse._SubParsersAction) -> None:
 def run_run(args: argparse.Namespace) -> int:
     import torch
 
-    if args.threads >= 1:
-        torch.set_num_threads(args.threads)
+    if args.threads < 1:
+        raise ValueError(f"--threads must be >= 1, got {args.threads}")
+    torch.set_num_threads(args.threads)
     config = _cli.from_args(args, PRESETS["tiny" if args.tiny else args.preset])
     payload = run_quickstart(args.out, config, data_dir=args.data_dir, progress=not args.no_progress)
     _cli.report_json(args, payload)
