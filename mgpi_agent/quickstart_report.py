@@ -54,17 +54,23 @@ def _goal_lines(cl: dict[str, Any]) -> list[str]:
             f"than BC on each of the four: **{'yes' if better else 'no'}**."]
 
 
+def _dagger_sentence(d: dict[str, Any], c: dict[str, Any]) -> str:
+    rounds = len(d["rounds"]) - 1
+    if rounds == 0:
+        return "no DAgger round ran (--dagger-rounds 0): the DAgger column is BC again."
+    return (f"DAgger ran {rounds} round(s) from it (beta {', '.join(format(r['beta'], '.3g') for r in d['rounds'][1:])}; "
+            f"{c['dagger_epochs']} epoch(s) of {c['dagger_samples'] or 'every'} samples per round, "
+            f"{'soft' if c['dagger_soft_labels'] else 'hard'} labels).")
+
+
 def _closed_loop_lines(p: dict[str, Any]) -> list[str]:
     cl, d = p["closed_loop"], p["dagger"]
     c = {**p["config"]["train"], **p["config"]}
     lines = [
         f"{cl['episodes']} episode(s) of {cl['steps']} steps per seed on held-out layouts {cl['layouts']}, seeds "
         f"{cl['seeds']}, the same env seeds for all; the policies sample from their softmax, each guest from its "
-        f"own observation. BC is the MGpi run above; DAgger ran {len(d['rounds']) - 1} round(s) from it "
-        f"(beta {', '.join(format(r['beta'], '.3g') for r in d['rounds'][1:])}; "
-        f"{c['dagger_epochs']} epoch(s) of {c['dagger_samples'] or 'every'} samples per round, "
-        f"{'soft' if c['dagger_soft_labels'] else 'hard'} labels). Mean ± std over the seeds; the TVs are against "
-        "the expert's run of the same seed (the expert's own row: the expert run again with other seeds).",
+        f"own observation. BC is the MGpi run above; {_dagger_sentence(d, c)} Mean ± std over the seeds; the TVs "
+        "are against the expert's run of the same seed (the expert's own row: the expert run again with other seeds).",
         "",
         "| statistic | expert | BC | DAgger |",
         "|---|---|---|---|",
@@ -98,7 +104,7 @@ def render_report(p: dict[str, Any]) -> str:
         "|---|---|---|---|---|---|",
     ]
     t0, t1 = m["test_at_baseline_epochs"], m["test"]
-    lines.append(f"| MGpi | {c['baseline_epochs']} | {_f(t0['map'])} | {_f(t0['cross_entropy'])} | "
+    lines.append(f"| MGpi | {min(c['baseline_epochs'], c['epochs'])} | {_f(t0['map'])} | {_f(t0['cross_entropy'])} | "
                  f"{_f(t0['accuracy'])} | {_f(t0['gap_to_expert'])} |")
     for name in c["baselines"]:
         s = b[name]

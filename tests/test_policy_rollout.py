@@ -398,3 +398,12 @@ def test_rollout_layout_indices_set_the_episodes(tiny_checkpoint: Path, tmp_path
     assert main(["rollout", "--checkpoint", str(tiny_checkpoint), "--steps", "5", "--no-progress",
                  "--layout-indices", "0,7,9", "--json", str(out)]) == 0
     assert json.loads(out.read_text())["learned"]["layouts"] == [0, 7, 9]
+
+
+def test_the_report_labels_mgpi_by_the_epochs_it_had_and_a_job_without_dagger(tmp_path: Path) -> None:
+    out = tmp_path / "nodagger"
+    assert main(["run", "--tiny", "--dagger-rounds", "0", "--epochs", "1", "--baseline-epochs", "2", "--out", str(out),
+                 "--no-progress"]) == 0
+    report = (out / "report.md").read_text()
+    assert report.count("| MGpi | 1 |") == 2 and "| MGpi | 2 |" not in report  # part 1 is min(2, 1) epochs
+    assert "no DAgger round ran (--dagger-rounds 0): the DAgger column is BC again" in report
