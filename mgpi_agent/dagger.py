@@ -185,7 +185,7 @@ def record_round(config: DaggerConfig, demo_set: DemoSet, round_index: int, chec
     policy = MGpiPolicy.from_checkpoint(checkpoint, device=config.rollout_device, sample=True)
     params = WorldParams(scenario=config.train.scenario, rules=demo_set.rules)
     sources: dict[str, Any] = {}
-    with folder_lock(folder):
+    with folder_lock(folder, command="mgpi dagger"):
         write_json(folder / MANIFEST, manifest)
         for item in tqdm(plan, desc=f"dagger round {round_index}", unit="episode", disable=not progress):
             path = folder / item["file"]

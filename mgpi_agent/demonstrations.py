@@ -367,14 +367,15 @@ def finished_episode(path: Path, item: Mapping[str, Any], steps: int) -> bool:
 
 
 @contextlib.contextmanager
-def folder_lock(folder: Path) -> Iterator[None]:
-    """Hold ``folder``'s write lock, or fail at once if another process holds it."""
-    lock = filelock.FileLock(folder / LOCK, timeout=0)
+def folder_lock(folder: Path, command: str = "mgpi simulate", name: str = LOCK) -> Iterator[None]:
+    """Hold ``folder``'s write lock (the file ``name`` in it), or fail at once, naming ``command``
+    (what writes there), if another process holds it."""
+    lock = filelock.FileLock(folder / name, timeout=0)
     try:
         lock.acquire()
     except filelock.Timeout:
         raise ValueError(
-            f"another `mgpi simulate` is writing into {folder} (it holds {folder / LOCK}): "
+            f"another `{command}` is writing into {folder} (it holds {folder / name}): "
             "wait for it to finish, or use another folder"
         ) from None
     try:

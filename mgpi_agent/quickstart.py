@@ -50,7 +50,13 @@ from mgpi_agent.config import SMALL, TrainConfig
 from mgpi_agent.config import TINY as TINY_TRAINING
 from mgpi_agent.dagger import DaggerConfig, dagger
 from mgpi_agent.data import two_fold_split
-from mgpi_agent.demonstrations import DemoConfig, DemoSet, load_demonstrations, simulate
+from mgpi_agent.demonstrations import (
+    DemoConfig,
+    DemoSet,
+    folder_lock,
+    load_demonstrations,
+    simulate,
+)
 from mgpi_agent.errors import OtherRunError, describe_differences
 from mgpi_agent.kpm_map import gate_to_map, save_kpm_map
 from mgpi_agent.metrics import save_confusion_png
@@ -561,6 +567,16 @@ def run_quickstart(
     started = time.perf_counter()
     job = _Job(Path(out_dir), config, _real_data_dir(data_dir), progress)
     job.out.mkdir(parents=True, exist_ok=True)
+    with folder_lock(job.out, command="mgpi run", name=JOB_LOCK):  # one job at a time in a folder
+        return _run_steps(job, config, started)
+
+
+#: The main job's lock file in its folder.
+JOB_LOCK = ".run.lock"
+
+
+def _run_steps(job: _Job, config: QuickstartConfig, started: float) -> dict[str, Any]:
+    """The main job's steps in order, each reused when finished (:class:`_Steps`)."""
     steps = _Steps(job.out, config)
     demo_info = steps.run(1, "demos", job.demos)
     demo_set, train_fold, test_fold = job.folds()

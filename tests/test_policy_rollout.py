@@ -407,3 +407,17 @@ def test_the_report_labels_mgpi_by_the_epochs_it_had_and_a_job_without_dagger(tm
     report = (out / "report.md").read_text()
     assert report.count("| MGpi | 1 |") == 2 and "| MGpi | 2 |" not in report  # part 1 is min(2, 1) epochs
     assert "no DAgger round ran (--dagger-rounds 0): the DAgger column is BC again" in report
+
+
+def test_a_second_job_in_a_folder_in_use_is_refused(tmp_path: Path, capsys) -> None:
+    import filelock
+
+    from mgpi_agent.quickstart import JOB_LOCK
+
+    out = tmp_path / "busy"
+    out.mkdir()
+    held = filelock.FileLock(out / JOB_LOCK)
+    with held:  # another `mgpi run` in the same folder
+        assert main(["run", "--tiny", "--out", str(out), "--no-progress"]) == 2
+    assert f"another `mgpi run` is writing into {out}" in capsys.readouterr().err
+    assert not (out / "steps").exists()
