@@ -8,9 +8,11 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 import zipfile
 from collections.abc import Callable, Sequence
+from typing import Any
 
 from mgpi_agent import _cli
 from mgpi_agent._cli import Formatter, add_json_option, add_options, from_args, report_json
@@ -359,22 +361,43 @@ def main(argv: Sequence[str] | None = None) -> int:
     rest = [a for a in argv if a != "--debug"]  # a global flag, also accepted after the command
     command = rest[0] if rest and rest[0] in SUBCOMMANDS else None  # else: the whole parser's help or error
     args = build_parser(command).parse_args(["--debug", *rest] if debug else rest)
+    previous = _terminate_as_interrupt()
     try:
         _check_device(args)
         _check_folders(args)
         _check_json_path(args)
         return int(args.func(args) or 0)
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, Terminated) as stop:
         if debug:
             raise
-        print(f"mgpi {args.command}: interrupted", file=sys.stderr)
-        return 130
+        terminated = isinstance(stop, Terminated)
+        print(f"mgpi {args.command}: {'terminated' if terminated else 'interrupted'}", file=sys.stderr)
+        return 143 if terminated else 130
     except USER_ERRORS as error:
         if debug:
             raise
         print(f"mgpi {args.command}: error: {describe_error(error)} (mgpi --debug shows the traceback)",
               file=sys.stderr)
         return 2
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+class Terminated(BaseException):
+    """SIGTERM (``kill``, a scheduler's time limit) raised where the command is, so that it
+    unwinds as Ctrl-C does: temporary files removed, a grid's workers stopped, one line said."""
+
+
+def _terminate_as_interrupt() -> Any:
+    """Make SIGTERM raise :class:`Terminated`; the previous handler (``None`` off the main thread)."""
+    def stop(_signum: int, _frame: Any) -> None:
+        raise Terminated
+
+    try:
+        return signal.signal(signal.SIGTERM, stop)
+    except ValueError:  # not the main thread: leave signals alone
+        return None
 
 
 if __name__ == "__main__":

@@ -20,11 +20,14 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
+import threading
 import time
 import traceback
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
@@ -177,21 +180,91 @@ def _report(log: Callable[[str], None], outcome: Outcome, finished: int, total: 
 
 
 def _run_pool(tasks: Sequence[Task], launch: LaunchConfig, log: Callable[[str], None]) -> dict[str, Outcome]:
-    # spawn, not fork: forking a process that holds torch's thread pools can deadlock
+    """The tasks on a pool of ``launch.workers`` processes. A worker that dies (killed, out of
+    memory) breaks a :class:`ProcessPoolExecutor` and every task still pending in it, so the
+    tasks it may have been running are run again one at a time, each in a pool of its own (a
+    task that kills its worker again fails, alone), and the others go on in a new pool."""
     done: dict[str, Outcome] = {}
-    with ProcessPoolExecutor(max_workers=launch.workers, mp_context=get_context("spawn")) as pool:
-        futures = {pool.submit(execute, t.key, t.fn, t.args, launch.threads_per_task): t.key for t in tasks}
+    todo = list(tasks)
+    while todo:
+        suspects = _pool_round(todo, launch.workers, launch, log, done, len(tasks))
+        if suspects is None:
+            break
+        log(f"a worker process died: the {len(suspects)} task(s) it may have been running run again one at a "
+            "time, then the others")
+        for task in [t for t in todo if t.key in suspects]:
+            if _pool_round([task], 1, launch, log, done, len(tasks)) is not None:
+                done[task.key] = Outcome(task.key, error="its worker process died (killed, or out of memory)")
+                _report(log, done[task.key], len(done), len(tasks))
+        todo = [t for t in todo if t.key not in done]
+    return done
+
+
+def _pool_round(todo: Sequence[Task], workers: int, launch: LaunchConfig, log: Callable[[str], None],
+                done: dict[str, Outcome], total: int) -> set[str] | None:
+    """Run ``todo`` on a new pool, filling ``done``; ``None`` when every task finished, else
+    (a worker died) the keys of the tasks that were running then. Ctrl-C, or any error of
+    the driver, stops the pool's processes before it propagates."""
+    # spawn, not fork: forking a process that holds torch's thread pools can deadlock
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"), initializer=_worker_started,
+                               initargs=(os.getpid(),))
+    futures = {pool.submit(execute, t.key, t.fn, t.args, launch.threads_per_task): t.key for t in todo}
+    running: set[str] = set()
+    try:
         pending = set(futures)
         while pending:
-            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+            finished, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
             for future in finished:
                 key = futures[future]
                 try:
                     done[key] = future.result()
-                except Exception as error:  # the worker died (killed, out of memory)
-                    done[key] = Outcome(key, error=f"worker process failed: {error!r}")
-                _report(log, done[key], len(done), len(tasks))
-    return done
+                except BrokenProcessPool:
+                    # every pending future breaks at once: the ones running a moment ago are the
+                    # suspects (none seen yet: the first ones a pool of this size would have taken)
+                    first = {t.key for t in todo[: workers + 1]}
+                    return (running or first) - set(done) or {t.key for t in todo if t.key not in done}
+                _report(log, done[key], len(done), total)
+            running = {futures[f] for f in pending if f.running()}
+        return None
+    except BaseException:
+        _stop_pool(pool)
+        raise
+    finally:
+        pool.shutdown(wait=False, cancel_futures=True)
+
+
+def _stop_pool(pool: ProcessPoolExecutor) -> None:
+    """End a pool now: cancel what has not started and terminate its processes (a grid's
+    Ctrl-C stops in seconds; finished tasks have been written where the grid caches them)."""
+    processes = list(getattr(pool, "_processes", {}).values())  # the executor offers no public handle
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        process.terminate()
+    for process in processes:
+        process.join(timeout=5)
+
+
+def _worker_started(driver: int) -> None:
+    """A pool worker of the process ``driver``: Ctrl-C is the driver's to handle (it stops the
+    pool), and the worker dies with the driver, whatever ends it (SIGTERM, SIGKILL), instead
+    of running on orphaned."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != driver:  # the driver ended while this worker was starting
+        os._exit(1)
+
+    def watch() -> None:  # also where PR_SET_PDEATHSIG is not: look for the driver every second
+        while os.getppid() == driver:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="driver-watch").start()
 
 
 def import_ray() -> Any:

@@ -63,6 +63,80 @@ def test_failed_tasks_are_reported_and_the_others_finish() -> None:
         run_tasks([tasks[0], tasks[0]], LaunchConfig())
 
 
+def _kill_own_worker(value: int) -> int:
+    if value == 3:
+        os.kill(os.getpid(), 9)  # as the kernel's out-of-memory killer would
+    return value * 10
+
+
+def test_a_worker_that_dies_fails_its_own_task_only() -> None:
+    """A dead worker breaks a process pool and every task pending in it; the launcher runs the
+    suspects again one at a time and the rest in a new pool: only the killing task fails."""
+    tasks = [Task(f"cell{i}", _kill_own_worker, (i,)) for i in range(7)]
+    outcomes = run_tasks(tasks, LaunchConfig(workers=2), log=lambda _message: None)
+    assert [key for key, o in outcomes.items() if not o.ok] == ["cell3"]
+    assert "its worker process died" in outcomes["cell3"].error
+    assert [o.value for o in outcomes.values() if o.ok] == [0, 10, 20, 40, 50, 60]
+
+
+_GRID_OF_SLEEPS = """
+import sys, time
+from mgpi_agent.launch import LaunchConfig, Task, run_tasks
+run_tasks([Task(f"nap{i}", time.sleep, (60,)) for i in range(6)], LaunchConfig(workers=2))
+"""
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def _pool_workers(driver: int) -> list[int]:
+    """Live processes whose parent is ``driver`` and that are multiprocessing's spawned workers."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            cmdline = (stat.parent / "cmdline").read_bytes()
+        except OSError:
+            continue
+        if int(fields[1]) == driver and fields[0] != "Z" and b"spawn_main" in cmdline:
+            found.append(int(stat.parent.name))
+    return found
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize("signal_number", [2, 9])  # Ctrl-C; the driver killed outright
+def test_an_interrupted_or_killed_driver_leaves_no_workers_running(signal_number: int) -> None:
+    """Ctrl-C stops a pool grid in seconds (not after every queued task), and a killed
+    driver takes its workers with it instead of leaving them training, orphaned."""
+    import time
+
+    driver = subprocess.Popen([sys.executable, "-c", _GRID_OF_SLEEPS], cwd=REPO,
+                              env={**os.environ, "PYTHONPATH": str(REPO)})
+    try:
+        for _ in range(200):  # the two workers up
+            if len(_pool_workers(driver.pid)) == 2:
+                break
+            time.sleep(0.1)
+        workers = _pool_workers(driver.pid)
+        assert len(workers) == 2
+        os.kill(driver.pid, signal_number)
+        driver.wait(timeout=30)  # the tasks would sleep for three minutes
+        for _ in range(100):  # PR_SET_PDEATHSIG acts at once; the fallback looks every second
+            if not any(_alive(pid) for pid in workers):
+                break
+            time.sleep(0.1)
+        assert [pid for pid in workers if _alive(pid)] == []
+    finally:
+        if driver.poll() is None:
+            driver.kill()
+        for pid in _pool_workers(driver.pid):
+            os.kill(pid, 9)
+
+
 def test_launch_options_are_checked(monkeypatch: pytest.MonkeyPatch) -> None:
     with pytest.raises(ValueError, match="workers"):
         LaunchConfig(workers=0)
@@ -238,3 +312,24 @@ def test_groups_gates_through_the_launcher_are_the_tables_cache(
     monkeypatch.setattr(mgpi_agent.train, "train", refuse)
     results = run_protocols(config, tmp_path, log=lambda _: None)
     assert results["rows"]["KPM gate, label-free, static, eps on simulated episodes"]["T=1"]["mean"]["f1"]["n"] == 2
+
+
+@pytest.mark.parametrize("signal_number, code, said", [(2, 130, "interrupted"), (15, 143, "terminated")])
+def test_a_command_stopped_by_a_signal_says_so_in_one_line(tmp_path: Path, signal_number: int, code: int,
+                                                          said: str) -> None:
+    """Ctrl-C and SIGTERM (a scheduler's time limit) unwind the command: no traceback, one
+    line, the shell's exit codes; a rerun resumes (the resume tests)."""
+    import time
+
+    command = [sys.executable, "-m", "mgpi_agent.cli", "simulate", "--out", str(tmp_path / "demos"),
+               "--layouts-per-source", "40", "--steps", "600", "--no-progress"]
+    process = subprocess.Popen(command, cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)},
+                               stderr=subprocess.PIPE, text=True, start_new_session=True)
+    for _ in range(300):  # until it is recording
+        if any((tmp_path / "demos").glob("*.npz")) or (tmp_path / "demos" / "manifest.json").exists():
+            break
+        time.sleep(0.1)
+    process.send_signal(signal_number)
+    _, err = process.communicate(timeout=60)
+    assert process.returncode == code and err.strip().endswith(f"mgpi simulate: {said}"), err
+    assert "Traceback" not in err
