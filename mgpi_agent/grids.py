@@ -184,11 +184,10 @@ def train_gates(config: Any, work: str | os.PathLike[str], launch: LaunchConfig,
     """
     work = Path(work).resolve()
     cells = gate_cells(config)
+    from mgpi_agent.groups.protocols import demo_plan
+
     for source, count in sorted({tuple(s) for cell in cells for s in cell[1]}):
-        # the folder and config of groups.protocols.demo_folder (which records sequentially)
-        folder = work / "demos" / f"{source}_{count}x{config.steps}_seed{config.demo_seed}"
-        demo = DemoConfig(layouts=((source, count),), scenarios=("static", "dynamic"), steps=config.steps,
-                          seed=config.demo_seed, data_dir=config.data_dir)
+        folder, demo = demo_plan(work, source, count, config)  # those the gates' tasks read
         simulate_spread(demo, folder, launch, progress=False, log=log)
     tasks = [Task(f"{c[0]}/{c[2]}/seed{c[3]}", _train_gate_cell, (str(work), c, config)) for c in cells]
     log(f"{len(tasks)} gates to train or reuse {launch.describe()}")

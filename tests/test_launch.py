@@ -286,8 +286,9 @@ def test_distributed_outside_torchrun_is_a_clear_error(
     assert "torchrun --nproc-per-node N" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("rules", ["paper", "attentive"])
 def test_groups_gates_through_the_launcher_are_the_tables_cache(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, datasets_dir: str
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, datasets_dir: str, rules: str
 ) -> None:
     from mgpi_agent.grids import gate_cells, train_gates
     from mgpi_agent.groups import evaluation as ev
@@ -298,12 +299,15 @@ def test_groups_gates_through_the_launcher_are_the_tables_cache(
     config = ProtocolConfig(
         protocols=("label-free",), scenarios=("static",), seeds=(0, 1), epochs=1, samples_per_epoch=64,
         batch_size=64, steps=16, procedural_layouts=2, eps_episodes=1, eps_steps=10, eps_stride=5,
-        over_time_episodes=1, over_time_steps=4, data_dir=datasets_dir,
+        over_time_episodes=1, over_time_steps=4, data_dir=datasets_dir, rules=rules,
     )
     assert [c[0] for c in gate_cells(dataclasses.replace(config, protocols=("leave-one-out", "paper")))] == [
         "leave-out-synthetic", "leave-out-coffee_break", "leave-out-cocktail_party",
         "leave-out-synthetic", "leave-out-coffee_break", "leave-out-cocktail_party", "paper", "paper"]
     train_gates(config, tmp_path, LaunchConfig(), log=lambda _: None)
+    # the launcher records the demonstrations the gates read: those of the table's rules, once
+    suffix = "" if rules == "paper" else "_attentive"
+    assert [p.name for p in (tmp_path / "demos").iterdir()] == [f"procedural_2x16_seed0{suffix}"]
     import mgpi_agent.train
 
     def refuse(*_: object, **__: object) -> None:

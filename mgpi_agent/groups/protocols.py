@@ -190,8 +190,9 @@ class ProtocolConfig:
 # --------------------------------------------------------------------------- demos, gates
 
 
-def demo_folder(work: Path, source: str, count: int, config: ProtocolConfig) -> Path:
-    """Simulate (or resume) the demonstrations of one layout source.
+def demo_plan(work: Path, source: str, count: int, config: ProtocolConfig) -> tuple[Path, DemoConfig]:
+    """The folder and :class:`DemoConfig` of one layout source's demonstrations (the one
+    definition, for :func:`demo_folder` and the launcher's grids alike).
 
     Both scenarios are always simulated (simulation is cheap next to training), so that
     runs of one scenario and of both share the folder.
@@ -200,6 +201,12 @@ def demo_folder(work: Path, source: str, count: int, config: ProtocolConfig) -> 
     folder = work / "demos" / f"{source}_{count}x{config.steps}_seed{config.demo_seed}{rules}"
     demo = DemoConfig(layouts=((source, count),), scenarios=("static", "dynamic"), steps=config.steps,
                       seed=config.demo_seed, data_dir=config.data_dir, rules=config.rules)
+    return folder, demo
+
+
+def demo_folder(work: Path, source: str, count: int, config: ProtocolConfig) -> Path:
+    """Simulate (or resume) the demonstrations of one layout source (:func:`demo_plan`)."""
+    folder, demo = demo_plan(work, source, count, config)
     return simulate(demo, folder, progress=config.progress)
 
 
