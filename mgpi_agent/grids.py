@@ -38,9 +38,10 @@ from mgpi_agent.demonstrations import (
     record_planned,
     simulate,
 )
+from mgpi_agent.errors import OtherRunError
 from mgpi_agent.experiments import TableCell, table_cells, tables
 from mgpi_agent.launch import GridError, LaunchConfig, Task, run_tasks, stderr_log
-from mgpi_agent.train import finished_result
+from mgpi_agent.train import check_resumable, finished_result
 
 Log = Callable[[str], None]
 EPISODES_PER_RAY_TASK = 10  # a paper-size episode (T=600) records in about a second
@@ -104,6 +105,25 @@ def _cell_cached(cell: TableCell, demos: DemoSet) -> bool:
     )
 
 
+def _refuse_other_runs(todo: list[TableCell], total: int, demos: DemoSet) -> None:
+    """One :class:`OtherRunError` before anything runs when cells' folders hold other runs (the
+    grid rerun with another option): every cell would fail, and the tables be rewritten empty."""
+    refused = {}
+    for cell in todo:
+        subset = cell.subset(demos)
+        for fold in (0, 1):
+            try:
+                check_resumable(dataclasses.replace(cell.train, out_dir=str(Path(cell.train.out_dir) / f"fold{fold}")),
+                                subset, fold)
+            except OtherRunError as error:
+                refused[cell.key] = str(error)
+                break
+    if refused:
+        first = next(iter(refused.values()))
+        raise OtherRunError(f"{len(refused)} of the grid's {total} cells hold runs of other options, so nothing was "
+                            f"run and the tables are as they were; the first: {first}")
+
+
 def run_tables(
     demos: DemoSet | str | os.PathLike[str], config: Any, out_dir: str | os.PathLike[str],
     launch: LaunchConfig, log: Log = stderr_log,
@@ -124,6 +144,7 @@ def run_tables(
     shipped: DemoSet | str = str(Path(demos).resolve()) if not isinstance(demos, DemoSet) else demo_set
     cells = table_cells(config, out)
     todo = [cell for cell in cells if not _cell_cached(cell, demo_set)]
+    _refuse_other_runs(todo, len(cells), demo_set)
     log(f"{len(cells)} cells, {len(cells) - len(todo)} cached, {len(todo)} to run {launch.describe()}")
     if launch.in_process:  # the set is already loaded here
         shipped = demo_set

@@ -45,7 +45,7 @@ from mgpi_agent.run import RunSpec, check_resume, checkpoint_fingerprint, run_id
 from social_party_env._io import write_json, write_text
 from social_party_env.core.observation import ObservationLayout
 
-__all__ = ["CHECKPOINT_NAME", "LOG_NAME", "RESULT_NAME", "TrainConfig", "TrainResult", "final_weights",
+__all__ = ["CHECKPOINT_NAME", "LOG_NAME", "RESULT_NAME", "TrainConfig", "TrainResult", "check_resumable", "final_weights",
            "finished_result", "model_config_of", "result_summary", "seeded_model", "set_learning_rate", "train"]
 
 CHECKPOINT_NAME = "checkpoint.pt"
@@ -146,6 +146,16 @@ def _new_state(config: TrainConfig, n_actions: int, device: torch.device) -> _St
 def _resume(path: Path, config: TrainConfig, identity: dict[str, Any], state: _State) -> tuple[int, list]:
     """Load ``path`` into ``state`` after checking it is this run; return (epoch, epoch log)."""
     saved_model, _, extra = load_checkpoint(path)  # clear errors on corrupt files
+    done = _check_resumable(path, extra, config, identity)
+    state.model.load_state_dict(saved_model.state_dict())
+    state.optimizer.load_state_dict(extra["optimizer"])
+    state.generator.set_state(extra["generator_state"])
+    return done, [dict(row) for row in extra["epoch_log"]]
+
+
+def _check_resumable(path: Path, extra: dict[str, Any], config: TrainConfig, identity: dict[str, Any]) -> int:
+    """The epochs done of the run saved at ``path`` (its checkpoint's ``extra``), after checking
+    that it is this run and not past ``config.epochs``; else :class:`OtherRunError`."""
     check_resume(path, extra.get("identity"), identity)
     done = int(extra["epoch"])
     if done > config.epochs:
@@ -154,10 +164,18 @@ def _resume(path: Path, config: TrainConfig, identity: dict[str, Any], state: _S
             f"its result.json stays the {done}-epoch one: ask for --epochs {done} (or more) to report "
             "or extend it, or use another --out"
         )
-    state.model.load_state_dict(saved_model.state_dict())
-    state.optimizer.load_state_dict(extra["optimizer"])
-    state.generator.set_state(extra["generator_state"])
-    return done, [dict(row) for row in extra["epoch_log"]]
+    return done
+
+
+def check_resumable(config: TrainConfig, demos: DemoSet, fold: int | None) -> None:
+    """The :class:`OtherRunError` that :func:`train` would raise in ``config.out_dir`` (another
+    run there, or one past ``config.epochs``), without training: grids check every cell's
+    folder before they run any."""
+    path = Path(config.out_dir) / CHECKPOINT_NAME if config.out_dir is not None else None
+    if path is None or not path.is_file():
+        return
+    _, _, extra = load_checkpoint(path)
+    _check_resumable(path, extra, config, run_identity(config, demos.select(scenario=config.scenario), fold))
 
 
 def _load_weights(path: Path, state: _State) -> None:

@@ -18,6 +18,7 @@ from mgpi_agent.config import TrainConfig
 from mgpi_agent.demonstrations import DemoConfig, simulate
 from mgpi_agent.experiments import TablesConfig, table_cells, tables
 from mgpi_agent.grids import run_tables, simulate_spread
+from mgpi_agent.errors import OtherRunError
 from mgpi_agent.launch import GridError, LaunchConfig, Task, import_ray, run_tasks
 
 REPO = Path(__file__).resolve().parents[1]
@@ -190,6 +191,14 @@ def test_grid_resumes_only_unfinished_cells_and_reports_failures(
     assert tables(str(demos), config, tmp_path)["runs"] == first
     assert [c.key for c in table_cells(config, tmp_path)] == ["static_main_sso_J2_H4_seed0",
                                                              "static_main_mgpi_J2_H4_seed0"]
+    monkeypatch.undo()
+
+    # the grid rerun with another option: refused before any cell runs, the tables kept as they were
+    tables_md = (tmp_path / "tables.md").read_text()
+    other = dataclasses.replace(config, train=dataclasses.replace(config.train, learning_rate=0.01))
+    with pytest.raises(OtherRunError, match=r"2 of the grid's 2 cells hold runs of other options.*learning_rate"):
+        run_tables(str(demos), other, tmp_path, LaunchConfig(workers=2), log=lambda _: None)
+    assert (tmp_path / "tables.md").read_text() == tables_md
 
 
 def test_cli_reports_failed_cells_without_a_traceback(
