@@ -35,6 +35,7 @@ __all__ = [
     "cli",
     "csv_ints",
     "csv_strs",
+    "distinct",
     "field_docs",
     "seed_list",
     "from_args",
@@ -65,10 +66,24 @@ def csv_strs(text: str) -> tuple[str, ...]:
     return tuple(part.strip() for part in text.split(",") if part.strip())
 
 
+def distinct(parse: Any) -> Any:
+    """``parse`` of a comma-separated list whose values must differ (a grid's seeds, Js,
+    scenarios: a repeat would count one run twice in a mean and its spread)."""
+    def parse_distinct(text: str) -> tuple[Any, ...]:
+        values = parse(text)
+        repeated = sorted({v for v in values if values.count(v) > 1}, key=str)
+        if repeated:
+            raise argparse.ArgumentTypeError(f"{', '.join(map(str, repeated))} given more than once in {text!r}")
+        return values
+
+    parse_distinct.__name__ = getattr(parse, "__name__", "list")  # argparse names the type in its errors
+    return parse_distinct
+
+
 def seed_list(text: str) -> tuple[int, ...]:
-    """``"N"`` -> seeds ``0 .. N-1``; ``"a,b,c"`` -> those seeds."""
+    """``"N"`` -> seeds ``0 .. N-1``; ``"a,b,c"`` -> those seeds (each once)."""
     if "," in text:
-        return csv_ints(text)
+        return distinct(csv_ints)(text)
     try:
         count = int(text)
     except ValueError:
@@ -174,9 +189,9 @@ def _converter(kind: Any) -> tuple[Any, bool]:
         members = [k for k in typing.get_args(kind) if k is not type(None)]
         optional = len(members) < len(typing.get_args(kind))
         kind = members[0]
-    if typing.get_origin(kind) is tuple:
+    if typing.get_origin(kind) is tuple:  # a config's lists are sets of values: each given once
         element = typing.get_args(kind)[0]
-        return (csv_ints if element is int else csv_strs), optional
+        return distinct(csv_ints if element is int else csv_strs), optional
     return kind, optional
 
 

@@ -397,7 +397,7 @@ def add_dagger(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--initial-checkpoint", default=None,
                         help="round 0's policy (a behaviour-cloning checkpoint); default: train it here")
     parser.add_argument("--data-dir", default=None, help="folder of the data sets (default: $SOCIAL_PARTY_DATA)")
-    parser.add_argument("--seeds", type=_cli.csv_ints, default=None,
+    parser.add_argument("--seeds", type=_cli.distinct(_cli.csv_ints), default=None,
                         help="a seed sweep: one DAgger per training seed, in OUT/seedS, each an independent "
                         "task of the launcher (default: the one run of --seed, in OUT)")
     _cli.add_options(parser, DaggerConfig, DaggerConfig(), exclude=("train.out_dir",))

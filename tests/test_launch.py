@@ -346,3 +346,16 @@ def test_a_command_stopped_by_a_signal_says_so_in_one_line(tmp_path: Path, signa
     _, err = process.communicate(timeout=60)
     assert process.returncode == code and err.strip().endswith(f"mgpi simulate: {said}"), err
     assert "Traceback" not in err
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["tables", "--demos", "D", "--out", "O", "--seeds", "0,0"], "argument --seeds: 0 given more than once in '0,0'"),
+    (["tables", "--demos", "D", "--out", "O", "--neighbours", "2,4,2"], "argument --neighbours: 2 given more than once"),
+    (["dagger", "--demos", "D", "--out", "O", "--seeds", "1,1"], "argument --seeds: 1 given more than once"),
+    (["groups", "table", "--scenarios", "static,static"], "argument --scenarios: static given more than once"),
+])
+def test_a_grid_axis_given_a_value_twice_is_refused(argv: list[str], message: str, capsys) -> None:
+    """A repeated seed or J would count one run twice in a cell's mean and spread."""
+    with pytest.raises(SystemExit):
+        cli_main(argv)
+    assert message in capsys.readouterr().err
