@@ -145,6 +145,9 @@ def add_evaluate(subparsers: argparse._SubParsersAction) -> None:
 def run_evaluate(args: argparse.Namespace) -> int:
     from mgpi_agent.experiments import evaluate_checkpoint
 
+    if args.batch_size < 1:
+        raise ValueError(f"--batch-size must be >= 1, got {args.batch_size}")
+
     metrics = evaluate_checkpoint(
         args.checkpoint, args.demos, fold=args.fold, n_neighbours=args.neighbours,
         history=args.history, batch_size=args.batch_size, device=args.device,

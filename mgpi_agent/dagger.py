@@ -430,6 +430,12 @@ def run_dagger(args: argparse.Namespace) -> int:
     config = _cli.from_args(args, DaggerConfig())
     if args.initial_checkpoint is not None and not Path(args.initial_checkpoint).is_file():
         raise FileNotFoundError(f"no checkpoint file at {args.initial_checkpoint}")
+    if args.seeds is None and (args.launcher != "local" or args.workers > 1):
+        raise ValueError("the launcher spreads the seeds of --seeds (one DAgger each); one DAgger's rounds run "
+                         "in order: give --seeds, or leave --launcher and --workers out")
+    if args.seeds is not None and config.train.seed != DaggerConfig().train.seed:
+        raise ValueError(f"--seed {config.train.seed} and --seeds: each DAgger of --seeds takes its seed from it; "
+                         "give one of them")
     if args.seeds is not None:
         sweep = _seed_sweep(args, config)
         for key, summaries in sweep.items():

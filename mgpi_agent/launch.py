@@ -71,6 +71,9 @@ class LaunchConfig:
                              "machine's devices; pick one with --device)")
         if self.ray_address is not None and self.launcher != "ray":
             raise ValueError("--ray-address needs --launcher ray")
+        if self.workers > 1 and self.launcher == "ray":
+            raise ValueError("--workers is the local pool's size; on Ray every task is its own worker "
+                             "(size them with --cpus-per-task): leave --workers out")
 
     @property
     def in_process(self) -> bool:

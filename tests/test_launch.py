@@ -359,3 +359,14 @@ def test_a_grid_axis_given_a_value_twice_is_refused(argv: list[str], message: st
     with pytest.raises(SystemExit):
         cli_main(argv)
     assert message in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["tables", "--demos", "D", "--out", "O", "--launcher", "ray", "--workers", "2"], "--workers is the local pool's"),
+    (["dagger", "--demos", "D", "--out", "O", "--workers", "2"], "the launcher spreads the seeds of --seeds"),
+    (["dagger", "--demos", "D", "--out", "O", "--seeds", "1,2", "--seed", "7"], "--seed 7 and --seeds"),
+    (["evaluate", "--checkpoint", "C", "--demos", "D", "--batch-size", "0"], "--batch-size must be >= 1, got 0"),
+])
+def test_options_that_would_be_ignored_are_refused(argv: list[str], message: str, capsys) -> None:
+    assert cli_main(argv) == 2
+    assert message in capsys.readouterr().err
