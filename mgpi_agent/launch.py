@@ -299,6 +299,7 @@ def _run_ray(tasks: Sequence[Task], launch: LaunchConfig, log: Callable[[str], N
         except ConnectionError as error:
             raise ValueError(f"cannot reach the Ray cluster at {launch.ray_address!r}: {error}") from error
     try:
+        _check_ray_resources(ray.cluster_resources(), launch, local=started_here and launch.ray_address is None)
         remote = ray.remote(execute).options(
             num_cpus=launch.cpus_per_task or 1, num_gpus=launch.gpus_per_task, max_retries=0)
         refs = {remote.remote(t.key, t.fn, t.args, launch.threads_per_task): t.key for t in tasks}
@@ -316,6 +317,18 @@ def _run_ray(tasks: Sequence[Task], launch: LaunchConfig, log: Callable[[str], N
     finally:
         if started_here:
             ray.shutdown()
+
+
+def _check_ray_resources(resources: Mapping[str, float], launch: LaunchConfig, local: bool) -> None:
+    """Ray waits forever, silently, for a task no node can hold: refuse it (a local instance is
+    all there will be) or say so (a cluster may still scale up)."""
+    asked = {"CPU": launch.cpus_per_task or 1, "GPU": launch.gpus_per_task}
+    short = [f"--{name.lower()}s-per-task {value:g} exceeds the {resources.get(name, 0):g} {name}s of the cluster"
+             for name, value in asked.items() if value > resources.get(name, 0)]
+    if short and local:
+        raise ValueError(f"{'; '.join(short)} (a local Ray instance of this machine): no task could start")
+    if short:
+        stderr_log(f"warning: {'; '.join(short)} now: tasks wait until nodes that hold them join")
 
 
 # --------------------------------------------------------------------------- command line

@@ -370,3 +370,15 @@ def test_a_grid_axis_given_a_value_twice_is_refused(argv: list[str], message: st
 def test_options_that_would_be_ignored_are_refused(argv: list[str], message: str, capsys) -> None:
     assert cli_main(argv) == 2
     assert message in capsys.readouterr().err
+
+
+def test_a_ray_request_no_node_can_hold_is_refused_not_waited_for() -> None:
+    from mgpi_agent.launch import _check_ray_resources
+
+    resources = {"CPU": 2.0}
+    _check_ray_resources(resources, LaunchConfig(launcher="ray", cpus_per_task=2), local=True)
+    with pytest.raises(ValueError, match="--cpus-per-task 3 exceeds the 2 CPUs of the cluster"):
+        _check_ray_resources(resources, LaunchConfig(launcher="ray", cpus_per_task=3), local=True)
+    with pytest.raises(ValueError, match="--gpus-per-task 0.5 exceeds the 0 GPUs"):
+        _check_ray_resources(resources, LaunchConfig(launcher="ray", gpus_per_task=0.5), local=True)
+    _check_ray_resources(resources, LaunchConfig(launcher="ray", cpus_per_task=3), local=False)  # a cluster: warns
