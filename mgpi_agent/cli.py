@@ -183,9 +183,15 @@ def add_tables(subparsers: argparse._SubParsersAction) -> None:
 def run_tables(args: argparse.Namespace) -> int:
     from mgpi_agent.experiments import TablesConfig
     from mgpi_agent.grids import run_tables as run_table_cells
-    from mgpi_agent.launch import launch_config
+    from mgpi_agent.launch import GridError, launch_config
 
-    payload = run_table_cells(args.demos, from_args(args, TablesConfig()), args.out, launch_config(args))
+    try:
+        payload = run_table_cells(args.demos, from_args(args, TablesConfig()), args.out, launch_config(args))
+    except GridError as error:  # the finished cells' tables still printed and saved, then the failures
+        if error.payload is not None:
+            print(error.payload["markdown"])
+            report_json(args, error.payload)
+        raise
     print(payload["markdown"])
     report_json(args, payload)
     return 0

@@ -285,7 +285,7 @@ def tables(
                         "n_neighbours": cell.train.n_neighbours, "history": cell.train.history,
                         "seed": cell.train.seed, "layout_source": cell.layout_source or "all", **summary})
     for (scenario, kind, history, source), runs in tables_of.items():
-        number = list(config.scenarios).index(scenario) + 1
+        number = ("static", "dynamic").index(scenario) + 1  # the paper's: Table 1 static, Table 2 dynamic
         label = f"Table {number}" if kind == "main" else f"Table A{number}"
         sections += _table_sections(config, runs, scenario, label, history, source)
     markdown = "\n\n".join(sections) + "\n"

@@ -155,7 +155,9 @@ def run_tables(
                          "cached": len(cells) - len(todo),
                          "seconds": {key: o.seconds for key, o in outcomes.items()}}
     if failures:
-        raise GridError("cells of the grid", failures)
+        error = GridError("cells of the grid", failures)
+        error.payload = payload  # the finished cells' tables, for the command to print and save
+        raise error
     return payload
 
 

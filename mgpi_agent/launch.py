@@ -126,6 +126,7 @@ class GridError(ValueError):
 
     def __init__(self, what: str, failures: Mapping[str, str]) -> None:
         self.failures = dict(failures)
+        self.payload: dict[str, Any] | None = None  # what the finished tasks gave, where the grid has it
         lines = [f"{len(self.failures)} {what} failed (the others finished; rerun to retry these):"]
         lines += [f"  {key}: {error.strip().splitlines()[-1] if error.strip() else error}"
                   for key, error in self.failures.items()]

@@ -209,6 +209,15 @@ def test_cli_reports_failed_cells_without_a_traceback(
     error = capsys.readouterr().err
     assert "2 cells of the grid failed" in error and "static_main_sso_J2_H200_seed0" in error
     assert "Traceback" not in error
+    # with cells that finished (the main table) and cells that failed (the appendix): the tables of
+    # the finished ones are printed and saved to --json too, and the command still fails
+    out = tmp_path / "part"
+    partial = [*GRID[: GRID.index("--appendix-histories")], "--appendix-histories", "200",
+               *GRID[GRID.index("--appendix-histories") + 2:], "--appendix-source", "all"]
+    assert cli_main(["tables", "--demos", str(demos), "--out", str(out), *partial, "--json", str(out / "t.json")]) == 2
+    captured = capsys.readouterr()
+    assert "## Table 1: static scenario" in captured.out and "2 cells of the grid failed" in captured.err
+    assert {r["table"] for r in json.loads((out / "t.json").read_text())["runs"]} == {"main"}
 
 
 @pytest.fixture(scope="module")
