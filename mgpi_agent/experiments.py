@@ -187,6 +187,18 @@ def table_grids(config: TablesConfig) -> list[tuple[str, int, str | None]]:
     return [("main", config.train.history, main_source)] + [("appendix", h, appendix_source) for h in config.appendix_histories]
 
 
+def check_table_sources(config: TablesConfig, demos: DemoSet) -> None:
+    """A clear error, naming the option, for tables whose layouts the demonstrations lack
+    (the appendix's default is Synthetic, which procedural demonstrations do not hold)."""
+    wanted = [("--layout-source", config.layout_source, True),
+              ("--appendix-source", config.appendix_source, bool(config.appendix_histories))]
+    for flag, source, used in wanted:
+        if used and source != "all" and source not in demos.layout_sources:
+            extra = " or --appendix-histories '' (no appendix tables)" if flag == "--appendix-source" else ""
+            raise ValueError(f"{flag} {source}: the demonstrations hold no episodes from it (they hold "
+                             f"{', '.join(demos.layout_sources)}): give {flag} all or one of those{extra}")
+
+
 def table_cells(config: TablesConfig, out: Path) -> list[TableCell]:
     """Every cell of the grid, in the order :func:`tables` runs them (the launcher's tasks too)."""
     cells = []
@@ -264,6 +276,7 @@ def tables(
         ``out_dir/tables.md`` and the numbers to ``out_dir/tables.json``.
     """
     demo_set = demos if isinstance(demos, DemoSet) else load_demonstrations(demos)
+    check_table_sources(config, demo_set)
     out = Path(out_dir)
     base = config.train
     sections: list[str] = [

@@ -39,7 +39,7 @@ from mgpi_agent.demonstrations import (
     simulate,
 )
 from mgpi_agent.errors import OtherRunError
-from mgpi_agent.experiments import TableCell, table_cells, tables
+from mgpi_agent.experiments import TableCell, check_table_sources, table_cells, tables
 from mgpi_agent.launch import GridError, LaunchConfig, Task, run_tasks, stderr_log
 from mgpi_agent.train import check_resumable, finished_result
 
@@ -142,6 +142,7 @@ def run_tables(
         demo_set = load_demonstrations(demos)
     # a folder travels to the workers as its path (each loads it), an in-memory set as itself
     shipped: DemoSet | str = str(Path(demos).resolve()) if not isinstance(demos, DemoSet) else demo_set
+    check_table_sources(config, demo_set)
     cells = table_cells(config, out)
     todo = [cell for cell in cells if not _cell_cached(cell, demo_set)]
     _refuse_other_runs(todo, len(cells), demo_set)

@@ -391,3 +391,12 @@ def test_a_ray_request_no_node_can_hold_is_refused_not_waited_for() -> None:
     with pytest.raises(ValueError, match="--gpus-per-task 0.5 exceeds the 0 GPUs"):
         _check_ray_resources(resources, LaunchConfig(launcher="ray", gpus_per_task=0.5), local=True)
     _check_ray_resources(resources, LaunchConfig(launcher="ray", cpus_per_task=3), local=False)  # a cluster: warns
+
+
+def test_tables_whose_layouts_the_demonstrations_lack_name_the_option(demos: Path, tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match=r"--appendix-source synthetic: the demonstrations hold no episodes from it "
+                                         r"\(they hold procedural\)"):
+        run_tables(str(demos), tiny_tables(appendix_histories=(2,)), tmp_path, LaunchConfig(), log=lambda _: None)
+    with pytest.raises(ValueError, match="--layout-source coffee_break"):
+        tables(str(demos), tiny_tables(layout_source="coffee_break"), tmp_path)
+    assert not (tmp_path / "runs").exists()
