@@ -341,11 +341,11 @@ def _check_json_path(args: argparse.Namespace) -> None:
 def _check_device(args: argparse.Namespace) -> None:
     """Refuse an unusable ``--device`` (or ``--rollout-device``) before any data is loaded, in
     every command that takes one (``tables`` and ``dagger`` keep it as ``train.device``)."""
-    from mgpi_agent.devices import DeviceError, resolve_device
-
     for dest, flag in (("device", "--device"), ("train.device", "--device"), ("rollout_device", "--rollout-device")):
         device = getattr(args, dest, None)
         if isinstance(device, str):
+            from mgpi_agent.devices import DeviceError, resolve_device  # torch: only for commands with a device
+
             try:
                 resolve_device(device)
             except DeviceError as error:
@@ -380,17 +380,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         if debug:
             raise
         terminated = isinstance(stop, Terminated)
-        print(f"mgpi {args.command}: {'terminated' if terminated else 'interrupted'}", file=sys.stderr)
+        print(f"{_command_name(args)}: {'terminated' if terminated else 'interrupted'}", file=sys.stderr)
         return 143 if terminated else 130
     except USER_ERRORS as error:
         if debug:
             raise
-        print(f"mgpi {args.command}: error: {describe_error(error)} (mgpi --debug shows the traceback)",
+        print(f"{_command_name(args)}: error: {describe_error(error)} (mgpi --debug shows the traceback)",
               file=sys.stderr)
         return 2
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+
+
+def _command_name(args: argparse.Namespace) -> str:
+    """``mgpi COMMAND`` (``mgpi groups ACTION`` for the groups' actions), as argparse names it."""
+    action = getattr(args, "action", None) if args.command == "groups" else None
+    return f"mgpi {args.command}" + (f" {action}" if isinstance(action, str) else "")
 
 
 class Terminated(BaseException):

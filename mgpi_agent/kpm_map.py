@@ -55,7 +55,7 @@ def gate_to_map(checkpoint: str | os.PathLike[str] | None = None, gate: str | os
         return NumpyKPMGate.from_model(run.model, {"checkpoint": str(checkpoint),
                                                    "architecture": run.model_config.architecture})
     except ValueError as error:
-        raise ValueError(f"{checkpoint}: {error} (only mgpi and nso have one)") from None
+        raise ValueError(f"{checkpoint}: {error} (mgpi, nso and histkpm have one)") from None
 
 
 def gate_grid(
