@@ -135,6 +135,8 @@ def add_evaluate(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("-J", "--neighbours", type=int, default=None, help="J (default: the training J)")
     parser.add_argument("-H", "--history", type=int, default=None, help="H, steps (default: the training H)")
     parser.add_argument("--batch-size", type=int, default=4096, help="samples per evaluation batch")
+    parser.add_argument("--layout-source", default=None,
+                        help="only the episodes of this layout source (a table cell trained on one: --fold needs it)")
     parser.add_argument("--device", default="auto", help="torch device; auto = cuda if available, else cpu")
     parser.add_argument("--confusion-png", default=None, help="save the confusion matrix as this PNG")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -150,7 +152,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
 
     metrics = evaluate_checkpoint(
         args.checkpoint, args.demos, fold=args.fold, n_neighbours=args.neighbours,
-        history=args.history, batch_size=args.batch_size, device=args.device,
+        history=args.history, batch_size=args.batch_size, device=args.device, layout_source=args.layout_source,
         confusion_png=args.confusion_png, progress=not args.no_progress,
     )
     print(f"{metrics['architecture']} on {metrics['n_samples']:,} {metrics['scenario']} samples: "
@@ -344,7 +346,10 @@ def _check_device(args: argparse.Namespace) -> None:
     for dest, flag in (("device", "--device"), ("train.device", "--device"), ("rollout_device", "--rollout-device")):
         device = getattr(args, dest, None)
         if isinstance(device, str):
-            from mgpi_agent.devices import DeviceError, resolve_device  # torch: only for commands with a device
+            from mgpi_agent.devices import (  # torch: only for commands with a device
+                DeviceError,
+                resolve_device,
+            )
 
             try:
                 resolve_device(device)

@@ -41,12 +41,14 @@ def evaluate_checkpoint(
     device: str = "auto",
     confusion_png: str | os.PathLike[str] | None = None,
     progress: bool = False,
+    layout_source: str | None = None,
 ) -> dict[str, Any]:
     """Evaluate a training checkpoint on demonstrations of its scenario (``progress``: a bar).
 
     J and H are the run's unless given (the networks accept any; within the env's limits).
     With a ``fold`` the test set is the OTHER fold of the run's split (the one the run
-    did not see when it was trained with ``fold``).
+    did not see when it was trained with ``fold``). ``layout_source`` keeps the episodes of
+    that source only (a table cell of ``--layout-source``/``--appendix-source`` trained on them).
     """
     target = resolve_device(device)
     run = load_run(checkpoint, map_location=target)
@@ -55,6 +57,8 @@ def evaluate_checkpoint(
     check_window(J, H)
     scenario = run.spec.scenario
     demo_set = demos.select(scenario=scenario) if isinstance(demos, DemoSet) else load_demonstrations(demos, scenario=scenario)
+    if layout_source is not None:
+        demo_set = demo_set.select(layout_sources=[layout_source])
     if fold is not None:
         _check_fold(checkpoint, run.identity, fold, demo_set)
         demo_set = two_fold_split(demo_set, run.train_config.split_seed)[1 - fold]
@@ -78,8 +82,10 @@ def _check_fold(checkpoint: Any, identity: dict[str, Any], fold: int, demo_set: 
                          "from it; leave --fold out (and read the scores as training scores)")
     fingerprint = identity.get("demonstrations")
     if fingerprint is not None and fingerprint != demo_fingerprint(demo_set):
-        raise ValueError(f"{checkpoint} was trained on other demonstrations than these: its fold split does "
-                         "not apply to them; leave --fold out to evaluate on all of them")
+        sources = ", ".join(demo_set.layout_sources)
+        raise ValueError(f"{checkpoint} was trained on other demonstrations than these ({len(demo_set)} episodes from "
+                         f"{sources}): its fold split does not apply to them. A table cell trained on one layout "
+                         "source needs it: --layout-source NAME; else leave --fold out to evaluate on all of them")
 
 
 def _mean_metrics(per_fold: list[dict[str, Any]]) -> dict[str, Any]:

@@ -410,3 +410,18 @@ def test_evaluate_fold_must_be_the_runs_own(tiny_demos: Path, tmp_path: Path) ->
     with pytest.raises(ValueError, match="trained on other demonstrations"):
         evaluate_checkpoint(run.checkpoint, other, fold=0)
     assert evaluate_checkpoint(run.checkpoint, other)["n_samples"] > 0  # no --fold: any data
+
+
+def test_a_run_of_one_layout_source_is_rescored_on_its_held_out_fold(tmp_path: Path, datasets_dir: str) -> None:
+    """A table cell of ``--appendix-source synthetic`` trains on the Synthetic episodes alone;
+    ``evaluate --fold --layout-source synthetic`` tests it on that subset's held-out fold."""
+    demos = simulate(DemoConfig(layouts=(("procedural", 2), ("synthetic", 4)), scenarios=("static",), steps=25,
+                                seed=1, data_dir=datasets_dir), tmp_path / "demos", progress=False)
+    subset = load_demonstrations(demos).select(layout_sources=["synthetic"])
+    config = TrainConfig(epochs=1, batch_size=128, hidden_size=8, samples_per_epoch=300, device="cpu",
+                         out_dir=str(tmp_path / "run"), progress=False)
+    result = train(config, subset, fold=0)
+    again = evaluate_checkpoint(result.checkpoint, demos, fold=0, layout_source="synthetic", device="cpu")
+    assert again["map"] == pytest.approx(result.test_metrics["map"], abs=1e-12)
+    with pytest.raises(ValueError, match="A table cell trained on one layout source needs it: --layout-source"):
+        evaluate_checkpoint(result.checkpoint, demos, fold=0, device="cpu")
