@@ -32,6 +32,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from mgpi_agent.devices import resolve_device
 from mgpi_agent.run import load_run
 from social_party_env.core.actions import SCENARIO_ACTIONS
 from social_party_env.core.observation import Observation, ObservationLayout
@@ -105,11 +106,14 @@ class MGpiPolicy:
                 f"but the observations encode A={layout.n_actions} ({_scenario_of(layout.n_actions)} "
                 "scenario): use a checkpoint trained on the env's scenario"
             )
-        self.device = torch.device(device)
+        self.device = resolve_device(device)  # a device this machine lacks: said now, not at the first step
         self.model = model.to(self.device).eval()
         self.layout = layout
         self.sample = bool(sample)
         self.seed = int(seed)
+        if num_threads is not None and (isinstance(num_threads, bool) or not isinstance(num_threads, int)
+                                        or num_threads < 1):
+            raise ValueError(f"num_threads must be None or an integer >= 1, got {num_threads!r}")
         self.num_threads = num_threads
         self.scenario = scenario
         self.rules: str | None = None  # the rule set it imitated, when known (a run's spec)

@@ -735,13 +735,13 @@ def _run_table(args: argparse.Namespace, kwargs: dict[str, Any]) -> int:
     layouts = _layouts_in_turn(args)
     result = closed_loop(policies, kwargs, episodes=args.episodes, seeds=seeds, layouts=layouts,
                          device=args.device, progress=not args.no_progress, temperature=args.temperature)
+    _cli.report_json(args, result)  # first: a closed pipe (`| head`) must not lose the file
     print(f"{args.episodes} episode(s) of {args.steps} steps per seed, seeds {list(seeds)}, layouts "
           f"{result['layouts']} ({kwargs['scenario']}); TVs against the expert's run of the same seed")
     print("\n".join(closed_loop_lines(result)))
     if args.figure:
         title = f"{kwargs['scenario']} scenario, seeds {list(seeds)}"
         print(f"figure: {save_table_figure(result, args.figure, title)}")
-    _cli.report_json(args, result)
     return 0
 
 
@@ -780,6 +780,8 @@ def _check_rollout_args(args: argparse.Namespace) -> None:
         raise ValueError(f"--temperature must be > 0, got {args.temperature}")
     if args.seed < 0 or any(seed < 0 for seed in args.seeds or ()):
         raise ValueError(f"--seed and --seeds must be >= 0, got {args.seeds or args.seed}")
+    if args.seeds == ():
+        raise ValueError("--seeds: no seed given (e.g. --seeds 0,1)")
     if args.seeds is not None and len(set(args.seeds)) != len(args.seeds):
         raise ValueError(f"--seeds {','.join(map(str, args.seeds))}: a seed given twice (the std would count it twice)")
     if args.video is not None:
@@ -805,8 +807,8 @@ def run_rollout(args: argparse.Namespace) -> int:
     result = compare(args.checkpoint, kwargs, episodes=args.episodes, seed=args.seed, layouts=_layouts_in_turn(args),
                      sample=not args.greedy, temperature=args.temperature, device=args.device, video=args.video,
                      video_steps=args.video_steps or 150, fps=args.fps or 10, progress=not args.no_progress)
+    _cli.report_json(args, json_ready(result))  # first: a closed pipe (`| head`) must not lose the file
     print("\n".join(summary_lines(result)))
     if result["video"]:
         print(f"video: {result['video']}")
-    _cli.report_json(args, json_ready(result))
     return 0

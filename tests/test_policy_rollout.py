@@ -421,3 +421,31 @@ def test_a_second_job_in_a_folder_in_use_is_refused(tmp_path: Path, capsys) -> N
         assert main(["run", "--tiny", "--out", str(out), "--no-progress"]) == 2
     assert f"another `mgpi run` is writing into {out}" in capsys.readouterr().err
     assert not (out / "steps").exists()
+
+
+def test_a_policy_of_bad_threads_or_device_is_refused_when_built(tiny_checkpoint: Path) -> None:
+    from mgpi_agent.devices import DeviceError
+
+    with pytest.raises(ValueError, match="num_threads must be None or an integer >= 1, got 0"):
+        MGpiPolicy.from_checkpoint(tiny_checkpoint, num_threads=0)
+    with pytest.raises(DeviceError, match="'cdua' is not a torch device name"):
+        MGpiPolicy.from_checkpoint(tiny_checkpoint, device="cdua")
+
+
+def test_rollout_writes_its_json_before_it_prints(tiny_checkpoint: Path, tmp_path: Path, monkeypatch) -> None:
+    """``mgpi rollout ... | head`` closes stdout early: the --json file must be written by then,
+    with one policy and with a table."""
+    import builtins
+
+    printed, expected = builtins.print, []
+
+    def closed_pipe(*args: object, **kwargs: object) -> None:
+        if kwargs.get("file") is None:
+            assert expected[-1].is_file(), "printed before the --json file was written"
+        printed(*args, **kwargs)
+
+    monkeypatch.setattr(builtins, "print", closed_pipe)
+    for mode in (["--checkpoint", str(tiny_checkpoint)], ["--policy", f"bc={tiny_checkpoint}"]):
+        expected.append(tmp_path / f"{len(expected)}.json")
+        assert main(["rollout", *mode, "--steps", "5", "--episodes", "1", "--no-progress",
+                     "--json", str(expected[-1])]) == 0
