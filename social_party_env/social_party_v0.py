@@ -205,9 +205,9 @@ def env(**kwargs: Any):
 
 
 def _aec_signature() -> inspect.Signature:
-    """:func:`parallel_env`'s keyword arguments without ``pad_agents`` (AEC envs are not padded)."""
+    """:func:`parallel_env`'s keyword arguments, ``pad_agents`` included (every slot takes its turn)."""
     signature = inspect.signature(parallel_env)
-    keep = [p.replace(kind=inspect.Parameter.KEYWORD_ONLY) for name, p in signature.parameters.items() if name != "pad_agents"]
+    keep = [p.replace(kind=inspect.Parameter.KEYWORD_ONLY) for p in signature.parameters.values()]
     return signature.replace(parameters=keep, return_annotation=inspect.Signature.empty)
 
 

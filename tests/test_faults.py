@@ -355,7 +355,9 @@ def test_shim_signatures_and_docs() -> None:
     from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 
     assert type(social_party_v0.raw_env()) is parallel_to_aec_wrapper  # as documented: bare
-    assert "pad_agents" in inspect.signature(social_party_v0.parallel_env).parameters
+    for function in (social_party_v0.parallel_env, social_party_v0.env, social_party_v0.raw_env):
+        assert "pad_agents" in inspect.signature(function).parameters  # the AEC envs take it too
+    assert len(social_party_v0.env(pad_agents=True).possible_agents) == len(social_party_v0.env().possible_agents)
 
 
 @pytest.mark.parametrize("observation_format", ["flat", "dict"])
