@@ -212,9 +212,11 @@ def _pool_round(todo: Sequence[Task], workers: int, launch: LaunchConfig, log: C
     # spawn, not fork: forking a process that holds torch's thread pools can deadlock
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"), initializer=_worker_started,
                                initargs=(os.getpid(),))
-    futures = {pool.submit(execute, t.key, t.fn, t.args, launch.threads_per_task): t.key for t in todo}
+    futures: dict[Any, str] = {}
     running: set[str] = set()
-    try:
+    try:  # submitting spawns the processes: a Ctrl-C then must stop them too
+        for task in todo:
+            futures[pool.submit(execute, task.key, task.fn, task.args, launch.threads_per_task)] = task.key
         pending = set(futures)
         while pending:
             finished, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
