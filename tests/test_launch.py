@@ -87,6 +87,14 @@ run_tasks([Task(f"nap{i}", time.sleep, (60,)) for i in range(6)], LaunchConfig(w
 """
 
 
+def _default_sigint() -> None:
+    """In the child, Ctrl-C as a terminal gives it: a process started with SIGINT ignored (a
+    shell's background job; here, whatever in the test session ignores it) keeps ignoring it."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _alive(pid: int) -> bool:
     try:
         return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
@@ -115,7 +123,7 @@ def test_an_interrupted_or_killed_driver_leaves_no_workers_running(signal_number
     driver takes its workers with it instead of leaving them training, orphaned."""
     import time
 
-    driver = subprocess.Popen([sys.executable, "-c", _GRID_OF_SLEEPS], cwd=REPO,
+    driver = subprocess.Popen([sys.executable, "-c", _GRID_OF_SLEEPS], cwd=REPO, preexec_fn=_default_sigint,
                               env={**os.environ, "PYTHONPATH": str(REPO)})
     try:
         for _ in range(200):  # the two workers up
@@ -346,7 +354,7 @@ def test_a_command_stopped_by_a_signal_says_so_in_one_line(tmp_path: Path, signa
     command = [sys.executable, "-m", "mgpi_agent.cli", "simulate", "--out", str(tmp_path / "demos"),
                "--layouts-per-source", "40", "--steps", "600", "--no-progress"]
     process = subprocess.Popen(command, cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)},
-                               stderr=subprocess.PIPE, text=True, start_new_session=True)
+                               stderr=subprocess.PIPE, text=True, start_new_session=True, preexec_fn=_default_sigint)
     for _ in range(300):  # until it is recording
         if any((tmp_path / "demos").glob("*.npz")) or (tmp_path / "demos" / "manifest.json").exists():
             break
