@@ -88,7 +88,26 @@ def test_bad_actions_and_arguments_get_clear_errors() -> None:
     bad[1, 0] = 9
     with pytest.raises(ValueError, match="party 1, slot 0 is out of range"):
         vector.step(bad)
+    bad[1, 0] = vector.n_actions  # one past the last action
+    with pytest.raises(ValueError, match=rf"out of range.*actions 0 \.\. {vector.n_actions - 1}\b"):
+        vector.step(bad)
+    with pytest.raises(TypeError, match=rf"integers in \[0, {vector.n_actions - 1}\]"):
+        vector.step(np.zeros((2, vector.max_agents)))
+    present = np.asarray(vector.reset(seed=1)[1]["present"])
+    absent = ~present
+    bad[absent] = 99  # what absent slots are given is ignored
+    bad[present] = 0
+    _, _, _, _, info = vector.step(bad)
+    assert absent.any() and (info["group_id"][absent] == -1).all() and (info["expert_action"][absent] == 0).all()
+    with pytest.raises(ValueError, match="bool mask of shape"):
+        vector.reset(options={"parties": np.array([True])})  # a bool mask of the wrong shape
     vector.step(np.zeros((2, vector.max_agents), dtype=np.int64))  # still usable
+    vector.close()
+    with pytest.raises(RuntimeError, match=r"after close\(\)"):
+        vector.step(np.zeros((2, vector.max_agents), dtype=np.int64))
+    social_party_v0.vector_env(2, backend="numpy", device="cpu")  # the one device NumPy has
+    with pytest.raises(ValueError, match="backend='torch'"):
+        social_party_v0.vector_env(2, backend="numpy", device="cuda")
     with pytest.raises(ValueError, match="num_envs"):
         social_party_v0.vector_env(0)
     with pytest.raises(ValueError, match="backend"):
