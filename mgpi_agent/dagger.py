@@ -365,7 +365,9 @@ def dagger(config: DaggerConfig, demos: str | os.PathLike[str], out_dir: str | o
             aggregate = DemoSet(aggregate.episodes + data.episodes, demo_set.config, demo_set.path)
             if saved is not None and Path(saved.get("checkpoint") or "").is_file():
                 summary = saved
-                if saved["test"] is None and k == config.rounds and held_out is not None:  # a longer run's round
+                if saved["test"] is not None and k < config.rounds:  # the last round of a shorter run
+                    summary = {**saved, "test": None}  # a run of these rounds tests its last one only
+                elif saved["test"] is None and k == config.rounds and held_out is not None:  # a longer run's round
                     test = _last_round_test(config, k, load_run(saved["checkpoint"]).model, held_out)
                     summary = _round_summary(k, saved["beta"], saved["checkpoint"], data, aggregate, test)
             else:

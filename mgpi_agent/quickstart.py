@@ -196,8 +196,9 @@ def step_options(name: str, config: QuickstartConfig) -> dict[str, Any]:
     demos = {"n_layouts": values["n_layouts"], "steps": values["steps"], "scenario": train["scenario"],
              "seed": train["seed"]}
     early_epochs = min(values["baseline_epochs"], train["epochs"])
-    mgpi = {**demos, "train": train, "early_epochs": early_epochs}  # its result carries part 1's metrics
-    dagger = {**mgpi, **{k: values[k] for k in _DAGGER_OPTIONS}}
+    policy = {**demos, "train": train}  # what MGpi's BC policy depends on
+    mgpi = {**policy, "early_epochs": early_epochs}  # the step's result also carries part 1's metrics
+    dagger = {**policy, **{k: values[k] for k in _DAGGER_OPTIONS}}
     options = {
         "demos": demos,
         "train_early": {**demos, "train": {**train, "epochs": early_epochs}},
@@ -272,7 +273,12 @@ class _Steps:
 
 #: What to remove so that a step whose folder holds another run can run with the new options
 #: (DAgger's rounds start from the BC policy: new training options make them another run).
-_REMEDIES = {"dagger": "remove {out}/dagger to run DAgger again from the new BC policy"}
+_REMEDIES = {
+    "dagger": "remove {out}/dagger to run DAgger again with these options",
+    "train_early": "remove {out}/runs/mgpi (and {out}/dagger, whose rounds start from it) to train MGpi again",
+    "train": "remove {out}/runs/mgpi (and {out}/dagger, whose rounds start from it) to train MGpi again",
+    "baselines": "remove the baseline's run folder named below to train it again",
+}
 
 #: Step names shown otherwise than their cache names (step 2 trains MGpi in two parts).
 _STEP_LABELS = {"train_early": "train, part 1 (MGpi after --baseline-epochs, as the baselines)",
@@ -445,7 +451,7 @@ class _Job:
         if self.config.train.lr_schedule != "constant":
             return self._train_early_apart(config, demo_set)  # its epochs define it: a run of its own
         shared = Path(config.out_dir) / CHECKPOINT_NAME
-        if shared.is_file():
+        if shared.is_file() and shared.stat().st_size > 0:  # an emptied one is trained again, as train() does
             _, _, extra = load_checkpoint(shared)
             # another run there: refused before anything is trained (the step's record stays)
             check_resume(shared, extra.get("identity"), run_identity(config, demo_set.select(
@@ -593,7 +599,7 @@ def _run_steps(job: _Job, config: QuickstartConfig, started: float) -> dict[str,
         "demos": demo_info,
         "mgpi": {k: v for k, v in mgpi.items() if k != "confusion"},
         "baselines": steps.run(3, "baselines", lambda: job.baselines(demo_set, mgpi["confusion"]),
-                               files=("confusion.png",)),
+                               files=("confusion.png", *(f"runs/{b}/{CHECKPOINT_NAME}" for b in config.baselines))),
     }
     payload["dagger"] = steps.run(4, "dagger", lambda: job.dagger(checkpoint))
     payload["closed_loop"] = steps.run(
@@ -606,7 +612,7 @@ def _run_steps(job: _Job, config: QuickstartConfig, started: float) -> dict[str,
         "kpm_map": steps.run(6, "kpm_map", lambda: job.kpm_map(final), files=("kpm_map.png",)),
         "groups": steps.run(7, "groups", lambda: _identify_groups(final, train_fold, test_fold, config,
                                                                   job.out, job.data_dir),
-                            extra_key={"data_dir": job.data_dir}),
+                            extra_key={"data_dir": job.data_dir}, files=("kpm_gate.json",)),
     }
     # the report is always rewritten (cheap), so its wall time covers this invocation
     print(f"[{len(STEPS)}/{len(STEPS)}] report ...", flush=True)

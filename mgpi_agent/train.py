@@ -386,7 +386,8 @@ def train(
         _load_weights(Path(warm_start), state)
     out = _run_folder(config)
     start_epoch, epoch_log = 0, []
-    if out is not None and (out / CHECKPOINT_NAME).exists():
+    # an empty checkpoint (a file emptied by hand: writes are atomic) is no run: train again
+    if out is not None and (out / CHECKPOINT_NAME).is_file() and (out / CHECKPOINT_NAME).stat().st_size > 0:
         start_epoch, epoch_log = _resume(out / CHECKPOINT_NAME, config, identity, state)
         if config.progress and start_epoch < config.epochs:
             tqdm.write(f"resuming {out / CHECKPOINT_NAME} after epoch {start_epoch}")

@@ -425,3 +425,15 @@ def test_a_run_of_one_layout_source_is_rescored_on_its_held_out_fold(tmp_path: P
     assert again["map"] == pytest.approx(result.test_metrics["map"], abs=1e-12)
     with pytest.raises(ValueError, match="A table cell trained on one layout source needs it: --layout-source"):
         evaluate_checkpoint(result.checkpoint, demos, fold=0, device="cpu")
+
+
+def test_an_emptied_checkpoint_is_trained_again_to_the_same_weights(tiny_demos: Path, tmp_path: Path) -> None:
+    """Writes are atomic, so an empty checkpoint.pt is a file emptied by hand: no run, trained
+    again from the start (deterministic: the same weights), not refused as corrupt."""
+    config = TrainConfig(epochs=1, batch_size=128, hidden_size=8, samples_per_epoch=300, device="cpu",
+                         out_dir=str(tmp_path / "run"), progress=False)
+    demos = load_demonstrations(tiny_demos, scenario="static")
+    first = final_weights(train(config, demos))
+    (tmp_path / "run" / "checkpoint.pt").write_bytes(b"")
+    again = final_weights(train(config, demos))
+    assert all(np.array_equal(first[k], again[k]) for k in first)

@@ -319,16 +319,26 @@ def test_run_with_other_rollout_options_rolls_out_again_and_nothing_else(tmp_pat
     assert "] dagger ..." in printed
     third = json.loads((out / "report.json").read_text())
     assert third["mgpi"] == first["mgpi"] and len(third["dagger"]["rounds"]) == 3
-    assert third["dagger"]["rounds"][:2] == first["dagger"]["rounds"]
+    # the rounds before are reused, and, as in a run of two rounds, only the last is tested
+    assert [r["checkpoint"] for r in third["dagger"]["rounds"][:2]] == [r["checkpoint"] for r in first["dagger"]["rounds"]]
+    assert first["dagger"]["rounds"][1]["test"] is not None and third["dagger"]["rounds"][1]["test"] is None
     # a figure that went missing is drawn again, by its step alone
     (out / "kpm_map.png").unlink()
     assert main(more_rounds) == 0
     printed = capsys.readouterr().out
     assert f"kpm_map: done before, but {out / 'kpm_map.png'} is missing" in printed and "] dagger: done before" in printed
     assert (out / "kpm_map.png").is_file()
+    # the groups' gate file and a baseline's checkpoint are watched too; an emptied checkpoint is trained again
+    (out / "kpm_gate.json").unlink()
+    (out / "runs" / "sso" / "checkpoint.pt").write_bytes(b"")
+    assert main(more_rounds) == 0
+    printed = capsys.readouterr().out
+    assert "groups: done before, but" in printed and "baselines: done before, but" in printed
+    assert "] dagger: done before" in printed and "rollout: done before" in printed
+    assert json.loads((out / "report.json").read_text())["baselines"] == third["baselines"]
     # more MGpi epochs make DAgger another run: the job says which folder to remove
     assert main(["run", "--tiny", "--out", str(out), "--no-progress", "--dagger-rounds", "2", "--epochs", "2"]) == 2
-    assert f"or remove {out}/dagger to run DAgger again from the new BC policy" in capsys.readouterr().err
+    assert f"or remove {out}/dagger to run DAgger again with these options" in capsys.readouterr().err
 
 
 def test_run_with_a_decaying_step_size_trains_the_early_mgpi_apart(tmp_path: Path) -> None:
@@ -449,3 +459,21 @@ def test_rollout_writes_its_json_before_it_prints(tiny_checkpoint: Path, tmp_pat
         expected.append(tmp_path / f"{len(expected)}.json")
         assert main(["rollout", *mode, "--steps", "5", "--episodes", "1", "--no-progress",
                      "--json", str(expected[-1])]) == 0
+
+
+def test_more_baseline_epochs_rerun_the_training_steps_but_not_dagger(tmp_path: Path, capsys) -> None:
+    """Part 1's epochs are in the training steps' keys, not in DAgger's (its rounds start from
+    MGpi's BC policy, which they do not change); part 1 then trains apart, as the shared
+    run is past its epochs, and reports what a fresh job reports."""
+    out, fresh = tmp_path / "job", tmp_path / "fresh"
+    assert main(["run", "--tiny", "--epochs", "3", "--out", str(out), "--no-progress"]) == 0
+    capsys.readouterr()
+    assert main(["run", "--tiny", "--epochs", "3", "--baseline-epochs", "2", "--out", str(out), "--no-progress"]) == 0
+    printed = capsys.readouterr().out
+    assert "train, part 1 (MGpi after --baseline-epochs, as the baselines) ..." in printed
+    for step in ("dagger", "rollout", "kpm_map", "groups"):
+        assert f"] {step}: done before, reused" in printed, step
+    assert (out / "runs" / "mgpi-epochs-2" / "checkpoint.pt").is_file()
+    assert main(["run", "--tiny", "--epochs", "3", "--baseline-epochs", "2", "--out", str(fresh), "--no-progress"]) == 0
+    early = [json.loads((folder / "report.json").read_text())["mgpi"]["test_at_baseline_epochs"] for folder in (out, fresh)]
+    assert early[0] == early[1]
