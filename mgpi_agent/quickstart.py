@@ -637,7 +637,7 @@ def add_run(subparsers: argparse._SubParsersAction) -> None:
         "Option defaults shown are the small preset's.",
     )
     parser.add_argument("--out", required=True, help="output folder (report.md, report.json, figures, runs)")
-    parser.add_argument("--preset", choices=sorted(PRESETS), default="small", help="named sizes of the job")
+    parser.add_argument("--preset", choices=sorted(PRESETS), default=None, help="named sizes of the job (default: small)")
     parser.add_argument("--tiny", action="store_true", help="the same as --preset tiny (seconds; tests)")
     _cli.add_options(parser, QuickstartConfig, PRESETS["small"], exclude=JOB_SET)
     parser.add_argument("--data-dir", default=None,
@@ -654,7 +654,9 @@ def run_run(args: argparse.Namespace) -> int:
     if args.threads < 1:
         raise ValueError(f"--threads must be >= 1, got {args.threads}")
     torch.set_num_threads(args.threads)
-    config = _cli.from_args(args, PRESETS["tiny" if args.tiny else args.preset])
+    if args.tiny and args.preset not in (None, "tiny"):
+        raise ValueError(f"--tiny is --preset tiny: give it or --preset {args.preset}, not both")
+    config = _cli.from_args(args, PRESETS["tiny" if args.tiny else args.preset or "small"])
     payload = run_quickstart(args.out, config, data_dir=args.data_dir, progress=not args.no_progress)
     _cli.report_json(args, payload)
     return 0

@@ -576,13 +576,15 @@ def closed_loop(
               MGpiPolicy.from_checkpoint(p, device=device, sample=True, temperature=temperature)
               for name, p in policies.items()}
     env_kwargs = _with_policies_rules(env_kwargs, loaded)
+    env_kwargs = _with_policies_scenario(env_kwargs, loaded)  # checked before the expert's rollouts
     rows: dict[str, list[dict[str, Any]]] = {"expert": [], **{name: [] for name in loaded}}
     common = {"episodes": episodes, "layouts": layouts, "progress": progress}
     chosen: list[int] = []
     for seed in seeds:
         reference = rollout(EXPERT, env_kwargs, seed=seed, label=f"expert seed {seed}", **common)
         chosen = reference["layouts"]
-        again = rollout(EXPERT, env_kwargs, seed=seed + EXPERT_REPEAT_OFFSET, **common)
+        again = rollout(EXPERT, env_kwargs, seed=seed + EXPERT_REPEAT_OFFSET, label=f"expert again, seed {seed}",
+                        **common)
         rows["expert"].append(_table_row(again, stats_distance(reference, again)))
         for name, policy in loaded.items():
             stats = rollout(policy, env_kwargs, seed=seed, label=f"{name} seed {seed}", **common)
@@ -593,6 +595,22 @@ def closed_loop(
         mean, std = _mean_std(per_seed)
         out["policies"][name] = {**mean, "std": std, "per_seed": per_seed}
     return out
+
+
+def _with_policies_scenario(env_kwargs: Mapping[str, Any], policies: Mapping[str, Any]) -> dict[str, Any]:
+    """``env_kwargs`` with the scenario the policies imitated (when it names none); ``ValueError``
+    naming the policies of another scenario than the table's."""
+    kwargs = dict(env_kwargs)
+    imitated = {name: s for name, p in policies.items() if (s := getattr(p, "scenario", None))}
+    if "scenario" not in kwargs and len(set(imitated.values())) == 1:
+        kwargs["scenario"] = next(iter(imitated.values()))
+    scenario = kwargs.get("scenario", "static")
+    other = {name: s for name, s in imitated.items() if s != scenario}
+    if other:
+        listed = ", ".join(f"--policy {name}: {s}" for name, s in other.items())
+        raise ValueError(f"policies of another scenario than the table's {scenario!r} ({listed}): a table compares "
+                         "policies of one scenario")
+    return kwargs
 
 
 def _with_policies_rules(env_kwargs: Mapping[str, Any], policies: Mapping[str, Any]) -> dict[str, Any]:
@@ -776,6 +794,10 @@ def _check_rollout_args(args: argparse.Namespace) -> None:
                         ("--fps", args.fps)):
         if value is not None and value < 1:
             raise ValueError(f"{flag} must be >= 1, got {value}")
+    from social_party_env.env import MAX_CYCLES
+
+    if args.steps > MAX_CYCLES:
+        raise ValueError(f"--steps must be <= {MAX_CYCLES:,} (an episode's longest), got {args.steps:,}")
     if not args.temperature > 0:
         raise ValueError(f"--temperature must be > 0, got {args.temperature}")
     if args.seed < 0 or any(seed < 0 for seed in args.seeds or ()):

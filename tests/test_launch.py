@@ -16,9 +16,9 @@ import pytest
 from mgpi_agent.cli import main as cli_main
 from mgpi_agent.config import TrainConfig
 from mgpi_agent.demonstrations import DemoConfig, simulate
+from mgpi_agent.errors import OtherRunError
 from mgpi_agent.experiments import TablesConfig, table_cells, tables
 from mgpi_agent.grids import run_tables, simulate_spread
-from mgpi_agent.errors import OtherRunError
 from mgpi_agent.launch import GridError, LaunchConfig, Task, import_ray, run_tasks
 
 REPO = Path(__file__).resolve().parents[1]

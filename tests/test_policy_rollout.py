@@ -378,6 +378,8 @@ def test_a_rerun_step_names_moved_options_only_for_a_folder_refusal(tmp_path: Pa
     (["--layout-indices", "0,1,2", "--episodes", "2"], "--layout-indices gives 3 layouts but --episodes 2"),
     (["--seeds", "0,0"], "--seeds 0,0: a seed given twice"),
     (["--json", "FILE/x.json"], "is a file, not a folder"),
+    (["--scenario", "dynamic"], "policies of another scenario than the table's 'dynamic' (--policy bc: static)"),
+    (["--steps", "20000000"], "--steps must be <= 100,000"),
 ])
 def test_rollout_table_refuses_options_it_would_ignore(tiny_checkpoint: Path, tmp_path: Path, capsys, extra,
                                                        message) -> None:
@@ -385,7 +387,8 @@ def test_rollout_table_refuses_options_it_would_ignore(tiny_checkpoint: Path, tm
     seed given twice, an output path under a file."""
     (tmp_path / "FILE").write_text("a file")
     extra = [e.replace("FILE", str(tmp_path / "FILE")) for e in extra]
-    assert main(["rollout", "--policy", f"bc={tiny_checkpoint}", "--steps", "5", "--no-progress", *extra]) == 2
+    steps = [] if "--steps" in extra else ["--steps", "5"]
+    assert main(["rollout", "--policy", f"bc={tiny_checkpoint}", *steps, "--no-progress", *extra]) == 2
     assert message in capsys.readouterr().err
 
 
@@ -477,3 +480,9 @@ def test_more_baseline_epochs_rerun_the_training_steps_but_not_dagger(tmp_path: 
     assert main(["run", "--tiny", "--epochs", "3", "--baseline-epochs", "2", "--out", str(fresh), "--no-progress"]) == 0
     early = [json.loads((folder / "report.json").read_text())["mgpi"]["test_at_baseline_epochs"] for folder in (out, fresh)]
     assert early[0] == early[1]
+
+
+def test_run_refuses_tiny_with_another_preset(capsys) -> None:
+    assert main(["run", "--tiny", "--preset", "small", "--out", "never-made"]) == 2
+    assert "--tiny is --preset tiny: give it or --preset small, not both" in capsys.readouterr().err
+    assert not Path("never-made").exists()

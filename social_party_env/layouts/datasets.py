@@ -124,7 +124,8 @@ def resolve_data_dir(data_dir: str | os.PathLike[str] | None = None) -> Path:
         env = os.environ.get(DATA_ENV_VAR, "").strip()
         if not env:
             raise ValueError(
-                "no data folder for the public data sets: pass data_dir=... or set the "
+                "no data folder for the public data sets: pass data_dir=... (on the command line "
+                "--data-dir) or set the "
                 f"environment variable {DATA_ENV_VAR} to the folder holding Synth/, "
                 f"CoffeeBreak/Seq1/, CoffeeBreak/Seq2/ and CocktailParty/ "
                 f"(e.g. export {DATA_ENV_VAR}=/path/to/datasets)"
