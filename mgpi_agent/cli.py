@@ -374,7 +374,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     debug = "--debug" in argv
     rest = [a for a in argv if a != "--debug"]  # a global flag, also accepted after the command
     command = rest[0] if rest and rest[0] in SUBCOMMANDS else None  # else: the whole parser's help or error
-    args = build_parser(command).parse_args(["--debug", *rest] if debug else rest)
+    try:  # building the parser imports the command's modules: seconds in which Ctrl-C may come
+        args = build_parser(command).parse_args(["--debug", *rest] if debug else rest)
+    except KeyboardInterrupt:
+        if debug:
+            raise
+        print(f"mgpi {command or ''}: interrupted".replace(" :", ":"), file=sys.stderr)
+        return 130
     previous = _terminate_as_interrupt()
     try:
         _check_device(args)
