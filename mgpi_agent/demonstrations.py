@@ -427,9 +427,17 @@ def simulate(
             something that is not a demonstration manifest, or another simulation is
             writing into it.
     """
-    config, out = resolve_config(preset_or_config), demo_folder(out_dir)
-    with folder_lock(out):
-        record_planned(config, out, planned_todo(config, out), progress)
+    config, fresh = resolve_config(preset_or_config), not Path(out_dir).exists()
+    out = demo_folder(out_dir)
+    try:
+        with folder_lock(out):
+            record_planned(config, out, planned_todo(config, out), progress)
+    except BaseException:
+        # a folder this call made and nothing was written in (no data set found, say): leave no trace
+        if fresh and all(path.name == LOCK for path in out.iterdir()):
+            (out / LOCK).unlink(missing_ok=True)
+            out.rmdir()
+        raise
     return out
 
 

@@ -423,3 +423,16 @@ def test_errors_naming_a_config_field_name_its_option_too(capsys: pytest.Capture
 
     assert main(["dagger", "--demos", str(tmp_path), "--out", str(tmp_path / "d"), "--rounds", "-1"]) == 2
     assert "DaggerConfig.rounds (--rounds) must be an integer >= 0, got -1" in capsys.readouterr().err
+
+
+def test_a_simulation_that_cannot_start_leaves_no_folder(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                         capsys) -> None:
+    """No data sets for the paper preset: the error names the fix, and the folder the command
+    would have made is not left behind holding a lock file."""
+    from mgpi_agent.cli import main
+
+    monkeypatch.delenv("SOCIAL_PARTY_DATA", raising=False)
+    out = tmp_path / "never"
+    assert main(["simulate", "--preset", "paper", "--out", str(out), "--no-progress"]) == 2
+    assert "(on the command line --data-dir)" in capsys.readouterr().err
+    assert not out.exists()
