@@ -225,18 +225,26 @@ def _pool_round(todo: Sequence[Task], workers: int, launch: LaunchConfig, log: C
                 try:
                     done[key] = future.result()
                 except BrokenProcessPool:
-                    # every pending future breaks at once: the ones running a moment ago are the
-                    # suspects (none seen yet: the first ones a pool of this size would have taken)
-                    first = {t.key for t in todo[: workers + 1]}
-                    return (running or first) - set(done) or {t.key for t in todo if t.key not in done}
+                    # every pending future breaks at once: the ones running a moment ago are the suspects
+                    return running - set(done) or _first_unfinished(todo, workers, done)
                 _report(log, done[key], len(done), total)
             running = {futures[f] for f in pending if f.running()}
         return None
+    except BrokenProcessPool:  # a worker died while the tasks were being submitted
+        _stop_pool(pool)
+        return _first_unfinished(todo, workers, done)
     except BaseException:
         _stop_pool(pool)
         raise
     finally:
         pool.shutdown(wait=False, cancel_futures=True)
+
+
+def _first_unfinished(todo: Sequence[Task], workers: int, done: Mapping[str, Outcome]) -> set[str]:
+    """Suspects when no task was seen running: the first a pool of ``workers`` takes (it holds
+    one more than its workers queued), else every unfinished one (never none: the loop ends)."""
+    first = {t.key for t in todo[: workers + 1]} - set(done)
+    return first or {t.key for t in todo if t.key not in done}
 
 
 def _stop_pool(pool: ProcessPoolExecutor) -> None:
