@@ -45,6 +45,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import torch
+
 from mgpi_agent import _cli
 from mgpi_agent.config import SMALL, TrainConfig
 from mgpi_agent.config import TINY as TINY_TRAINING
@@ -60,12 +62,11 @@ from mgpi_agent.demonstrations import (
 from mgpi_agent.errors import OtherRunError, describe_differences
 from mgpi_agent.kpm_map import gate_to_map, save_kpm_map
 from mgpi_agent.metrics import save_confusion_png
-from mgpi_agent.models.checkpoint import load_checkpoint
 from mgpi_agent.policy import MGpiPolicy
 from mgpi_agent.quickstart_report import render_report
 from mgpi_agent.rollout import EXPERT, closed_loop, closed_loop_lines, rollout
-from mgpi_agent.run import check_resume, load_run, run_identity
-from mgpi_agent.train import CHECKPOINT_NAME, train
+from mgpi_agent.run import load_run
+from mgpi_agent.train import CHECKPOINT_NAME, epochs_done, train
 from social_party_env._io import folder_relative, write_json, write_text
 
 __all__ = ["PRESETS", "QuickstartConfig", "TINY", "add_run", "run_quickstart"]
@@ -273,10 +274,11 @@ class _Steps:
 
 #: What to remove so that a step whose folder holds another run can run with the new options
 #: (DAgger's rounds start from the BC policy: new training options make them another run).
+_MGPI_REMEDY = "remove {out}/runs/mgpi (and {out}/dagger, whose rounds start from it) to train MGpi again"
 _REMEDIES = {
     "dagger": "remove {out}/dagger to run DAgger again with these options",
-    "train_early": "remove {out}/runs/mgpi (and {out}/dagger, whose rounds start from it) to train MGpi again",
-    "train": "remove {out}/runs/mgpi (and {out}/dagger, whose rounds start from it) to train MGpi again",
+    "train_early": _MGPI_REMEDY,
+    "train": _MGPI_REMEDY,
     "baselines": "remove the baseline's run folder named below to train it again",
 }
 
@@ -450,14 +452,9 @@ class _Job:
         config = self.train_config("mgpi", epochs)
         if self.config.train.lr_schedule != "constant":
             return self._train_early_apart(config, demo_set)  # its epochs define it: a run of its own
-        shared = Path(config.out_dir) / CHECKPOINT_NAME
-        if shared.is_file() and shared.stat().st_size > 0:  # an emptied one is trained again, as train() does
-            _, _, extra = load_checkpoint(shared)
-            # another run there: refused before anything is trained (the step's record stays)
-            check_resume(shared, extra.get("identity"), run_identity(config, demo_set.select(
-                scenario=config.scenario), 0))
-            if int(extra["epoch"]) > epochs:  # part 1 rerun after --baseline-epochs changed
-                return self._train_early_apart(config, demo_set)
+        # another run there is refused before anything is trained (the step's record stays)
+        if epochs_done(config, demo_set, 0) > epochs:  # part 1 rerun after --baseline-epochs changed
+            return self._train_early_apart(config, demo_set)
         return _scalar_metrics(train(config, demo_set, fold=0).test_metrics)
 
     def _train_early_apart(self, config: TrainConfig, demo_set: DemoSet) -> dict[str, Any]:
@@ -589,8 +586,6 @@ def _run_steps(job: _Job, config: QuickstartConfig, started: float) -> dict[str,
     early = steps.run(2, "train_early", lambda: job.train_early(demo_set))
     mgpi = steps.run(2, "train", lambda: job.train_mgpi(demo_set, train_fold, test_fold, early))
     checkpoint = mgpi["checkpoint"]
-    import torch
-
     payload: dict[str, Any] = {
         "config": config.to_dict(),
         # the weights' last bits depend on torch's threads (docs/scale.md): resume with the same --threads
@@ -649,8 +644,6 @@ def add_run(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run_run(args: argparse.Namespace) -> int:
-    import torch
-
     if args.threads < 1:
         raise ValueError(f"--threads must be >= 1, got {args.threads}")
     torch.set_num_threads(args.threads)

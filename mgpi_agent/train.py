@@ -45,8 +45,9 @@ from mgpi_agent.run import RunSpec, check_resume, checkpoint_fingerprint, run_id
 from social_party_env._io import write_json, write_text
 from social_party_env.core.observation import ObservationLayout
 
-__all__ = ["CHECKPOINT_NAME", "LOG_NAME", "RESULT_NAME", "TrainConfig", "TrainResult", "check_resumable", "final_weights",
-           "finished_result", "model_config_of", "result_summary", "seeded_model", "set_learning_rate", "train"]
+__all__ = ["CHECKPOINT_NAME", "LOG_NAME", "RESULT_NAME", "TrainConfig", "TrainResult", "check_resumable", "epochs_done",
+           "final_weights",
+           "finished_result", "model_config_of", "result_summary", "saved_checkpoint", "seeded_model", "set_learning_rate", "train"]
 
 CHECKPOINT_NAME = "checkpoint.pt"
 LOG_NAME = "log.jsonl"
@@ -146,36 +147,52 @@ def _new_state(config: TrainConfig, n_actions: int, device: torch.device) -> _St
 def _resume(path: Path, config: TrainConfig, identity: dict[str, Any], state: _State) -> tuple[int, list]:
     """Load ``path`` into ``state`` after checking it is this run; return (epoch, epoch log)."""
     saved_model, _, extra = load_checkpoint(path)  # clear errors on corrupt files
-    done = _check_resumable(path, extra, config, identity)
+    check_resume(path, extra.get("identity"), identity)
+    done = int(extra["epoch"])
+    _check_epochs(path, done, config)
     state.model.load_state_dict(saved_model.state_dict())
     state.optimizer.load_state_dict(extra["optimizer"])
     state.generator.set_state(extra["generator_state"])
     return done, [dict(row) for row in extra["epoch_log"]]
 
 
-def _check_resumable(path: Path, extra: dict[str, Any], config: TrainConfig, identity: dict[str, Any]) -> int:
-    """The epochs done of the run saved at ``path`` (its checkpoint's ``extra``), after checking
-    that it is this run and not past ``config.epochs``; else :class:`OtherRunError`."""
-    check_resume(path, extra.get("identity"), identity)
-    done = int(extra["epoch"])
+def _check_epochs(path: Path, done: int, config: TrainConfig) -> None:
+    """:class:`OtherRunError` when the run saved at ``path`` is past ``config.epochs``."""
     if done > config.epochs:
         raise OtherRunError(
             f"{path} holds this run trained for {done} epochs; --epochs {config.epochs} is fewer, and "
             f"its result.json stays the {done}-epoch one: ask for --epochs {done} (or more) to report "
             "or extend it, or use another --out"
         )
-    return done
+
+
+def saved_checkpoint(out_dir: str | os.PathLike[str] | None) -> Path | None:
+    """``out_dir``'s checkpoint, ``None`` when there is none. An empty file counts as none:
+    writes are atomic, so it was emptied by hand, and the run trains again from the start."""
+    if out_dir is None:
+        return None
+    path = Path(out_dir) / CHECKPOINT_NAME
+    return path if path.is_file() and path.stat().st_size > 0 else None
+
+
+def epochs_done(config: TrainConfig, demos: DemoSet, fold: int | None) -> int:
+    """Epochs of this run saved in ``config.out_dir`` (0: none there), without training;
+    :class:`OtherRunError` when the folder holds another run."""
+    path = saved_checkpoint(config.out_dir)
+    if path is None:
+        return 0
+    _, _, extra = load_checkpoint(path)
+    check_resume(path, extra.get("identity"), run_identity(config, demos.select(scenario=config.scenario), fold))
+    return int(extra["epoch"])
 
 
 def check_resumable(config: TrainConfig, demos: DemoSet, fold: int | None) -> None:
     """The :class:`OtherRunError` that :func:`train` would raise in ``config.out_dir`` (another
     run there, or one past ``config.epochs``), without training: grids check every cell's
     folder before they run any."""
-    path = Path(config.out_dir) / CHECKPOINT_NAME if config.out_dir is not None else None
-    if path is None or not path.is_file():
-        return
-    _, _, extra = load_checkpoint(path)
-    _check_resumable(path, extra, config, run_identity(config, demos.select(scenario=config.scenario), fold))
+    done = epochs_done(config, demos, fold)
+    if done:
+        _check_epochs(Path(config.out_dir) / CHECKPOINT_NAME, done, config)
 
 
 def _load_weights(path: Path, state: _State) -> None:
@@ -386,9 +403,8 @@ def train(
         _load_weights(Path(warm_start), state)
     out = _run_folder(config)
     start_epoch, epoch_log = 0, []
-    # an empty checkpoint (a file emptied by hand: writes are atomic) is no run: train again
-    if out is not None and (out / CHECKPOINT_NAME).is_file() and (out / CHECKPOINT_NAME).stat().st_size > 0:
-        start_epoch, epoch_log = _resume(out / CHECKPOINT_NAME, config, identity, state)
+    if (saved := saved_checkpoint(out)) is not None:
+        start_epoch, epoch_log = _resume(saved, config, identity, state)
         if config.progress and start_epoch < config.epochs:
             tqdm.write(f"resuming {out / CHECKPOINT_NAME} after epoch {start_epoch}")
     state.trained = distributed.wrap_model(state.model, device)  # DDP under `torchrun ... --distributed`
