@@ -379,7 +379,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         if debug:
             raise
-        print(f"mgpi {command or ''}: interrupted".replace(" :", ":"), file=sys.stderr)
+        print(f"mgpi {command}: interrupted" if command else "mgpi: interrupted", file=sys.stderr)
         return 130
     previous = _terminate_as_interrupt()
     try:

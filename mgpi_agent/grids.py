@@ -206,10 +206,10 @@ def train_gates(config: Any, work: str | os.PathLike[str], launch: LaunchConfig,
     Raises:
         GridError: some gates failed; the others are cached in ``work``.
     """
+    from mgpi_agent.groups.protocols import demo_plan  # the groups' stack, only for this command
+
     work = Path(work).resolve()
     cells = gate_cells(config)
-    from mgpi_agent.groups.protocols import demo_plan
-
     for source, count in sorted({tuple(s) for cell in cells for s in cell[1]}):
         folder, demo = demo_plan(work, source, count, config)  # those the gates' tasks read
         simulate_spread(demo, folder, launch, progress=False, log=log)

@@ -61,6 +61,7 @@ from social_party_env._io import check_writable_file
 from social_party_env.core.actions import SCENARIO_ACTIONS, TALKING_ACTIONS, Action
 from social_party_env.core.observation import ObservationLayout
 from social_party_env.core.params import WorldParams
+from social_party_env.env import MAX_CYCLES
 
 __all__ = ["EXPERT", "add_rollout", "closed_loop", "closed_loop_lines", "compare", "rollout", "stats_distance",
            "total_variation", "trajectory_stats"]
@@ -701,7 +702,7 @@ def add_rollout(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--policy", action="append", default=[], metavar="NAME=CHECKPOINT",
                         help="a policy of the side-by-side table (repeat: --policy bc=A.pt --policy dagger=B.pt); "
                         "with --seeds every statistic is mean +/- std over the seeds")
-    parser.add_argument("--seeds", type=_cli.csv_ints, default=None,
+    parser.add_argument("--seeds", type=_cli.distinct(_cli.csv_ints), default=None,
                         help="root seeds of the side-by-side table (default: --seed alone)")
     parser.add_argument("--figure", default=None, metavar="PNG",
                         help="with --policy: draw the statistics against the policies in order (e.g. DAgger rounds)")
@@ -794,8 +795,6 @@ def _check_rollout_args(args: argparse.Namespace) -> None:
                         ("--fps", args.fps)):
         if value is not None and value < 1:
             raise ValueError(f"{flag} must be >= 1, got {value}")
-    from social_party_env.env import MAX_CYCLES
-
     if args.steps > MAX_CYCLES:
         raise ValueError(f"--steps must be <= {MAX_CYCLES:,} (an episode's longest), got {args.steps:,}")
     if not args.temperature > 0:
@@ -804,8 +803,6 @@ def _check_rollout_args(args: argparse.Namespace) -> None:
         raise ValueError(f"--seed and --seeds must be >= 0, got {args.seeds or args.seed}")
     if args.seeds == ():
         raise ValueError("--seeds: no seed given (e.g. --seeds 0,1)")
-    if args.seeds is not None and len(set(args.seeds)) != len(args.seeds):
-        raise ValueError(f"--seeds {','.join(map(str, args.seeds))}: a seed given twice (the std would count it twice)")
     if args.video is not None:
         from social_party_env.video import check_video_path
 

@@ -353,7 +353,7 @@ def check_layout_source(source: Any) -> None:
     is checked layout by layout as its layouts are drawn."""
     from social_party_env.layouts import ConcatLayouts, DatasetLayouts, InMemoryLayouts
 
-    name = getattr(source, "name", type(source).__name__)
+    name = _source_name(source)
     if len(source) < 1:
         skipped = source.describe_skipped() if isinstance(source, DatasetLayouts) else ""
         raise ValueError(f"layout source {name!r} has no layouts" + (f" ({skipped})" if skipped else ""))
@@ -375,6 +375,10 @@ def check_layout_source(source: Any) -> None:
         raise ValueError(f"layout source {name!r}{more} {errors[0]}")
 
 
+def _source_name(source: Any) -> str:
+    return getattr(source, "name", type(source).__name__)  # a user's LayoutSource may lack one
+
+
 def check_layout(layout: Any, source: Any) -> None:
     """A clear error for a layout the env cannot run: more people than ``source.max_agents``
     (the env's agents), or a span the observation Box cannot hold (e.g. millimetres read as
@@ -382,7 +386,7 @@ def check_layout(layout: Any, source: Any) -> None:
     where = f"layout {layout.source}[{layout.index}]"
     if layout.n_agents > source.max_agents:
         raise ValueError(f"{where} has {layout.n_agents} people, but its source "
-                         f"{getattr(source, 'name', type(source).__name__)!r} says max_agents = "
+                         f"{_source_name(source)!r} says max_agents = "
                          f"{source.max_agents} (the env's number of agents): max_agents must bound "
                          "every layout's people")
     positions = np.asarray(layout.positions, dtype=np.float64)

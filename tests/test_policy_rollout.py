@@ -376,7 +376,6 @@ def test_a_rerun_step_names_moved_options_only_for_a_folder_refusal(tmp_path: Pa
     (["--greedy"], "--greedy: not read with --policy (a table)"),
     (["--video", "v.gif", "--fps", "5"], "--video, --fps: not read with --policy (a table); leave them out"),
     (["--layout-indices", "0,1,2", "--episodes", "2"], "--layout-indices gives 3 layouts but --episodes 2"),
-    (["--seeds", "0,0"], "--seeds 0,0: a seed given twice"),
     (["--json", "FILE/x.json"], "is a file, not a folder"),
     (["--scenario", "dynamic"], "policies of another scenario than the table's 'dynamic' (--policy bc: static)"),
     (["--steps", "20000000"], "--steps must be <= 100,000"),
@@ -390,6 +389,13 @@ def test_rollout_table_refuses_options_it_would_ignore(tiny_checkpoint: Path, tm
     steps = [] if "--steps" in extra else ["--steps", "5"]
     assert main(["rollout", "--policy", f"bc={tiny_checkpoint}", *steps, "--no-progress", *extra]) == 2
     assert message in capsys.readouterr().err
+
+
+def test_rollout_refuses_a_seed_given_twice(tiny_checkpoint: Path, capsys) -> None:
+    """The std over seeds would count it twice: refused when the options are read, as the grids' axes."""
+    with pytest.raises(SystemExit):
+        main(["rollout", "--policy", f"bc={tiny_checkpoint}", "--steps", "5", "--seeds", "0,0"])
+    assert "argument --seeds: 0 given more than once in '0,0'" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("extra, message", [

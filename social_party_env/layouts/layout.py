@@ -41,8 +41,7 @@ class Layout:
         positions = np.array(self.positions, dtype=np.float64)
         orientations = np.array(self.orientations, dtype=np.float64).reshape(-1)
         group_ids = np.array(self.group_ids).reshape(-1)
-        labels = group_ids.dtype.kind in "USO"  # names ("A", "B"): relabelled as they are
-        if labels:
+        if group_ids.dtype.kind in "USO":  # names ("A", "B"): relabelled as they are
             group_ids = np.unique(group_ids.astype(str), return_inverse=True)[1].reshape(-1)
         else:
             group_ids = _whole_numbers(group_ids, "group_ids", where)
@@ -59,7 +58,7 @@ class Layout:
         if not (np.isfinite(positions).all() and np.isfinite(orientations).all()):
             raise ValueError(f"{where}: positions and orientations must be finite (no NaN/inf)")
         # "in no group" (a negative id): each such person gets an id of its own, above the rest
-        alone = group_ids < 0 if not labels else np.zeros(n, dtype=bool)
+        alone = group_ids < 0  # never for names, relabelled from 0
         group_ids[alone] = group_ids.max(initial=0) + 1 + np.arange(int(alone.sum()))
         # relabel to 0..k-1 in order of first appearance, so that ids are stable and small
         _, first_index, inverse = np.unique(group_ids, return_index=True, return_inverse=True)
@@ -100,7 +99,7 @@ def _whole_numbers(values: object, name: str, where: str) -> np.ndarray:
     array = np.array(values).reshape(-1)
     if array.dtype.kind in "iu":
         return array.astype(np.int64)
-    if array.dtype.kind == "b" or array.dtype.kind not in "f":
+    if array.dtype.kind != "f":  # bools, strings, objects
         raise TypeError(f"{where}: {name} must be whole numbers, got dtype {array.dtype}")
     bad = ~np.isfinite(array) | (array != np.round(array))
     if bad.any():
