@@ -315,7 +315,8 @@ def test_units_and_angles_that_look_wrong_are_said(tmp_path: Path, capsys: pytes
         for i, x, th in ((1, 0.0, 0.0), (2, 0.8, 3.1), (3, 5.0, 0.0), (4, 5.8, 3.1))),
         "frame,group,id\n0,a,1\n0,a,2\n")
     assert main(["groups", "score", str(feet), "--gate", "pose-only", "--eps", "0.2"]) == 0
-    assert "no power of ten of metres fits: feet are --scale 3.28084" in capsys.readouterr().err
+    said = capsys.readouterr().err
+    assert "no power of ten of metres fits; --scale auto reads them at 3.75" in said and "feet are --scale 3.28084" in said
     degrees = _csv_folder(tmp_path / "deg", "frame,id,x,y,orientation\n" + PAIRS.replace("3.14159", "180"),
                           "frame,group,id\n0,a,1\n0,a,2\n")
     assert main(["groups", "score", str(degrees), "--gate", "pose-only", "--eps", "0.2"]) == 0
@@ -491,3 +492,57 @@ def test_scales_empty_ids_and_spacing_helpers(tmp_path: Path) -> None:
     assert median_nearest_neighbour(np.array([[0.0, 0.0], [3.0, 4.0], [3.0, 4.5]])) == pytest.approx(0.5)
     assert median_nearest_neighbour(np.zeros((1, 2))) == 1.0
     assert suggested_scale(80.0) == 100.0 and suggested_scale(0.0007) == 0.001 and suggested_scale(0.0, 5.0) == 5.0
+
+
+def _pixel_recording(folder: Path, pixels_per_metre: float, n_frames: int = 40) -> Path:
+    """Procedural scenes (their groups as the annotation) written in an overhead camera's pixels."""
+    from social_party_env.layouts import ProceduralLayouts
+
+    source = ProceduralLayouts(n_layouts=n_frames, seed=3)
+    people, groups = ["frame,id,x,y,orientation"], ["frame,group,id"]
+    for t in range(n_frames):
+        layout = source[t]
+        for i, ((x, y), theta, g) in enumerate(zip(layout.positions, layout.orientations, layout.group_ids)):
+            people.append(f"{t},p{i},{x * pixels_per_metre + 900:.2f},{y * pixels_per_metre + 500:.2f},{theta:.5f}")
+            groups.append(f"{t},{g if g >= 0 else f'alone{i}'},p{i}")
+    return _csv_folder(folder, "\n".join(people) + "\n", "\n".join(groups) + "\n")
+
+
+def test_scale_auto_reads_pixels_at_a_conversations_spacing(tmp_path: Path,
+                                                           capsys: pytest.CaptureFixture[str]) -> None:
+    """Pixels are no power of ten of a metre: read at the nearest power of ten, a recording
+    scores far below the same scenes in metres, and the message names --scale auto; with
+    --scale auto it is read at the scale that puts its typical spacing at 0.7 m and scores
+    as the metric recording does."""
+    import json
+
+    from mgpi_agent.groups.frames import TYPICAL_SPACING_M, spacing_scale, typical_spacing
+
+    metres, pixels = _pixel_recording(tmp_path / "m", 1.0), _pixel_recording(tmp_path / "px", 340.0)
+
+    def f1(folder: Path, *scale: str) -> tuple[float, float, str]:
+        out = tmp_path / f"{folder.name}{''.join(scale)}.json"
+        assert main(["groups", "score", str(folder), *scale, "--temporal-window", "0", "--json", str(out)]) == 0
+        report = json.loads(out.read_text())
+        return report["scores"]["T=1"][folder.name]["f1"], report["scale"], capsys.readouterr().err
+
+    in_metres, _, _ = f1(metres, "--scale", "1")
+    guessed, guessed_scale, said = f1(pixels)
+    assert guessed_scale in (100.0, 1000.0) and "--scale auto reads them at" in said
+    auto, auto_scale, said = f1(pixels, "--scale", "auto")
+    spacing = typical_spacing(load_annotated(pixels)[0])
+    assert auto_scale == spacing_scale(spacing) == pytest.approx(spacing / TYPICAL_SPACING_M, rel=1e-2)
+    assert f"read at --scale {auto_scale:g}" in said
+    assert in_metres > 0.5 and auto > guessed + 0.2 and auto == pytest.approx(in_metres, abs=0.1)
+    with pytest.raises(SystemExit):
+        main(["groups", "score", str(pixels), "--scale", "pixels"])
+    assert "or 'auto'" in capsys.readouterr().err
+
+
+def test_a_mat_folder_with_other_file_names_is_told_what_to_rename(tmp_path: Path) -> None:
+    """GCFF's own examples name the tracks filtered_features.mat: the refusal lists the .mat
+    files the folder holds and the names it needs."""
+    mat = write_mat(tmp_path / "seq", FRAMES, [[[1, 2]], [[1, 2]], [[1, 2]]])
+    (mat / "features.mat").rename(mat / "filtered_features.mat")
+    with pytest.raises(FileNotFoundError, match="holds filtered_features.mat, groundtruth.mat: .* features.mat"):
+        load_annotated(mat)

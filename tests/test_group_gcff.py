@@ -11,7 +11,7 @@ import pytest
 
 from mgpi_agent.groups import detect_groups
 from mgpi_agent.groups.detector import labels_to_groups
-from mgpi_agent.groups.gcff import GCFF, PUBLISHED_SETTINGS, gcff_labels
+from mgpi_agent.groups.gcff import GCFF, PUBLISHED_SETTINGS, SettingsFileGCFF, gcff_labels
 from mgpi_agent.groups.gcff_reference import DATASET_FILES, read_gcff_file
 from mgpi_agent.groups.metric import TOLERANCE_ALL, TOLERANCE_TWO_THIRDS, score_frames
 from tests.test_group_metric import REFERENCE, needs_reference
@@ -143,3 +143,62 @@ def test_gcff_held_to_the_label_free_rule_scores_the_documented_row(tmp_path, ca
     assert [round(scores["T=1"][k]["f1"], 3) for k in ("synthetic", "coffee_break", "cocktail_party", "mean")] == \
         [0.717, 0.435, 0.640, 0.598]
     assert round(scores["T=2/3"]["mean"]["f1"], 3) == 0.814
+
+
+@pytest.mark.skipif(not (DATA and Path(DATA, "CocktailParty").is_dir()),
+                    reason="needs SOCIAL_PARTY_DATA (the public data sets)")
+def test_gcff_with_each_sequence_s_settings_file_scores_the_published_numbers(tmp_path, capsys) -> None:
+    """`--gate gcff:settings` reads every sequence's settings_gc.mat (Coffee Break's two
+    differ): GCFF's published F1 (docs/groups.md; one Coffee Break frame ends elsewhere)."""
+    import json
+
+    from mgpi_agent.cli import main
+
+    out = tmp_path / "settings.json"
+    assert main(["groups", "score", "--gate", "gcff:settings", "--temporal-window", "0", "--json", str(out)]) == 0
+    capsys.readouterr()
+    scores = json.loads(out.read_text())["scores"]["T=1"]
+    assert [round(scores[k]["f1"], 3) for k in ("synthetic", "coffee_break", "cocktail_party", "mean")] == \
+        [0.909, 0.626, 0.640, 0.725]
+
+
+def test_gcff_settings_files_of_a_user_s_sequences(tmp_path, capsys) -> None:
+    """Each sequence folder's own setting, in the files' units (here centimetres), equals GCFF
+    given that setting by hand; a missing or malformed settings file and options that would
+    change GCFF's groups are refused with what to do."""
+    import json
+
+    import scipy.io
+
+    from mgpi_agent.cli import main
+    from tests.test_group_frames import write_mat
+
+    frames = [np.array([[1, 0, 0, 0.0], [2, 90, 0, np.pi], [3, 160, 40, np.pi], [4, 700, 0, 0.0]]),
+              np.array([[1, 0, 0, 0.0], [2, 60, 0, np.pi], [3, 400, 0, 0.0], [4, 480, 0, np.pi]])]
+    truth = [[[1, 2, 3]], [[1, 2], [3, 4]]]
+    for name, (stride, mdl) in (("a", (70, 30000)), ("b", (20, 700))):
+        write_mat(tmp_path / "rec" / name, frames, truth)
+        scipy.io.savemat(tmp_path / "rec" / name / "settings_gc.mat", {"stride": stride, "mdl": mdl})
+
+    def f1(path: Path, gate: str) -> float:
+        out = tmp_path / "out.json"
+        assert main(["groups", "score", str(path), "--scale", "100", "--temporal-window", "0", "--gate", gate,
+                     "--json", str(out)]) == 0
+        capsys.readouterr()
+        return json.loads(out.read_text())["scores"]["T=1"][path.name]["f1"]
+
+    by_file = {name: f1(tmp_path / "rec" / name, "gcff:settings") for name in "ab"}
+    assert by_file == {"a": f1(tmp_path / "rec" / "a", "gcff:70,30000"), "b": f1(tmp_path / "rec" / "b", "gcff:20,700")}
+    assert by_file["a"] != by_file["b"]  # the two settings give other groups: each file was read
+    pooled = f1(tmp_path / "rec", "gcff:settings")
+    assert min(by_file.values()) <= pooled <= max(by_file.values())
+    (tmp_path / "rec" / "b" / "settings_gc.mat").unlink()
+    assert main(["groups", "score", str(tmp_path / "rec"), "--scale", "100", "--gate", "gcff:settings"]) == 2
+    assert "settings_gc.mat: file not found" in capsys.readouterr().err
+    scipy.io.savemat(tmp_path / "rec" / "b" / "settings_gc.mat", {"stride": -1.0, "mdl": 700})
+    assert main(["groups", "score", str(tmp_path / "rec"), "--scale", "100", "--gate", "gcff:settings"]) == 2
+    assert "expected a positive number stride" in capsys.readouterr().err
+    assert main(["groups", "score", str(tmp_path / "rec" / "a"), "--gate", "gcff:settings", "--eps", "0.3"]) == 2
+    assert "give it no --eps" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="not a frame alone"):
+        detect_groups(frames[0][:, 1:3] / 100, frames[0][:, 3], gate=SettingsFileGCFF())

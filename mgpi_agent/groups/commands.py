@@ -152,11 +152,14 @@ def _load_gate(spec: str, quantisation_aware: bool = False, method: str | None =
 
 
 def _gcff(spec: str) -> Any:
-    """``gcff`` (its label-free setting) or ``gcff:STRIDE,MDL[,UNITS_PER_METRE]``."""
-    from mgpi_agent.groups.gcff import GCFF
+    """``gcff`` (its label-free setting), ``gcff:settings`` (each sequence's own
+    settings_gc.mat) or ``gcff:STRIDE,MDL[,UNITS_PER_METRE]``."""
+    from mgpi_agent.groups.gcff import GCFF, SettingsFileGCFF
 
     if spec == "gcff":
         return GCFF()
+    if spec == "gcff:settings":
+        return SettingsFileGCFF()
     try:
         values = [float(v) for v in spec.removeprefix("gcff:").split(",")]
     except ValueError:
@@ -169,8 +172,9 @@ def _gcff(spec: str) -> Any:
 
 def _add_gate_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gate", default="default",
-                        help="'default' (the shipped gate), 'pose-only', 'gcff' (GCFF, its label-free setting) or "
-                        "'gcff:STRIDE,MDL[,UNITS_PER_METRE]' (GCFF with its stride and group cost in units of "
+                        help="'default' (the shipped gate), 'pose-only', 'gcff' (GCFF, its label-free setting), "
+                        "'gcff:settings' (score: GCFF with each .mat sequence's own settings_gc.mat, its "
+                        "authors' setting) or 'gcff:STRIDE,MDL[,UNITS_PER_METRE]' (GCFF with its stride and group cost in units of "
                         "UNITS_PER_METRE per metre, default 100: centimetres, whatever the files' own units, "
                         "which --scale gives), or a gate (a gate ensemble, or a context scorer) JSON file")
     parser.add_argument("--method", choices=CLUSTERINGS, default=None,
@@ -198,7 +202,7 @@ def run_detect(args: argparse.Namespace) -> int:
             raise ValueError(f"--{option.replace('_', '-')} applies to a recording (a folder with people.csv), "
                              f"not to the scene file {args.scene}")
     positions, orientations, ids = read_scene(args.scene)
-    if args.scale is not None:
+    if args.scale not in (None, AUTO_SCALE):
         from mgpi_agent.groups.frames import check_scale
 
         positions = positions / check_scale(args.scale)
@@ -225,7 +229,7 @@ def _detect_recording(args: argparse.Namespace) -> int:
     from mgpi_agent.groups.frames import GROUPS_CSV, read_recording
     from mgpi_agent.groups.temporal import TEMPORAL_WINDOW, detect_groups_over_time
 
-    keys, frames, note = read_recording(args.scene, 1.0 if args.scale is None else args.scale, args.orientation)
+    keys, frames, note = read_recording(args.scene, _read_scale(args.scale), args.orientation)
     if note:
         print(note, file=sys.stderr)
     frames, args.scale = _in_metres(frames, args.scale, args.scene)
@@ -270,7 +274,7 @@ def _scored_sets(args: argparse.Namespace) -> tuple[dict[str, list[Any]], dict[s
             raise ValueError("--scale applies to an annotated folder PATH (the public data sets "
                              "have their own scales)")
         return ev.load_real_frames(args.data_dir), dict(ev.DATASET_LABELS)
-    frames, note = load_annotated(args.path, 1.0 if args.scale is None else args.scale, args.orientation)
+    frames, note = load_annotated(args.path, _read_scale(args.scale), args.orientation)
     if note:
         print(note, file=sys.stderr)
     frames, args.scale = _in_metres(frames, args.scale, args.path)
@@ -281,16 +285,55 @@ def _scored_sets(args: argparse.Namespace) -> tuple[dict[str, list[Any]], dict[s
     return {name: frames}, {name: name}
 
 
-def _in_metres(frames: list[Any], scale: float | None, where: str) -> tuple[list[Any], float]:
+#: ``--scale auto``: read a recording at the scale its own spacing suggests (``frames.spacing_scale``).
+AUTO_SCALE = "auto"
+
+
+def _scale_option(text: str) -> float | str:
+    """``--scale``: a positive number of units per metre, or ``auto``."""
+    if text.strip().lower() == AUTO_SCALE:
+        return AUTO_SCALE
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected units per metre (1 = metres, 100 = centimetres) or "
+                                         f"'auto', got {text!r}") from None
+    if not (np.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"units per metre must be a positive number, got {text!r}")
+    return value
+
+
+def _read_scale(scale: float | str | None) -> float:
+    """The scale the files are read at before :func:`_in_metres` (which applies a guessed one)."""
+    return 1.0 if scale in (None, AUTO_SCALE) else float(scale)
+
+
+def _in_metres(frames: list[Any], scale: float | str | None, where: str) -> tuple[list[Any], float]:
     """``frames`` read at ``scale`` units per metre; with no ``--scale`` given, a folder whose
     spacing is implausible in metres is read in the power of ten of units that makes it a
     conversation's (centimetres read as metres would score as if everyone stood alone), and
-    says so. Sequences that look like different units are refused (one scale reads them all).
-    Returns the frames and the scale they were read at."""
+    says so; with ``--scale auto``, at the scale that puts its typical spacing at a
+    conversation's (pixels). Sequences that look like different units are refused (one scale
+    reads them all). Returns the frames and the scale they were read at."""
     import dataclasses
 
-    from mgpi_agent.groups.frames import mixed_units_note, typical_spacing, units_warning
+    from mgpi_agent.groups.frames import (
+        TYPICAL_SPACING_M,
+        mixed_units_note,
+        spacing_scale,
+        typical_spacing,
+        units_warning,
+    )
 
+    if scale == AUTO_SCALE:
+        spacing = typical_spacing(frames)
+        if spacing is None or spacing <= 0:
+            raise ValueError(f"{where}: --scale auto reads the units from how far people stand apart, but no "
+                             "frame has two people at distinct places; pass --scale UNITS_PER_METRE")
+        scale = spacing_scale(spacing)
+        print(f"{where}: conversation partners stand about {spacing:.3g} units apart: read at --scale {scale:g} "
+              f"(--scale auto: {TYPICAL_SPACING_M} m apart)", file=sys.stderr)
+        frames = [dataclasses.replace(f, positions=f.positions / scale) for f in frames]
     if scale is None:
         sequences: dict[str, list[Any]] = {}
         for frame in frames:
@@ -380,6 +423,42 @@ def _choose_eps(args: argparse.Namespace, gate: Any, real: dict[str, list[Any]],
     return stored_detector(gate, method)[1], choice
 
 
+def _units_per_metre(args: argparse.Namespace, real: dict[str, list[Any]]) -> dict[str, float]:
+    """The units per metre each scored set's files hold: the folder's scale, or the public sets' own."""
+    from social_party_env.layouts.datasets import DATASET_SCALES
+
+    if args.path is not None:
+        return {name: float(args.scale) for name in real}
+    return {name: DATASET_SCALES[name] for name in real}
+
+
+def _settings_matrices(gate: Any, real: dict[str, list[Any]], window: int,
+                       units_per_metre: dict[str, float]) -> tuple[dict[str, list[Any]], float]:
+    """:func:`evaluation.recording_matrices` of GCFF run on each sequence with its own settings
+    file (sequences are steadied apart anyway: frames of two sequences are never neighbours)."""
+    import time
+
+    from mgpi_agent.groups import evaluation as ev
+
+    started = time.perf_counter()
+    matrices: dict[str, list[Any]] = {}
+    for name, frames in real.items():
+        rows: dict[str, list[int]] = {}
+        for k, frame in enumerate(frames):
+            rows.setdefault(frame.sequence, []).append(k)
+        out: list[Any] = [None] * len(frames)
+        for sequence, ks in rows.items():
+            if not sequence:
+                raise ValueError(f"{name}: --gate gcff:settings needs .mat sequence folders (their "
+                                 "settings_gc.mat); a CSV folder has none: give gcff:STRIDE,MDL")
+            gcff = gate.for_sequence(sequence, units_per_metre[name])
+            part, _ = ev.recording_matrices(gcff.distance_matrix, {sequence: [frames[k] for k in ks]}, window)
+            for k, matrix in zip(ks, part[sequence], strict=True):
+                out[k] = matrix
+        matrices[name] = out
+    return matrices, (time.perf_counter() - started) / max(1, sum(len(f) for f in real.values()))
+
+
 def _adaptive_options(args: argparse.Namespace) -> dict[str, float] | None:
     """``--lower`` / ``--guard`` of the adaptive cut (``None``: the module's, chosen on wide scenes)."""
     given = {k: v for k, v in (("lower", args.lower), ("guard", args.guard)) if v is not None}
@@ -395,11 +474,16 @@ def _adaptive_options(args: argparse.Namespace) -> dict[str, float] | None:
 def run_score(args: argparse.Namespace) -> int:
     from mgpi_agent.groups import evaluation as ev
     from mgpi_agent.groups.detector import stored_detector
+    from mgpi_agent.groups.gcff import SettingsFileGCFF
 
     gate = _load_gate(args.gate, args.quantisation_aware, args.method)
     args.method = "dbscan" if gate is None else stored_detector(gate, args.method)[0]
     if args.protocol_eps is None:  # the detector as shipped: the gate's stored threshold
         args.protocol_eps = "simulated" if gate is None else "stored"
+    if isinstance(gate, SettingsFileGCFF) and (args.protocol_eps != "stored" or args.eps is not None
+                                               or args.method != "average"):
+        raise ValueError("--gate gcff:settings is GCFF as its authors ran it (its groups, cut as stored): "
+                         "give it no --eps, --method or --protocol-eps")
     if args.temporal_window is None:
         from mgpi_agent.groups.temporal import TEMPORAL_WINDOW
 
@@ -411,7 +495,10 @@ def run_score(args: argparse.Namespace) -> int:
     options = _adaptive_options(args)
     info["adaptive"] = options
     fn = ev.pose_distances if gate is None else ev.gate_distances(gate, args.method)
-    matrices, seconds = ev.recording_matrices(fn, real, args.temporal_window)
+    if isinstance(gate, SettingsFileGCFF):
+        matrices, seconds = _settings_matrices(gate, real, args.temporal_window, _units_per_metre(args, real))
+    else:
+        matrices, seconds = ev.recording_matrices(fn, real, args.temporal_window)
     info["temporal_window"] = args.temporal_window
     eps, choice = _choose_eps(args, gate, real, info, matrices)
     result = ev.score_real(fn, real, eps, matrices=matrices, method=args.method, options=options)
@@ -582,8 +669,9 @@ def _add_detect(actions: argparse._SubParsersAction) -> None:
     detect.add_argument("scene", help="scene file (.csv or .json), or a recording folder with people.csv")
     detect.add_argument("--out", default=None,
                         help="a recording's groups CSV to write (default: FOLDER/detected_groups.csv)")
-    detect.add_argument("--scale", type=float, default=None, metavar="UNITS_PER_METRE",
-                        help="the file's units per metre (1 = metres, 100 = centimetres); default: metres, or the "
+    detect.add_argument("--scale", type=_scale_option, default=None, metavar="UNITS_PER_METRE",
+                        help="the file's units per metre (1 = metres, 100 = centimetres), or 'auto': the scale at "
+                        "which people stand a conversation's distance apart (pixels); default: metres, or the "
                         "power of ten that makes an implausible spacing a conversation's (said on stderr)")
     _add_degrees(detect)
     detect.add_argument("--orientation", choices=("head", "body"), default=None,
@@ -612,8 +700,9 @@ def _add_score(actions: argparse._SubParsersAction) -> None:
     )
     score.add_argument("path", nargs="?", default=None,
                        help="annotated folder to score (default: the three public data sets)")
-    score.add_argument("--scale", type=float, default=None, metavar="UNITS_PER_METRE",
-                       help="the folder's units per metre (1 = metres, 100 = centimetres); default: metres, "
+    score.add_argument("--scale", type=_scale_option, default=None, metavar="UNITS_PER_METRE",
+                       help="the folder's units per metre (1 = metres, 100 = centimetres), or 'auto': the scale "
+                       "at which people stand a conversation's distance apart (pixels); default: metres, "
                        "or the power of ten that makes an implausible spacing a conversation's (said on stderr)")
     _add_degrees(score)
     score.add_argument("--orientation", choices=("head", "body"), default=None,

@@ -59,7 +59,9 @@ ORIENTATIONS = ("head", "body")
 #: sets 0.66 to 0.74 m, procedural scenes 0.61 to 0.62 m; so feet read as metres give about 2.2,
 #: inches read as centimetres about 0.26.
 PLAUSIBLE_SPACING_M = (0.3, 1.5)
-#: The spacing a guessed power of ten of units puts nearest (metres).
+#: The spacing (metres) a guessed scale puts a recording's typical spacing at, or nearest for a
+#: power of ten: within Hall's personal distance (its geometric middle is 0.73 m), and a
+#: proxemic prior, not a measured value of any one recording.
 TYPICAL_SPACING_M = 0.7
 #: The quantile of the nearest-neighbour distances that :func:`typical_spacing` reads: low
 #: enough to be a conversation partner's whenever a quarter of the people stand in groups,
@@ -106,6 +108,15 @@ def suggested_scale(spacing: float, scale: float = 1.0) -> float:
     nearest :data:`TYPICAL_SPACING_M`."""
     suggested = scale * spacing / TYPICAL_SPACING_M
     return float(10.0 ** round(np.log10(suggested))) if suggested > 0 else scale
+
+
+def spacing_scale(spacing: float, scale: float = 1.0) -> float:
+    """The units per metre, to three significant figures, that put a typical spacing (read at
+    ``scale``) at :data:`TYPICAL_SPACING_M`: a recording's scale read from how far its
+    conversation partners stand apart, for units that are no power of ten of a metre (pixels
+    of an overhead camera, feet, inches); ``--scale auto``."""
+    suggested = scale * spacing / TYPICAL_SPACING_M
+    return float(f"{suggested:.3g}") if suggested > 0 else scale
 
 
 def units_warning(frames: Sequence[Frame], scale: float, where: str) -> str | None:
@@ -157,7 +168,8 @@ def _scale_hint(spacing: float, scale: float) -> str:
     low, high = PLAUSIBLE_SPACING_M
     if low <= spacing * scale / suggested <= high:
         return f"this spacing suggests --scale {suggested:g}"
-    return "no power of ten of metres fits: feet are --scale 3.28084, inches --scale 39.3701"
+    return (f"no power of ten of metres fits; --scale auto reads them at {spacing_scale(spacing, scale):g}, where "
+            f"they stand {TYPICAL_SPACING_M} m apart (pixels?); feet are --scale 3.28084, inches --scale 39.3701")
 
 
 @dataclass(frozen=True)

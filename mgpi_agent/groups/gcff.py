@@ -32,13 +32,15 @@ for ``detect_groups``, ``mgpi groups score --gate gcff``).
 
 from __future__ import annotations
 
+import os
 import warnings
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["GCFF", "MAX_ROUNDS", "PUBLISHED_SETTINGS", "gcff_labels"]
+__all__ = ["GCFF", "MAX_ROUNDS", "PUBLISHED_SETTINGS", "SETTINGS_FILE", "SettingsFileGCFF", "gcff_labels"]
 
 MAX_ROUNDS = 10
 """Rounds of (assignment, centre update) at most: the authors' ``MAX_ITER``."""
@@ -217,3 +219,61 @@ class GCFF:
 
     def __repr__(self) -> str:
         return f"GCFF(stride={self.stride:g}, mdl={self.mdl:g}, units_per_metre={self.units_per_metre:g})"
+
+
+SETTINGS_FILE = "settings_gc.mat"
+"""The file of a GCFF-format sequence folder that holds the setting its authors ran GCFF
+with: ``stride`` and ``mdl``, in the sequence's own units."""
+
+
+def read_settings(folder: str | os.PathLike[str]) -> tuple[float, float]:
+    """``(stride, mdl)`` of a sequence folder's :data:`SETTINGS_FILE`, in the files' units.
+
+    Raises:
+        FileNotFoundError: the folder has no settings file.
+        ValueError: it is unreadable, or lacks a positive ``stride`` or ``mdl``.
+    """
+    import scipy.io
+
+    path = Path(folder) / SETTINGS_FILE
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: file not found (--gate gcff:settings runs GCFF with each sequence's own "
+                                f"setting, its {SETTINGS_FILE}: stride and mdl in the files' units; give "
+                                "gcff:STRIDE,MDL instead)")
+    try:
+        data = scipy.io.loadmat(str(path), variable_names=["stride", "mdl"])
+    except Exception as exc:  # scipy raises assorted errors for non-MAT content
+        raise ValueError(f"{path}: not a readable MATLAB .mat file ({exc})") from exc
+    values = []
+    for name in ("stride", "mdl"):
+        value = np.asarray(data.get(name, []), dtype=float).ravel()
+        if value.size != 1 or not (np.isfinite(value[0]) and value[0] > 0):
+            raise ValueError(f"{path}: expected a positive number {name}, found {value.tolist()}")
+        values.append(float(value[0]))
+    return values[0], values[1]
+
+
+@dataclass(frozen=True)
+class SettingsFileGCFF:
+    """GCFF on each sequence with the setting stored beside it (:data:`SETTINGS_FILE`), as
+    its authors ran it on every GCFF-format data set: ``mgpi groups score PATH --gate
+    gcff:settings``. On the public sets these are :data:`PUBLISHED_SETTINGS`, tuned per
+    sequence on its annotation (so not label-free); it is the comparison "GCFF with its
+    authors' settings" on any recording that ships them.
+
+    A frame alone has no sequence: :meth:`distance_matrix` refuses, and :meth:`for_sequence`
+    gives the :class:`GCFF` of one sequence folder read at ``units_per_metre``.
+    """
+
+    metadata: dict[str, Any] = field(default_factory=lambda: {"default_detector": {"method": "average",
+                                                                                   "threshold": 0.5}})
+
+    def for_sequence(self, folder: str | os.PathLike[str], units_per_metre: float) -> GCFF:
+        """The GCFF of the sequence in ``folder``, whose files hold ``units_per_metre`` units per metre."""
+        stride, mdl = read_settings(folder)
+        return GCFF(stride, mdl, units_per_metre)
+
+    def distance_matrix(self, positions: np.ndarray, orientations: np.ndarray) -> np.ndarray:
+        raise ValueError("gcff:settings reads each sequence's settings_gc.mat, so it scores recordings "
+                         "(mgpi groups score PATH --gate gcff:settings), not a frame alone: give a GCFF "
+                         "setting (gcff:STRIDE,MDL) for a frame")

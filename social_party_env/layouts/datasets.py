@@ -182,7 +182,10 @@ class AnnotatedFrame:
 
 def _load_mat(path: Path, variables: Sequence[str]) -> dict[str, np.ndarray]:
     if not path.is_file():
-        raise FileNotFoundError(f"{path}: file not found")
+        others = sorted(f.name for f in path.parent.glob("*.mat")) if path.parent.is_dir() else []
+        held = (f" (the folder holds {', '.join(others)}: a data-set folder names its files features.mat and "
+                "groundtruth.mat, as GCFF's data sets do; rename or link them)") if others else ""
+        raise FileNotFoundError(f"{path}: file not found{held}")
     try:
         data = scipy.io.loadmat(str(path), variable_names=list(variables))
     except Exception as exc:  # scipy raises assorted errors for non-MAT content
