@@ -13,14 +13,8 @@ from pathlib import Path
 
 from social_party_env import social_party_v0
 from social_party_env.rendering import save_video
+from social_party_env.scoring import positive_int
 from social_party_env.video import check_video_path
-
-
-def _positive(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
-    return value
 
 
 def _video_path(text: str) -> Path:
@@ -34,7 +28,7 @@ def main(argv: list[str] | None = None) -> Path:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--scenario", default="dynamic", choices=["static", "dynamic"])
     parser.add_argument("--layouts", default="procedural", help="layout source (name or folder)")
-    parser.add_argument("--steps", type=_positive, default=120, help="steps to record")
+    parser.add_argument("--steps", type=positive_int, default=120, help="steps to record")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=_video_path, default=Path("outputs/expert.gif"), help=".gif or .mp4")
     args = parser.parse_args(argv)

@@ -13,21 +13,15 @@ import argparse
 import numpy as np
 
 from social_party_env import social_party_v0
-
-
-def _positive(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
-    return value
+from social_party_env.scoring import positive_int
 
 
 def main(argv: list[str] | None = None) -> float:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--scenario", default="static", choices=["static", "dynamic"])
     parser.add_argument("--layouts", default="procedural", help="layout source (name or folder)")
-    parser.add_argument("--episodes", type=_positive, default=2)
-    parser.add_argument("--max-cycles", type=_positive, default=600, help="steps per episode")
+    parser.add_argument("--episodes", type=positive_int, default=2)
+    parser.add_argument("--max-cycles", type=positive_int, default=600, help="steps per episode")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
 

@@ -39,10 +39,10 @@ import numpy as np
 
 from social_party_env.files import write_text
 from social_party_env.scoring import (
-    Policy,
     expert_policy,
     mean_expert_reward,
     plot_reward_curve,
+    positive_int,
     random_policy,
 )
 
@@ -59,31 +59,19 @@ def make_torchrl_env(scenario: str, n_envs: int, history: int, max_cycles: int, 
     return env
 
 
-def evaluate(policy: Policy, scenario: str, seeds: Sequence[int], history: int, max_cycles: int) -> float:
-    """Mean expert reward per present agent-step of ``policy``, one episode per seed."""
-    return mean_expert_reward(policy, seeds, scenario=scenario, history=history, max_cycles=max_cycles)
-
-
-def _positive(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
-    return value
-
-
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--timesteps", type=_positive, default=200_000,
+    parser.add_argument("--timesteps", type=positive_int, default=200_000,
                         help="agent-steps of training (party steps x 14 slots, padded ones included)")
     parser.add_argument("--scenario", choices=("static", "dynamic"), default="static")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("outputs/torchrl_ppo"))
-    parser.add_argument("--n-envs", type=_positive, default=4, help="parties stepped as one batch")
-    parser.add_argument("--history", type=_positive, default=15, help="H, steps of history observed")
-    parser.add_argument("--max-cycles", type=_positive, default=200, help="steps per episode")
-    parser.add_argument("--frames-per-batch", type=_positive, default=600,
+    parser.add_argument("--n-envs", type=positive_int, default=4, help="parties stepped as one batch")
+    parser.add_argument("--history", type=positive_int, default=15, help="H, steps of history observed")
+    parser.add_argument("--max-cycles", type=positive_int, default=200, help="steps per episode")
+    parser.add_argument("--frames-per-batch", type=positive_int, default=600,
                         help="party steps per PPO batch (all parties together; a multiple of --n-envs)")
-    parser.add_argument("--eval-episodes", type=_positive, default=8)
+    parser.add_argument("--eval-episodes", type=positive_int, default=8)
     parser.add_argument("--device", default="cpu", help="where the env's observations and the networks live")
     parser.add_argument("--tiny", action="store_true", help="a handful of steps (tests)")
     args = parser.parse_args(argv)
@@ -215,9 +203,9 @@ def main(argv: Sequence[str] | None = None) -> dict[str, float]:
     kwargs = {"scenario": args.scenario, "seeds": seeds, "history": args.history,
               "max_cycles": args.max_cycles}
     results = {
-        "random": evaluate(random_policy(n_actions, args.seed), **kwargs),
-        "expert": evaluate(expert_policy, **kwargs),
-        "ppo": evaluate(ppo_policy, **kwargs),
+        "random": mean_expert_reward(random_policy(n_actions, args.seed), **kwargs),
+        "expert": mean_expert_reward(expert_policy, **kwargs),
+        "ppo": mean_expert_reward(ppo_policy, **kwargs),
         "train_last_batch": curve[-1][1] if curve else float("nan"),
         "train_seconds": train_s,
         "total_seconds": time.perf_counter() - start,

@@ -42,6 +42,19 @@ def mean_expert_reward(policy: Policy, seeds: Sequence[int], **env_kwargs: Any) 
     return total / max(count, 1)
 
 
+def positive_int(text: str) -> int:
+    """An ``argparse`` type for the examples' counts (steps, episodes, parties): an integer >= 1."""
+    import argparse
+
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return value
+
+
 def random_policy(n_actions: int, seed: int) -> Policy:
     """Uniformly random actions from a seeded generator."""
     rng = np.random.default_rng(seed)

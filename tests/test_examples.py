@@ -66,9 +66,17 @@ def test_torchrl_advantage_is_standardised_over_present_slots_only() -> None:
 
 
 def test_evaluate_random_and_expert() -> None:
-    """The evaluation helper alone: the expert beats random on the same seeds."""
-    module = _load("sb3_ppo")
+    """The examples' evaluation alone: the expert beats random on the same seeds; their
+    counts refuse what is no integer >= 1."""
+    import argparse
+
+    from social_party_env.scoring import expert_policy, mean_expert_reward, positive_int, random_policy
+
     kwargs = {"scenario": "dynamic", "seeds": [0, 1], "history": 2, "max_cycles": 30}
-    random = module.evaluate(module.random_policy(7, 0), **kwargs)
-    expert = module.evaluate(module.expert_policy, **kwargs)
+    random = mean_expert_reward(random_policy(7, 0), **kwargs)
+    expert = mean_expert_reward(expert_policy, **kwargs)
     assert expert > 0.8 > 0.4 > random
+    assert positive_int("3") == 3
+    for bad in ("0", "-2", "two", "1.5"):
+        with pytest.raises(argparse.ArgumentTypeError, match="expected an integer >= 1"):
+            positive_int(bad)
