@@ -316,7 +316,7 @@ def test_units_and_angles_that_look_wrong_are_said(tmp_path: Path, capsys: pytes
         "frame,group,id\n0,a,1\n0,a,2\n")
     assert main(["groups", "score", str(feet), "--gate", "pose-only", "--eps", "0.2"]) == 0
     said = capsys.readouterr().err
-    assert "no power of ten of metres fits; --scale auto reads them at 3.75" in said and "feet are --scale 3.28084" in said
+    assert "read at --scale 3.75 (no power of ten of metres fits" in said and "pixels, feet or inches?" in said
     degrees = _csv_folder(tmp_path / "deg", "frame,id,x,y,orientation\n" + PAIRS.replace("3.14159", "180"),
                           "frame,group,id\n0,a,1\n0,a,2\n")
     assert main(["groups", "score", str(degrees), "--gate", "pose-only", "--eps", "0.2"]) == 0
@@ -510,10 +510,10 @@ def _pixel_recording(folder: Path, pixels_per_metre: float, n_frames: int = 40) 
 
 def test_scale_auto_reads_pixels_at_a_conversations_spacing(tmp_path: Path,
                                                            capsys: pytest.CaptureFixture[str]) -> None:
-    """Pixels are no power of ten of a metre: read at the nearest power of ten, a recording
-    scores far below the same scenes in metres, and the message names --scale auto; with
-    --scale auto it is read at the scale that puts its typical spacing at 0.7 m and scores
-    as the metric recording does."""
+    """Pixels are no power of ten of a metre: read at one (100 per metre here) a recording
+    scores far below the same scenes in metres, and the message names the scale that fits;
+    unread (no --scale) or with --scale auto, it is read at the scale that puts its typical
+    spacing at 0.7 m and scores as the metric recording does."""
     import json
 
     from mgpi_agent.groups.frames import TYPICAL_SPACING_M, spacing_scale, typical_spacing
@@ -527,16 +527,21 @@ def test_scale_auto_reads_pixels_at_a_conversations_spacing(tmp_path: Path,
         return report["scores"]["T=1"][folder.name]["f1"], report["scale"], capsys.readouterr().err
 
     in_metres, _, _ = f1(metres, "--scale", "1")
-    guessed, guessed_scale, said = f1(pixels)
-    assert guessed_scale in (100.0, 1000.0) and "--scale auto reads them at" in said
-    auto, auto_scale, said = f1(pixels, "--scale", "auto")
     spacing = typical_spacing(load_annotated(pixels)[0])
-    assert auto_scale == spacing_scale(spacing) == pytest.approx(spacing / TYPICAL_SPACING_M, rel=1e-2)
-    assert f"read at --scale {auto_scale:g}" in said
-    assert in_metres > 0.5 and auto > guessed + 0.2 and auto == pytest.approx(in_metres, abs=0.1)
+    expected = spacing_scale(spacing)
+    assert expected == pytest.approx(spacing / TYPICAL_SPACING_M, rel=1e-2) and 200 < expected < 400
+    at_power, _, said = f1(pixels, "--scale", "100")
+    assert f"no power of ten of metres fits; this spacing suggests --scale {expected:g}" in said
+    guessed, guessed_scale, said = f1(pixels)
+    assert guessed_scale == expected and f"read at --scale {expected:g} (no power of ten" in said
+    auto, auto_scale, said = f1(pixels, "--scale", "auto")
+    assert auto_scale == expected and f"read at --scale {expected:g}" in said and auto == guessed
+    assert in_metres > 0.5 and auto > at_power + 0.2 and auto == pytest.approx(in_metres, abs=0.1)
     with pytest.raises(SystemExit):
         main(["groups", "score", str(pixels), "--scale", "pixels"])
     assert "or 'auto'" in capsys.readouterr().err
+    centimetres = _pixel_recording(tmp_path / "cm", 100.0)  # a metric unit stays a power of ten
+    assert f1(centimetres)[1] == 100.0
 
 
 def test_a_mat_folder_with_other_file_names_is_told_what_to_rename(tmp_path: Path) -> None:
@@ -546,3 +551,38 @@ def test_a_mat_folder_with_other_file_names_is_told_what_to_rename(tmp_path: Pat
     (mat / "features.mat").rename(mat / "filtered_features.mat")
     with pytest.raises(FileNotFoundError, match="holds filtered_features.mat, groundtruth.mat: .* features.mat"):
         load_annotated(mat)
+
+
+def test_sequences_of_one_camera_are_read_at_one_pooled_scale(tmp_path: Path,
+                                                              capsys: pytest.CaptureFixture[str]) -> None:
+    """Two pixel sequences whose spacings guess scales a little apart (one camera, other
+    scenes) are read together at the pooled frames' scale; centimetres beside millimetres are
+    still refused."""
+    import json
+
+    from social_party_env.layouts import ProceduralLayouts
+
+    source = ProceduralLayouts(n_layouts=20, seed=4)
+
+    def sequence(folder: Path, units_per_metre: float, first: int) -> None:
+        layouts = [source[first + k] for k in range(10)]
+        frames = [np.column_stack([np.arange(1, lay.n_agents + 1), lay.positions * units_per_metre,
+                                   lay.orientations]) for lay in layouts]
+        truth = [[list(np.flatnonzero(lay.group_ids == g) + 1) for g in np.unique(lay.group_ids)] for lay in layouts]
+        write_mat(folder, frames, truth)
+
+    sequence(tmp_path / "cam" / "a", 300.0, 0)
+    sequence(tmp_path / "cam" / "b", 360.0, 10)
+    out = tmp_path / "cam.json"
+    assert main(["groups", "score", str(tmp_path / "cam"), "--temporal-window", "0", "--json", str(out)]) == 0
+    assert "read at --scale" in capsys.readouterr().err
+    from mgpi_agent.groups.frames import spacing_scale, typical_spacing
+
+    guesses = [spacing_scale(typical_spacing(load_annotated(tmp_path / "cam" / k)[0])) for k in "ab"]
+    assert guesses[0] < guesses[1] < 2 * guesses[0]  # a little apart: not refused
+    pooled = spacing_scale(typical_spacing(load_annotated(tmp_path / "cam")[0]))
+    assert json.loads(out.read_text())["scale"] == pooled and guesses[0] < pooled < guesses[1]
+    sequence(tmp_path / "mixed" / "a", 100.0, 0)
+    sequence(tmp_path / "mixed" / "b", 1000.0, 10)
+    assert main(["groups", "score", str(tmp_path / "mixed")]) == 2
+    assert "its sequences look like different units" in capsys.readouterr().err

@@ -78,6 +78,11 @@ MODULES: dict[str, tuple[str, tuple[str, ...], tuple[str, ...] | None]] = {
     "params": ("social_party_env/core/params.py", ("tests/test_rules_paper.py",), None),
     "window": ("social_party_env/core/window.py", ("tests/test_window.py",), None),
     "vector": ("social_party_env/vector.py", ("tests/test_vector_env.py", "tests/test_window.py"), None),
+    "detector": (
+        "mgpi_agent/groups/detector.py",
+        ("tests/test_group_detector.py", "tests/test_group_adaptive.py", "tests/test_group_ensemble.py"),
+        None,
+    ),
 }
 # extra pytest arguments per module: the networks' training tests take seconds per mutant
 # and test nothing the per-neighbour reference tests miss

@@ -310,15 +310,16 @@ def _read_scale(scale: float | str | None) -> float:
 
 def _in_metres(frames: list[Any], scale: float | str | None, where: str) -> tuple[list[Any], float]:
     """``frames`` read at ``scale`` units per metre; with no ``--scale`` given, a folder whose
-    spacing is implausible in metres is read in the power of ten of units that makes it a
-    conversation's (centimetres read as metres would score as if everyone stood alone), and
-    says so; with ``--scale auto``, at the scale that puts its typical spacing at a
-    conversation's (pixels). Sequences that look like different units are refused (one scale
+    spacing is implausible in metres is read in the power of ten of units that makes it
+    plausible (centimetres read as metres would score as if everyone stood alone), or, when
+    none does (pixels, feet), at the scale that puts its typical spacing at a conversation's,
+    and says so; ``--scale auto`` reads it at that scale in any case. Sequences that look like different units are refused (one scale
     reads them all). Returns the frames and the scale they were read at."""
     import dataclasses
 
     from mgpi_agent.groups.frames import (
         TYPICAL_SPACING_M,
+        is_power_of_ten,
         mixed_units_note,
         spacing_scale,
         typical_spacing,
@@ -339,16 +340,20 @@ def _in_metres(frames: list[Any], scale: float | str | None, where: str) -> tupl
         for frame in frames:
             sequences.setdefault(frame.sequence, []).append(frame)
         guesses = {name: _guessed_scale(part) for name, part in sequences.items()}
-        if len(set(guesses.values())) > 1:
+        if max(guesses.values(), default=1.0) > SAME_UNITS_RATIO * min(guesses.values(), default=1.0):
             listed = ", ".join(f"{Path(name).name or name!r}: {value:g}" for name, value in guesses.items())
             raise ValueError(f"{where}: its sequences look like different units (units per metre guessed from "
                              f"how far people stand apart: {listed}); convert them to one unit, or score each "
                              "sequence folder with its own --scale")
-        factor = next(iter(guesses.values()), 1.0)
+        # one camera's sequences guess a little apart in pixels: their pooled frames decide
+        factor = _guessed_scale(frames) if len(set(guesses.values())) > 1 else next(iter(guesses.values()), 1.0)
         if factor != 1.0:
+            how = (f"{factor:g} units per metre" if is_power_of_ten(factor) else
+                   f"no power of ten of metres fits: the scale at which they stand {TYPICAL_SPACING_M} m apart; "
+                   "pixels, feet or inches?")
             print(f"{where}: conversation partners stand about {typical_spacing(frames):.3g} units apart, "
-                  f"implausible in metres: read at --scale {factor:g} ({factor:g} units per metre); pass "
-                  "--scale 1 to read metres", file=sys.stderr)
+                  f"implausible in metres: read at --scale {factor:g} ({how}); pass --scale UNITS_PER_METRE "
+                  "to read other units (--scale 1: metres)", file=sys.stderr)
             frames = [dataclasses.replace(f, positions=f.positions / factor) for f in frames]
         scale = factor
     message = units_warning(frames, scale, where)  # given, or guessed: still implausible (feet, inches)
@@ -375,13 +380,20 @@ def _in_radians(frames: list[Any], degrees: bool, where: str) -> list[Any]:
     return frames
 
 
+#: Sequences of one folder whose guessed scales differ by more than this factor look like
+#: different units (100 against 1 000: centimetres and millimetres) and are refused; within it
+#: (one camera's pixels, guessed a little apart) the pooled frames' guess reads them all.
+SAME_UNITS_RATIO = 2.0
+
+
 def _guessed_scale(frames: list[Any]) -> float:
-    """The power of ten of units per metre a recording's spacing suggests (1: it is plausible
-    in metres, or no power of ten fits better)."""
-    from mgpi_agent.groups.frames import implausible_spacing, suggested_scale
+    """The units per metre a recording's spacing suggests: 1 when it is plausible in metres,
+    else ``frames.guessed_scale`` (a power of ten that makes it plausible, or the scale that
+    puts it at a conversation's spacing)."""
+    from mgpi_agent.groups.frames import guessed_scale, implausible_spacing
 
     spacing = implausible_spacing(frames)
-    return 1.0 if spacing is None else suggested_scale(spacing)
+    return 1.0 if spacing is None else guessed_scale(spacing)
 
 
 def _choose_eps(args: argparse.Namespace, gate: Any, real: dict[str, list[Any]],
@@ -671,8 +683,9 @@ def _add_detect(actions: argparse._SubParsersAction) -> None:
                         help="a recording's groups CSV to write (default: FOLDER/detected_groups.csv)")
     detect.add_argument("--scale", type=_scale_option, default=None, metavar="UNITS_PER_METRE",
                         help="the file's units per metre (1 = metres, 100 = centimetres), or 'auto': the scale at "
-                        "which people stand a conversation's distance apart (pixels); default: metres, or the "
-                        "power of ten that makes an implausible spacing a conversation's (said on stderr)")
+                        "which people stand a conversation's distance apart, 0.7 m; default: metres, and for an "
+                        "implausible spacing the power of ten that makes it plausible, else (pixels, feet) "
+                        "'auto' (said on stderr)")
     _add_degrees(detect)
     detect.add_argument("--orientation", choices=("head", "body"), default=None,
                         help="a recording's orientation column where it has both (default head)")
@@ -702,8 +715,9 @@ def _add_score(actions: argparse._SubParsersAction) -> None:
                        help="annotated folder to score (default: the three public data sets)")
     score.add_argument("--scale", type=_scale_option, default=None, metavar="UNITS_PER_METRE",
                        help="the folder's units per metre (1 = metres, 100 = centimetres), or 'auto': the scale "
-                       "at which people stand a conversation's distance apart (pixels); default: metres, "
-                       "or the power of ten that makes an implausible spacing a conversation's (said on stderr)")
+                       "at which people stand a conversation's distance apart, 0.7 m; default: metres, and for "
+                       "an implausible spacing the power of ten that makes it plausible, else (pixels, feet) "
+                       "'auto' (said on stderr)")
     _add_degrees(score)
     score.add_argument("--orientation", choices=("head", "body"), default=None,
                        help="which orientation to read where the files hold both (5-column .mat "

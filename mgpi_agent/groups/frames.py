@@ -119,6 +119,21 @@ def spacing_scale(spacing: float, scale: float = 1.0) -> float:
     return float(f"{suggested:.3g}") if suggested > 0 else scale
 
 
+def guessed_scale(spacing: float, scale: float = 1.0) -> float:
+    """The units per metre a typical spacing (read at ``scale``) suggests: the power of ten
+    nearest :data:`TYPICAL_SPACING_M` when it makes the spacing plausible
+    (:data:`PLAUSIBLE_SPACING_M`: metres, centimetres, millimetres), else, since no metric
+    unit fits (pixels, feet, inches), :func:`spacing_scale`."""
+    power = suggested_scale(spacing, scale)
+    low, high = PLAUSIBLE_SPACING_M
+    return power if low <= spacing * scale / power <= high else spacing_scale(spacing, scale)
+
+
+def is_power_of_ten(scale: float) -> bool:
+    """Whether ``scale`` units per metre is a metric unit (a power of ten of a metre)."""
+    return scale > 0 and float(10.0 ** round(np.log10(scale))) == scale
+
+
 def units_warning(frames: Sequence[Frame], scale: float, where: str) -> str | None:
     """A message when ``frames`` (read at ``scale`` units per metre) look like another
     unit: their people's typical spacing is implausible in metres."""
@@ -164,12 +179,11 @@ def degrees_note(orientations: Sequence[np.ndarray]) -> str:
 
 
 def _scale_hint(spacing: float, scale: float) -> str:
-    suggested = suggested_scale(spacing, scale)
-    low, high = PLAUSIBLE_SPACING_M
-    if low <= spacing * scale / suggested <= high:
+    suggested = guessed_scale(spacing, scale)
+    if is_power_of_ten(suggested):
         return f"this spacing suggests --scale {suggested:g}"
-    return (f"no power of ten of metres fits; --scale auto reads them at {spacing_scale(spacing, scale):g}, where "
-            f"they stand {TYPICAL_SPACING_M} m apart (pixels?); feet are --scale 3.28084, inches --scale 39.3701")
+    return (f"no power of ten of metres fits; this spacing suggests --scale {suggested:g}, where they stand "
+            f"{TYPICAL_SPACING_M} m apart (pixels?); feet are --scale 3.28084, inches --scale 39.3701")
 
 
 @dataclass(frozen=True)

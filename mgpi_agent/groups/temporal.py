@@ -37,9 +37,8 @@ from mgpi_agent.groups.detector import (
 from mgpi_agent.groups.frames import (
     PLAUSIBLE_SPACING_M,
     Frame,
+    guessed_scale,
     implausible_spacing,
-    spacing_scale,
-    suggested_scale,
 )
 
 __all__ = [
@@ -214,7 +213,7 @@ def detect_groups_over_time(
         warnings.warn(f"detect_groups_over_time: conversation partners stand about {spacing:.3g} apart (the "
                       f"quarter of people nearest to someone), implausible in metres ({low} to {high} m): "
                       f"positions must be in metres (this spacing suggests dividing them by "
-                      f"{_divisor(spacing):g})",
+                      f"{guessed_scale(spacing):g})",
                       UserWarning, stacklevel=2)
     if gate is None:
         gate = resolve_default_gate(method)
@@ -226,10 +225,3 @@ def detect_groups_over_time(
     return [cluster(d, eps, method=method, positions=f.positions, orientations=f.orientations)
             for d, f in zip(steadied_distances(frames, matrices, window), frames)]
 
-
-def _divisor(spacing: float) -> float:
-    """The units per metre ``spacing`` suggests: the power of ten that makes it plausible in
-    metres, else (pixels, feet) the scale that puts it at a typical conversation's."""
-    power = suggested_scale(spacing)
-    low, high = PLAUSIBLE_SPACING_M
-    return power if low <= spacing / power <= high else spacing_scale(spacing)
