@@ -70,7 +70,12 @@ def test_evaluate_random_and_expert() -> None:
     counts refuse what is no integer >= 1."""
     import argparse
 
-    from social_party_env.scoring import expert_policy, mean_expert_reward, positive_int, random_policy
+    from social_party_env.scoring import (
+        expert_policy,
+        mean_expert_reward,
+        positive_int,
+        random_policy,
+    )
 
     kwargs = {"scenario": "dynamic", "seeds": [0, 1], "history": 2, "max_cycles": 30}
     random = mean_expert_reward(random_policy(7, 0), **kwargs)

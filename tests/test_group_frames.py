@@ -335,6 +335,12 @@ def test_units_and_angles_that_look_wrong_are_said(tmp_path: Path, capsys: pytes
         + "".join(f"{t},a,1\n{t},a,2\n{t},a,3\n" for t in range(6)))
     assert main(["groups", "score", str(mixed), "--gate", "pose-only", "--eps", "0.2"]) == 0
     assert "farther apart in some frames than in others (3 of 6 frames)" in capsys.readouterr().err
+    few = _csv_folder(tmp_path / "few", "frame,id,x,y,orientation\n" + "".join(  # 3 of 60 frames in metres
+        f"{t},{i},{x * (1 if t in (7, 30, 40) else 100)},{y * (1 if t in (7, 30, 40) else 100)},0\n" for t in range(60)
+        for i, x, y in ((1, 0.0, 0.0), (2, 0.8, 0.0), (3, 0.0, 0.9))), "frame,group,id\n"
+        + "".join(f"{t},a,1\n{t},a,2\n{t},a,3\n" for t in range(60)))
+    assert main(["groups", "score", str(few), "--gate", "pose-only", "--eps", "0.2"]) == 0
+    assert "farther apart in some frames than in others (57 of 60 frames)" in capsys.readouterr().err
 
 
 def test_sequences_in_different_units_are_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -342,6 +348,10 @@ def test_sequences_in_different_units_are_refused(tmp_path: Path, capsys: pytest
     write_mat(tmp_path / "two" / "Seq2", [FRAMES[0][:, :] / np.array([1, 100, 100, 1])], [GROUPS[0]])  # metres
     assert main(["groups", "score", str(tmp_path / "two"), "--gate", "pose-only", "--eps", "0.2"]) == 2
     assert "its sequences look like different units" in capsys.readouterr().err
+    # one CSV is read at one scale: convert refuses to pool them too, and writes nothing
+    assert main(["groups", "convert", str(tmp_path / "two"), str(tmp_path / "csv")]) == 2
+    assert "its sequences look like different units" in capsys.readouterr().err
+    assert not (tmp_path / "csv").exists()
 
 
 def test_detect_scene_options_and_thresholds(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -586,3 +596,33 @@ def test_sequences_of_one_camera_are_read_at_one_pooled_scale(tmp_path: Path,
     sequence(tmp_path / "mixed" / "b", 1000.0, 10)
     assert main(["groups", "score", str(tmp_path / "mixed")]) == 2
     assert "its sequences look like different units" in capsys.readouterr().err
+
+
+def test_sequences_at_any_depth_are_read_and_plain_text_below_is_never_dropped(tmp_path: Path) -> None:
+    """A folder of data sets of sequences is read whole; plain-text recordings below a folder
+    are refused with what to do, beside .mat sequences or alone."""
+    for name in ("sets/A/s1", "sets/A/s2", "sets/B"):
+        write_mat(tmp_path / name, FRAMES, GROUPS)
+    frames, _ = load_annotated(tmp_path / "sets", 100.0)
+    assert len(frames) == 3 * len(FRAMES)
+    assert [Path(f.sequence).relative_to(tmp_path / "sets").as_posix() for f in frames[:: len(FRAMES)]] == [
+        "A/s1", "A/s2", "B"]
+    _csv_folder(tmp_path / "sets" / "C", "frame,id,x,y,orientation\n" + PAIRS, "frame,group,id\n0,a,1\n0,a,2\n")
+    with pytest.raises(ValueError, match="holds .mat sequences and plain-text recordings \\(C\\)"):
+        load_annotated(tmp_path / "sets")
+    for k in "xy":
+        _csv_folder(tmp_path / "texts" / k, "frame,id,x,y,orientation\n" + PAIRS, "frame,group,id\n0,a,1\n0,a,2\n")
+    with pytest.raises(FileNotFoundError, match="only in folders below it \\(x, y\\)"):
+        load_annotated(tmp_path / "texts")
+
+
+def test_ids_written_otherwise_in_the_two_files_are_refused(tmp_path: Path) -> None:
+    """'01' in groups.csv against '1' in people.csv would read every annotated person as
+    untracked and score near 0: refused, naming an example; a few untracked ids are fine."""
+    people = "frame,id,x,y,orientation\n" + PAIRS
+    padded = _csv_folder(tmp_path / "padded", people, "frame,group,id\n0,a,01\n0,a,02\n0,b,3\n0,b,4\n")
+    with pytest.raises(ValueError, match="'01' in groups.csv, '1' in people.csv"):
+        load_annotated(padded)
+    missed = _csv_folder(tmp_path / "missed", people, "frame,group,id\n0,a,1\n0,a,2\n0,a,9\n0,b,3\n0,b,4\n")
+    frames, note = load_annotated(missed)
+    assert "1 annotated ids have no row" in note

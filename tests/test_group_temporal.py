@@ -261,3 +261,27 @@ def test_detect_a_recording_folder_writes_its_groups(tmp_path: Path, capsys: pyt
     assert "--out applies to a recording" in capsys.readouterr().err
     assert main(["groups", "detect", str(tmp_path)]) == 2  # a folder without people.csv
     assert "no people.csv" in capsys.readouterr().err
+
+
+def test_a_detected_recording_reads_back_as_an_annotation_of_every_frame(tmp_path: Path,
+                                                                        capsys: pytest.CaptureFixture[str]) -> None:
+    """A frame where everyone stands alone is written as 'frame,,', so that the detected
+    groups, read back as groups.csv, annotate every frame and score 1 against themselves."""
+    import json
+
+    folder = tmp_path / "party"
+    folder.mkdir()
+    rows = ["frame,id,x,y,orientation"]
+    for t in range(3):  # frame 1: everyone far apart
+        far = 400 if t == 1 else 0
+        rows += [f"{t},a,0,0,0", f"{t},b,{80 + far},0,3.14159", f"{t},c,900,{900 + far},0", f"{t},d,980,900,3.14159"]
+    (folder / "people.csv").write_text("\n".join(rows) + "\n")
+    assert main(["groups", "detect", str(folder), "--scale", "100", "--temporal-window", "0"]) == 0
+    written = (folder / "detected_groups.csv").read_text().splitlines()
+    assert "1,," in written and len(written) == 1 + 4 + 1 + 4
+    (folder / "detected_groups.csv").rename(folder / "groups.csv")
+    out = tmp_path / "score.json"
+    assert main(["groups", "score", str(folder), "--scale", "100", "--temporal-window", "0", "--json", str(out)]) == 0
+    assert "not annotated" not in capsys.readouterr().err
+    score = json.loads(out.read_text())["scores"]["T=1"]["party"]
+    assert score["n_frames"] == 3 and score["f1"] == 1.0

@@ -244,7 +244,10 @@ def _detect_recording(args: argparse.Namespace) -> int:
                                      window=window)
     rows, sizes = [], []
     for key, frame, frame_labels in zip(keys, frames, labels, strict=True):
-        for group, members in enumerate(labels_to_groups(frame_labels, frame.person_ids, min_size=2)):
+        groups = labels_to_groups(frame_labels, frame.person_ids, min_size=2)
+        if not groups:  # everyone alone: "frame,," keeps the frame in the file, as an annotation would
+            rows.append((key, "", ""))
+        for group, members in enumerate(groups):
             sizes.append(len(members))
             rows.extend((key, group, person) for person in members)
     out = Path(args.out) if args.out else Path(args.scene) / f"detected_{GROUPS_CSV}"
@@ -336,17 +339,7 @@ def _in_metres(frames: list[Any], scale: float | str | None, where: str) -> tupl
               f"(--scale auto: {TYPICAL_SPACING_M} m apart)", file=sys.stderr)
         frames = [dataclasses.replace(f, positions=f.positions / scale) for f in frames]
     if scale is None:
-        sequences: dict[str, list[Any]] = {}
-        for frame in frames:
-            sequences.setdefault(frame.sequence, []).append(frame)
-        guesses = {name: _guessed_scale(part) for name, part in sequences.items()}
-        if max(guesses.values(), default=1.0) > SAME_UNITS_RATIO * min(guesses.values(), default=1.0):
-            listed = ", ".join(f"{Path(name).name or name!r}: {value:g}" for name, value in guesses.items())
-            raise ValueError(f"{where}: its sequences look like different units (units per metre guessed from "
-                             f"how far people stand apart: {listed}); convert them to one unit, or score each "
-                             "sequence folder with its own --scale")
-        # one camera's sequences guess a little apart in pixels: their pooled frames decide
-        factor = _guessed_scale(frames) if len(set(guesses.values())) > 1 else next(iter(guesses.values()), 1.0)
+        factor = _one_units_guess(frames, where)
         if factor != 1.0:
             how = (f"{factor:g} units per metre" if is_power_of_ten(factor) else
                    f"no power of ten of metres fits: the scale at which they stand {TYPICAL_SPACING_M} m apart; "
@@ -384,6 +377,22 @@ def _in_radians(frames: list[Any], degrees: bool, where: str) -> list[Any]:
 #: different units (100 against 1 000: centimetres and millimetres) and are refused; within it
 #: (one camera's pixels, guessed a little apart) the pooled frames' guess reads them all.
 SAME_UNITS_RATIO = 2.0
+
+
+def _one_units_guess(frames: list[Any], where: str) -> float:
+    """The units per metre ``frames`` suggest (:func:`_guessed_scale`), refusing sequences
+    whose own guesses look like different units (one scale must read them all)."""
+    sequences: dict[str, list[Any]] = {}
+    for frame in frames:
+        sequences.setdefault(frame.sequence, []).append(frame)
+    guesses = {name: _guessed_scale(part) for name, part in sequences.items()}
+    if max(guesses.values(), default=1.0) > SAME_UNITS_RATIO * min(guesses.values(), default=1.0):
+        listed = ", ".join(f"{Path(name).name or name!r}: {value:g}" for name, value in guesses.items())
+        raise ValueError(f"{where}: its sequences look like different units (units per metre guessed from "
+                         f"how far people stand apart: {listed}); convert them to one unit, or score each "
+                         "sequence folder with its own --scale")
+    # one camera's sequences guess a little apart in pixels: their pooled frames decide
+    return _guessed_scale(frames) if len(set(guesses.values())) > 1 else next(iter(guesses.values()), 1.0)
 
 
 def _guessed_scale(frames: list[Any]) -> float:
@@ -530,8 +539,10 @@ def run_score(args: argparse.Namespace) -> int:
 
 
 def run_convert(args: argparse.Namespace) -> int:
-    from mgpi_agent.groups.frames import mat_to_csv
+    from mgpi_agent.groups.frames import mat_to_csv, read_mat_folder
 
+    # one CSV holds one unit: sequences in different units would be read at one scale later
+    _one_units_guess(read_mat_folder(args.mat_folder, 1.0, args.orientation)[0], args.mat_folder)
     people, groups = mat_to_csv(args.mat_folder, args.out, args.orientation)
     print(f"wrote {people} and {groups}")
     return 0

@@ -148,8 +148,11 @@ def units_warning(frames: Sequence[Frame], scale: float, where: str) -> str | No
 
 
 #: Frames whose people stand this many times farther apart than in other frames of the same
-#: recording (90th against 10th percentile of the frames' median spacings) are in other units.
+#: recording (the :data:`MIXED_UNITS_QUANTILES` of the frames' median spacings) are in other units.
 MIXED_UNITS_RATIO = 20.0
+#: Low enough that a few frames in other units among hundreds (one sequence in metres among
+#: centimetres) are seen, high enough that a frame or two of people far apart are not.
+MIXED_UNITS_QUANTILES = (0.02, 0.98)
 
 
 def mixed_units_note(frames: Sequence[Frame]) -> str:
@@ -158,7 +161,7 @@ def mixed_units_note(frames: Sequence[Frame]) -> str:
     spacings = np.array([median_nearest_neighbour(f.positions) for f in frames if len(f.positions) >= 3])
     if spacings.size < 2:
         return ""
-    low, high = np.quantile(spacings, [0.1, 0.9])
+    low, high = np.quantile(spacings, MIXED_UNITS_QUANTILES)
     if low <= 0 or high / low <= MIXED_UNITS_RATIO:
         return ""
     far = int((spacings > np.sqrt(low * high)).sum())
@@ -420,6 +423,7 @@ def _check_annotation(folder: Path, people: dict[str, list[tuple[str, float, flo
         raise ValueError(f"{folder}: none of the {len(ids)} annotated ids of {GROUPS_CSV} has a row in the same "
                          f"frame of {PEOPLE_CSV} (e.g. frame {missing[0][0]!r}, id {missing[0][1]!r}): ids are "
                          "matched as text, so 'p0' is not '0'")
+    _check_id_spelling(folder, missing, tracked)
     if frames_without:
         notes.append(f"{len(frames_without)} annotated frames have no row in {PEOPLE_CSV} (first: "
                      f"{frames_without[0]!r}): scored with no one tracked")
@@ -432,6 +436,31 @@ def _check_annotation(folder: Path, people: dict[str, list[tuple[str, float, flo
     if unannotated:
         notes.append(f"{len(unannotated)} of {len(people)} frames of {PEOPLE_CSV} have no row in {GROUPS_CSV} "
                      f"(first: {unannotated[0]!r}): not annotated, not scored")
+
+
+def _loose_id(text: str) -> str:
+    """An id as a person would read it: case and surrounding blanks ignored, numbers by value
+    (``01``, ``1.0`` and ``1`` alike)."""
+    text = text.strip().lower()
+    try:
+        value = float(text)
+    except ValueError:
+        return text
+    return f"{value:g}" if np.isfinite(value) else text
+
+
+def _check_id_spelling(folder: Path, missing: list[tuple[str, str]], tracked: dict[str, set[str]]) -> None:
+    """Refuse an annotation whose unmatched ids mostly match tracked ones once read loosely
+    (``01`` against ``1``): ids are matched as text, and reading them as people the tracker
+    missed would score wrong without a word."""
+    loose = {k: {_loose_id(t) for t in ids} for k, ids in tracked.items()}
+    rescued = [(k, pid) for k, pid in missing if _loose_id(pid) in loose.get(_frame_key(k), set())]
+    if rescued and 2 * len(rescued) >= len(missing):
+        k, pid = rescued[0]
+        match = next(t for t in sorted(tracked[_frame_key(k)]) if _loose_id(t) == _loose_id(pid))
+        raise ValueError(f"{folder}: {len(rescued)} of the {len(missing)} annotated ids with no row in their frame of "
+                         f"{PEOPLE_CSV} are written otherwise there (e.g. frame {k!r}: {pid!r} in {GROUPS_CSV}, "
+                         f"{match!r} in {PEOPLE_CSV}); ids are matched as text: write them alike in both files")
 
 
 def _frame(rows: list[tuple[str, float, float, float]], groups: dict[str, list[str]]) -> Frame:
@@ -523,4 +552,20 @@ def load_annotated(
         if untracked:
             parts.append(_untracked_note(untracked))
         return frames, f"{folder.name}: " + "; ".join(parts) if parts else ""
+    _check_no_csv_below(folder)
     return read_mat_folder(folder, scale, orientation)
+
+
+def _check_no_csv_below(folder: Path) -> None:
+    """A folder read as ``.mat`` sequences must not hide plain-text recordings below it (they
+    would be left out without a word)."""
+    below = sorted({p.parent for name in (PEOPLE_CSV, GROUPS_CSV) for p in folder.rglob(name)})
+    if not below:
+        return
+    listed = ", ".join(str(p.relative_to(folder)) for p in below[:3]) + (", ..." if len(below) > 3 else "")
+    if any(folder.rglob("features.mat")) or any(folder.rglob("groundtruth.mat")):
+        raise ValueError(f"{folder}: holds .mat sequences and plain-text recordings ({listed}); one score reads "
+                         "one kind: score them apart")
+    raise FileNotFoundError(f"{folder}: no {PEOPLE_CSV} + {GROUPS_CSV} here, only in folders below it ({listed}): "
+                            "a plain-text recording is one folder; score each, or merge them into one "
+                            f"{PEOPLE_CSV} + {GROUPS_CSV}")

@@ -53,7 +53,7 @@ real F-formations (Hall's personal distance, 0.45-1.2 m; typical conversing pair
   stretch its median pair beyond 1.2 m.
 
 Bring your own scenes: any folder with ``features.mat`` + ``groundtruth.mat`` in this
-format (or a folder whose sub-folders hold them, pooled in sorted order) is read by
+format (or a folder holding such folders, at any depth, pooled in sorted order) is read by
 ``DatasetLayouts(path, scale=units_per_metre)``; ``scale`` defaults to 1.0 (already
 metres).
 """
@@ -361,15 +361,14 @@ def read_sequence(
 
 
 def _sequence_folders(path: Path) -> list[Path]:
-    """``path`` itself if it holds ``features.mat``, else its sub-folders that do."""
-    if (path / FEATURES_FILE).is_file() or (path / GROUNDTRUTH_FILE).is_file():
-        return [path]
-    subs = sorted(p for p in path.iterdir() if p.is_dir() and (p / FEATURES_FILE).is_file())
-    if not subs:
-        raise FileNotFoundError(
-            f"{path}: no {FEATURES_FILE} + {GROUNDTRUTH_FILE} in this folder or its sub-folders"
-        )
-    return subs
+    """Every folder at or below ``path`` that holds ``features.mat`` or ``groundtruth.mat``
+    (a sequence), in sorted order of their paths: a folder of data sets of sequences
+    (``GDet/S1``, ...) is read whole, at any depth."""
+    found = sorted({p.parent for name in (FEATURES_FILE, GROUNDTRUTH_FILE) for p in path.rglob(name) if p.is_file()},
+                   key=lambda folder: folder.relative_to(path).parts)
+    if not found:
+        raise FileNotFoundError(f"{path}: no {FEATURES_FILE} + {GROUNDTRUTH_FILE} in this folder or below it")
+    return found
 
 
 class DatasetLayouts:
