@@ -323,3 +323,22 @@ def test_layout_source_if_available() -> None:
     layout = source[0]
     labels = detect_groups(layout.positions, layout.orientations, toy_gate)
     assert labels.shape == (layout.n_agents,)
+
+
+def test_api_mistakes_are_named() -> None:
+    """None, complex numbers, a gate given by its command-line name and repeated ids are
+    refused with what to do, not read as NaN, cast, or called."""
+    from mgpi_agent.groups import GroupDetector, detect_groups
+
+    with pytest.raises(ValueError, match="positions must be an array of numbers, got None"):
+        detect_groups(None, None)
+    with pytest.raises(ValueError, match="positions must be real numbers"):
+        detect_groups(np.array([[0, 0], [1j, 0]]), [0.0, 0.0])
+    with pytest.raises(TypeError, match="not the string 'pose-only'.*from_pose_only"):
+        detect_groups(np.zeros((2, 2)), [0.0, 1.0], gate="pose-only")
+    pairs = np.array([[0, 0], [0.8, 0], [5, 5], [5.8, 5]]), np.array([0, np.pi, 0, np.pi])
+    with pytest.raises(ValueError, match="repeats the id 'a'"):
+        GroupDetector().groups(*pairs, ["a", "a", "c", "d"])
+    with pytest.raises(ValueError, match="repeats the id '1'"):
+        GroupDetector().groups(*pairs, [1, "1", 2, 3])
+    assert sorted(map(sorted, GroupDetector().groups(*pairs, ["a", "b", "c", "d"]))) == [["a", "b"], ["c", "d"]]

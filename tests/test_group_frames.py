@@ -390,21 +390,21 @@ def test_groups_commands_start_without_torch_or_sklearn(tmp_path: Path) -> None:
 def test_reader_messages_and_blank_lines(tmp_path: Path) -> None:
     """The CSV reader's refusals name the file, what is missing and what was found; a blank line
     in the middle of a file is skipped, not the end of it."""
-    from mgpi_agent.groups.frames import _read_rows
+    from mgpi_agent.groups.frames import read_csv_rows
 
     path = tmp_path / "people.csv"
     path.write_text("frame,id,y\n0,1,0\n")
     with pytest.raises(ValueError, match=r"people\.csv: the header must name frame, id, x, y \(missing x; found "
                                          r"\['frame', 'id', 'y'\]\)"):
-        _read_rows(path, ("frame", "id", "x", "y"))
+        read_csv_rows(path, ("frame", "id", "x", "y"))
     path.write_text("")
     with pytest.raises(ValueError, match=r"missing frame, id; found no header"):
-        _read_rows(path, ("frame", "id"))
+        read_csv_rows(path, ("frame", "id"))
     path.write_text("\ufeffFRAME,Id\n0,1\n\n1,2\n")
-    assert [row for _, row in _read_rows(path, ("frame", "id"))] == [{"frame": "0", "id": "1"},
+    assert [row for _, row in read_csv_rows(path, ("frame", "id"))] == [{"frame": "0", "id": "1"},
                                                                      {"frame": "1", "id": "2"}]
     with pytest.raises(FileNotFoundError, match="nothing.csv: file not found"):
-        _read_rows(tmp_path / "nothing.csv", ("frame",))
+        read_csv_rows(tmp_path / "nothing.csv", ("frame",))
     groups = tmp_path / "groups.csv"
     groups.write_text("frame,group,id\n0,a,\n")
     from mgpi_agent.groups.frames import _groups
@@ -626,3 +626,60 @@ def test_ids_written_otherwise_in_the_two_files_are_refused(tmp_path: Path) -> N
     missed = _csv_folder(tmp_path / "missed", people, "frame,group,id\n0,a,1\n0,a,2\n0,a,9\n0,b,3\n0,b,4\n")
     frames, note = load_annotated(missed)
     assert "1 annotated ids have no row" in note
+
+
+def test_the_audit_s_smaller_cases(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Options that would be ignored or misread are refused or said; convert keeps both
+    orientations of 5-column rows; a recording's detect --json records its scale."""
+    import json
+
+    people = "frame,id,x,y,orientation\n" + PAIRS
+    folder = _csv_folder(tmp_path / "f", people, "frame,group,id\n" + "".join(
+        f"{t},a,1\n{t},a,2\n{t},b,3\n{t},b,4\n" for t in range(4)))
+    for method in ("average", "adaptive", "fformation"):
+        assert main(["groups", "score", str(folder), "--gate", "pose-only", "--method", method]) == 2
+        assert "needs a gate: the pose-only baseline" in capsys.readouterr().err
+    assert main(["groups", "score", str(folder), "--degrees", "--gate", "pose-only", "--eps", "0.2"]) == 0
+    assert "look like radians already" in capsys.readouterr().err
+    for bad in ("1.5", "0"):
+        with pytest.raises(SystemExit):
+            main(["groups", "score", str(folder), "--method", "adaptive", "--lower", bad])
+        assert "expected a threshold in (0, 1)" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["groups", "score", str(folder), "--method", "adaptive", "--guard", "2"])
+    assert "silhouette score in [-1, 1]" in capsys.readouterr().err
+    assert main(["groups", "score", str(folder), "--method", "adaptive", "--lower", "0.95"]) == 2
+    assert "--lower 0.95 is at or above the cut's threshold" in capsys.readouterr().err
+    recording = tmp_path / "rec"
+    recording.mkdir()
+    (recording / "people.csv").write_text("frame,id,x,y,orientation\n" + PAIRS.replace(",0.8,", ",80,")
+                                          .replace(",5.0,", ",500,").replace(",5.8,", ",580,"))
+    assert main(["groups", "detect", str(recording), "--out", str(tmp_path)]) == 2
+    assert "is a folder; give the path of the CSV to write" in capsys.readouterr().err
+    out = tmp_path / "detect.json"
+    assert main(["groups", "detect", str(recording), "--json", str(out)]) == 0
+    capsys.readouterr()
+    assert json.loads(out.read_text())["scale"] == 100.0
+    five = write_mat(tmp_path / "five", [np.array([[1, 0, 0, 0.0, 0.3], [2, 80, 0, np.pi, np.nan]])], [[[1, 2]]])
+    people_csv, _ = mat_to_csv(five, tmp_path / "five_csv")
+    assert people_csv.read_text().splitlines()[:3] == [
+        "frame,id,x,y,head,body", "0,1,0.0,0.0,0.0,0.3", f"0,2,80.0,0.0,{np.pi!r},"]
+    head, body = (load_annotated(tmp_path / "five_csv", 100.0, o)[0][0] for o in ("head", "body"))
+    assert head.person_ids.tolist() == ["1", "2"] and body.person_ids.tolist() == ["1"]  # 2 has no body orientation
+    assert body.orientations.tolist() == [0.3]
+
+
+def test_scale_auto_on_scenes_with_no_spacing_to_read(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """One person: nothing to read, nothing to detect, so --scale auto just answers; people on
+    top of one another: refused, and the hint never suggests a scale from a spacing of 0."""
+    one = tmp_path / "one.csv"
+    one.write_text("id,x,y,orientation\na,120,40,0\n")
+    assert main(["groups", "detect", str(one), "--scale", "auto"]) == 0
+    assert capsys.readouterr().out == "group 0: a\n"
+    stacked = tmp_path / "stacked.csv"
+    stacked.write_text("id,x,y,orientation\na,1,1,0\nb,1,1,3\n")
+    assert main(["groups", "detect", str(stacked), "--scale", "auto"]) == 2
+    assert "they stand on one another" in capsys.readouterr().err
+    assert main(["groups", "detect", str(stacked)]) == 0
+    said = capsys.readouterr().err
+    assert "suggests no scale" in said and "--scale auto reads" not in said

@@ -213,8 +213,20 @@ def test_groups_detect_bad_scene_files(tmp_path: Path, capsys: pytest.CaptureFix
     assert main(["groups", "detect", str(bad)]) == 2
     assert "finite" in capsys.readouterr().err
     bad.write_text("x,y,orientation\n0,zero,1\n")
-    with pytest.raises(ValueError, match="person 0"):
+    with pytest.raises(ValueError, match="line 2: y: expected a number, got 'zero'"):
         read_scene(bad)
+    # read as a recording's people.csv is: case-blind names, ';' separators, head and body columns
+    bad.write_text("ID;X;Y;Head;Body\na;0;0;0;0.1\nb;0.8;0;3.14159;3.0\n")
+    positions, orientations, ids = read_scene(bad)
+    assert ids == ["a", "b"] and orientations.tolist() == [0.0, 3.14159]
+    assert read_scene(bad, "body")[1].tolist() == [0.1, 3.0]
+    bad.write_text("x,y,orientation\n0,,0\n")
+    with pytest.raises(ValueError, match="line 2: y: expected a number, got ''"):
+        read_scene(bad)
+    repeated = tmp_path / "repeated.json"
+    repeated.write_text('[{"id": 1, "X": 0, "y": 0, "orientation": 0}, {"id": "1", "x": 1, "y": 0, "orientation": 3}]')
+    with pytest.raises(ValueError, match="repeats the id '1' of person 0 \\(ids are matched as text\\)"):
+        read_scene(repeated)
     empty = tmp_path / "empty.csv"
     empty.write_text("x,y,orientation\n")
     assert main(["groups", "detect", str(empty)]) == 0

@@ -51,14 +51,18 @@ parser stays light)."""
 # --------------------------------------------------------------------------- scene files
 
 
-def read_scene(path: str | Path) -> tuple[np.ndarray, np.ndarray, list[Any]]:
-    """``(positions (N, 2), orientations (N,), ids)`` of a scene file (CSV or JSON).
+def read_scene(path: str | Path, orientation: str | None = None) -> tuple[np.ndarray, np.ndarray, list[Any]]:
+    """``(positions (N, 2), orientations (N,), ids)`` of a scene file (CSV or JSON), read as a
+    recording's ``people.csv`` is: names case-blind, ``,``, ``;`` or tab separators, an
+    ``orientation`` column or ``head`` / ``body`` ones (``orientation`` picks one).
 
     Raises:
         FileNotFoundError: no such file.
-        ValueError: a missing column/key or a value that is not a number (the message
-            names the row).
+        ValueError: a missing column/key, a value that is not a finite number, or a repeated
+            id (the message names the row).
     """
+    from mgpi_agent.groups.frames import orientation_column, read_csv_rows
+
     path = Path(path)
     if path.is_dir():
         raise ValueError(f"{path}: is a folder; a scene is one .csv or .json file "
@@ -69,50 +73,68 @@ def read_scene(path: str | Path) -> tuple[np.ndarray, np.ndarray, list[Any]]:
         text = path.read_text(encoding="utf-8-sig")  # a BOM (spreadsheet exports) is skipped
     except UnicodeDecodeError as error:
         raise ValueError(f"{path}: not a UTF-8 text file ({error})") from error
-    rows: list[dict[str, Any]]
     if path.suffix.lower() == ".json" or text.lstrip().startswith(("[", "{")):
-        try:
-            payload = json.loads(text)
-        except json.JSONDecodeError as error:
-            raise ValueError(f"{path}: not valid JSON ({error})") from error
-        if isinstance(payload, dict):
-            payload = payload.get("people")
-        if not isinstance(payload, list) or not all(isinstance(r, dict) for r in payload):
-            raise ValueError(f"{path}: expected a JSON list of {{x, y, orientation}} objects or "
-                             "{\"people\": [...]}")
-        rows = payload
+        rows = _json_people(path, text)
+        where = [f"person {k}" for k in range(len(rows))]
     else:
-        reader = csv.DictReader(line for line in text.splitlines() if line.strip())
-        fields = [f.strip() for f in (reader.fieldnames or [])]
-        if "frame" in fields:
-            raise ValueError(f"{path}: has a frame column, so it is a recording's people.csv, not one scene: "
-                             f"pass its folder ({path.parent}) to detect every frame")
-        missing = [k for k in ("x", "y", "orientation") if k not in fields]
-        if missing:
-            raise ValueError(f"{path}: the CSV header must name x, y, orientation (missing {missing})")
-        rows = [{(k or "").strip(): v for k, v in r.items()} for r in reader]
+        numbered = read_csv_rows(path, ("x", "y"))
+        rows = [row for _, row in numbered]
+        where = [f"line {line}" for line, _ in numbered]
+    fields = sorted({key for row in rows for key in row})
+    if "frame" in fields:
+        raise ValueError(f"{path}: has a frame column, so it is a recording's people.csv, not one scene: "
+                         f"pass its folder ({path.parent}) to detect every frame")
+    column = orientation_column(fields, orientation, path) if rows else "orientation"
     positions, orientations, ids = [], [], []
-    for k, row in enumerate(rows):
-        try:
-            positions.append([float(row["x"]), float(row["y"])])
-            orientations.append(float(row["orientation"]))
-        except KeyError as error:
-            raise ValueError(f"{path}: person {k} lacks {error}") from error
-        except (TypeError, ValueError) as error:
-            raise ValueError(f"{path}: person {k}: {error}") from error
+    for k, (row, at) in enumerate(zip(rows, where, strict=True)):
+        values = []
+        for key in ("x", "y", column):
+            if key not in row:
+                raise ValueError(f"{path}, {at}: no {key!r} (a scene names x, y and an orientation per person)")
+            values.append(_finite(row[key], f"{path}, {at}: {key}"))
+        positions.append(values[:2])
+        orientations.append(values[2])
         ids.append(row.get("id", k))
     _check_unique_ids(ids, path)
-    return np.asarray(positions, dtype=np.float64).reshape(-1, 2), np.asarray(orientations), ids
+    return np.asarray(positions, dtype=np.float64).reshape(-1, 2), np.asarray(orientations, dtype=np.float64), ids
+
+
+def _json_people(path: Path, text: str) -> list[dict[str, Any]]:
+    """The people of a JSON scene, keys lower-cased."""
+    try:
+        payload = json.loads(text)
+    except json.JSONDecodeError as error:
+        raise ValueError(f"{path}: not valid JSON ({error})") from error
+    if isinstance(payload, dict):
+        payload = {str(k).lower(): v for k, v in payload.items()}.get("people")
+    if not isinstance(payload, list) or not all(isinstance(r, dict) for r in payload):
+        raise ValueError(f"{path}: expected a JSON list of {{x, y, orientation}} objects or "
+                         "{\"people\": [...]}")
+    return [{str(k).strip().lower(): v for k, v in person.items()} for person in payload]
+
+
+def _finite(value: Any, where: str) -> float:
+    """A scene's number, or a ``ValueError`` naming where it is (a scene has no untracked people)."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{where}: expected a number, got {value!r}") from None
+    if not np.isfinite(number):
+        raise ValueError(f"{where}: expected a finite number, got {value!r} (leave out a person who is not tracked)")
+    return number
 
 
 def _check_unique_ids(ids: list[Any], path: Path) -> None:
-    seen: dict[Any, int] = {}
+    """Ids are matched as text (``1`` and ``"1"`` are one id)."""
+    seen: dict[str, int] = {}
     for k, person in enumerate(ids):
-        if not isinstance(person, str | int | float):
+        if isinstance(person, bool) or not isinstance(person, str | int | float):
             raise ValueError(f"{path}: person {k}: an id must be a string or a number, got {person!r}")
-        if person in seen:
-            raise ValueError(f"{path}: person {k} repeats the id {person!r} of person {seen[person]}")
-        seen[person] = k
+        text = str(person).strip()
+        if text in seen:
+            raise ValueError(f"{path}: person {k} repeats the id {person!r} of person {seen[text]} (ids are "
+                             "matched as text)")
+        seen[text] = k
 
 
 # --------------------------------------------------------------------------- gates
@@ -134,6 +156,9 @@ def _load_gate(spec: str, quantisation_aware: bool = False, method: str | None =
     if spec == "pose-only":
         if quantisation_aware:
             raise ValueError("--quantisation-aware needs a gate (the pose-only baseline has no orientations)")
+        if method not in (None, "dbscan"):
+            raise ValueError(f"--method {method} needs a gate: the pose-only baseline is the paper's, DBSCAN on "
+                             "distances (leave --method out)")
         return None
     if spec == "gcff" or spec.startswith("gcff:"):
         if quantisation_aware:
@@ -172,7 +197,8 @@ def _gcff(spec: str) -> Any:
 
 def _add_gate_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gate", default="default",
-                        help="'default' (the shipped gate), 'pose-only', 'gcff' (GCFF, its label-free setting), "
+                        help="'default' (the default detector's gate ensemble; with --method dbscan, fformation or "
+                        "adaptive the single shipped gate), 'pose-only', 'gcff' (GCFF, its label-free setting), "
                         "'gcff:settings' (score: GCFF with each .mat sequence's own settings_gc.mat, its "
                         "authors' setting) or 'gcff:STRIDE,MDL[,UNITS_PER_METRE]' (GCFF with its stride and group cost in units of "
                         "UNITS_PER_METRE per metre, default 100: centimetres, whatever the files' own units, "
@@ -197,11 +223,11 @@ def run_detect(args: argparse.Namespace) -> int:
 
     if Path(args.scene).is_dir():
         return _detect_recording(args)
-    for option in ("out", "orientation", "temporal_window"):
+    for option in ("out", "temporal_window"):
         if getattr(args, option) is not None:
             raise ValueError(f"--{option.replace('_', '-')} applies to a recording (a folder with people.csv), "
                              f"not to the scene file {args.scene}")
-    positions, orientations, ids = read_scene(args.scene)
+    positions, orientations, ids = read_scene(args.scene, args.orientation)
     if args.scale not in (None, AUTO_SCALE):
         from mgpi_agent.groups.frames import check_scale
 
@@ -251,6 +277,8 @@ def _detect_recording(args: argparse.Namespace) -> int:
             sizes.append(len(members))
             rows.extend((key, group, person) for person in members)
     out = Path(args.out) if args.out else Path(args.scene) / f"detected_{GROUPS_CSV}"
+    if out.is_dir():
+        raise ValueError(f"--out {out}: is a folder; give the path of the CSV to write (e.g. {out / 'groups.csv'})")
     text = io.StringIO()
     writer = csv.writer(text)
     writer.writerow(["frame", "group", "id"])
@@ -259,7 +287,8 @@ def _detect_recording(args: argparse.Namespace) -> int:
     mean = f", {np.mean(sizes):.2f} people on average" if sizes else ""
     print(f"{len(frames)} frames, {sum(len(f.person_ids) for f in frames)} person-frames: {len(sizes)} groups "
           f"of two or more{mean} (temporal window {window}); wrote {out}")
-    _report(args, {"recording": str(args.scene), "gate": args.gate, "temporal_window": window, "out": str(out),
+    _report(args, {"recording": str(args.scene), "gate": args.gate, "scale": args.scale, "temporal_window": window,
+                   "out": str(out),
                    "frames": len(frames), "groups": len(sizes)})
     return 0
 
@@ -331,9 +360,11 @@ def _in_metres(frames: list[Any], scale: float | str | None, where: str) -> tupl
 
     if scale == AUTO_SCALE:
         spacing = typical_spacing(frames)
-        if spacing is None or spacing <= 0:
-            raise ValueError(f"{where}: --scale auto reads the units from how far people stand apart, but no "
-                             "frame has two people at distinct places; pass --scale UNITS_PER_METRE")
+        if spacing is None:  # nobody has a neighbour: no distance to read, and none to detect with
+            return frames, 1.0
+        if spacing <= 0:
+            raise ValueError(f"{where}: --scale auto reads the units from how far people stand apart, but they "
+                             "stand on one another; pass --scale UNITS_PER_METRE")
         scale = spacing_scale(spacing)
         print(f"{where}: conversation partners stand about {spacing:.3g} units apart: read at --scale {scale:g} "
               f"(--scale auto: {TYPICAL_SPACING_M} m apart)", file=sys.stderr)
@@ -366,6 +397,10 @@ def _in_radians(frames: list[Any], degrees: bool, where: str) -> list[Any]:
     from mgpi_agent.groups.frames import degrees_note
 
     if degrees:
+        values = np.abs(np.concatenate([np.ravel(f.orientations) for f in frames])) if frames else np.zeros(0)
+        if values.size >= 10 and values.max() <= 2 * np.pi + 1e-6:  # degrees would pass one turn somewhere
+            print(f"{where}: --degrees, but every orientation lies within 2 pi ({values.max():.3g} at most): these "
+                  "look like radians already; leave --degrees out if they are", file=sys.stderr)
         return [dataclasses.replace(f, orientations=np.deg2rad(f.orientations)) for f in frames]
     note = degrees_note([f.orientations for f in frames])
     if note:
@@ -453,6 +488,16 @@ def _units_per_metre(args: argparse.Namespace, real: dict[str, list[Any]]) -> di
     return {name: DATASET_SCALES[name] for name in real}
 
 
+def _settings_used(gate: Any, real: dict[str, list[Any]], units_per_metre: dict[str, float]) -> dict[str, Any]:
+    """``{sequence: {stride, mdl, units_per_metre}}`` of ``--gate gcff:settings``, for ``--json``."""
+    used = {}
+    for name, frames in real.items():
+        for sequence in dict.fromkeys(f.sequence for f in frames):
+            gcff = gate.for_sequence(sequence, units_per_metre[name])
+            used[sequence] = {"stride": gcff.stride, "mdl": gcff.mdl, "units_per_metre": gcff.units_per_metre}
+    return used
+
+
 def _settings_matrices(gate: Any, real: dict[str, list[Any]], window: int,
                        units_per_metre: dict[str, float]) -> tuple[dict[str, list[Any]], float]:
     """:func:`evaluation.recording_matrices` of GCFF run on each sequence with its own settings
@@ -518,10 +563,15 @@ def run_score(args: argparse.Namespace) -> int:
     fn = ev.pose_distances if gate is None else ev.gate_distances(gate, args.method)
     if isinstance(gate, SettingsFileGCFF):
         matrices, seconds = _settings_matrices(gate, real, args.temporal_window, _units_per_metre(args, real))
+        info["gcff_settings"] = _settings_used(gate, real, _units_per_metre(args, real))
     else:
         matrices, seconds = ev.recording_matrices(fn, real, args.temporal_window)
     info["temporal_window"] = args.temporal_window
     eps, choice = _choose_eps(args, gate, real, info, matrices)
+    if options and "lower" in options and options["lower"] >= min(np.ravel(list(eps.values()) if isinstance(eps, dict)
+                                                                            else [eps])):
+        raise ValueError(f"--lower {options['lower']:g} is at or above the cut's threshold ({eps}): the adaptive cut "
+                         "chooses among the cuts between the two; give a lower one")
     result = ev.score_real(fn, real, eps, matrices=matrices, method=args.method, options=options)
     result.seconds_per_frame = seconds
     label = " (UPPER BOUND: eps chosen on the scored frames)" if choice.startswith("best") else ""
@@ -663,6 +713,17 @@ def _distance_threshold(text: str) -> float:
     return value
 
 
+def _silhouette(text: str) -> float:
+    """``--guard``: a silhouette score, in [-1, 1]."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number in [-1, 1], got {text!r}") from None
+    if not -1.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"expected a silhouette score in [-1, 1], got {value:g}")
+    return value
+
+
 def _add_degrees(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--degrees", action="store_true",
                         help="the files' orientations are in degrees (default: radians; a recording whose "
@@ -699,7 +760,7 @@ def _add_detect(actions: argparse._SubParsersAction) -> None:
                         "'auto' (said on stderr)")
     _add_degrees(detect)
     detect.add_argument("--orientation", choices=("head", "body"), default=None,
-                        help="a recording's orientation column where it has both (default head)")
+                        help="the orientation column to read where the file has head and body ones (default head)")
     detect.add_argument("--temporal-window", type=_frames_each_side, default=None, metavar="FRAMES",
                         help="a recording: frames on each side that steady each frame's distances "
                         "(default: the shipped detector's; 0: frame by frame)")
@@ -746,10 +807,10 @@ def _add_score(actions: argparse._SubParsersAction) -> None:
                        "docs/groups.md, 'Over a recording')")
     score.add_argument("--eps", type=_distance_threshold, default=None,
                        help="use this eps, in (0, 1) like the distances (overrides --protocol-eps)")
-    score.add_argument("--lower", type=float, default=None,
+    score.add_argument("--lower", type=_distance_threshold, default=None,
                        help="--method adaptive: the lowest cut tried (default: ADAPTIVE_LOWER, chosen on wide "
                        "simulated scenes)")
-    score.add_argument("--guard", type=float, default=None,
+    score.add_argument("--guard", type=_silhouette, default=None,
                        help="--method adaptive: the score of everyone alone / everyone together (default: "
                        "ADAPTIVE_GUARD)")
     _add_protocol_fields(score, only=_EPS_FRAMES)

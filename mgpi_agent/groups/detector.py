@@ -134,6 +134,10 @@ class NoDefaultGateError(RuntimeError):
 
 
 def _as_finite_array(value: object, name: str) -> np.ndarray:
+    if value is None:
+        raise ValueError(f"{name} must be an array of numbers, got None")
+    if np.iscomplexobj(value):
+        raise ValueError(f"{name} must be real numbers (metres, radians), got complex values")
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError) as err:
@@ -593,6 +597,9 @@ def detect_groups(
         ValueError: invalid inputs (naming the argument).
         NoDefaultGateError: ``gate`` is ``None`` and no default gate is installed.
     """
+    if isinstance(gate, str):
+        raise TypeError(f"gate must be a gate object (load_gate(path), NumpyKPMGate, GCFF(...)), not the string "
+                        f"{gate!r}; the pose-only baseline is GroupDetector.from_pose_only()")
     pos, ori = validate_frame(positions, orientations)
     if pos.shape[0] <= 1:
         _validate_eps(DEFAULT_GATE_EPS if eps is None else eps, min_samples)
@@ -687,7 +694,14 @@ class GroupDetector:
         orientations: np.ndarray,
         person_ids: Sequence[Hashable] | np.ndarray | None = None,
     ) -> list[list]:
-        """Groups of one frame as lists of ``person_ids`` (singletons included)."""
+        """Groups of one frame as lists of ``person_ids`` (singletons included; ids are
+        matched as text, so a repeated one is refused)."""
+        if person_ids is not None:
+            texts = [str(person) for person in np.asarray(person_ids, dtype=object).reshape(-1)]
+            if len(set(texts)) < len(texts):
+                repeated = next(t for t in texts if texts.count(t) > 1)
+                raise ValueError(f"person_ids repeats the id {repeated!r}: each person of a frame needs an id of "
+                                 "their own")
         return labels_to_groups(self(positions, orientations), person_ids)
 
     def __repr__(self) -> str:

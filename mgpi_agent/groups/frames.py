@@ -31,6 +31,7 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -182,6 +183,8 @@ def degrees_note(orientations: Sequence[np.ndarray]) -> str:
 
 
 def _scale_hint(spacing: float, scale: float) -> str:
+    if not spacing > 0:
+        return "they stand on one another, so their spacing suggests no scale"
     suggested = guessed_scale(spacing, scale)
     if is_power_of_ten(suggested):
         return f"this spacing suggests --scale {suggested:g}"
@@ -256,7 +259,7 @@ def load_public_frames(
 # --------------------------------------------------------------------------- plain text
 
 
-def _read_rows(path: Path, required: Sequence[str]) -> list[tuple[int, dict[str, str]]]:
+def read_csv_rows(path: Path, required: Sequence[str]) -> list[tuple[int, dict[str, str]]]:
     """``(line number, row)`` of a CSV with a header (names matched case-blind; a UTF-8 BOM is
     accepted, and ``;`` or tab separators are recognised from the header line)."""
     if not path.is_file():
@@ -284,7 +287,7 @@ def _read_rows(path: Path, required: Sequence[str]) -> list[tuple[int, dict[str,
     return rows
 
 
-def _orientation_column(fields: Sequence[str], orientation: str | None, path: Path) -> str:
+def orientation_column(fields: Sequence[str], orientation: str | None, path: Path) -> str:
     if orientation is not None and orientation not in ORIENTATIONS:
         raise ValueError(f"orientation must be 'head' or 'body', got {orientation!r}")
     if "orientation" in fields:
@@ -297,15 +300,16 @@ def _orientation_column(fields: Sequence[str], orientation: str | None, path: Pa
     wanted = orientation or (present[0] if present else "head")
     if wanted in fields:
         return wanted
-    raise ValueError(f"{path}: no 'orientation' column (nor a '{wanted}' one)")
+    raise ValueError(f"{path}: no 'orientation' column (nor a '{wanted}' one): the header must name x, y, "
+                     "orientation (or head and body columns)")
 
 
 def _people(path: Path, scale: float, orientation: str | None,
             untracked: list[tuple[str, str]]) -> dict[str, list[tuple[str, float, float, float]]]:
     """Tracked people per frame; ``(frame, id)`` of rows with no position or orientation
     are appended to ``untracked`` (people the tracker lost: not in that frame)."""
-    rows = _read_rows(path, ("frame", "id", "x", "y"))
-    column = _orientation_column(list(rows[0][1]) if rows else ["orientation"], orientation, path)
+    rows = read_csv_rows(path, ("frame", "id", "x", "y"))
+    column = orientation_column(list(rows[0][1]) if rows else ["orientation"], orientation, path)
     frames: dict[str, list[tuple[str, float, float, float]]] = {}
     seen: set[tuple[str, str]] = set()
     for line, row in rows:
@@ -341,7 +345,7 @@ def _measured(row: dict[str, str], key: str, where: str) -> float | None:
 def _groups(path: Path) -> dict[str, dict[str, list[str]]]:
     frames: dict[str, dict[str, list[str]]] = {}
     owner: dict[tuple[str, str], str] = {}
-    for line, row in _read_rows(path, ("frame", "group", "id")):
+    for line, row in read_csv_rows(path, ("frame", "group", "id")):
         key, group, person = row["frame"], row["group"], row["id"]
         if key and not group and not person:  # "frame,,": an annotated frame with nobody in it
             frames.setdefault(key, {})
@@ -505,13 +509,14 @@ def mat_to_csv(
     two paths.
     """
     frames, _ = read_mat_folder(path, 1.0, orientation)
+    body = _body_frames(path) if orientation is None else None  # 5-column rows: keep both orientations
     people, groups = io.StringIO(), io.StringIO()
     people_writer, groups_writer = csv.writer(people), csv.writer(groups)
-    people_writer.writerow(["frame", "id", "x", "y", "orientation"])
+    people_writer.writerow(["frame", "id", "x", "y", *(("head", "body") if body else ("orientation",))])
     groups_writer.writerow(["frame", "group", "id"])
     for k, frame in enumerate(frames):
-        for pid, (x, y), theta in zip(frame.person_ids, frame.positions, frame.orientations, strict=True):
-            people_writer.writerow([k, pid, repr(float(x)), repr(float(y)), repr(float(theta))])
+        for row in _people_rows(frame, body[k] if body else None):
+            people_writer.writerow([k, *row])
         grouped = {pid for members in frame.truth for pid in members}
         alone = [[pid] for pid in frame.person_ids if pid not in grouped]  # so that the frame reads as annotated
         for g, members in enumerate([*frame.truth, *alone]):
@@ -523,6 +528,38 @@ def mat_to_csv(
     write_text(out / PEOPLE_CSV, people.getvalue())
     write_text(out / GROUPS_CSV, groups.getvalue())
     return out / PEOPLE_CSV, out / GROUPS_CSV
+
+
+def _body_frames(path: str | os.PathLike[str]) -> list[Frame] | None:
+    """The frames read with their body orientations, or ``None`` for 4-column rows (one orientation)."""
+    try:
+        return read_mat_folder(path, 1.0, "body")[0]
+    except ValueError as error:
+        if "hold one orientation" in str(error) or "orientation 'body' asked for" in str(error):
+            return None
+        raise
+
+
+def _people_rows(frame: Frame, body: Frame | None) -> list[list[Any]]:
+    """``[id, x, y, orientation]`` rows of a frame, or ``[id, x, y, head, body]`` with its body
+    orientations (a person tracked in one of them only has the other empty: untracked there)."""
+    def number(value: float) -> str:
+        return repr(float(value))
+
+    if body is None:
+        return [[pid, number(x), number(y), number(theta)]
+                for pid, (x, y), theta in zip(frame.person_ids, frame.positions, frame.orientations, strict=True)]
+    heads = {str(p): (p, xy, theta) for p, xy, theta in zip(frame.person_ids, frame.positions, frame.orientations,
+                                                            strict=True)}
+    bodies = {str(p): (p, xy, theta) for p, xy, theta in zip(body.person_ids, body.positions, body.orientations,
+                                                             strict=True)}
+    rows = []
+    for key in [*heads, *(k for k in bodies if k not in heads)]:
+        pid, (x, y), _ = heads.get(key) or bodies[key]
+        head = number(heads[key][2]) if key in heads else ""
+        turned = number(bodies[key][2]) if key in bodies else ""
+        rows.append([pid, number(x), number(y), head, turned])
+    return rows
 
 
 def load_annotated(
