@@ -342,3 +342,17 @@ def test_api_mistakes_are_named() -> None:
     with pytest.raises(ValueError, match="repeats the id '1'"):
         GroupDetector().groups(*pairs, [1, "1", 2, 3])
     assert sorted(map(sorted, GroupDetector().groups(*pairs, ["a", "b", "c", "d"]))) == [["a", "b"], ["c", "d"]]
+
+
+def test_pick_threshold_takes_the_lower_median_of_the_best_plateau_in_candidate_order() -> None:
+    """Ties are ordered by candidate value, not by position (the candidates need not be
+    sorted); the lower median of the tied ones is taken; values that differ only in the
+    seventh place are not ties."""
+    from mgpi_agent.groups.detector import pick_threshold
+
+    shuffled = [0.5, 0.1, 0.3, 0.2, 0.4]
+    assert pick_threshold(shuffled, np.ones(5)) == 0.3
+    assert pick_threshold(shuffled, np.array([1.0, 1.0, 0.0, 1.0, 1.0])) == 0.2  # 0.1, 0.2 | 0.4, 0.5
+    assert pick_threshold([0.1, 0.2, 0.3, 0.4, 0.5, 0.6], np.array([0, 1, 1, 1, 1, 0.0])) == 0.3
+    assert pick_threshold([0.1, 0.2, 0.3], np.array([0.8, 0.8 - 1e-7, 0.8 - 1e-7])) == 0.1
+    assert pick_threshold([0.7], np.array([0.0])) == 0.7

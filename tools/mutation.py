@@ -80,7 +80,9 @@ MODULES: dict[str, tuple[str, tuple[str, ...], tuple[str, ...] | None]] = {
     "vector": ("social_party_env/vector.py", ("tests/test_vector_env.py", "tests/test_window.py"), None),
     "detector": (
         "mgpi_agent/groups/detector.py",
-        ("tests/test_group_detector.py", "tests/test_group_adaptive.py", "tests/test_group_ensemble.py"),
+        ("tests/test_group_detector.py", "tests/test_group_adaptive.py", "tests/test_group_ensemble.py",
+         "tests/test_group_protocols.py", "tests/test_group_temporal.py", "tests/test_group_metric.py",
+         "tests/test_group_fformation.py", "tests/test_metrics_hand.py"),
         None,
     ),
 }

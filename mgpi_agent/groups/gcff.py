@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["GCFF", "MAX_ROUNDS", "PUBLISHED_SETTINGS", "SETTINGS_FILE", "SettingsFileGCFF", "gcff_labels"]
+__all__ = ["GCFF", "MAX_ROUNDS", "PUBLISHED_SETTINGS", "SETTINGS_FILE", "SettingsFileGCFF", "gcff_labels", "read_settings"]
 
 MAX_ROUNDS = 10
 """Rounds of (assignment, centre update) at most: the authors' ``MAX_ITER``."""
