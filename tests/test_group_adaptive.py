@@ -187,3 +187,11 @@ def test_wired_through_detector_and_cli(tmp_path, capsys):
     assert stored["method"] == "adaptive" and 0.0 < stored["threshold"] < 1.0
     assert {"lower", "guard"} <= set(stored) and "f1" not in stored
     assert (ADAPTIVE_LOWER, ADAPTIVE_GUARD) == (0.5, 0.3)
+
+
+def test_silhouettes_of_people_at_one_place_are_scikit_learns_zero():
+    """a = b = 0 (everyone at one place, in two clusters): scikit-learn's silhouette is 0."""
+    d = np.zeros((4, 4))
+    labels = np.array([[0, 0, 1, 1], [0, 1, 1, 1]])
+    assert silhouettes(d, labels).tolist() == [silhouette_score(d, row, metric="precomputed") for row in labels]
+    assert silhouettes(d, labels).tolist() == [0.0, 0.0]

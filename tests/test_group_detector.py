@@ -356,3 +356,69 @@ def test_pick_threshold_takes_the_lower_median_of_the_best_plateau_in_candidate_
     assert pick_threshold([0.1, 0.2, 0.3, 0.4, 0.5, 0.6], np.array([0, 1, 1, 1, 1, 0.0])) == 0.3
     assert pick_threshold([0.1, 0.2, 0.3], np.array([0.8, 0.8 - 1e-7, 0.8 - 1e-7])) == 0.1
     assert pick_threshold([0.7], np.array([0.0])) == 0.7
+
+
+def _random_frames(seed: int, n_frames: int = 12):
+    """Frames of pose-derived distances with their people, ids that are not row indices, and
+    truth groups written with those ids."""
+    from social_party_env.layouts import ProceduralLayouts
+
+    source = ProceduralLayouts(n_layouts=n_frames, seed=seed)
+    frames = []
+    for k in range(n_frames):
+        layout = source[k]
+        ids = [f"p{k}-{i}" for i in range(layout.n_agents)]
+        truth = [[ids[i] for i in np.flatnonzero(layout.group_ids == g)] for g in np.unique(layout.group_ids)]
+        frames.append((layout.positions, layout.orientations, ids, truth))
+    return frames
+
+
+def test_sweep_thresholds_is_the_loop_it_stands_for() -> None:
+    """Every option of the one search reaches the clustering and the metric: ids, min_samples,
+    the tolerance, the geometry of the F-formation detector; frames and ids must pair up."""
+    from mgpi_agent.groups.detector import cluster, pose_distance_matrix, sweep_thresholds
+
+    gate = NumpyKPMGate.load(Path(groups_pkg.__file__).parent.parent / "weights" / "kpm_gate_default.json")
+    frames = _random_frames(3)
+    matrices = [gate_distance_matrix(p, o, gate) for p, o, _, _ in frames]
+    truth = [t for _, _, _, t in frames]
+    ids = [i for _, _, i, _ in frames]
+    geometry = [(p, o) for p, o, _, _ in frames]
+    grid = np.array([0.3, 0.5, 0.7, 0.9])
+
+    def loop(method: str, tolerance: float, min_samples: int = 2, ds=matrices) -> np.ndarray:
+        return np.array([score_frames([labels_to_groups(cluster(d, eps, min_samples, method=method,
+                                                                positions=g[0], orientations=g[1]), i)
+                                       for d, i, g in zip(ds, ids, geometry)], truth, tolerance).f1
+                         for eps in grid])
+
+    for method, tolerance, min_samples in (("dbscan", TOLERANCE_ALL, 2), ("dbscan", TOLERANCE_TWO_THIRDS, 3),
+                                           ("average", TOLERANCE_TWO_THIRDS, 2), ("fformation", TOLERANCE_ALL, 2)):
+        swept = sweep_thresholds(matrices, truth, grid, tolerance, person_ids=ids, min_samples=min_samples,
+                                 method=method, geometry=geometry if method == "fformation" else None)
+        assert swept.tolist() == loop(method, tolerance, min_samples).tolist(), (method, tolerance, min_samples)
+        assert swept.max() > 0.3
+    # the options make a difference here, so the comparison above can fail
+    assert loop("dbscan", TOLERANCE_ALL, 3).tolist() != loop("dbscan", TOLERANCE_ALL, 2).tolist()
+    assert loop("dbscan", TOLERANCE_TWO_THIRDS).tolist() != loop("dbscan", TOLERANCE_ALL).tolist()
+    with pytest.raises(ValueError):  # F-formation without the frames' geometry
+        sweep_thresholds(matrices, truth, grid, person_ids=ids, method="fformation")
+    assert sweep_thresholds(matrices, truth, grid, person_ids=ids).tolist() != \
+        sweep_thresholds(matrices, [[[0, 1]]] * len(truth), grid).tolist()  # ids are read
+    with pytest.raises(ValueError):
+        sweep_thresholds(matrices, truth, grid, person_ids=ids[:-1])
+    with pytest.raises(ValueError, match="candidates must not be empty"):
+        sweep_thresholds(matrices, truth, [])
+    pose = [pose_distance_matrix(p) for p, _, _, _ in frames]
+    assert sweep_thresholds(pose, truth, grid, person_ids=ids, backend="sklearn").tolist() == \
+        sweep_thresholds(pose, truth, grid, person_ids=ids, backend="numpy").tolist()
+
+
+def test_dbscan_backends_agree_at_a_distance_equal_to_eps() -> None:
+    """Neighbours are within eps inclusive, in NumPy as in scikit-learn."""
+    from mgpi_agent.groups.detector import cluster
+
+    d = np.array([[0.0, 0.5, 0.9], [0.5, 0.0, 0.9], [0.9, 0.9, 0.0]])
+    for backend in ("numpy", "sklearn"):
+        assert cluster(d, 0.5, backend=backend).tolist() == [0, 0, 1], backend
+        assert cluster(d, 0.49, backend=backend).tolist() == [0, 1, 2], backend
