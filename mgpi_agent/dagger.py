@@ -173,7 +173,7 @@ def record_round(config: DaggerConfig, demo_set: DemoSet, round_index: int, chec
     ``beta(config, round_index)``; every visited state keeps the expert's probabilities
     and sampled action.
     """
-    from social_party_env.layouts import make_layout_source
+    from social_party_env.env import checked_layout_source
 
     steps = _steps(config, demo_set)
     plan = plan_round(config, demo_set, round_index)
@@ -193,7 +193,7 @@ def record_round(config: DaggerConfig, demo_set: DemoSet, round_index: int, chec
                 continue
             name = item["layout_source"]
             if name not in sources:
-                sources[name] = make_layout_source(name, data_dir=data_dir)
+                sources[name] = checked_layout_source(name, data_dir=data_dir)
             policy.reset(item["seed"] % (2**63))
             recording = record_episode(sources[name][item["layout_index"]], params, item["seed"], steps, policy,
                                        policy.layout, expert_share=beta(config, round_index))

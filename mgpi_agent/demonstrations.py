@@ -287,14 +287,14 @@ def _episode_file(episode: int, scenario: str, source: str, index: int) -> str:
 
 def plan_episodes(config: DemoConfig) -> list[dict[str, Any]]:
     """Every episode of ``config``: scenario, layout source and index, seed, file name."""
-    from social_party_env.layouts import make_layout_source
+    from social_party_env.env import checked_layout_source
 
     plan: list[dict[str, Any]] = []
     sizes: dict[str, int] = {}
     for scenario in config.scenarios:
         for source, count in config.layouts:
             if source not in sizes:
-                sizes[source] = len(make_layout_source(source, data_dir=config.data_dir))
+                sizes[source] = len(checked_layout_source(source, data_dir=config.data_dir))
             for index in layout_indices(sizes[source], count):
                 episode = len(plan)
                 plan.append(
@@ -465,7 +465,7 @@ def record_planned(config: DemoConfig, out: Path, items: Sequence[Mapping[str, A
 
     It takes no lock: :func:`simulate` holds the folder's, and so does a spread recording
     (``mgpi_agent.grids.simulate_spread``) while its tasks call this in other processes."""
-    from social_party_env.layouts import make_layout_source
+    from social_party_env.env import checked_layout_source
 
     sources: dict[str, Any] = {}
     with tqdm(total=len(items), desc="simulate", unit="episode", disable=not progress) as bar:
@@ -473,7 +473,7 @@ def record_planned(config: DemoConfig, out: Path, items: Sequence[Mapping[str, A
             for item in chunk:
                 name = item["layout_source"]
                 if name not in sources:
-                    sources[name] = make_layout_source(name, data_dir=config.data_dir)
+                    sources[name] = checked_layout_source(name, data_dir=config.data_dir)
             params = WorldParams(scenario=chunk[0]["scenario"], rules=chunk[0]["rules"])
             layouts = [sources[item["layout_source"]][item["layout_index"]] for item in chunk]
             recordings = record_expert_episodes(layouts, params, [item["seed"] for item in chunk], config.steps)

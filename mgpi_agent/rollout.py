@@ -265,7 +265,7 @@ class _Setup:
 def _setup(env_kwargs: Mapping[str, Any], policy: Any) -> _Setup:
     """The scenario, layouts and steps of ``env_kwargs`` (the env's names and defaults); J and H
     are the policy's unless ``env_kwargs`` gives them."""
-    from social_party_env.layouts import make_layout_source
+    from social_party_env.env import checked_layout_source
 
     kwargs = {k: v for k, v in env_kwargs.items() if k not in ("reward", "observation_format", "render_mode")}
     unknown = sorted(set(kwargs) - set(ROLLOUT_KWARGS))
@@ -289,7 +289,7 @@ def _setup(env_kwargs: Mapping[str, Any], policy: Any) -> _Setup:
         observation = ObservationLayout(J, H, params.n_actions)
         if hasattr(policy, "n_actions"):
             check_policy_actions(int(policy.n_actions), params.n_actions, params.scenario)
-    source = make_layout_source(kwargs.get("layouts", "procedural"), data_dir=kwargs.get("data_dir"))
+    source = checked_layout_source(kwargs.get("layouts", "procedural"), data_dir=kwargs.get("data_dir"))
     return _Setup(params, source, steps, observation)
 
 

@@ -64,7 +64,6 @@ class SocialPartyEnv(ParallelEnv):
         render_mode: str | None = None,
         rules: str | None = None,
     ) -> None:
-        from social_party_env.layouts import make_layout_source
 
         scenario_n_actions(scenario)  # clear error for an unknown scenario
         if params is not None and not isinstance(params, WorldParams):
@@ -92,8 +91,7 @@ class SocialPartyEnv(ParallelEnv):
         self.scenario = scenario
         self.rules = params.rules
         self.params = params
-        self.layout_source = make_layout_source(layouts, data_dir=data_dir)
-        check_layout_source(self.layout_source)
+        self.layout_source = checked_layout_source(layouts, data_dir=data_dir)
         self.n_neighbours = int(n_neighbours)
         self.history = int(history)
         self.max_cycles = int(max_cycles)
@@ -344,6 +342,17 @@ def _check_seed(seed: Any) -> int:
     return int(seed)
 
 
+def checked_layout_source(layouts: Any, data_dir: str | None = None) -> Any:
+    """:func:`~social_party_env.layouts.make_layout_source`, refused as the env refuses it
+    (:func:`check_layout_source`): every path that runs layouts (the env, rollouts, the
+    recorders of demonstrations and DAgger rounds) reads them through this."""
+    from social_party_env.layouts import make_layout_source
+
+    source = make_layout_source(layouts, data_dir=data_dir)
+    check_layout_source(source)
+    return source
+
+
 def check_layout_source(source: Any) -> None:
     """A clear error, when the env is built, for a source no episode can start from: no
     layouts, a ``max_agents`` below 1, and, for the sources that hold their layouts (a list
@@ -396,8 +405,7 @@ def check_layout(layout: Any, source: Any) -> None:
         raise ValueError(
             f"{where} spans {span:,.1f} m (its two farthest people), more than the "
             f"{MAX_LAYOUT_SPAN_M:g} m the observation space allows (social_party_env.env.MAX_LAYOUT_SPAN_M): "
-            "are its positions in metres? A data-set folder in other units needs "
-            "DatasetLayouts(path, scale=units_per_metre), e.g. scale=1000 for millimetres"
+            f"are its positions in metres? {_units_hint(source)}"
         )
     farthest = float(np.abs(positions).max())
     if farthest > STATE_BOUND_M - POSITION_BOUND_M:
@@ -405,6 +413,15 @@ def check_layout(layout: Any, source: Any) -> None:
             f"{where} has a person {farthest:,.1f} m from the origin; state() holds coordinates up to "
             f"{STATE_BOUND_M:g} m: centre the layout"
         )
+
+
+def _units_hint(source: Any) -> str:
+    """What a layout source in the wrong units should be read at, as an instruction."""
+    hint = getattr(source, "units_hint", None)
+    if callable(hint):  # a data-set folder: its own spacing says
+        return f"A data-set folder in other units needs its scale: {hint()}"
+    return ("A data-set folder in other units needs DatasetLayouts(path, scale=units_per_metre) (e.g. scale=100 for "
+            "centimetres, or scale='auto' to read them from how far people stand apart)")
 
 
 def party_generators(seed: int | None) -> tuple[np.random.Generator, np.random.Generator, np.random.Generator]:

@@ -224,7 +224,8 @@ def test_folder_source(tmp_path: Path) -> None:
     assert second.groups(min_size=2) == [[0, 1]] and second.n_agents == 3
     assert src.frames[1].missing_ids == (3,)
     assert src.annotation(1) == ((1, 2, 3),)
-    scaled = DatasetLayouts(folder, scale=100.0, name="cm")
+    with pytest.warns(UserWarning, match="0.00.* m from their nearest neighbour at scale=100 .*suggests metres"):
+        scaled = DatasetLayouts(folder, scale=100.0, name="cm")  # metres read as centimetres: said
     np.testing.assert_allclose(scaled[0].positions, SCENE[0][:, 1:3] / 100.0)
     assert scaled[0].source == "cm"
     # a folder of sequences is pooled in sorted order
@@ -461,3 +462,41 @@ def test_layouts_given_as_a_list_are_named_by_their_place_in_it() -> None:
     env = social_party_v0.parallel_env(layouts=[source[k] for k in range(2)])
     env.reset(seed=0, options={"layout": 1})
     assert (env.layout.index, env.layout_index) == (1, 1)
+
+
+def test_a_folder_in_other_units_is_told_its_scale_and_auto_reads_it(tmp_path: Path) -> None:
+    """A folder in centimetres (or pixels) read as metres: a warning and the env's refusal
+    both name the scale its spacing suggests; scale='auto' reads it; every path that runs
+    layouts (rollouts, demonstrations) refuses it as the env does."""
+    import warnings
+
+    from mgpi_agent.demonstrations import DemoConfig, simulate
+    from mgpi_agent.rollout import rollout
+    from social_party_env.layouts.units import spacing_scale
+    from social_party_env import social_party_v0
+
+    folder = tmp_path / "cm"
+    write_scene(folder, [np.column_stack([f[:, 0], f[:, 1:3] * 100, f[:, 3]]) for f in SCENE], SCENE_GROUPS)
+    with pytest.warns(UserWarning, match="its spacing suggests centimetres: DatasetLayouts\\(path, scale=100\\)"):
+        DatasetLayouts(folder)
+    pixels = tmp_path / "px"
+    write_scene(pixels, [np.column_stack([f[:, 0], f[:, 1:3] * 337, f[:, 3]]) for f in SCENE], SCENE_GROUPS)
+    with pytest.warns(UserWarning, match="scale='auto' reads it from the spacing"):
+        DatasetLayouts(pixels)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # read right: nothing to say
+        auto = DatasetLayouts(pixels, scale="auto")
+        assert DatasetLayouts(folder, scale=100).scale == 100.0
+    assert auto.scale == spacing_scale(auto.raw_spacing) and 0.3 < auto.raw_spacing / auto.scale < 1.5
+    for bad in ("metres", -1.0, 0, float("nan"), True):
+        with pytest.raises(ValueError, match="units per metre \\(a positive number\\) or 'auto'"):
+            DatasetLayouts(folder, scale=bad)
+    big = tmp_path / "big"  # people 30 m apart once read in metres: refused, and told the scale
+    write_scene(big, [np.column_stack([f[:, 0], f[:, 1:3] * 100 + [[0, 0], [3000, 0], [0, 30], [3000, 30]][: len(f)],
+                                       f[:, 3]]) for f in SCENE], SCENE_GROUPS)
+    with pytest.warns(UserWarning), pytest.raises(ValueError, match="spans .* m.*its spacing suggests"):
+        social_party_v0.parallel_env(layouts=str(big))
+    with pytest.warns(UserWarning), pytest.raises(ValueError, match="spans .* m"):
+        rollout("expert", {"layouts": str(big), "max_cycles": 5}, episodes=1)
+    with pytest.warns(UserWarning), pytest.raises(ValueError, match="spans .* m"):
+        simulate(DemoConfig(layouts=((str(big), 1),), steps=5, scenarios=("static",)), tmp_path / "demos")

@@ -28,6 +28,7 @@ import csv
 import io
 import os
 import re
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,6 +37,17 @@ from typing import Any
 import numpy as np
 
 from social_party_env._io import write_text
+from social_party_env.layouts import units
+from social_party_env.layouts.units import (  # noqa: F401  (re-exported: the units of a user's recordings)
+    PLAUSIBLE_SPACING_M,
+    SPACING_QUANTILE,
+    TYPICAL_SPACING_M,
+    guessed_scale,
+    is_power_of_ten,
+    nearest_distances,
+    spacing_scale,
+    suggested_scale,
+)
 
 __all__ = [
     "GROUPS_CSV",
@@ -54,43 +66,18 @@ GROUPS_CSV = "groups.csv"
 ORIENTATIONS = ("head", "body")
 
 
-#: The typical spacing (:func:`typical_spacing`) of people in metres outside of which a
-#: recording is unlikely to be in the units it was read in: conversation partners stand 0.45
-#: to 1.2 m apart (Hall's personal distance). Measured (tools/typical_spacing.py): the public
-#: sets 0.66 to 0.74 m, procedural scenes 0.61 to 0.62 m; so feet read as metres give about 2.2,
-#: inches read as centimetres about 0.26.
-PLAUSIBLE_SPACING_M = (0.3, 1.5)
-#: The spacing (metres) a guessed scale puts a recording's typical spacing at, or nearest for a
-#: power of ten: within Hall's personal distance (its geometric middle is 0.73 m), and a
-#: proxemic prior, not a measured value of any one recording.
-TYPICAL_SPACING_M = 0.7
-#: The quantile of the nearest-neighbour distances that :func:`typical_spacing` reads: low
-#: enough to be a conversation partner's whenever a quarter of the people stand in groups,
-#: however many others stand apart.
-SPACING_QUANTILE = 0.25
-
-
 def median_nearest_neighbour(positions: np.ndarray) -> float:
     """The median distance from a person to their nearest neighbour, in the positions'
     units: how far apart people stand (1.0 for fewer than two people)."""
     if positions.shape[0] < 2:
         return 1.0
-    return float(np.median(_nearest_distances(positions)))
-
-
-def _nearest_distances(positions: np.ndarray) -> np.ndarray:
-    diff = positions[:, None, :] - positions[None, :, :]
-    distance = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
-    np.fill_diagonal(distance, np.inf)
-    return distance.min(axis=1)
+    return float(np.median(nearest_distances(positions)))
 
 
 def typical_spacing(frames: Sequence[Frame]) -> float | None:
-    """How far conversation partners stand apart in ``frames``, in their units: the
-    :data:`SPACING_QUANTILE` quantile of every tracked person's distance to their nearest
-    neighbour, pooled over the frames (``None`` when no frame has two people)."""
-    nearest = [_nearest_distances(f.positions) for f in frames if len(f.positions) >= 2]
-    return float(np.quantile(np.concatenate(nearest), SPACING_QUANTILE)) if nearest else None
+    """How far conversation partners stand apart in ``frames``, in their units
+    (:func:`social_party_env.layouts.units.typical_spacing` of their positions)."""
+    return units.typical_spacing(f.positions for f in frames)
 
 
 def implausible_spacing(frames: Sequence[Frame]) -> float | None:
@@ -102,37 +89,6 @@ def implausible_spacing(frames: Sequence[Frame]) -> float | None:
         return None
     low, high = PLAUSIBLE_SPACING_M
     return None if low <= spacing <= high else spacing
-
-
-def suggested_scale(spacing: float, scale: float = 1.0) -> float:
-    """The power of ten of units per metre that puts a typical spacing (read at ``scale``)
-    nearest :data:`TYPICAL_SPACING_M`."""
-    suggested = scale * spacing / TYPICAL_SPACING_M
-    return float(10.0 ** round(np.log10(suggested))) if suggested > 0 else scale
-
-
-def spacing_scale(spacing: float, scale: float = 1.0) -> float:
-    """The units per metre, to three significant figures, that put a typical spacing (read at
-    ``scale``) at :data:`TYPICAL_SPACING_M`: a recording's scale read from how far its
-    conversation partners stand apart, for units that are no power of ten of a metre (pixels
-    of an overhead camera, feet, inches); ``--scale auto``."""
-    suggested = scale * spacing / TYPICAL_SPACING_M
-    return float(f"{suggested:.3g}") if suggested > 0 else scale
-
-
-def guessed_scale(spacing: float, scale: float = 1.0) -> float:
-    """The units per metre a typical spacing (read at ``scale``) suggests: the power of ten
-    nearest :data:`TYPICAL_SPACING_M` when it makes the spacing plausible
-    (:data:`PLAUSIBLE_SPACING_M`: metres, centimetres, millimetres), else, since no metric
-    unit fits (pixels, feet, inches), :func:`spacing_scale`."""
-    power = suggested_scale(spacing, scale)
-    low, high = PLAUSIBLE_SPACING_M
-    return power if low <= spacing * scale / power <= high else spacing_scale(spacing, scale)
-
-
-def is_power_of_ten(scale: float) -> bool:
-    """Whether ``scale`` units per metre is a metric unit (a power of ten of a metre)."""
-    return scale > 0 and float(10.0 ** round(np.log10(scale))) == scale
 
 
 def units_warning(frames: Sequence[Frame], scale: float, where: str) -> str | None:
@@ -239,7 +195,9 @@ def read_mat_folder(
     """Frames of a ``.mat`` folder and a note on frames that are no layouts (or ``""``)."""
     from social_party_env.layouts import DatasetLayouts
 
-    source = DatasetLayouts(Path(path), scale=check_scale(scale), orientation=orientation)
+    with warnings.catch_warnings():  # the commands read the units themselves, and say what they read
+        warnings.filterwarnings("ignore", message=".*from their nearest neighbour at scale=", category=UserWarning)
+        source = DatasetLayouts(Path(path), scale=check_scale(scale), orientation=orientation)
     return _frames_of_source(source, source.scale), source.describe_skipped()
 
 

@@ -61,6 +61,7 @@ metres).
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -68,6 +69,7 @@ from pathlib import Path
 import numpy as np
 import scipy.io
 
+from social_party_env.layouts import units
 from social_party_env.layouts.layout import Layout
 from social_party_env.layouts.source import LayoutSource
 
@@ -360,6 +362,16 @@ def read_sequence(
     return tuple(frames)
 
 
+AUTO_SCALE = "auto"
+"""``DatasetLayouts(path, scale="auto")``: units per metre read from how far people stand
+apart (:func:`~social_party_env.layouts.units.spacing_scale`)."""
+
+
+def _positive_number(value: object) -> bool:
+    return (isinstance(value, int | float | np.integer | np.floating) and not isinstance(value, bool)
+            and bool(np.isfinite(value)) and value > 0)
+
+
 def _sequence_folders(path: Path) -> list[Path]:
     """Every folder at or below ``path`` that holds ``features.mat`` or ``groundtruth.mat``
     (a sequence), in sorted order of their paths: a folder of data sets of sequences
@@ -426,9 +438,8 @@ class DatasetLayouts:
             raise TypeError(
                 f"dataset must be a name or a folder path, got {type(dataset).__name__}"
             )
-        self.scale = float(default_scale if scale is None else scale)
-        if not (np.isfinite(self.scale) and self.scale > 0):
-            raise ValueError(f"scale must be a positive finite number, got {scale!r}")
+        if not (scale is None or scale == AUTO_SCALE or _positive_number(scale)):
+            raise ValueError(f"scale must be the data's units per metre (a positive number) or 'auto', got {scale!r}")
         self.name: str = default_name if name is None else name
         self.folders: tuple[Path, ...] = tuple(folders)
         # parse once per folder and keep it in the instance
@@ -450,6 +461,37 @@ class DatasetLayouts:
         """Annotated frames with fewer than :data:`MIN_LAYOUT_PEOPLE` people: no layouts."""
         self._layouts: list[Layout | None] = [None] * len(self.frames)
         self._max_agents = max((fr.person_ids.shape[0] for fr in self.frames), default=0)
+        self.raw_spacing: float | None = units.typical_spacing(fr.raw[:, :2] for fr in self.all_frames)
+        """How far conversation partners stand apart, in the files' units
+        (:func:`~social_party_env.layouts.units.typical_spacing`; ``None`` with no two people)."""
+        self.scale: float = self._resolve_scale(default_scale if scale is None else scale)
+        """Data units per metre: ``metres = raw / scale``."""
+
+    def _resolve_scale(self, scale: float | str) -> float:
+        """``scale`` as a number (``"auto"``: read from the spacing), warning when the spacing it
+        gives is implausible for people in metres (a folder read in the wrong units)."""
+        if scale == AUTO_SCALE:
+            if not self.raw_spacing:
+                raise ValueError(f"{self.name}: scale='auto' reads the units from how far people stand apart, but "
+                                 "no frame has two people at distinct places: give scale=units_per_metre")
+            return units.spacing_scale(self.raw_spacing)
+        scale = float(scale)
+        low, high = units.PLAUSIBLE_SPACING_M
+        if self.raw_spacing is not None and self.raw_spacing > 0 and not low <= self.raw_spacing / scale <= high:
+            warnings.warn(f"{self.name}: people stand about {self.raw_spacing / scale:.3g} m from their nearest "
+                          f"neighbour at scale={scale:g} (plausible: {low} to {high} m); {self.units_hint()}",
+                          UserWarning, stacklevel=3)
+        return scale
+
+    def units_hint(self) -> str:
+        """What scale this folder's spacing suggests, said as an instruction."""
+        if not self.raw_spacing:
+            return "give DatasetLayouts(path, scale=units_per_metre), e.g. scale=100 for centimetres"
+        guess = units.guessed_scale(self.raw_spacing)
+        unit = ("centimetres" if guess == 100 else "millimetres" if guess == 1000 else
+                "metres" if guess == 1 else f"{guess:g} units per metre")
+        auto = "" if units.is_power_of_ten(guess) else " (scale='auto' reads it from the spacing: pixels?)"
+        return f"its spacing suggests {unit}: DatasetLayouts(path, scale={guess:g}){auto}"
 
     def __repr__(self) -> str:
         return f"DatasetLayouts({self.name!r}, {len(self)} layouts, scale={self.scale:g})"
