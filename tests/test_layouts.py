@@ -472,8 +472,8 @@ def test_a_folder_in_other_units_is_told_its_scale_and_auto_reads_it(tmp_path: P
 
     from mgpi_agent.demonstrations import DemoConfig, simulate
     from mgpi_agent.rollout import rollout
-    from social_party_env.layouts.units import spacing_scale
     from social_party_env import social_party_v0
+    from social_party_env.layouts.units import spacing_scale
 
     folder = tmp_path / "cm"
     write_scene(folder, [np.column_stack([f[:, 0], f[:, 1:3] * 100, f[:, 3]]) for f in SCENE], SCENE_GROUPS)
