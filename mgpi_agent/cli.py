@@ -15,7 +15,15 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from mgpi_agent import _cli
-from mgpi_agent._cli import Formatter, add_json_option, add_options, from_args, report_json
+from mgpi_agent._cli import (
+    Formatter,
+    add_json_option,
+    add_options,
+    add_threads_option,
+    apply_threads,
+    from_args,
+    report_json,
+)
 from social_party_env._io import check_writable_file
 
 # the old private names, still imported by mgpi_agent/groups/commands.py (which should import
@@ -89,6 +97,7 @@ def add_train(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--distributed", action="store_true",
                         help="one run over the processes torchrun starts (DistributedDataParallel; "
                         "gloo on cpu, nccl on cuda); --batch-size is the global batch")
+    add_threads_option(parser)
     add_json_option(parser)
     parser.set_defaults(func=run_train)
 
@@ -99,6 +108,7 @@ def run_train(args: argparse.Namespace) -> int:
     from mgpi_agent.config import TRAIN_PRESETS
     from mgpi_agent.train import result_summary, train
 
+    apply_threads(args)
     config = from_args(args, TRAIN_PRESETS[args.preset])
     if args.distributed:  # one run over the processes torchrun started
         from mgpi_agent.distributed import session

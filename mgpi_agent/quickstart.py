@@ -637,16 +637,14 @@ def add_run(subparsers: argparse._SubParsersAction) -> None:
     _cli.add_options(parser, QuickstartConfig, PRESETS["small"], exclude=JOB_SET)
     parser.add_argument("--data-dir", default=None,
                         help="real data sets to score the gate on (default: $SOCIAL_PARTY_DATA if set)")
-    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    _cli.add_threads_option(parser)
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     _cli.add_json_option(parser)
     parser.set_defaults(func=run_run)
 
 
 def run_run(args: argparse.Namespace) -> int:
-    if args.threads < 1:
-        raise ValueError(f"--threads must be >= 1, got {args.threads}")
-    torch.set_num_threads(args.threads)
+    _cli.apply_threads(args)
     if args.tiny and args.preset not in (None, "tiny"):
         raise ValueError(f"--tiny is --preset tiny: give it or --preset {args.preset}, not both")
     config = _cli.from_args(args, PRESETS["tiny" if args.tiny else args.preset or "small"])

@@ -437,3 +437,23 @@ def test_an_emptied_checkpoint_is_trained_again_to_the_same_weights(tiny_demos: 
     (tmp_path / "run" / "checkpoint.pt").write_bytes(b"")
     again = final_weights(train(config, demos))
     assert all(np.array_equal(first[k], again[k]) for k in first)
+
+
+def test_cli_train_on_its_default_one_thread_gives_the_same_weights_twice(tiny_demos: Path, tmp_path: Path) -> None:
+    """`mgpi train` sets torch's CPU threads (--threads, default 1), so the same command gives
+    the same weights, bit for bit; a bad --threads is refused."""
+    import torch
+
+    previous = torch.get_num_threads()
+    try:
+        common = ["--demos", str(tiny_demos), "-J", "2", "-H", "4", "--hidden-size", "8", "--no-progress",
+                  "--epochs", "2", "--samples-per-epoch", "512"]
+        for name in ("a", "b"):
+            assert cli_main(["train", *common, "--out", str(tmp_path / name)]) == 0
+            assert torch.get_num_threads() == 1
+        a, b = (torch.load(tmp_path / k / "checkpoint.pt", weights_only=True)["state_dict"] for k in "ab")
+        assert all(torch.equal(a[key], b[key]) for key in a)
+        with pytest.raises(SystemExit):
+            cli_main(["train", *common, "--out", str(tmp_path / "c"), "--threads", "0"])
+    finally:
+        torch.set_num_threads(previous)
