@@ -343,11 +343,14 @@ def _describe(error: BaseException) -> str:
 
 
 def _check_json_path(args: argparse.Namespace) -> None:
-    """Refuse a ``--json`` file that cannot be written before the work, not after it."""
+    """Refuse a ``--json`` file (or an ``--out`` that names a file, ``out_is_file``) that
+    cannot be written before the work, not after it."""
     path = getattr(args, "json", None)
-    if not path:
-        return
-    check_writable_file(path, "--json")
+    if path:
+        check_writable_file(path, "--json")
+    out = getattr(args, "out", None)
+    if getattr(args, "out_is_file", False) and out:
+        check_writable_file(out, "--out")
 
 
 def _check_device(args: argparse.Namespace) -> None:

@@ -138,3 +138,26 @@ def test_shipped_weights_name_no_path_of_the_machine_they_were_made_on() -> None
     for path in sorted(weights.glob("*.json")):
         text = path.read_text()
         assert not re.search(r'"(?:/|[A-Za-z]:\\\\)[^"]*"|[ =](?:/(?:work|tmp|home|root|Users)/)', text), path.name
+
+
+def test_an_ensemble_of_one_gate_twice_and_a_threshold_it_never_stored_are_refused(tmp_path, capsys) -> None:
+    """The mean of a gate with itself is that gate; a fresh ensemble stores no threshold, so
+    scoring or detecting with it as 'stored' is refused with the command that chooses one; an
+    --out that is a folder is refused before any work."""
+    from mgpi_agent.cli import main
+    from mgpi_agent.groups.gate import DEFAULT_GATE_PATH
+
+    assert main(["groups", "ensemble", "default", str(DEFAULT_GATE_PATH), "--out", str(tmp_path / "e.json")]) == 2
+    assert "members must differ" in capsys.readouterr().err
+    attentive = DEFAULT_GATE_PATH.parent / "kpm_gate_attentive.json"
+    assert main(["groups", "ensemble", "default", str(attentive), "--out", str(tmp_path)]) == 2
+    assert "names a folder" in capsys.readouterr().err
+    assert main(["groups", "ensemble", "default", str(attentive), "--out", str(tmp_path / "e.json")]) == 0
+    capsys.readouterr()
+    scene = tmp_path / "scene.csv"
+    scene.write_text("x,y,orientation\n0,0,0\n0.8,0,3.14159\n")
+    assert main(["groups", "detect", str(scene), "--gate", str(tmp_path / "e.json")]) == 2
+    said = capsys.readouterr().err
+    assert "stores no threshold" in said and "mgpi groups choose-threshold --gate" in said
+    assert main(["groups", "detect", str(scene), "--gate", str(tmp_path / "e.json"), "--eps", "0.5"]) == 0
+    assert "group 0: 0 1" in capsys.readouterr().out

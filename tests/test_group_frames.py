@@ -655,7 +655,7 @@ def test_the_audit_s_smaller_cases(tmp_path: Path, capsys: pytest.CaptureFixture
     (recording / "people.csv").write_text("frame,id,x,y,orientation\n" + PAIRS.replace(",0.8,", ",80,")
                                           .replace(",5.0,", ",500,").replace(",5.8,", ",580,"))
     assert main(["groups", "detect", str(recording), "--out", str(tmp_path)]) == 2
-    assert "is a folder; give the path of the CSV to write" in capsys.readouterr().err
+    assert f"--out {tmp_path} names a folder; give a file name" in capsys.readouterr().err
     out = tmp_path / "detect.json"
     assert main(["groups", "detect", str(recording), "--json", str(out)]) == 0
     capsys.readouterr()

@@ -218,7 +218,7 @@ def _add_gate_options(parser: argparse.ArgumentParser) -> None:
 
 
 def run_detect(args: argparse.Namespace) -> int:
-    from mgpi_agent.groups.detector import DEFAULT_POSE_EPS, GroupDetector
+    from mgpi_agent.groups.detector import DEFAULT_POSE_EPS, GroupDetector, stored_detector
     from mgpi_agent.groups.frames import Frame
 
     if Path(args.scene).is_dir():
@@ -240,6 +240,8 @@ def run_detect(args: argparse.Namespace) -> int:
     if gate is None:
         detector = GroupDetector.from_pose_only(args.eps if args.eps is not None else DEFAULT_POSE_EPS)
     else:
+        if args.eps is None:
+            _check_stored(gate, stored_detector(gate, args.method)[0], args.gate)
         detector = GroupDetector(gate, args.eps, method=args.method)
     groups = detector.groups(positions, orientations, ids) if len(ids) else []
     for k, group in enumerate(groups):
@@ -277,8 +279,6 @@ def _detect_recording(args: argparse.Namespace) -> int:
             sizes.append(len(members))
             rows.extend((key, group, person) for person in members)
     out = Path(args.out) if args.out else Path(args.scene) / f"detected_{GROUPS_CSV}"
-    if out.is_dir():
-        raise ValueError(f"--out {out}: is a folder; give the path of the CSV to write (e.g. {out / 'groups.csv'})")
     text = io.StringIO()
     writer = csv.writer(text)
     writer.writerow(["frame", "group", "id"])
@@ -476,7 +476,19 @@ def _choose_eps(args: argparse.Namespace, gate: Any, real: dict[str, list[Any]],
         return ev.eps_best_per_set(fn, real, grid, matrices=matrices, method=method), choice
     if gate is None:
         raise ValueError("--protocol-eps stored needs a gate (pose-only stores no eps)")
+    _check_stored(gate, method, args.gate)
     return stored_detector(gate, method)[1], choice
+
+
+def _check_stored(gate: Any, method: str | None, spec: str) -> None:
+    """Refuse a gate that stores no threshold for ``method`` (a fresh ensemble): the fallback
+    was chosen for no gate, and scoring it as 'stored' would say otherwise."""
+    from mgpi_agent.groups.detector import stores_threshold
+
+    if not stores_threshold(gate, method):
+        raise ValueError(f"{spec} stores no threshold for {method} clustering: choose one with `mgpi groups "
+                         f"choose-threshold --gate {spec} --out FILE` (label-free), or give --eps or "
+                         "--protocol-eps wide")
 
 
 def _units_per_metre(args: argparse.Namespace, real: dict[str, list[Any]]) -> dict[str, float]:
@@ -753,6 +765,7 @@ def _add_detect(actions: argparse._SubParsersAction) -> None:
     detect.add_argument("scene", help="scene file (.csv or .json), or a recording folder with people.csv")
     detect.add_argument("--out", default=None,
                         help="a recording's groups CSV to write (default: FOLDER/detected_groups.csv)")
+    detect.set_defaults(out_is_file=True)  # checked before the work (mgpi_agent.cli)
     detect.add_argument("--scale", type=_scale_option, default=None, metavar="UNITS_PER_METRE",
                         help="the file's units per metre (1 = metres, 100 = centimetres), or 'auto': the scale at "
                         "which people stand a conversation's distance apart, 0.7 m; default: metres, and for an "
@@ -864,6 +877,7 @@ def _add_train_default(actions: argparse._SubParsersAction) -> None:
     default.add_argument("--work", default="runs/groups_default",
                          help="cache folder of the demonstrations and the training run (a rerun resumes)")
     default.add_argument("--out", default=None, help="gate JSON file to write (default: WORK/gate.json)")
+    default.set_defaults(out_is_file=True)  # checked before the work (mgpi_agent.cli)
     default.add_argument("--replace-shipped", action="store_true",
                          help=f"write the package's shipped default gate ({DEFAULT_GATE_PATH.name})")
     default.add_argument("--seed", type=int, default=0, help="training seed")
@@ -947,6 +961,11 @@ def _choose_adaptive(gate: Any, frames: list[Any]) -> tuple[float, dict[str, Any
 def run_ensemble(args: argparse.Namespace) -> int:
     from mgpi_agent.groups.gate import GateEnsemble, NumpyKPMGate
 
+    files = [_member_file(spec) for spec in args.gates]
+    repeated = [spec for spec, file in zip(args.gates, files, strict=True) if files.count(file) > 1]
+    if repeated:
+        raise ValueError(f"an ensemble's members must differ: {', '.join(repeated)} name the same gate file "
+                         "(the mean of a gate with itself is that gate)")
     members = [_load_gate(spec, single=True) for spec in args.gates]
     for spec, gate in zip(args.gates, members, strict=True):
         if not isinstance(gate, NumpyKPMGate):
@@ -960,6 +979,13 @@ def run_ensemble(args: argparse.Namespace) -> int:
     print(f"wrote {out}: the mean of {len(members)} gates (no default detector yet: "
           f"mgpi groups choose-threshold --gate {out} --out FILE)")
     return 0
+
+
+def _member_file(spec: str) -> Path:
+    """The gate file an ensemble member names (``default``: the shipped single gate)."""
+    from mgpi_agent.groups.gate import DEFAULT_GATE_PATH
+
+    return Path(DEFAULT_GATE_PATH if spec == "default" else spec).expanduser().resolve()
 
 
 def run_choose_window(args: argparse.Namespace) -> int:
@@ -1047,6 +1073,7 @@ def _add_ensemble(actions: argparse._SubParsersAction) -> None:
     )
     ensemble.add_argument("gates", nargs="+", help="KPM gate JSON files, or 'default' (the shipped single gate)")
     ensemble.add_argument("--out", required=True, help="ensemble JSON file to write")
+    ensemble.set_defaults(out_is_file=True)  # checked before the work (mgpi_agent.cli)
     ensemble.set_defaults(func=run_ensemble)
 
 
@@ -1064,6 +1091,7 @@ def _add_choose_threshold(actions: argparse._SubParsersAction) -> None:
                         "adaptive: its lower bound and guard)")
     choose.add_argument("--threshold-scenes", type=int, default=400, help="held-out wide scenes")
     choose.add_argument("--out", default=None, help="gate JSON file to write")
+    choose.set_defaults(out_is_file=True)  # checked before the work (mgpi_agent.cli)
     choose.add_argument("--replace-shipped", action="store_true", help="rewrite the shipped default gate")
     _add_json(choose)
     choose.set_defaults(func=run_choose_threshold)

@@ -516,6 +516,17 @@ def _default_eps(gate: GateFunction | None) -> float:
     return float(metadata.get("eps", DEFAULT_GATE_EPS))
 
 
+def stores_threshold(gate: object, method: str | None = None) -> bool:
+    """Whether :func:`stored_detector` reads ``gate``'s threshold for ``method`` from the gate
+    itself or from a module constant chosen for that method on wide simulated scenes (rather
+    than falling back to :data:`DEFAULT_GATE_EPS`, which was chosen for no gate)."""
+    metadata = getattr(gate, "metadata", None) or {}
+    stored = metadata.get("default_detector") or {}
+    method = method or stored.get("method", "dbscan")
+    return (stored.get("method") == method or method in ("fformation", "adaptive")
+            or (method == "dbscan" and "eps" in metadata))
+
+
 def stored_detector(gate: object, method: str | None = None) -> tuple[str, float]:
     """``(method, threshold)`` a gate's metadata recommends.
 
