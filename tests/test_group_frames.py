@@ -683,3 +683,20 @@ def test_scale_auto_on_scenes_with_no_spacing_to_read(tmp_path: Path, capsys: py
     assert main(["groups", "detect", str(stacked)]) == 0
     said = capsys.readouterr().err
     assert "suggests no scale" in said and "--scale auto reads" not in said
+
+
+def test_train_default_says_when_its_gate_learned_next_to_nothing(tmp_path: Path, monkeypatch,
+                                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    """A gate that finds no group of the simulated frames at any threshold (here one that
+    gives every pair affinity 0) is written, with a warning that its threshold means nothing."""
+    import mgpi_agent.groups.protocols as protocols
+    from mgpi_agent.groups.gate import NumpyKPMGate
+
+    silent = NumpyKPMGate(np.zeros((2, 4)), np.zeros(2), np.zeros((1, 2)), np.array([-3.0]))  # K = 0 everywhere
+    monkeypatch.setattr(protocols, "train_gate", lambda *args, **kwargs: silent)
+    out = tmp_path / "gate.json"
+    assert main(["groups", "train-default", "--work", str(tmp_path / "w"), "--out", str(out),
+                 "--eps-episodes", "1", "--eps-steps", "50"]) == 0
+    said = capsys.readouterr()
+    assert out.is_file() and "simulated F1 0.000" in said.out
+    assert "finds almost no group of the simulated frames" in said.err

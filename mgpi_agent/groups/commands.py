@@ -681,8 +681,18 @@ def run_train_default(args: argparse.Namespace) -> int:
     }
     out = gate.with_metadata(**metadata).save(train_default_out(args))
     print(f"wrote {out}: eps {eps:g} (simulated F1 {curve.max():.3f} on {len(frames)} frames)")
+    if curve.max() < USEFUL_GATE_F1:
+        print(f"warning: at every threshold this gate finds almost no group of the simulated frames (best F1 "
+              f"{curve.max():.3f}), so its eps {eps:g} means nothing: it learned too little; train it longer "
+              "(more --epochs, --samples-per-epoch or --procedural-layouts; docs/groups.md, 'How the shipped gate "
+              "was trained', gives the shipped gate's budget)", file=sys.stderr)
     _report(args, {"out": str(out), **metadata})
     return 0
+
+
+#: A gate whose best F1 on the simulated frames is below this has learned next to nothing (the
+#: shipped gates reach 0.5 to 0.9 there): said, since its threshold is then arbitrary.
+USEFUL_GATE_F1 = 0.1
 
 
 # --------------------------------------------------------------------------- parser
