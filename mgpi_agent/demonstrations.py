@@ -39,8 +39,10 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import hashlib
 import json
 import os
+import re
 import zipfile
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -282,7 +284,17 @@ def layout_indices(n_available: int, count: int | None) -> list[int]:
 
 
 def _episode_file(episode: int, scenario: str, source: str, index: int) -> str:
-    return f"ep{episode:05d}_{scenario}_{source}_{index:05d}.npz"
+    return f"ep{episode:05d}_{scenario}_{_file_part(source)}_{index:05d}.npz"
+
+
+def _file_part(source: str) -> str:
+    """A layout source as part of a file name: a name as it is (``procedural``), a folder as
+    its last part and a hash of the whole path (two folders of one name stay apart), never a
+    path that would put the file in sub-folders."""
+    if re.fullmatch(r"[A-Za-z0-9_.-]+", source):
+        return source
+    stem = re.sub(r"[^A-Za-z0-9_.-]+", "-", Path(source).name or "layouts").strip("-") or "layouts"
+    return f"{stem}-{hashlib.sha1(source.encode()).hexdigest()[:8]}"
 
 
 def plan_episodes(config: DemoConfig) -> list[dict[str, Any]]:

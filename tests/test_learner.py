@@ -467,3 +467,30 @@ def test_more_samples_per_epoch_than_the_demonstrations_hold_is_said(tiny_demos:
     with pytest.warns(UserWarning, match="samples_per_epoch=1,000,000,000 is more than the demonstrations'"):
         result = train(config, tiny_demos)
     assert 0 < result.epoch_log[0]["samples"] < 10**9
+
+
+def test_demonstrations_of_a_folder_of_layouts_are_files_of_the_demonstration_folder(tmp_path: Path) -> None:
+    """A layout source given as a path names its episode files by its last part and a hash of
+    the path, not by the path (which would put them in sub-folders), and loads back."""
+    import scipy.io
+
+    from mgpi_agent.demonstrations import DemoConfig, simulate
+
+    scene = tmp_path / "my layouts" / "seq"
+    scene.mkdir(parents=True)
+    frames = np.empty((1, 2), dtype=object)
+    frames[0, 0] = np.array([[1, 0.0, 0.0, 0.0], [2, 0.8, 0.0, np.pi], [3, 4.0, 4.0, 1.0]])
+    frames[0, 1] = np.array([[1, 0.1, 0.0, 0.0], [2, 0.8, 0.1, np.pi], [3, 4.0, 4.0, 1.0]])
+    groups = np.empty((1, 2), dtype=object)
+    for k in range(2):
+        cell = np.empty((1, 1), dtype=object)
+        cell[0, 0] = np.array([[1.0, 2.0]])
+        groups[0, k] = cell
+    scipy.io.savemat(scene / "features.mat", {"features": frames, "timestamp": np.arange(2.0)})
+    scipy.io.savemat(scene / "groundtruth.mat", {"GTgroups": groups, "GTtimestamp": np.arange(2.0)})
+    out = tmp_path / "demos"
+    simulate(DemoConfig(layouts=((str(tmp_path / "my layouts"), 2),), steps=5, scenarios=("static",)), out,
+             progress=False)
+    files = sorted(p.relative_to(out).as_posix() for p in out.rglob("*.npz"))
+    assert len(files) == 2 and all("/" not in f and f.startswith("ep0000") and "_my-layouts-" in f for f in files)
+    assert len(load_demonstrations(out)) == 2
