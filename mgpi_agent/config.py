@@ -100,7 +100,8 @@ class TrainConfig:
     """Seed of the two-fold split by layout (used with a fold)."""
 
     samples_per_epoch: int | None = None
-    """Samples drawn (without replacement) per epoch; unset: every training sample once (paper)."""
+    """Samples drawn (without replacement) per epoch, at most every training sample once (the
+    epoch log's ``samples`` is what ran); unset: every training sample once (paper)."""
 
     device: str = "auto"
     """Torch device; auto is cuda when available, else cpu."""

@@ -23,7 +23,6 @@ import json
 import math
 import os
 import time
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -207,16 +206,12 @@ def _load_weights(path: Path, state: _State) -> None:
 
 def _windows_per_epoch(config: TrainConfig, dataset: WindowDataset) -> int:
     """Windows drawn per epoch: ``samples_per_epoch`` of them (one sample per person of a
-    window), at most every window once, which is said (the epoch log's ``samples`` is what ran)."""
+    window), at most every window once (DAgger's rounds ask for "up to" so many of a growing
+    set); the epoch log's ``samples`` is what ran."""
     n_windows = dataset.windows.shape[0]
     if config.samples_per_epoch is None:
         return n_windows
-    wanted = max(1, round(config.samples_per_epoch / dataset.mean_people))
-    if wanted > n_windows:
-        warnings.warn(f"samples_per_epoch={config.samples_per_epoch:,} is more than the demonstrations' "
-                      f"{round(n_windows * dataset.mean_people):,} training samples: each epoch draws every one once "
-                      "(record more episodes for more)", UserWarning, stacklevel=3)
-    return min(n_windows, wanted)
+    return min(n_windows, max(1, round(config.samples_per_epoch / dataset.mean_people)))
 
 
 def _decision_weights(batch: Batch, config: TrainConfig) -> torch.Tensor | None:

@@ -299,7 +299,8 @@ def test_folder_in_millimetres_read_at_scale_one_fails_clearly(tmp_path: Path) -
 
     frame = np.array([[1, 0.0, 0.0, 0.0], [2, 800.0, 0.0, np.pi], [3, 4000.0, 3000.0, 1.0]])
     folder = write_scene(tmp_path / "mm", [frame], [[[1, 2]]])
-    with pytest.raises(ValueError, match="scale=1000 for millimetres"):
+    with pytest.warns(UserWarning, match="suggests millimetres"), \
+            pytest.raises(ValueError, match="its spacing suggests millimetres: DatasetLayouts\\(path, scale=1000\\)"):
         social_party_v0.parallel_env(layouts=str(folder))
     from social_party_env.layouts.datasets import DatasetLayouts
 

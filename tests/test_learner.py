@@ -459,14 +459,14 @@ def test_cli_train_on_its_default_one_thread_gives_the_same_weights_twice(tiny_d
         torch.set_num_threads(previous)
 
 
-def test_more_samples_per_epoch_than_the_demonstrations_hold_is_said(tiny_demos: Path, tmp_path: Path) -> None:
-    """An epoch draws every window once at most: asking for more says so, and the log records
-    the samples that ran."""
+def test_more_samples_per_epoch_than_the_demonstrations_hold_draws_each_once(tiny_demos: Path,
+                                                                              tmp_path: Path) -> None:
+    """An epoch draws every window once at most (DAgger asks for "up to" so many of a growing
+    set); the log records the samples that ran."""
     config = TrainConfig(n_neighbours=2, history=4, hidden_size=8, epochs=1, samples_per_epoch=10**9,
                          progress=False, out_dir=str(tmp_path / "run"))
-    with pytest.warns(UserWarning, match="samples_per_epoch=1,000,000,000 is more than the demonstrations'"):
-        result = train(config, tiny_demos)
-    assert 0 < result.epoch_log[0]["samples"] < 10**9
+    everything = dataclasses.replace(config, samples_per_epoch=None, out_dir=str(tmp_path / "all"))
+    assert train(config, tiny_demos).epoch_log[0]["samples"] == train(everything, tiny_demos).epoch_log[0]["samples"]
 
 
 def test_demonstrations_of_a_folder_of_layouts_are_files_of_the_demonstration_folder(tmp_path: Path) -> None:
