@@ -422,3 +422,27 @@ def test_dbscan_backends_agree_at_a_distance_equal_to_eps() -> None:
     for backend in ("numpy", "sklearn"):
         assert cluster(d, 0.5, backend=backend).tolist() == [0, 0, 1], backend
         assert cluster(d, 0.49, backend=backend).tolist() == [0, 1, 2], backend
+
+
+def test_distances_stay_in_zero_one_and_frames_are_checked_to_the_shape() -> None:
+    """A gate a hair outside [0, 1] (within its rounding slack) still gives distances in
+    [0, 1]; pose distances are divided by the frame's largest, however small; frames of the
+    wrong shape are refused even when empty."""
+    from mgpi_agent.groups.detector import _GATE_RANGE_SLACK, pose_distance_matrix, validate_frame
+
+    positions, orientations = np.array([[0.0, 0.0], [0.5, 0.0], [0.0, 0.3]]), np.zeros(3)
+    for value, expected in ((1.0 + _GATE_RANGE_SLACK / 2, 0.0), (-_GATE_RANGE_SLACK / 2, 1.0)):
+        d = gate_distance_matrix(positions, orientations, lambda g, p, v=value: np.full(g.shape[:-1], v))
+        off = d[~np.eye(3, dtype=bool)]
+        assert (d >= 0).all() and (d <= 1).all() and np.allclose(off, expected, atol=0) and (np.diag(d) == 0).all()
+    pose = pose_distance_matrix(positions)  # the largest distance is 0.58 m
+    assert pose.max() == 1.0 and pose[0, 1] == pytest.approx(0.5 / np.hypot(0.5, 0.3))
+    with pytest.raises(ValueError, match="shape \\(N, 2\\)"):
+        pose_distance_matrix(np.zeros((3, 3)))
+    for empty in (np.zeros((0, 2)), np.zeros(0), []):
+        assert validate_frame(empty, [])[0].shape == (0, 2)
+    for wrong in (np.zeros((0, 3)), np.zeros((1, 0, 2))):
+        with pytest.raises(ValueError, match="positions must have shape \\(N, 2\\)"):
+            validate_frame(wrong, [])
+    with pytest.raises(ValueError, match="positions has 3 people but orientations has 2"):
+        validate_frame(positions, [0.0, 0.0])
