@@ -446,3 +446,30 @@ def test_distances_stay_in_zero_one_and_frames_are_checked_to_the_shape() -> Non
             validate_frame(wrong, [])
     with pytest.raises(ValueError, match="positions has 3 people but orientations has 2"):
         validate_frame(positions, [0.0, 0.0])
+
+
+def test_cluster_refuses_what_it_cannot_cluster_and_takes_its_bounds_inclusive() -> None:
+    """A non-square matrix, the F-formation detector with half its geometry, and adaptive
+    bounds outside theirs are refused; the bounds themselves (guard -1 and 1, lower 0) are
+    taken; the default gate of average linkage is the ensemble, of any other method the
+    shipped single gate."""
+    from mgpi_agent.groups.detector import cluster, resolve_default_gate, resolve_shipped_gate
+    from mgpi_agent.groups.gate import GateEnsemble
+
+    with pytest.raises(ValueError, match="square"):
+        cluster(np.zeros((2, 3)), 0.5)
+    d = np.array([[0.0, 0.2, 0.9], [0.2, 0.0, 0.9], [0.9, 0.9, 0.0]])
+    positions, orientations = np.array([[0.0, 0.0], [0.8, 0.0], [5.0, 5.0]]), np.array([0.0, np.pi, 0.0])
+    for given in ({"positions": positions}, {"orientations": orientations}):
+        with pytest.raises(ValueError):
+            cluster(d, 0.5, method="fformation", **given)
+    assert cluster(d, 0.5, method="fformation", positions=positions, orientations=orientations).tolist() == [0, 0, 1]
+    for guard in (-1.0, 1.0):
+        assert cluster(d, 0.5, method="adaptive", guard=guard, lower=0.0).shape == (3,)
+    for bad in ({"guard": -1.01}, {"guard": 1.01}, {"lower": -0.01}):
+        with pytest.raises(ValueError):
+            cluster(d, 0.5, method="adaptive", **bad)
+    assert isinstance(resolve_default_gate(), GateEnsemble) and isinstance(resolve_default_gate("average"), GateEnsemble)
+    for method in ("dbscan", "fformation", "adaptive"):
+        assert resolve_default_gate(method) is resolve_shipped_gate() or \
+            resolve_default_gate(method).metadata == resolve_shipped_gate().metadata
