@@ -310,13 +310,18 @@ def test_mat_to_csv_keeps_every_annotated_frame(tmp_path: Path) -> None:
 
 
 def test_units_and_angles_that_look_wrong_are_said(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    feet = _csv_folder(tmp_path / "feet", "frame,id,x,y,orientation\n" + "".join(
-        f"{t},{i},{x * 3.28084},0,{th}\n" for t in range(4)
+    feet = _csv_folder(tmp_path / "feet", "frame,id,x,y,orientation\n" + "".join(  # 24 people-frames: enough
+        f"{t},{i},{x * 3.28084},0,{th}\n" for t in range(6)
         for i, x, th in ((1, 0.0, 0.0), (2, 0.8, 3.1), (3, 5.0, 0.0), (4, 5.8, 3.1))),
-        "frame,group,id\n0,a,1\n0,a,2\n")
+        "frame,group,id\n" + "".join(f"{t},a,1\n{t},a,2\n" for t in range(6)))
     assert main(["groups", "score", str(feet), "--gate", "pose-only", "--eps", "0.2"]) == 0
     said = capsys.readouterr().err
     assert "read at --scale 3.75 (no power of ten of metres fits" in said and "pixels, feet or inches?" in said
+    few = _csv_folder(tmp_path / "few", "frame,id,x,y,orientation\na,1,0,0,0\na,2,2,0,3.1\n",
+                      "frame,group,id\na,g,1\na,g,2\n")  # two people 2 m apart: too few to call it another unit
+    assert main(["groups", "score", str(few), "--gate", "pose-only", "--eps", "0.2"]) == 0
+    said = capsys.readouterr().err
+    assert "read at" not in said and "this spacing suggests --scale 2.86" in said
     degrees = _csv_folder(tmp_path / "deg", "frame,id,x,y,orientation\n" + PAIRS.replace("3.14159", "180"),
                           "frame,group,id\n0,a,1\n0,a,2\n")
     assert main(["groups", "score", str(degrees), "--gate", "pose-only", "--eps", "0.2"]) == 0

@@ -430,14 +430,23 @@ def _one_units_guess(frames: list[Any], where: str) -> float:
     return _guessed_scale(frames) if len(set(guesses.values())) > 1 else next(iter(guesses.values()), 1.0)
 
 
+#: People-frames with a neighbour needed before a spacing that no power of ten makes plausible
+#: is read as a unit of its own (pixels): a scene of a few people standing far apart is more
+#: likely a scene in metres of people far apart.
+MIN_SPACING_EVIDENCE = 20
+
+
 def _guessed_scale(frames: list[Any]) -> float:
     """The units per metre a recording's spacing suggests: 1 when it is plausible in metres,
-    else ``frames.guessed_scale`` (a power of ten that makes it plausible, or the scale that
-    puts it at a conversation's spacing)."""
-    from mgpi_agent.groups.frames import guessed_scale, implausible_spacing
+    else ``frames.guessed_scale`` (a power of ten that makes it plausible, or, with enough
+    people to read it from, the scale that puts it at a conversation's spacing)."""
+    from mgpi_agent.groups.frames import guessed_scale, implausible_spacing, suggested_scale
 
     spacing = implausible_spacing(frames)
-    return 1.0 if spacing is None else guessed_scale(spacing)
+    if spacing is None:
+        return 1.0
+    evidence = sum(len(f.positions) for f in frames if len(f.positions) >= 2)
+    return guessed_scale(spacing) if evidence >= MIN_SPACING_EVIDENCE else suggested_scale(spacing)
 
 
 def _choose_eps(args: argparse.Namespace, gate: Any, real: dict[str, list[Any]],
