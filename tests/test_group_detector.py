@@ -213,7 +213,7 @@ def test_invalid_cluster_arguments() -> None:
         cluster(np.zeros((2, 2)), 0.0)
     with pytest.raises(ValueError, match="min_samples"):
         cluster(np.zeros((2, 2)), 0.5, min_samples=0)
-    with pytest.raises(ValueError, match="square"):
+    with pytest.raises(ValueError, match="distance_matrix must be square \\(N, N\\), got \\(2, 3\\)"):
         cluster(np.zeros((2, 3)), 0.5)
     with pytest.raises(ValueError, match="non-negative"):
         cluster(-np.ones((2, 2)), 0.5)
@@ -456,7 +456,7 @@ def test_cluster_refuses_what_it_cannot_cluster_and_takes_its_bounds_inclusive()
     from mgpi_agent.groups.detector import cluster, resolve_default_gate, resolve_shipped_gate
     from mgpi_agent.groups.gate import GateEnsemble
 
-    with pytest.raises(ValueError, match="square"):
+    with pytest.raises(ValueError, match="distance_matrix must be square \\(N, N\\), got \\(2, 3\\)"):
         cluster(np.zeros((2, 3)), 0.5)
     d = np.array([[0.0, 0.2, 0.9], [0.2, 0.0, 0.9], [0.9, 0.9, 0.0]])
     positions, orientations = np.array([[0.0, 0.0], [0.8, 0.0], [5.0, 5.0]]), np.array([0.0, np.pi, 0.0])
@@ -473,3 +473,38 @@ def test_cluster_refuses_what_it_cannot_cluster_and_takes_its_bounds_inclusive()
     for method in ("dbscan", "fformation", "adaptive"):
         assert resolve_default_gate(method) is resolve_shipped_gate() or \
             resolve_default_gate(method).metadata == resolve_shipped_gate().metadata
+
+
+def test_the_detector_s_constructors_pass_their_settings_on() -> None:
+    """GroupDetector.paper() is DBSCAN at the given gate and eps (else the shipped gate's stored
+    eps), from_pose_only keeps its eps, min_samples and backend, a given gate is used, and
+    stores_threshold tells a stored threshold from a fallback."""
+    from mgpi_agent.groups.detector import (
+        DEFAULT_GATE_EPS,
+        GroupDetector,
+        pose_distance_matrix,
+        resolve_shipped_gate,
+        stores_threshold,
+    )
+
+    shipped = resolve_shipped_gate()
+    paper = GroupDetector.paper()
+    assert (paper.method, paper.eps) == ("dbscan", shipped.metadata["eps"]) and paper.gate is not None
+    other = NumpyKPMGate(shipped.hidden_weight, shipped.hidden_bias, shipped.output_weight, shipped.output_bias)
+    mine = GroupDetector.paper(other, 0.3)
+    assert mine.gate is other and (mine.method, mine.eps) == ("dbscan", 0.3)
+    pose = GroupDetector.from_pose_only(0.25, 3, backend="numpy")
+    assert (pose.eps, pose.min_samples, pose.backend, pose.pose_only, pose.gate) == (0.25, 3, "numpy", True, None)
+    frames = _random_frames(5, 4)
+    for p, o, _, _ in frames:  # what it computes is DBSCAN on pose distances with those settings
+        from mgpi_agent.groups.detector import cluster
+
+        assert pose(p, o).tolist() == cluster(pose_distance_matrix(p), 0.25, 3, backend="numpy").tolist()
+        assert (pose.distance_matrix(p, o) == pose_distance_matrix(p)).all()
+    assert stores_threshold(shipped) and stores_threshold(shipped, "dbscan") and stores_threshold(other, "fformation")
+    assert not stores_threshold(other) and not stores_threshold(other, "average")
+    stored_average = NumpyKPMGate(other.hidden_weight, other.hidden_bias, other.output_weight, other.output_bias,
+                                  metadata={"default_detector": {"method": "average", "threshold": 0.6}})
+    assert stores_threshold(stored_average) and stores_threshold(stored_average, "average")
+    assert not stores_threshold(stored_average, "dbscan")  # no eps stored for DBSCAN
+    assert GroupDetector(stored_average).eps == 0.6 and GroupDetector(other, method="average").eps == DEFAULT_GATE_EPS
