@@ -94,23 +94,14 @@ def seed_list(text: str) -> tuple[int, ...]:
     return tuple(range(count))
 
 
-def positive_threads(text: str) -> int:
-    """``--threads``: torch CPU threads, an integer >= 1."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number of threads >= 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a number of threads >= 1, got {text!r}")
-    return value
-
-
 def add_threads_option(parser: argparse.ArgumentParser) -> None:
     """``--threads`` (default 1), the torch CPU threads of a command that trains: the weights'
     last bits depend on them (a sum split over other threads rounds otherwise), so one thread,
     the default, gives the same weights run after run, and a run resumes with the threads it
     started with (docs/scale.md)."""
-    parser.add_argument("--threads", type=positive_threads, default=1,
+    from social_party_env.scoring import positive_int
+
+    parser.add_argument("--threads", type=positive_int, default=1,
                         help="torch CPU threads (the same threads give the same weights, bit for bit)")
 
 

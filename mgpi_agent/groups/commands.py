@@ -732,27 +732,28 @@ def _add_protocol_fields(parser: argparse.ArgumentParser, only: tuple[str, ...] 
     add_options(parser, ProtocolConfig, ProtocolConfig(), exclude=exclude)
 
 
-def _distance_threshold(text: str) -> float:
-    """``--eps``: the detectors' distances lie in [0, 1] (the gate's 1 - affinity, pose-only's
-    fraction of the frame's largest distance), so a threshold is in (0, 1)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number in (0, 1), got {text!r}") from None
-    if not 0.0 < value < 1.0:
-        raise argparse.ArgumentTypeError(f"expected a threshold in (0, 1) (distances lie in [0, 1]), got {value:g}")
-    return value
+def _number_within(low: float, high: float, closed: bool, what: str, note: str = "") -> Any:
+    """An ``argparse`` type: a number in ``(low, high)`` (``closed``: ``[low, high]``), refused
+    as ``what`` otherwise."""
+    shown = f"[{low:g}, {high:g}]" if closed else f"({low:g}, {high:g})"
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number in {shown}, got {text!r}") from None
+        if not (low <= value <= high if closed else low < value < high):
+            raise argparse.ArgumentTypeError(f"expected {what} in {shown}{note}, got {value:g}")
+        return value
+
+    return parse
 
 
-def _silhouette(text: str) -> float:
-    """``--guard``: a silhouette score, in [-1, 1]."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number in [-1, 1], got {text!r}") from None
-    if not -1.0 <= value <= 1.0:
-        raise argparse.ArgumentTypeError(f"expected a silhouette score in [-1, 1], got {value:g}")
-    return value
+#: ``--eps``, ``--lower``: the detectors' distances lie in [0, 1] (the gate's 1 - affinity,
+#: pose-only's fraction of the frame's largest distance), so a threshold is in (0, 1).
+_distance_threshold = _number_within(0.0, 1.0, False, "a threshold", " (distances lie in [0, 1])")
+#: ``--guard``: a silhouette score.
+_silhouette = _number_within(-1.0, 1.0, True, "a silhouette score")
 
 
 def _add_degrees(parser: argparse.ArgumentParser) -> None:
