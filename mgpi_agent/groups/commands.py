@@ -353,11 +353,13 @@ def _in_metres(frames: list[Any], scale: float | str | None, where: str) -> tupl
         TYPICAL_SPACING_M,
         is_power_of_ten,
         mixed_units_note,
+        one_units_guess,
         spacing_scale,
         typical_spacing,
         units_warning,
     )
 
+    said = None
     if scale == AUTO_SCALE:
         spacing = typical_spacing(frames)
         if spacing is None:  # nobody has a neighbour: no distance to read, and none to detect with
@@ -366,20 +368,20 @@ def _in_metres(frames: list[Any], scale: float | str | None, where: str) -> tupl
             raise ValueError(f"{where}: --scale auto reads the units from how far people stand apart, but they "
                              "stand on one another; pass --scale UNITS_PER_METRE")
         scale = spacing_scale(spacing)
-        print(f"{where}: conversation partners stand about {spacing:.3g} units apart: read at --scale {scale:g} "
-              f"(--scale auto: {TYPICAL_SPACING_M} m apart)", file=sys.stderr)
-        frames = [dataclasses.replace(f, positions=f.positions / scale) for f in frames]
-    if scale is None:
-        factor = _one_units_guess(frames, where)
-        if factor != 1.0:
-            how = (f"{factor:g} units per metre" if is_power_of_ten(factor) else
+        said = (f"{where}: conversation partners stand about {spacing:.3g} units apart: read at --scale {scale:g} "
+                f"(--scale auto: {TYPICAL_SPACING_M} m apart)")
+    elif scale is None:
+        scale = one_units_guess(frames, where)
+        if scale != 1.0:
+            how = (f"{scale:g} units per metre" if is_power_of_ten(scale) else
                    f"no power of ten of metres fits: the scale at which they stand {TYPICAL_SPACING_M} m apart; "
                    "pixels, feet or inches?")
-            print(f"{where}: conversation partners stand about {typical_spacing(frames):.3g} units apart, "
-                  f"implausible in metres: read at --scale {factor:g} ({how}); pass --scale UNITS_PER_METRE "
-                  "to read other units (--scale 1: metres)", file=sys.stderr)
-            frames = [dataclasses.replace(f, positions=f.positions / factor) for f in frames]
-        scale = factor
+            said = (f"{where}: conversation partners stand about {typical_spacing(frames):.3g} units apart, "
+                    f"implausible in metres: read at --scale {scale:g} ({how}); pass --scale UNITS_PER_METRE "
+                    "to read other units (--scale 1: metres)")
+    if said:  # the files were read at 1 unit per metre: read them at the scale chosen from them
+        print(said, file=sys.stderr)
+        frames = [dataclasses.replace(f, positions=f.positions / scale) for f in frames]
     message = units_warning(frames, scale, where)  # given, or guessed: still implausible (feet, inches)
     if message:
         print(message, file=sys.stderr)
@@ -406,47 +408,6 @@ def _in_radians(frames: list[Any], degrees: bool, where: str) -> list[Any]:
     if note:
         print(f"{where}: {note}", file=sys.stderr)
     return frames
-
-
-#: Sequences of one folder whose guessed scales differ by more than this factor look like
-#: different units (100 against 1 000: centimetres and millimetres) and are refused; within it
-#: (one camera's pixels, guessed a little apart) the pooled frames' guess reads them all.
-SAME_UNITS_RATIO = 2.0
-
-
-def _one_units_guess(frames: list[Any], where: str) -> float:
-    """The units per metre ``frames`` suggest (:func:`_guessed_scale`), refusing sequences
-    whose own guesses look like different units (one scale must read them all)."""
-    sequences: dict[str, list[Any]] = {}
-    for frame in frames:
-        sequences.setdefault(frame.sequence, []).append(frame)
-    guesses = {name: _guessed_scale(part) for name, part in sequences.items()}
-    if max(guesses.values(), default=1.0) > SAME_UNITS_RATIO * min(guesses.values(), default=1.0):
-        listed = ", ".join(f"{Path(name).name or name!r}: {value:g}" for name, value in guesses.items())
-        raise ValueError(f"{where}: its sequences look like different units (units per metre guessed from "
-                         f"how far people stand apart: {listed}); convert them to one unit, or score each "
-                         "sequence folder with its own --scale")
-    # one camera's sequences guess a little apart in pixels: their pooled frames decide
-    return _guessed_scale(frames) if len(set(guesses.values())) > 1 else next(iter(guesses.values()), 1.0)
-
-
-#: People-frames with a neighbour needed before a spacing that no power of ten makes plausible
-#: is read as a unit of its own (pixels): a scene of a few people standing far apart is more
-#: likely a scene in metres of people far apart.
-MIN_SPACING_EVIDENCE = 20
-
-
-def _guessed_scale(frames: list[Any]) -> float:
-    """The units per metre a recording's spacing suggests: 1 when it is plausible in metres,
-    else ``frames.guessed_scale`` (a power of ten that makes it plausible, or, with enough
-    people to read it from, the scale that puts it at a conversation's spacing)."""
-    from mgpi_agent.groups.frames import guessed_scale, implausible_spacing, suggested_scale
-
-    spacing = implausible_spacing(frames)
-    if spacing is None:
-        return 1.0
-    evidence = sum(len(f.positions) for f in frames if len(f.positions) >= 2)
-    return guessed_scale(spacing) if evidence >= MIN_SPACING_EVIDENCE else suggested_scale(spacing)
 
 
 def _choose_eps(args: argparse.Namespace, gate: Any, real: dict[str, list[Any]],
@@ -610,10 +571,8 @@ def run_score(args: argparse.Namespace) -> int:
 
 
 def run_convert(args: argparse.Namespace) -> int:
-    from mgpi_agent.groups.frames import mat_to_csv, read_mat_folder
+    from mgpi_agent.groups.frames import mat_to_csv
 
-    # one CSV holds one unit: sequences in different units would be read at one scale later
-    _one_units_guess(read_mat_folder(args.mat_folder, 1.0, args.orientation)[0], args.mat_folder)
     people, groups = mat_to_csv(args.mat_folder, args.out, args.orientation)
     print(f"wrote {people} and {groups}")
     return 0

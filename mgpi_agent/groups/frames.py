@@ -104,6 +104,45 @@ def units_warning(frames: Sequence[Frame], scale: float, where: str) -> str | No
             f"({_scale_hint(spacing, scale)})")
 
 
+#: Sequences of one folder whose guessed scales differ by more than this factor look like
+#: different units (100 against 1 000: centimetres and millimetres) and are refused; within it
+#: (one camera's pixels, guessed a little apart) the pooled frames' guess reads them all.
+SAME_UNITS_RATIO = 2.0
+
+
+def one_units_guess(frames: Sequence[Frame], where: str) -> float:
+    """The units per metre ``frames`` suggest (:func:`guessed_units`), refusing sequences
+    whose own guesses look like different units (one scale must read them all)."""
+    sequences: dict[str, list[Frame]] = {}
+    for frame in frames:
+        sequences.setdefault(frame.sequence, []).append(frame)
+    guesses = {name: guessed_units(part) for name, part in sequences.items()}
+    if max(guesses.values(), default=1.0) > SAME_UNITS_RATIO * min(guesses.values(), default=1.0):
+        listed = ", ".join(f"{Path(name).name or name!r}: {value:g}" for name, value in guesses.items())
+        raise ValueError(f"{where}: its sequences look like different units (units per metre guessed from "
+                         f"how far people stand apart: {listed}); convert them to one unit, or score each "
+                         "sequence folder with its own --scale")
+    # one camera's sequences guess a little apart in pixels: their pooled frames decide
+    return guessed_units(frames) if len(set(guesses.values())) > 1 else next(iter(guesses.values()), 1.0)
+
+
+#: People-frames with a neighbour needed before a spacing that no power of ten makes plausible
+#: is read as a unit of its own (pixels): a scene of a few people standing far apart is more
+#: likely a scene in metres of people far apart.
+MIN_SPACING_EVIDENCE = 20
+
+
+def guessed_units(frames: Sequence[Frame]) -> float:
+    """The units per metre a recording's spacing suggests: 1 when it is plausible in metres,
+    else :func:`guessed_scale` (a power of ten that makes it plausible, or, with enough
+    people to read it from, the scale that puts it at a conversation's spacing)."""
+    spacing = implausible_spacing(frames)
+    if spacing is None:
+        return 1.0
+    evidence = sum(len(f.positions) for f in frames if len(f.positions) >= 2)
+    return guessed_scale(spacing) if evidence >= MIN_SPACING_EVIDENCE else suggested_scale(spacing)
+
+
 #: Frames whose people stand this many times farther apart than in other frames of the same
 #: recording (the :data:`MIXED_UNITS_QUANTILES` of the frames' median spacings) are in other units.
 MIXED_UNITS_RATIO = 20.0
@@ -467,6 +506,7 @@ def mat_to_csv(
     two paths.
     """
     frames, _ = read_mat_folder(path, 1.0, orientation)
+    one_units_guess(frames, str(path))  # one CSV holds one unit: sequences in different units are refused
     body = _body_frames(path) if orientation is None else None  # 5-column rows: keep both orientations
     people, groups = io.StringIO(), io.StringIO()
     people_writer, groups_writer = csv.writer(people), csv.writer(groups)

@@ -224,4 +224,3 @@ def detect_groups_over_time(
                 else np.zeros((f.positions.shape[0],) * 2) for f in frames]
     return [cluster(d, eps, method=method, positions=f.positions, orientations=f.orientations)
             for d, f in zip(steadied_distances(frames, matrices, window), frames)]
-
