@@ -487,6 +487,7 @@ def test_a_folder_in_other_units_is_told_its_scale_and_auto_reads_it(tmp_path: P
         warnings.simplefilter("error")  # read right: nothing to say
         auto = DatasetLayouts(pixels, scale="auto")
         assert DatasetLayouts(folder, scale=100).scale == 100.0
+        assert DatasetLayouts(folder, check_units=False).scale == 1.0  # a reader that chooses the units itself
     assert auto.scale == spacing_scale(auto.raw_spacing) and 0.3 < auto.raw_spacing / auto.scale < 1.5
     for bad in ("metres", -1.0, 0, float("nan"), True):
         with pytest.raises(ValueError, match="units per metre \\(a positive number\\) or 'auto'"):

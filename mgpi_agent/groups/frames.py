@@ -28,7 +28,6 @@ import csv
 import io
 import os
 import re
-import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -234,9 +233,8 @@ def read_mat_folder(
     """Frames of a ``.mat`` folder and a note on frames that are no layouts (or ``""``)."""
     from social_party_env.layouts import DatasetLayouts
 
-    with warnings.catch_warnings():  # the commands read the units themselves, and say what they read
-        warnings.filterwarnings("ignore", message=".*from their nearest neighbour at scale=", category=UserWarning)
-        source = DatasetLayouts(Path(path), scale=check_scale(scale), orientation=orientation)
+    # the commands choose the units themselves (one_units_guess), and say what they chose
+    source = DatasetLayouts(Path(path), scale=check_scale(scale), orientation=orientation, check_units=False)
     return _frames_of_source(source, source.scale), source.describe_skipped()
 
 
@@ -530,12 +528,12 @@ def mat_to_csv(
 
 def _body_frames(path: str | os.PathLike[str]) -> list[Frame] | None:
     """The frames read with their body orientations, or ``None`` for 4-column rows (one orientation)."""
+    from social_party_env.layouts.datasets import OneOrientationError
+
     try:
         return read_mat_folder(path, 1.0, "body")[0]
-    except ValueError as error:
-        if "hold one orientation" in str(error) or "orientation 'body' asked for" in str(error):
-            return None
-        raise
+    except OneOrientationError:
+        return None
 
 
 def _people_rows(frame: Frame, body: Frame | None) -> list[list[Any]]:

@@ -80,6 +80,7 @@ __all__ = [
     "DATASET_SEQUENCES",
     "EXPECTED_FRAMES",
     "AnnotatedFrame",
+    "OneOrientationError",
     "ConcatLayouts",
     "DatasetLayouts",
     "read_sequence",
@@ -274,7 +275,7 @@ def _feature_rows(
     if np.unique(ids).size != ids.size:
         raise ValueError(f"{where}: repeated person ids {ids.tolist()}")
     if rows.shape[1] == 4 and orientation == "body":
-        raise ValueError(f"{where}: orientation 'body' asked for, but the rows [id, x, y, orientation] hold one "
+        raise OneOrientationError(f"{where}: orientation 'body' asked for, but the rows [id, x, y, orientation] hold one "
                          "orientation (5-column rows [id, x, y, head, body] hold both): leave --orientation out")
     column = 3 if rows.shape[1] == 4 else ORIENTATION_COLUMNS[orientation or "head"]
     raw = rows[:, [1, 2, column]]
@@ -362,6 +363,10 @@ def read_sequence(
     return tuple(frames)
 
 
+class OneOrientationError(ValueError):
+    """A body orientation asked of rows ``[id, x, y, orientation]``, which hold one orientation."""
+
+
 AUTO_SCALE = "auto"
 """``DatasetLayouts(path, scale="auto")``: units per metre read from how far people stand
 apart (:func:`~social_party_env.layouts.units.spacing_scale`)."""
@@ -396,10 +401,13 @@ class DatasetLayouts:
         dataset: a name in :data:`DATASET_NAMES`, or a folder (``str``/``os.PathLike``).
         data_dir: folder of the public data sets (only for a name).
         scale: data units per metre; defaults to :data:`DATASET_SCALES` for a name and
-            1.0 for a folder.
+            1.0 for a folder; ``"auto"`` reads it from how far people stand apart.
         name: the source name; defaults to the data set name or the folder's name.
         orientation: ``"head"`` (default) or ``"body"``: which orientation of 5-column
-            features rows ``[id, x, y, head, body]`` is read (4-column rows have one).
+            features rows ``[id, x, y, head, body]`` is read (4-column rows have one:
+            ``"body"`` of them raises :class:`OneOrientationError`).
+        check_units: warn when the people's spacing at ``scale`` is implausible in metres
+            (off for readers that choose the units themselves, as ``mgpi groups`` does).
 
     Frames with fewer than two people tracked are no layouts: :attr:`frames` and the
     layouts skip them, :attr:`all_frames` keeps every annotated frame for scoring and
@@ -414,6 +422,7 @@ class DatasetLayouts:
         scale: float | None = None,
         name: str | None = None,
         orientation: str | None = None,
+        check_units: bool = True,
     ) -> None:
         if isinstance(dataset, str) and dataset in DATASET_NAMES:
             root = resolve_data_dir(data_dir)
@@ -464,12 +473,13 @@ class DatasetLayouts:
         self.raw_spacing: float | None = units.typical_spacing(fr.raw[:, :2] for fr in self.all_frames)
         """How far conversation partners stand apart, in the files' units
         (:func:`~social_party_env.layouts.units.typical_spacing`; ``None`` with no two people)."""
-        self.scale: float = self._resolve_scale(default_scale if scale is None else scale)
+        self.scale: float = self._resolve_scale(default_scale if scale is None else scale, check_units)
         """Data units per metre: ``metres = raw / scale``."""
 
-    def _resolve_scale(self, scale: float | str) -> float:
-        """``scale`` as a number (``"auto"``: read from the spacing), warning when the spacing it
-        gives is implausible for people in metres (a folder read in the wrong units)."""
+    def _resolve_scale(self, scale: float | str, check_units: bool) -> float:
+        """``scale`` as a number (``"auto"``: read from the spacing), warning (``check_units``)
+        when the spacing it gives is implausible for people in metres (a folder read in the
+        wrong units)."""
         if scale == AUTO_SCALE:
             if not self.raw_spacing:
                 raise ValueError(f"{self.name}: scale='auto' reads the units from how far people stand apart, but "
@@ -477,7 +487,7 @@ class DatasetLayouts:
             return units.spacing_scale(self.raw_spacing)
         scale = float(scale)
         low, high = units.PLAUSIBLE_SPACING_M
-        if self.raw_spacing is not None and self.raw_spacing > 0 and not low <= self.raw_spacing / scale <= high:
+        if check_units and self.raw_spacing and not low <= self.raw_spacing / scale <= high:
             warnings.warn(f"{self.name}: people stand about {self.raw_spacing / scale:.3g} m from their nearest "
                           f"neighbour at scale={scale:g} (plausible: {low} to {high} m); {self.units_hint()}",
                           UserWarning, stacklevel=3)
