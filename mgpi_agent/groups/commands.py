@@ -470,20 +470,23 @@ def _units_per_metre(args: argparse.Namespace, real: dict[str, list[Any]]) -> di
     return {name: DATASET_SCALES[name] for name in real}
 
 
-def _settings_used(gate: Any, real: dict[str, list[Any]], units_per_metre: dict[str, float]) -> dict[str, Any]:
-    """``{sequence: {stride, mdl, units_per_metre}}`` of ``--gate gcff:settings``, for ``--json``."""
-    used = {}
+def _sequence_gcffs(gate: Any, real: dict[str, list[Any]],
+                    units_per_metre: dict[str, float]) -> dict[str, Any]:
+    """``--gate gcff:settings``: each scored sequence's GCFF, read from its settings file once."""
+    gcffs = {}
     for name, frames in real.items():
         for sequence in dict.fromkeys(f.sequence for f in frames):
-            gcff = gate.for_sequence(sequence, units_per_metre[name])
-            used[sequence] = {"stride": gcff.stride, "mdl": gcff.mdl, "units_per_metre": gcff.units_per_metre}
-    return used
+            if not sequence:
+                raise ValueError(f"{name}: --gate gcff:settings needs .mat sequence folders (their "
+                                 "settings_gc.mat); a CSV folder has none: give gcff:STRIDE,MDL")
+            gcffs[sequence] = gate.for_sequence(sequence, units_per_metre[name])
+    return gcffs
 
 
-def _settings_matrices(gate: Any, real: dict[str, list[Any]], window: int,
-                       units_per_metre: dict[str, float]) -> tuple[dict[str, list[Any]], float]:
-    """:func:`evaluation.recording_matrices` of GCFF run on each sequence with its own settings
-    file (sequences are steadied apart anyway: frames of two sequences are never neighbours)."""
+def _settings_matrices(gcffs: dict[str, Any], real: dict[str, list[Any]],
+                       window: int) -> tuple[dict[str, list[Any]], float]:
+    """:func:`evaluation.recording_matrices` with each sequence's own GCFF (sequences are
+    steadied apart anyway: frames of two sequences are never neighbours)."""
     import time
 
     from mgpi_agent.groups import evaluation as ev
@@ -491,18 +494,13 @@ def _settings_matrices(gate: Any, real: dict[str, list[Any]], window: int,
     started = time.perf_counter()
     matrices: dict[str, list[Any]] = {}
     for name, frames in real.items():
-        rows: dict[str, list[int]] = {}
-        for k, frame in enumerate(frames):
-            rows.setdefault(frame.sequence, []).append(k)
         out: list[Any] = [None] * len(frames)
-        for sequence, ks in rows.items():
-            if not sequence:
-                raise ValueError(f"{name}: --gate gcff:settings needs .mat sequence folders (their "
-                                 "settings_gc.mat); a CSV folder has none: give gcff:STRIDE,MDL")
-            gcff = gate.for_sequence(sequence, units_per_metre[name])
-            part, _ = ev.recording_matrices(gcff.distance_matrix, {sequence: [frames[k] for k in ks]}, window)
-            for k, matrix in zip(ks, part[sequence], strict=True):
-                out[k] = matrix
+        for sequence, gcff in gcffs.items():
+            ks = [k for k, frame in enumerate(frames) if frame.sequence == sequence]
+            if ks:
+                part, _ = ev.recording_matrices(gcff.distance_matrix, {sequence: [frames[k] for k in ks]}, window)
+                for k, matrix in zip(ks, part[sequence], strict=True):
+                    out[k] = matrix
         matrices[name] = out
     return matrices, (time.perf_counter() - started) / max(1, sum(len(f) for f in real.values()))
 
@@ -544,14 +542,15 @@ def run_score(args: argparse.Namespace) -> int:
     info["adaptive"] = options
     fn = ev.pose_distances if gate is None else ev.gate_distances(gate, args.method)
     if isinstance(gate, SettingsFileGCFF):
-        matrices, seconds = _settings_matrices(gate, real, args.temporal_window, _units_per_metre(args, real))
-        info["gcff_settings"] = _settings_used(gate, real, _units_per_metre(args, real))
+        gcffs = _sequence_gcffs(gate, real, _units_per_metre(args, real))
+        matrices, seconds = _settings_matrices(gcffs, real, args.temporal_window)
+        info["gcff_settings"] = {sequence: {"stride": g.stride, "mdl": g.mdl, "units_per_metre": g.units_per_metre}
+                                 for sequence, g in gcffs.items()}
     else:
         matrices, seconds = ev.recording_matrices(fn, real, args.temporal_window)
     info["temporal_window"] = args.temporal_window
     eps, choice = _choose_eps(args, gate, real, info, matrices)
-    if options and "lower" in options and options["lower"] >= min(np.ravel(list(eps.values()) if isinstance(eps, dict)
-                                                                            else [eps])):
+    if options and options.get("lower", 0.0) >= min(eps.values() if isinstance(eps, dict) else [eps]):
         raise ValueError(f"--lower {options['lower']:g} is at or above the cut's threshold ({eps}): the adaptive cut "
                          "chooses among the cuts between the two; give a lower one")
     result = ev.score_real(fn, real, eps, matrices=matrices, method=args.method, options=options)
