@@ -48,6 +48,11 @@ def add_simulate(subparsers: argparse._SubParsersAction) -> None:
                         help="named config: paper (needs SOCIAL_PARTY_DATA), small, procedural")
     parser.add_argument("--out", required=True, help="output folder of the demonstrations")
     add_options(parser, DemoConfig, PRESETS["small"], exclude=("layouts",))
+    parser.add_argument("--layouts", nargs="+", metavar="SOURCE[:K]", type=_layout_request, default=None,
+                        help="layout sources instead of the preset's: a name (procedural, procedural-wide, "
+                        "synthetic, coffee_break, cocktail_party) or a folder of features.mat + groundtruth.mat, "
+                        "in metres or as FOLDER@UNITS_PER_METRE (FOLDER@100: centimetres; FOLDER@auto: read "
+                        "from how far people stand apart); :K takes K layouts evenly spaced (default: all)")
     parser.add_argument("--layouts-per-source", type=int, default=None,
                         help="take this many layouts (evenly spaced) from each of the preset's layout "
                         "sources instead of the preset's counts (a reduced 'paper' set)")
@@ -55,6 +60,16 @@ def add_simulate(subparsers: argparse._SubParsersAction) -> None:
     add_launch_options(parser)  # episodes spread over the launcher
     add_json_option(parser)
     parser.set_defaults(func=run_simulate)
+
+
+def _layout_request(text: str) -> tuple[str, int | None]:
+    """``SOURCE[:K]`` as ``(SOURCE, K)`` (``K`` unset: every layout of the source)."""
+    source, sep, count = text.rpartition(":")
+    if not sep or not count.isdigit():  # no count (a colon may be part of a path)
+        return text, None
+    if int(count) < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: ask for at least 1 layout, not {count}")
+    return source, int(count)
 
 
 def run_simulate(args: argparse.Namespace) -> int:
@@ -65,6 +80,8 @@ def run_simulate(args: argparse.Namespace) -> int:
     from mgpi_agent.launch import launch_config
 
     config = from_args(args, PRESETS[args.preset])
+    if args.layouts is not None:
+        config = dataclasses.replace(config, layouts=tuple(args.layouts))
     if args.layouts_per_source is not None:
         config = dataclasses.replace(
             config, layouts=tuple((source, args.layouts_per_source) for source, _ in config.layouts))

@@ -96,6 +96,12 @@ class TrainConfig:
     (class weights are not); it spends the training on the rare hand-overs (measured in
     docs/closed_loop.md: no help at the main job's budget)."""
 
+    weight_average: float = 0.0
+    """Decay of an exponential moving average of the weights, updated after every optimizer
+    step: the run tests, saves and returns the average instead of the last step's weights
+    (0: no average). It steadies where a run at a constant step size ends (each DAgger
+    round); 0.99 averages over about the last 100 steps."""
+
     split_seed: int = 0
     """Seed of the two-fold split by layout (used with a fold)."""
 
@@ -135,6 +141,8 @@ class TrainConfig:
             raise ValueError(f"unknown lr_schedule {self.lr_schedule!r}: expected one of {list(LR_SCHEDULES)}")
         if not self.decision_weight >= 0:
             raise ValueError(f"TrainConfig.decision_weight must be >= 0, got {self.decision_weight!r}")
+        if not 0.0 <= self.weight_average < 1.0:
+            raise ValueError(f"TrainConfig.weight_average must be in [0, 1), got {self.weight_average!r}")
         if not self.learning_rate > 0:
             raise ValueError(f"TrainConfig.learning_rate must be > 0, got {self.learning_rate}")
         if self.samples_per_epoch is not None and self.samples_per_epoch < 1:

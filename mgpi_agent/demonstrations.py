@@ -75,10 +75,11 @@ class DemoConfig:
     """What to simulate. Every field but ``data_dir`` is part of the manifest."""
 
     layouts: tuple[tuple[str, int | None], ...] = (("procedural", 8),)
-    """``(layout source, number of layouts)`` pairs. A source is a name of
-    :func:`social_party_env.layouts.make_layout_source` (``procedural``, ``synthetic``,
-    ``coffee_break``, ``cocktail_party``); ``k`` layouts are taken evenly spaced over
-    the source's indices (``None``: all of them)."""
+    """``(layout source, number of layouts)`` pairs. A source is a string of
+    :func:`social_party_env.layouts.make_layout_source`: a name (``procedural``,
+    ``synthetic``, ``coffee_break``, ``cocktail_party``, ...) or a folder of ``.mat`` files,
+    in metres or as ``"FOLDER@UNITS_PER_METRE"`` (``@100``: centimetres; ``@auto``); ``k``
+    layouts are taken evenly spaced over the source's indices (``None``: all of them)."""
 
     scenarios: tuple[str, ...] = ("static", "dynamic")
     """Scenarios to simulate; every layout is run once in each."""

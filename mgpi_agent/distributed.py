@@ -103,6 +103,7 @@ def train_epoch(
     batch_size: int,
     objective: Callable[[nn.Module, Batch], tuple[torch.Tensor, torch.Tensor, float]],
     before_step: Callable[[int], None] | None = None,
+    after_step: Callable[[], None] | None = None,
 ) -> tuple[float, int, int, list[torch.Tensor], list[torch.Tensor]]:
     """One epoch of this process's share of every global batch of ``order``.
 
@@ -110,7 +111,8 @@ def train_epoch(
     step minimises the sum over all processes divided by the sum of their normalisers (the
     number of samples, or of their class weights), as one process would.
 
-    ``before_step(i)``, if given, runs before the epoch's i-th optimizer step.
+    ``before_step(i)``, if given, runs before the epoch's i-th optimizer step, and
+    ``after_step()`` after every step (the weights' moving average).
 
     Returns the epoch's totals over ALL processes, as the single-process loop of
     :func:`mgpi_agent.train.train` sums them: ``(sum of per-sample losses, correct,
@@ -135,6 +137,8 @@ def train_epoch(
         if before_step is not None:  # the step size schedule, by the epoch's step index
             before_step(index)
         optimizer.step()
+        if after_step is not None:
+            after_step()
         if weight:
             # as one process logs it: the step's mean objective times the step's samples
             total_loss += float(summed.detach()) * global_count / global_norm

@@ -30,7 +30,7 @@ from mgpi_agent.errors import OtherRunError
 from mgpi_agent.models import ModelConfig, load_checkpoint
 from social_party_env.core.observation import ObservationLayout
 
-__all__ = ["Run", "RunSpec", "check_resume", "demo_fingerprint", "load_run", "run_identity"]
+__all__ = ["Run", "RunSpec", "check_resume", "demo_fingerprint", "identity_differences", "load_run", "run_identity"]
 
 
 @dataclass(frozen=True)
@@ -112,15 +112,20 @@ _OPTION_FLAGS = {"n_neighbours": "J, --neighbours", "history": "H, --history", "
                  "demonstrations": "--demos", "demo_episodes": "--demos", "rules": "the expert's rule set"}
 
 
+def identity_differences(saved: dict[str, Any], current: dict[str, Any]) -> list[str]:
+    """The options in which two run identities differ; an option newer than the saved run is
+    missing from its identity, and it ran at the option's default."""
+    defaults = TrainConfig().to_dict()
+    return sorted(k for k in set(saved) | set(current)
+                  if saved.get(k, defaults.get(k)) != current.get(k, defaults.get(k)))
+
+
 def check_resume(path: Path, saved: dict[str, Any] | None, current: dict[str, Any]) -> None:
     """:class:`~mgpi_agent.errors.OtherRunError` naming each option that differs between the saved run and this one."""
     if saved is None:
         raise OtherRunError(f"{path} was written by an older version that did not record the run's "
                          "identity: use another --out (or delete it) to train again")
-    # an option newer than the saved run is missing from its identity: it ran at the default
-    defaults = TrainConfig().to_dict()
-    changed = sorted(k for k in set(saved) | set(current)
-                     if saved.get(k, defaults.get(k)) != current.get(k, defaults.get(k)))
+    changed = identity_differences(saved, current)
     if changed:
         detail = "; ".join(f"{k} ({_OPTION_FLAGS.get(k, '--' + k.replace('_', '-'))}): "
                            f"{saved.get(k)!r} there, {current.get(k)!r} now" for k in changed)

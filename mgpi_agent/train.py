@@ -32,6 +32,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
+from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from tqdm.auto import tqdm
 
 from mgpi_agent import augment, distributed
@@ -41,7 +42,13 @@ from mgpi_agent.demonstrations import DemoSet, load_demonstrations
 from mgpi_agent.errors import OtherRunError
 from mgpi_agent.metrics import classification_metrics, evaluate
 from mgpi_agent.models import ModelConfig, build_model, load_checkpoint, save_checkpoint
-from mgpi_agent.run import RunSpec, check_resume, checkpoint_fingerprint, run_identity
+from mgpi_agent.run import (
+    RunSpec,
+    check_resume,
+    checkpoint_fingerprint,
+    identity_differences,
+    run_identity,
+)
 from social_party_env._io import write_json, write_text
 from social_party_env.core.observation import ObservationLayout
 
@@ -52,6 +59,8 @@ __all__ = ["CHECKPOINT_NAME", "LOG_NAME", "RESULT_NAME", "TrainConfig", "TrainRe
 CHECKPOINT_NAME = "checkpoint.pt"
 LOG_NAME = "log.jsonl"
 RESULT_NAME = "result.json"
+#: Epoch-log fields of wall time: in ``log.jsonl`` and ``result.json``, not in the checkpoint.
+TIMING_FIELDS = ("seconds", "samples_per_s")
 
 
 @dataclass
@@ -86,6 +95,17 @@ class _State:
     class_weights: torch.Tensor | None = None
     trained: nn.Module | None = None
     """What the optimizer steps through: the model, or its DistributedDataParallel wrapper."""
+    averaged: AveragedModel | None = None
+    """The moving average of the weights (``TrainConfig.weight_average``), or ``None``."""
+
+    @property
+    def result_model(self) -> nn.Module:
+        """What the run tests, saves and returns: the averaged weights, or the last step's."""
+        return self.model if self.averaged is None else self.averaged.module
+
+    def after_step(self) -> None:
+        if self.averaged is not None:
+            self.averaged.update_parameters(self.model)
 
 
 def seeded_model(config: ModelConfig, seed: int) -> nn.Module:
@@ -150,10 +170,26 @@ def _resume(path: Path, config: TrainConfig, identity: dict[str, Any], state: _S
     check_resume(path, extra.get("identity"), identity)
     done = int(extra["epoch"])
     _check_epochs(path, done, config)
-    state.model.load_state_dict(saved_model.state_dict())
+    state.model.load_state_dict(extra.get("trained_weights", saved_model.state_dict()))
+    if state.averaged is not None:  # the checkpoint's model is the average; its step count in extra
+        state.averaged.module.load_state_dict(saved_model.state_dict())
+        state.averaged.n_averaged.fill_(int(extra["averaged_steps"]))
     state.optimizer.load_state_dict(extra["optimizer"])
     state.generator.set_state(extra["generator_state"])
-    return done, [dict(row) for row in extra["epoch_log"]]
+    return done, _with_timings([dict(row) for row in extra["epoch_log"]], path.parent / LOG_NAME)
+
+
+def _with_timings(rows: list[dict[str, Any]], log: Path) -> list[dict[str, Any]]:
+    """The checkpoint's epoch rows with their wall times from ``log`` (``log.jsonl``), where
+    its lines are those epochs; rows without a matching line keep no timing."""
+    try:
+        logged = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
+    except (OSError, ValueError):
+        logged = []
+    for row, line in zip(rows, logged):
+        if isinstance(line, dict) and line.get("epoch") == row.get("epoch") and line.get("loss") == row.get("loss"):
+            row.update({k: line[k] for k in TIMING_FIELDS if k in line})
+    return rows
 
 
 def _check_epochs(path: Path, done: int, config: TrainConfig) -> None:
@@ -300,7 +336,8 @@ def _train_epoch(state: _State, dataset: WindowDataset, config: TrainConfig, epo
     if distributed.is_active():  # this process's share of every global batch, totals over all
         total_loss, correct, seen, all_probs, all_targets = distributed.train_epoch(
             state.trained, state.optimizer, dataset, order, config.batch_size,
-            lambda model, batch: _summed_objective(model, batch, config, state.class_weights), schedule)
+            lambda model, batch: _summed_objective(model, batch, config, state.class_weights), schedule,
+            state.after_step)
         batches = iter(())
     else:
         batches = dataset.window_batches(config.batch_size, windows=order)
@@ -311,6 +348,7 @@ def _train_epoch(state: _State, dataset: WindowDataset, config: TrainConfig, epo
         loss.backward()
         schedule(step)
         state.optimizer.step()
+        state.after_step()
         size = target.numel()
         total_loss += float(loss.detach()) * size
         correct += int((logits.detach().argmax(dim=-1) == target).sum())
@@ -330,10 +368,16 @@ def _train_epoch(state: _State, dataset: WindowDataset, config: TrainConfig, epo
 def _save(out: Path, config: TrainConfig, state: _State, identity: dict[str, Any], epoch_log: list) -> None:
     spec = RunSpec(ObservationLayout(config.n_neighbours, config.history, state.model_config.n_actions),
                    config.scenario, identity["rules"])
-    extra = {"spec": spec.to_dict(), "identity": identity, "train_config": config.to_dict(),
+    # the same run saves the same bytes: no wall times (log.jsonl has them), no folder path
+    extra = {"spec": spec.to_dict(), "identity": identity,
+             "train_config": dataclasses.replace(config, out_dir=None).to_dict(),
              "optimizer": state.optimizer.state_dict(), "epoch": len(epoch_log),
-             "generator_state": state.generator.get_state(), "epoch_log": epoch_log}
-    save_checkpoint(out / CHECKPOINT_NAME, state.model, state.model_config, extra)
+             "generator_state": state.generator.get_state(),
+             "epoch_log": [{k: v for k, v in row.items() if k not in TIMING_FIELDS} for row in epoch_log]}
+    if state.averaged is not None:  # the saved model is the average; resuming needs the trained weights too
+        extra["trained_weights"] = dict(state.model.state_dict())
+        extra["averaged_steps"] = int(state.averaged.n_averaged)
+    save_checkpoint(out / CHECKPOINT_NAME, state.result_model, state.model_config, extra)
     write_text(out / LOG_NAME, "".join(_json_line(row) for row in epoch_log))
 
 
@@ -404,6 +448,8 @@ def train(
         state.class_weights = torch.from_numpy(weights).to(device)
     if warm_start is not None:
         _load_weights(Path(warm_start), state)
+    if config.weight_average > 0:  # starts at the (warm-started) initial weights
+        state.averaged = AveragedModel(state.model, multi_avg_fn=get_ema_multi_avg_fn(config.weight_average))
     out = _run_folder(config)
     start_epoch, epoch_log = 0, []
     if (saved := saved_checkpoint(out)) is not None:
@@ -423,9 +469,9 @@ def train(
             on_epoch_end(epoch_log[-1])
     test_metrics = None
     if test_set is not None:
-        test_metrics = evaluate(state.model, test_set, config.n_neighbours, config.history,
+        test_metrics = evaluate(state.result_model, test_set, config.n_neighbours, config.history,
                                 batch_size=config.batch_size, device=device, progress=config.progress)
-    result = TrainResult(state.model, state.model_config, config, epoch_log, identity, test_metrics,
+    result = TrainResult(state.result_model, state.model_config, config, epoch_log, identity, test_metrics,
                          str(out / CHECKPOINT_NAME) if out is not None else None, start_epoch)
     if out is not None:
         if distributed.is_main():
@@ -453,7 +499,9 @@ def finished_result(config: TrainConfig, demos: DemoSet, fold: int | None) -> di
         saved = json.loads(path.read_text())
     except json.JSONDecodeError:
         return None
-    same = saved.get("identity") == run_identity(config, demos.select(scenario=config.scenario), fold)
+    identity = saved.get("identity")
+    same = isinstance(identity, dict) and not identity_differences(
+        identity, run_identity(config, demos.select(scenario=config.scenario), fold))
     if same and len(saved.get("epoch_log", [])) == config.epochs and saved.get("test_metrics") is not None:
         return saved
     return None

@@ -501,3 +501,42 @@ def test_a_folder_in_other_units_is_told_its_scale_and_auto_reads_it(tmp_path: P
         rollout("expert", {"layouts": str(big), "max_cycles": 5}, episodes=1)
     with pytest.warns(UserWarning), pytest.raises(ValueError, match="spans .* m"):
         simulate(DemoConfig(layouts=((str(big), 1),), steps=5, scenarios=("static",)), tmp_path / "demos")
+
+
+def test_a_folder_source_string_carries_its_scale_to_the_env_the_cli_and_the_demonstrations(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``"FOLDER@100"`` reads a folder in centimetres as ``DatasetLayouts(FOLDER, scale=100)``
+    wherever a layout source string goes: the env, ``mgpi simulate --layouts`` (whose
+    episodes record the string, so a replay reads the same layouts) and the refusals."""
+    from mgpi_agent.cli import main as cli_main
+    from mgpi_agent.demonstrations import load_demonstrations
+    from social_party_env import social_party_v0
+    from social_party_env.layouts import make_layout_source, split_folder_scale
+
+    folder = tmp_path / "cm"
+    write_scene(folder, [np.column_stack([f[:, 0], f[:, 1:3] * 100, f[:, 3]]) for f in SCENE], SCENE_GROUPS)
+    metres = DatasetLayouts(write_scene(tmp_path / "m", SCENE, SCENE_GROUPS))
+    source = make_layout_source(f"{folder}@100")
+    assert isinstance(source, DatasetLayouts) and source.scale == 100.0
+    np.testing.assert_allclose(source[0].positions, metres[0].positions)
+    assert make_layout_source(f"{folder}@auto").scale == pytest.approx(100.0, rel=0.6)
+    assert split_folder_scale("a@b/c") == ("a@b/c", None)  # an "@" inside the path
+    assert split_folder_scale(str(folder)) == (str(folder), None)
+    at_folder = tmp_path / "x@2"  # an existing folder whose own name ends in "@2" stays a folder
+    at_folder.mkdir()
+    assert split_folder_scale(str(at_folder)) == (str(at_folder), None)
+    for bad in ("cm", "0", "-3", "nan", "inf"):
+        with pytest.raises(ValueError, match="after '@' give the folder's units per metre"):
+            make_layout_source(f"{folder}@{bad}")
+    env = social_party_v0.parallel_env(layouts=f"{folder}@100")
+    env.reset(seed=0)
+    assert env.layout.positions.max() < 10
+    assert cli_main(["simulate", "--out", str(tmp_path / "demos"), "--layouts", f"{folder}@100:2", "procedural:1",
+                     "--scenarios", "static", "--steps", "20", "--no-progress"]) == 0
+    episodes = load_demonstrations(tmp_path / "demos").episodes
+    assert [(e.layout_source, e.layout_index) for e in episodes] == [(f"{folder}@100", 0), (f"{folder}@100", 1),
+                                                                     ("procedural", 0)]
+    capsys.readouterr()
+    with pytest.raises(SystemExit):
+        cli_main(["simulate", "--out", str(tmp_path / "bad"), "--layouts", f"{folder}:0"])
+    assert "ask for at least 1 layout" in capsys.readouterr().err

@@ -246,16 +246,35 @@ class Killed(Exception):
     pass
 
 
-@pytest.mark.parametrize("lr_schedule", ["constant", "cosine"])
+def assert_same_payload(a: object, b: object, where: str = "checkpoint") -> None:
+    """``a`` and ``b`` hold the same values (tensors bit for bit, with their dtypes)."""
+    assert type(a) is type(b), where
+    if isinstance(a, dict):
+        assert list(a) == list(b), where  # type: ignore[arg-type]
+        for key in a:
+            assert_same_payload(a[key], b[key], f"{where}[{key!r}]")  # type: ignore[index]
+    elif isinstance(a, (list, tuple)):
+        assert len(a) == len(b), where  # type: ignore[arg-type]
+        for i, (x, y) in enumerate(zip(a, b)):  # type: ignore[call-overload]
+            assert_same_payload(x, y, f"{where}[{i}]")
+    elif isinstance(a, torch.Tensor):
+        assert a.dtype == b.dtype and torch.equal(a, b), where  # type: ignore[union-attr]
+    else:
+        assert a == b, where
+
+
+@pytest.mark.parametrize(("lr_schedule", "weight_average"), [("constant", 0.0), ("cosine", 0.0), ("constant", 0.9)])
 def test_resume_after_interruption_ends_like_an_uninterrupted_run(tiny_demos: Path, tmp_path: Path,
-                                                                  lr_schedule: str) -> None:
-    whole = train(tiny_train_config(out_dir=str(tmp_path / "whole"), lr_schedule=lr_schedule), tiny_demos)
+                                                                  lr_schedule: str, weight_average: float) -> None:
+    whole = train(tiny_train_config(out_dir=str(tmp_path / "whole"), lr_schedule=lr_schedule,
+                                    weight_average=weight_average), tiny_demos)
 
     def kill_after_first_epoch(row: dict[str, float]) -> None:
         if row["epoch"] == 1:
             raise Killed
 
-    config = tiny_train_config(out_dir=str(tmp_path / "killed"), lr_schedule=lr_schedule)
+    config = tiny_train_config(out_dir=str(tmp_path / "killed"), lr_schedule=lr_schedule,
+                               weight_average=weight_average)
     with pytest.raises(Killed):
         train(config, tiny_demos, on_epoch_end=kill_after_first_epoch)
     assert len((tmp_path / "killed" / "log.jsonl").read_text().splitlines()) == 1
@@ -268,11 +287,49 @@ def test_resume_after_interruption_ends_like_an_uninterrupted_run(tiny_demos: Pa
     for row_a, row_b in zip(whole.epoch_log, resumed.epoch_log, strict=True):
         assert row_a["loss"] == row_b["loss"] and row_a["map"] == row_b["map"]
     assert len((tmp_path / "killed" / "log.jsonl").read_text().splitlines()) == 3
+    # the same run, in another folder and resumed, saves the same checkpoint: no wall times, no path
+    # (not the same file bytes: torch.save writes a random serialization id)
+    assert_same_payload(torch.load(tmp_path / "killed" / "checkpoint.pt", weights_only=True),
+                        torch.load(tmp_path / "whole" / "checkpoint.pt", weights_only=True))
+    assert all(row["seconds"] > 0 for row in resumed.epoch_log)  # the resumed epochs' times from log.jsonl
     # a finished run started again does nothing more
     assert train(config, tiny_demos).resumed_from_epoch == 3
     if lr_schedule == "cosine":  # its step size decayed over 3 epochs: a 4-epoch run is another run
         with pytest.raises(ValueError, match=r"epochs \(--epochs\): 3 there, 4 now"):
             train(dataclasses.replace(config, epochs=4), tiny_demos)
+
+
+def test_weight_average_returns_the_moving_average_of_the_steps_weights(tiny_demos: Path,
+                                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    """With ``weight_average=d`` the run returns ``w_0`` after one step and then ``d * avg +
+    (1 - d) * w_t``: replayed here from the same run's last-step weights, which a run without
+    the average trains bit for bit (the average never feeds back into the steps)."""
+    steps: list[dict[str, np.ndarray]] = []
+    config = tiny_train_config(epochs=1, weight_average=0.5)
+    plain = train(dataclasses.replace(config, weight_average=0.0), tiny_demos)
+    averaged = train(config, tiny_demos)
+    assert averaged.model is not plain.model
+    a, p = final_weights(averaged), final_weights(plain)
+    assert any(not np.array_equal(a[k], p[k]) for k in a)  # the average is not the last step
+    # the last-step weights of the averaged run are the plain run's: replay one more run and record
+    from mgpi_agent import train as train_module
+
+    original = train_module._State.after_step
+
+    def recording(state: train_module._State) -> None:
+        steps.append({k: v.detach().clone().numpy() for k, v in state.model.state_dict().items()})
+        original(state)
+
+    monkeypatch.setattr(train_module._State, "after_step", recording)
+    again = train(config, tiny_demos)
+    for name in p:
+        np.testing.assert_array_equal(steps[-1][name], p[name], err_msg=name)
+        expected = steps[0][name].astype(np.float64)
+        for w in steps[1:]:
+            expected = 0.5 * expected + 0.5 * w[name]
+        np.testing.assert_allclose(final_weights(again)[name], expected, rtol=1e-5, atol=1e-6, err_msg=name)
+    with pytest.raises(ValueError, match="weight_average must be in"):
+        TrainConfig(weight_average=1.0)
 
 
 def test_the_cosine_schedule_decays_the_step_size_to_zero_at_the_last_step() -> None:

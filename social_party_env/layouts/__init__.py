@@ -34,6 +34,7 @@ __all__ = [
     "ProceduralLayouts",
     "ProceduralParams",
     "make_layout_source",
+    "split_folder_scale",
 ]
 
 LAYOUT_NAMES: tuple[str, ...] = ("procedural", "procedural-wide", *DATASET_NAMES, "real")
@@ -47,6 +48,31 @@ def _looks_like_path(text: str) -> bool:
         or text.startswith(("~", "."))
         or os.path.isdir(text)
     )
+
+
+def split_folder_scale(source: str) -> tuple[str, float | str | None]:
+    """``"PATH@SCALE"`` as ``(PATH, SCALE)``: a folder source string may end in ``@`` and the
+    folder's units per metre (``@100`` for centimetres) or ``@auto`` (read from how far people
+    stand apart), so that one string -- a command-line argument, a manifest entry, an episode's
+    ``layout_source`` -- says both where the layouts are and how to read them. Without it,
+    ``(source, None)``: the folder is in metres.
+
+    Raises:
+        ValueError: a scale that is neither a positive number nor ``auto``.
+    """
+    path, sep, scale = source.rpartition("@")
+    if os.path.isdir(source) or not sep or not path or os.sep in scale or (os.altsep is not None and os.altsep in scale):
+        return source, None  # no "@", or an "@" inside the path itself
+    if scale == "auto":
+        return path, scale
+    try:
+        value = float(scale)
+    except ValueError:
+        value = float("nan")
+    if not (value > 0 and value != float("inf")):
+        raise ValueError(f"layout source {source!r}: after '@' give the folder's units per metre (a positive "
+                         f"number, e.g. {path}@100 for centimetres) or 'auto', not {scale!r}")
+    return path, value
 
 
 def make_layout_source(
@@ -69,7 +95,9 @@ def make_layout_source(
             :class:`DatasetLayouts`), ``"real"`` (the three pooled in that order, a
             :class:`ConcatLayouts` whose layouts keep their own ``source`` name), a folder
             path (``str`` with a path separator or an existing folder, or any
-            ``os.PathLike``) holding ``features.mat`` + ``groundtruth.mat`` in metres, a
+            ``os.PathLike``) holding ``features.mat`` + ``groundtruth.mat`` in metres, or,
+            as ``"PATH@SCALE"``, in SCALE units per metre (``@100``: centimetres; ``@auto``:
+            read from the spacing; :func:`split_folder_scale`), a
             sequence of :class:`Layout` (or one), or an object that already satisfies
             :class:`LayoutSource` (returned as is). ``None`` means ``"procedural"``.
         data_dir: folder of the public data sets; else ``$SOCIAL_PARTY_DATA``.
@@ -90,8 +118,9 @@ def make_layout_source(
             return DatasetLayouts(layouts, data_dir)
         if layouts == "real":
             return ConcatLayouts([DatasetLayouts(n, data_dir) for n in DATASET_NAMES], name="real")
-        if _looks_like_path(layouts):
-            return DatasetLayouts(layouts)
+        folder, scale = split_folder_scale(layouts)
+        if _looks_like_path(folder):
+            return DatasetLayouts(folder, scale=scale)
         raise ValueError(
             f"unknown layout source {layouts!r}: use one of {', '.join(map(repr, LAYOUT_NAMES))}, "
             "a folder path holding features.mat + groundtruth.mat, a sequence of Layout, "

@@ -496,12 +496,14 @@ class DatasetLayouts:
     def units_hint(self) -> str:
         """What scale this folder's spacing suggests, said as an instruction."""
         if not self.raw_spacing:
-            return "give DatasetLayouts(path, scale=units_per_metre), e.g. scale=100 for centimetres"
+            return ("give DatasetLayouts(path, scale=units_per_metre), e.g. scale=100 for centimetres (as a layout "
+                    "source string: 'FOLDER@100')")
         guess = units.guessed_scale(self.raw_spacing)
         unit = ("centimetres" if guess == 100 else "millimetres" if guess == 1000 else
                 "metres" if guess == 1 else f"{guess:g} units per metre")
         auto = "" if units.is_power_of_ten(guess) else " (scale='auto' reads it from the spacing: pixels?)"
-        return f"its spacing suggests {unit}: DatasetLayouts(path, scale={guess:g}){auto}"
+        return (f"its spacing suggests {unit}: DatasetLayouts(path, scale={guess:g}), or the layout source "
+                f"'FOLDER@{guess:g}'{auto}")
 
     def __repr__(self) -> str:
         return f"DatasetLayouts({self.name!r}, {len(self)} layouts, scale={self.scale:g})"
