@@ -48,7 +48,7 @@ def add_simulate(subparsers: argparse._SubParsersAction) -> None:
                         help="named config: paper (needs SOCIAL_PARTY_DATA), small, procedural")
     parser.add_argument("--out", required=True, help="output folder of the demonstrations")
     add_options(parser, DemoConfig, PRESETS["small"], exclude=("layouts",))
-    parser.add_argument("--layouts", nargs="+", metavar="SOURCE[:K]", type=_layout_request, default=None,
+    parser.add_argument("--layouts", nargs="+", metavar="SOURCE[:K]", type=_layout_request, dest="layout_requests",
                         help="layout sources instead of the preset's: a name (procedural, procedural-wide, "
                         "synthetic, coffee_break, cocktail_party) or a folder of features.mat + groundtruth.mat, "
                         "in metres or as FOLDER@UNITS_PER_METRE (FOLDER@100: centimetres; FOLDER@auto: read "
@@ -80,8 +80,8 @@ def run_simulate(args: argparse.Namespace) -> int:
     from mgpi_agent.launch import launch_config
 
     config = from_args(args, PRESETS[args.preset])
-    if args.layouts is not None:
-        config = dataclasses.replace(config, layouts=tuple(args.layouts))
+    if args.layout_requests is not None:
+        config = dataclasses.replace(config, layouts=tuple(args.layout_requests))
     if args.layouts_per_source is not None:
         config = dataclasses.replace(
             config, layouts=tuple((source, args.layouts_per_source) for source, _ in config.layouts))

@@ -33,6 +33,8 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
+from tqdm.auto import tqdm
+
 LAUNCHERS = ("local", "ray")
 RAY_EXTRA_HINT = 'pip install -e ".[ray]"'  # the extra that brings Ray
 
@@ -165,25 +167,46 @@ def run_tasks(
         raise ValueError("task keys must be unique")
     if not tasks:
         return {}
-    report = log or (lambda _message: None)
-    if launch.in_process:
-        done = {}
-        for task in tasks:
-            done[task.key] = execute(task.key, task.fn, task.args, launch.threads_per_task)
-            _report(report, done[task.key], len(done), len(tasks))
-    elif launch.launcher == "local":
-        done = _run_pool(tasks, launch, report)
-    else:
-        done = _run_ray(tasks, launch, report)
+    with _Reporter(log, len(tasks)) as report:
+        if launch.in_process:
+            done = {}
+            for task in tasks:
+                done[task.key] = execute(task.key, task.fn, task.args, launch.threads_per_task)
+                report.finished(done[task.key], len(done))
+        elif launch.launcher == "local":
+            done = _run_pool(tasks, launch, report)
+        else:
+            done = _run_ray(tasks, launch, report)
     return {key: done[key] for key in keys}
 
 
-def _report(log: Callable[[str], None], outcome: Outcome, finished: int, total: int) -> None:
-    status = "done" if outcome.ok else f"FAILED: {outcome.error.strip().splitlines()[-1]}"
-    log(f"[{finished}/{total}] {outcome.key}: {status} ({outcome.seconds:.1f} s)")
+class _Reporter:
+    """A grid's messages, and a progress bar over its tasks below them (on a terminal, when
+    there is a log); a line per finished task."""
+
+    def __init__(self, log: Callable[[str], None] | None, total: int) -> None:
+        self.log, self.total = log, total
+        self.bar = tqdm(total=total, unit="task", desc="tasks", leave=False, disable=None if log else True)
+
+    def __enter__(self) -> _Reporter:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.bar.close()
+
+    def __call__(self, message: str) -> None:
+        if self.log is not None:
+            with self.bar.external_write_mode():
+                self.log(message)
+
+    def finished(self, outcome: Outcome, count: int) -> None:
+        """Task ``outcome.key`` finished, the ``count``-th of the grid."""
+        status = "done" if outcome.ok else f"FAILED: {outcome.error.strip().splitlines()[-1]}"
+        self(f"[{count}/{self.total}] {outcome.key}: {status} ({outcome.seconds:.1f} s)")
+        self.bar.update(1)
 
 
-def _run_pool(tasks: Sequence[Task], launch: LaunchConfig, log: Callable[[str], None]) -> dict[str, Outcome]:
+def _run_pool(tasks: Sequence[Task], launch: LaunchConfig, log: _Reporter) -> dict[str, Outcome]:
     """The tasks on a pool of ``launch.workers`` processes. A worker that dies (killed, out of
     memory) breaks a :class:`ProcessPoolExecutor` and every task still pending in it, so the
     tasks it may have been running are run again one at a time, each in a pool of its own (a
@@ -199,12 +222,12 @@ def _run_pool(tasks: Sequence[Task], launch: LaunchConfig, log: Callable[[str], 
         for task in [t for t in todo if t.key in suspects]:
             if _pool_round([task], 1, launch, log, done, len(tasks)) is not None:
                 done[task.key] = Outcome(task.key, error="its worker process died (killed, or out of memory)")
-                _report(log, done[task.key], len(done), len(tasks))
+                log.finished(done[task.key], len(done))
         todo = [t for t in todo if t.key not in done]
     return done
 
 
-def _pool_round(todo: Sequence[Task], workers: int, launch: LaunchConfig, log: Callable[[str], None],
+def _pool_round(todo: Sequence[Task], workers: int, launch: LaunchConfig, log: _Reporter,
                 done: dict[str, Outcome], total: int) -> set[str] | None:
     """Run ``todo`` on a new pool, filling ``done``; ``None`` when every task finished, else
     (a worker died) the keys of the tasks that were running then. Ctrl-C, or any error of
@@ -227,7 +250,7 @@ def _pool_round(todo: Sequence[Task], workers: int, launch: LaunchConfig, log: C
                 except BrokenProcessPool:
                     # every pending future breaks at once: the ones running a moment ago are the suspects
                     return running - set(done) or _first_unfinished(todo, workers, done)
-                _report(log, done[key], len(done), total)
+                log.finished(done[key], len(done))
             running = {futures[f] for f in pending if f.running()}
         return None
     except BrokenProcessPool:  # a worker died while the tasks were being submitted
@@ -298,7 +321,7 @@ def _package_path() -> str:
     return here if not rest else os.pathsep.join([here, rest])
 
 
-def _run_ray(tasks: Sequence[Task], launch: LaunchConfig, log: Callable[[str], None]) -> dict[str, Outcome]:
+def _run_ray(tasks: Sequence[Task], launch: LaunchConfig, log: _Reporter) -> dict[str, Outcome]:
     ray = import_ray()
     started_here = not ray.is_initialized()
     if started_here:
@@ -323,7 +346,7 @@ def _run_ray(tasks: Sequence[Task], launch: LaunchConfig, log: Callable[[str], N
                 done[key] = ray.get(finished[0])
             except ray.exceptions.RayError as error:  # the worker or its node died
                 done[key] = Outcome(key, error=f"Ray task failed: {error}")
-            _report(log, done[key], len(done), len(tasks))
+            log.finished(done[key], len(done))
         return done
     finally:
         if started_here:
