@@ -72,7 +72,8 @@ def _documented_commands(text: str) -> list[list[str]]:
                 if not part.startswith("mgpi "):
                     continue
                 part = re.sub(r"\s#.*$", "", part)
-                part = re.sub(r"\$\{?([A-Z][A-Z0-9_]*)\}?", lambda m: values.get(m.group(1), m.group(0)), part)
+                part = re.sub(r"\$\{?([A-Z][A-Z0-9_]*)\}?", lambda m, known=values: known.get(m.group(1), m.group(0)),
+                              part)
                 if "..." in part or "[" in part or "$" in part:
                     continue
                 words = shlex.split(part)[1:]
