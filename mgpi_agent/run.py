@@ -102,6 +102,8 @@ def run_identity(config: TrainConfig, demo_set: DemoSet, fold: int | None) -> di
     """Everything that defines a run; two runs with the same identity train the same weights."""
     # more epochs extend a run, unless its step size decays over the epochs it was asked for
     resumable = [k for k in RESUMABLE_CHANGES if not (k == "epochs" and config.lr_schedule != "constant")]
+    if fold is None:  # no split: its seed changes nothing
+        resumable.append("split_seed")
     identity = {k: v for k, v in config.to_dict().items() if k not in resumable}
     identity.update(fold=fold, demonstrations=demo_fingerprint(demo_set), demo_episodes=len(demo_set),
                     rules=demo_set.rules)

@@ -551,3 +551,14 @@ def test_demonstrations_of_a_folder_of_layouts_are_files_of_the_demonstration_fo
     files = sorted(p.relative_to(out).as_posix() for p in out.rglob("*.npz"))
     assert len(files) == 2 and all("/" not in f and f.startswith("ep0000") and "_my-layouts-" in f for f in files)
     assert len(load_demonstrations(out)) == 2
+
+
+def test_the_split_seed_is_part_of_a_run_only_when_a_fold_uses_it(tiny_demos: Path, tmp_path: Path) -> None:
+    config = tiny_train_config(epochs=1, out_dir=str(tmp_path / "all"))
+    train(config, tiny_demos)  # every episode: no split
+    again = train(dataclasses.replace(config, split_seed=5, epochs=2), tiny_demos)
+    assert again.resumed_from_epoch == 1
+    folded = dataclasses.replace(config, out_dir=str(tmp_path / "fold"))
+    train(folded, tiny_demos, fold=0)
+    with pytest.raises(ValueError, match=r"split_seed \(--split-seed\): 0 there, 5 now"):
+        train(dataclasses.replace(folded, split_seed=5, epochs=2), tiny_demos, fold=0)
