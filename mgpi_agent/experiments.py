@@ -265,6 +265,24 @@ def _table_sections(config: TablesConfig, runs: dict, scenario: str, label: str,
     return sections
 
 
+def _appendix_side_by_side(config: TablesConfig, tables_of: dict, scenario: str, label: str,
+                           source: str | None) -> list[str]:
+    """The appendix's H values next to each other, as the paper prints them: a column per
+    (J, H), each cell ``mAP / cross-entropy``."""
+    columns = [(j, h) for j in config.n_neighbours for h in config.appendix_histories]
+    where = "" if source is None else f", {source} layouts"
+    lines = [f"| model | " + " | ".join(f"J={j}, H={h}" for j, h in columns) + " |",
+             "|" + "---|" * (len(columns) + 1)]
+    for arch in config.architectures:
+        cells = []
+        for j, h in columns:
+            rows = tables_of.get((scenario, "appendix", h, source), {}).get((arch, j, h), [])
+            cells.append(f"{_cell([r['map'] for r in rows])} / {_cell([r['cross_entropy'] for r in rows])}"
+                         if rows else "–")
+        lines.append(f"| {TABLE_NAMES.get(arch, arch)} | " + " | ".join(cells) + " |")
+    return [f"## {label}, side by side: {scenario} scenario{where} (mAP / cross-entropy)", "\n".join(lines)]
+
+
 def tables(
     demos: DemoSet | str | os.PathLike[str], config: TablesConfig, out_dir: str | os.PathLike[str],
     skip_cells: Collection[str] = frozenset(),
@@ -307,6 +325,8 @@ def tables(
         number = ("static", "dynamic").index(scenario) + 1  # the paper's: Table 1 static, Table 2 dynamic
         label = f"Table {number}" if kind == "main" else f"Table A{number}"
         sections += _table_sections(config, runs, scenario, label, history, source)
+        if kind == "appendix" and history == config.appendix_histories[-1]:
+            sections += _appendix_side_by_side(config, tables_of, scenario, f"Table A{number}", source)
     markdown = "\n\n".join(sections) + "\n"
     write_text(out / "tables.md", markdown)
     payload = {"markdown": markdown, "runs": records, "config": dataclasses.asdict(config)}

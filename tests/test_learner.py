@@ -449,6 +449,25 @@ def test_tables_write_markdown_with_the_papers_numbers(tiny_demos: Path, tmp_pat
     assert again["runs"] == payload["runs"]
 
 
+def test_the_appendix_tables_put_their_histories_side_by_side(tiny_demos: Path, tmp_path: Path) -> None:
+    """After its per-H sections, each scenario's appendix has one table with a column per
+    (J, H), every cell the mAP and cross-entropy of that H's section."""
+    from mgpi_agent.experiments import TABLE_NAMES, TablesConfig, tables
+
+    config = TablesConfig(
+        train=TrainConfig(epochs=1, batch_size=256, samples_per_epoch=256, device="cpu", progress=False, history=4),
+        scenarios=("static",), architectures=("sso",), n_neighbours=(2,), appendix_histories=(3, 2),
+        appendix_source="all",
+    )
+    payload = tables(tiny_demos, config, tmp_path)
+    assert "## Table A1, side by side: static scenario (mAP / cross-entropy)" in payload["markdown"]
+    side = payload["markdown"].split("side by side")[1]
+    rows = markdown_rows("| model" + side.split("| model", 1)[1], "model")
+    run = {r["history"]: r for r in payload["runs"] if r["table"] == "appendix"}
+    assert rows[TABLE_NAMES["sso"]] == [f"{run[h]['map']:.2f} / {run[h]['cross_entropy']:.2f}" for h in (3, 2)]
+    assert payload["markdown"].index("H=2") < payload["markdown"].index("side by side")
+
+
 def test_a_run_saved_before_an_option_existed_resumes_at_its_default(tmp_path: Path) -> None:
     current = {"architecture": "mgpi", "decision_weight": 0.0, "lr_schedule": "constant"}
     check_resume(tmp_path, {"architecture": "mgpi"}, current)  # the older run trained at the defaults
