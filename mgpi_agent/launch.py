@@ -330,8 +330,10 @@ def _run_ray(tasks: Sequence[Task], launch: LaunchConfig, log: _Reporter) -> dic
             options["runtime_env"] = {"env_vars": {"PYTHONPATH": _package_path()}}
         try:
             ray.init(address=launch.ray_address, **options)
-        except ConnectionError as error:
-            raise ValueError(f"cannot reach the Ray cluster at {launch.ray_address!r}: {error}") from error
+        except ConnectionError as error:  # Ray's own text names its own flag (--address): say ours
+            said = str(error).replace("`--address` flag", "--ray-address").replace("--address", "--ray-address")
+            raise ValueError(f"cannot reach the Ray cluster at {launch.ray_address!r}: {said} (start one with "
+                             "`ray start --head`, or leave --ray-address out to start a local instance)") from error
     try:
         _check_ray_resources(ray.cluster_resources(), launch, local=started_here and launch.ray_address is None)
         remote = ray.remote(execute).options(

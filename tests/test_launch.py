@@ -408,3 +408,21 @@ def test_tables_whose_layouts_the_demonstrations_lack_name_the_option(demos: Pat
     with pytest.raises(ValueError, match="--layout-source coffee_break"):
         tables(str(demos), tiny_tables(layout_source="coffee_break"), tmp_path)
     assert not (tmp_path / "runs").exists()
+
+
+def test_an_unreachable_ray_cluster_is_said_in_this_commands_terms(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Ray's own message names its flag (``--address``); ours says ``--ray-address`` and what to do."""
+    import types
+
+    from mgpi_agent import launch
+
+    def init(**_options: object) -> None:
+        raise ConnectionError("Could not find any running Ray instance. Please specify the one to connect to by "
+                              "setting `--address` flag or `RAY_ADDRESS` environment variable.")
+
+    fake = types.SimpleNamespace(is_initialized=lambda: False, init=init, shutdown=lambda: None)
+    monkeypatch.setattr(launch, "import_ray", lambda: fake)
+    config = launch.LaunchConfig(launcher="ray", ray_address="auto")
+    with pytest.raises(ValueError, match=r"at 'auto'.*setting --ray-address or .*ray start --head") as error:
+        launch.run_tasks([launch.Task("a", print)], config)
+    assert "`--address`" not in str(error.value)
