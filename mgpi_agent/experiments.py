@@ -271,7 +271,7 @@ def _appendix_side_by_side(config: TablesConfig, tables_of: dict, scenario: str,
     (J, H), each cell ``mAP / cross-entropy``."""
     columns = [(j, h) for j in config.n_neighbours for h in config.appendix_histories]
     where = "" if source is None else f", {source} layouts"
-    lines = [f"| model | " + " | ".join(f"J={j}, H={h}" for j, h in columns) + " |",
+    lines = ["| model | " + " | ".join(f"J={j}, H={h}" for j, h in columns) + " |",
              "|" + "---|" * (len(columns) + 1)]
     for arch in config.architectures:
         cells = []
