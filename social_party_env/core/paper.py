@@ -41,28 +41,22 @@ the rule says so. Departures, each small and measured, are listed in
 5. **Addresser**: addressing lasts one step; then it SPEAKS again while the addressee
    waits.
 6. **Other talkers** (several in one group, possible under other policies): LISTEN. The
-   floor stays with the talker longest talking without a break (``talking_steps``: a
-   speaker's own addressing counts on), time counted up to ``observable_steps``; talkers
-   tied there each keep it (rules 4-5) with probability 1/(number tied), else LISTEN.
-   This project's completion: the authors' code lets several talkers each run their own
-   turn; v0.1 gave ties to the lowest slot, which no agent observes. The expert meets a
-   tie only in the dynamic scenario, when a welcomed newcomer and an addressee respond in
-   the same step.
+   floor stays with the talker longest in its current action, time counted up to
+   ``observable_steps``; talkers tied there each keep it (rules 4-5) with probability
+   1/(number tied), else LISTEN. This project's completion: the authors' code lets
+   several talkers each run their own turn; v0.1 gave ties to the lowest slot, which no
+   agent observes. The expert meets a tie only in the dynamic scenario, when a welcomed
+   newcomer and an addressee respond in the same step.
 7. **Addressee whose wait is over** (listening or distracted): RESPONDS -- within
    ``observable_steps`` (15) steps of being addressed; later (never under these rules,
    whose waits are 4-5 steps; possible under other policies) the address has lapsed and
    the rules below apply.
-8. **Nobody talks** in the group (under these rules only in the dynamic scenario, after
-   tied talkers all yield; under other policies whenever a speaker stops): the member who
-   talked last takes the floor back, if one member alone did, within
-   ``observable_steps`` (``talked_at``); otherwise whoever has been in its current action
-   longest, time counted up to ``observable_steps``, ties broken at random. This
-   project's completion of the rules, like the lapse of rule 7: they depend only on what
-   an agent observes in an H = 15 window of its own and its neighbours' history, so a
-   decentralised policy can follow them; and the one who stopped is a single member that
-   knows it from its own history, where the longest silent are often several, tied, whom
-   agents sampling their actions independently resolve into more silence or several
-   talkers.
+8. **Nobody talks** in the group (never under these rules; possible under other
+   policies): whoever has been in its current action longest takes the floor, time
+   counted up to ``observable_steps``, ties broken at random. This project's completion
+   of the rules, like the lapse of rule 7: they depend only on what an agent observes in
+   an H = 15 window of its own and its neighbours' history, so a decentralised policy can
+   follow them.
 9. **Distracted member**: stays DISTRACTED until it is addressed (rule 7). Dynamic: a
    visible member of a group of at least ``min_group_to_leave`` participants that nobody
    else is leaving, not waiting, with another group in the room, starts MOVING with
