@@ -82,18 +82,6 @@ def test_other_talkers_listen_and_the_longest_talker_keeps_the_floor() -> None:
     assert p[0, SP] == 1.0 and p[1, LI] == 1.0
 
 
-def test_the_talker_longest_talking_keeps_the_floor_through_its_own_addressing() -> None:
-    """Rule 6 counts a talker's time talking without a break, whatever the talking action: a
-    speaker that addressed and speaks again (1 step in SPEAKING, 6 talking) keeps the floor
-    against a listener that started speaking 2 steps ago, as everyone's window shows."""
-    world = hand_world([SP, SP, LI], steps_in_action=[1, 2, 9], talking_steps=[6, 2, 0], turn_length=[99, 99, 99])
-    np.testing.assert_allclose(probs(world)[:, SP], [1.0, 0.0, 0.0])
-    after = world_rules.transition(world, np.array([WA, SP, RE]), STATIC, np.random.default_rng(0))
-    assert after.talking_steps.tolist() == [7, 3, 1]  # addressing and responding count as talking
-    after = world_rules.transition(after, np.array([SP, LI, SP]), STATIC, np.random.default_rng(0))
-    assert after.talking_steps.tolist() == [8, 0, 2]
-
-
 def test_talkers_tied_for_the_floor_each_keep_it_at_random() -> None:
     """Rule 6's completion: the longest talker keeps the floor only if nobody ties with it,
     time counted up to observable_steps; tied talkers act as the floor holder w.p. 1/tied."""

@@ -182,7 +182,6 @@ def _transition(world: World, actions: np.ndarray, params: WorldParams, rng: Par
         visible=world.visible,
         home_gazes=world.home_gazes,
         talked_at=np.where(IS_TALKING[new], t[:, None], world.talked_at),
-        talking_steps=np.where(IS_TALKING[new], world.talking_steps + 1, 0),
         in_party=world.in_party,
         **memory,
     )
@@ -355,7 +354,7 @@ def floor_claims(world: World, observable_steps: int) -> tuple[np.ndarray, np.nd
     rules 2-3 decide first), who keeps the floor; several talkers arise under other
     policies, or for a step after a newcomer and an addressee respond together (dynamic),
     and then nothing beyond what every member observes in its window decides."""
-    view, steps = world.view, np.minimum(world.talking_steps, observable_steps)
+    view, steps = world.view, np.minimum(world.steps_in_action, observable_steps)
     talker = IS_TALKING[world.actions] & view.participant
     talkers = view.same_group & talker[..., None, :]
     longest = np.where(talkers, steps[..., None, :], 0).max(axis=-1)

@@ -76,10 +76,6 @@ class World:
             (speaking, addressing or responding), :data:`NEVER_TALKED` before it first does;
             the silent group's floor goes back to whoever talked last (rule 8). Default:
             ``t`` for those talking now, else :data:`NEVER_TALKED`.
-        talking_steps: ``(n,)`` ``"paper"``: steps the agent has been talking without a
-            break, in whatever talking actions (speaking through its own addressing counts
-            on), 0 when not talking; among several talkers the longest keeps the floor
-            (rule 6). Default: ``steps_in_action`` for those talking now, else 0.
         in_party: ``(n,)`` the slot holds someone (a person or an invisible partner); False
             only for the padding slots of a batch of parties. Default: all.
 
@@ -104,7 +100,6 @@ class World:
     floor_changed_at: np.ndarray = field(default=None)  # type: ignore[assignment]
     home_gazes: np.ndarray = field(default=None)  # type: ignore[assignment]
     talked_at: np.ndarray = field(default=None)  # type: ignore[assignment]
-    talking_steps: np.ndarray = field(default=None)  # type: ignore[assignment]
     in_party: np.ndarray = field(default=None)  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
@@ -122,8 +117,6 @@ class World:
         if self.talked_at is None:
             now = np.asarray(self.t, dtype=np.int64)[..., None] if np.ndim(self.t) else np.int64(self.t)
             object.__setattr__(self, "talked_at", np.where(IS_TALKING[self.actions], now, NEVER_TALKED))
-        if self.talking_steps is None:
-            object.__setattr__(self, "talking_steps", np.where(IS_TALKING[self.actions], self.steps_in_action, 0))
 
     @property
     def n_agents(self) -> int:
