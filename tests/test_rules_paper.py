@@ -138,38 +138,6 @@ def test_nobody_talks_the_longest_in_its_action_takes_the_floor_ties_at_random()
     np.testing.assert_allclose(probs(beyond_window)[:, SP], [0.0, 0.5, 0.5])
 
 
-def test_nobody_talks_the_one_who_talked_last_takes_the_floor_back() -> None:
-    """Rule 8's completion: a silent group whose turn one member left (it talked last,
-    within the observable window) gives it back to that member, whose own history shows it;
-    with no such member (nobody talked within the window, or several stopped together) the
-    longest in its current action takes the floor, as above."""
-    never = -(2**40)
-    stopped = hand_world([LI, LI, DI], t=20, steps_in_action=[1, 15, 15], talked_at=[19, never, 4])
-    p = probs(stopped)
-    np.testing.assert_allclose(p[:, SP], [1.0, 0.0, 0.0])
-    assert p[1, LI] == 1.0 and p[2, DI] == 1.0  # the others: rules 9-10 (no speaker: no distraction onset)
-    # the last talk 15 steps ago still counts; 16 steps ago has left the window
-    np.testing.assert_allclose(probs(replace(stopped, talked_at=np.array([5, never, 4])))[:, SP], [1.0, 0.0, 0.0])
-    np.testing.assert_allclose(probs(replace(stopped, talked_at=np.array([4, never, 3])))[:, SP], [0.0, 0.5, 0.5])
-    # two stopped together: no owner, the longest in its action as before
-    together = hand_world([LI, LI, LI, LI], t=20, steps_in_action=[1, 1, 9, 6], talked_at=[19, 19, never, never])
-    np.testing.assert_allclose(probs(together)[:, SP], [0.0, 0.0, 1.0, 0.0])
-    # another group's last talker does not count
-    apart = hand_world([LI, LI, LI, SP], groups=[0, 0, 1, 1], t=20, steps_in_action=[2, 9, 1, 3],
-                       talked_at=[never, never, 19, 20])
-    np.testing.assert_allclose(probs(apart)[:2, SP], [0.0, 1.0])
-
-
-def test_talked_at_records_the_last_step_of_talking() -> None:
-    world = hand_world([SP, LI, LI], t=10, steps_in_action=[3, 3, 3])
-    assert world.talked_at.tolist() == [10, -(2**40), -(2**40)]  # the default: talking now, at t
-    after = world_rules.transition(world, np.array([LI, RE, LI]), STATIC, np.random.default_rng(0))
-    assert after.talked_at.tolist() == [10, 11, -(2**40)]
-    initial = world_rules.initial(Layout(np.array([[0.0, 0.0], [1.0, 0.0]]), np.array([0.0, np.pi]), [0, 0]),
-                                  STATIC, np.random.default_rng(0))
-    assert sorted(initial.talked_at.tolist()) == [-(2**40), 0]  # the layout's speaker talks at step 0
-
-
 def test_dynamic_who_may_walk_away() -> None:
     # group 0 of three (a speaker, a listener, a distracted member) and group 1 of two
     positions = [[0, 0], [1, 0], [0.5, 1], [6, 0], [7, 0]]

@@ -78,7 +78,6 @@ from social_party_env.core.state import (
     IS_TALKING,
     LISTENING,
     MOVING,
-    NEVER_TALKED,
     RESPONDING,
     SPEAKING,
     STRONGLY_ADDRESSING,
@@ -181,7 +180,6 @@ def _transition(world: World, actions: np.ndarray, params: WorldParams, rng: Par
         t=t,
         visible=world.visible,
         home_gazes=world.home_gazes,
-        talked_at=np.where(IS_TALKING[new], t[:, None], world.talked_at),
         in_party=world.in_party,
         **memory,
     )
@@ -364,19 +362,10 @@ def floor_claims(world: World, observable_steps: int) -> tuple[np.ndarray, np.nd
 
 
 def _nobody_talks(world: World, rules: FirstMatch, observable_steps: int) -> None:
-    """Rule 8: in a silent group the floor goes back to the one member who talked last, if
-    one alone did, within ``observable_steps``; else to whoever has been in its current
-    action longest (time counted up to ``observable_steps``), ties at random."""
-    view = world.view
+    view, steps = world.view, np.minimum(world.steps_in_action, observable_steps)
     silent = (view.holder < 0) & view.participant & (view.n_others > 0)
-    recent = world.t[:, None] - world.talked_at <= observable_steps
-    last = np.where(view.same_group & recent[:, None, :], world.talked_at[:, None, :], NEVER_TALKED).max(axis=-1)
-    last_talkers = (view.same_group & recent[:, None, :] & (world.talked_at[:, None, :] == last[:, :, None])).sum(-1)
-    owner = silent & (last_talkers == 1)  # a group whose turn one member left: it takes it back
-    rules.deterministic(owner & recent & (world.talked_at == last), SPEAKING)  # the others: rules 9-10
-    steps = np.minimum(world.steps_in_action, observable_steps)
     longest = np.where(view.same_group, steps[:, None, :], -1).max(axis=-1)
-    candidate = silent & ~owner & (steps == longest)
+    candidate = silent & (steps == longest)
     tied = (view.same_group & (steps[:, None, :] == longest[:, :, None])).sum(axis=-1)
     rules.alternative(candidate & (tied > 1), SPEAKING, 1.0 / np.maximum(tied, 1))
     rules.deterministic(candidate & (tied == 1), SPEAKING)

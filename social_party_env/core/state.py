@@ -32,10 +32,6 @@ IS_TALKING_TO_PARTNER = np.isin(np.arange(len(Action)), (STRONGLY_ADDRESSING, WE
 _EPS = 1e-9
 
 
-NEVER_TALKED = -(2**40)
-"""``World.talked_at`` of someone who has not talked yet (far before any step)."""
-
-
 @dataclass(frozen=True)
 class World:
     """State of every agent at one step. Arrays are indexed by agent slot.
@@ -72,10 +68,6 @@ class World:
             Default: all 0.
         home_gazes: ``(n, 2)`` the layout's gazes, which the static ``"paper"`` listeners
             look back along at a turn change. Default: ``gazes``.
-        talked_at: ``(n,)`` ``"paper"``: the last step at which the agent was talking
-            (speaking, addressing or responding), :data:`NEVER_TALKED` before it first does;
-            the silent group's floor goes back to whoever talked last (rule 8). Default:
-            ``t`` for those talking now, else :data:`NEVER_TALKED`.
         in_party: ``(n,)`` the slot holds someone (a person or an invisible partner); False
             only for the padding slots of a batch of parties. Default: all.
 
@@ -99,7 +91,6 @@ class World:
     waiting_since: np.ndarray = field(default=None)  # type: ignore[assignment]
     floor_changed_at: np.ndarray = field(default=None)  # type: ignore[assignment]
     home_gazes: np.ndarray = field(default=None)  # type: ignore[assignment]
-    talked_at: np.ndarray = field(default=None)  # type: ignore[assignment]
     in_party: np.ndarray = field(default=None)  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
@@ -114,9 +105,6 @@ class World:
             object.__setattr__(self, "home_gazes", np.asarray(self.gazes, dtype=np.float64).copy())
         if self.in_party is None:
             object.__setattr__(self, "in_party", np.ones(self.actions.shape, dtype=bool))
-        if self.talked_at is None:
-            now = np.asarray(self.t, dtype=np.int64)[..., None] if np.ndim(self.t) else np.int64(self.t)
-            object.__setattr__(self, "talked_at", np.where(IS_TALKING[self.actions], now, NEVER_TALKED))
 
     @property
     def n_agents(self) -> int:
@@ -461,7 +449,7 @@ def pad_worlds(worlds, slots: int) -> World:
     inert (``in_party`` and ``visible`` False, LISTENING, group -1, in no one's group)."""
     fill = {"gazes": 0.0, "home_gazes": 0.0, "actions": LISTENING, "group_ids": -1, "steps_in_action": 1,
             "turn_length": 1, "response_delay": 1, "respond_length": 1, "partner": -1, "move_targets": -1,
-            "waiting_since": -1, "talked_at": NEVER_TALKED}
+            "waiting_since": -1}
     arrays = {}
     for name in ARRAY_FIELDS:
         parts = [getattr(w, name) for w in worlds]

@@ -98,7 +98,7 @@ def visible_world(world: World) -> World:
         for name in (
             "positions", "gazes", "actions", "group_ids", "steps_in_action", "turn_length", "response_delay",
             "respond_length", "distraction_targets", "move_targets", "newcomer", "visible", "waiting_since",
-            "floor_changed_at", "home_gazes", "talked_at",
+            "floor_changed_at", "home_gazes",
         )
     }
     partner = world.partner[:people]
