@@ -234,6 +234,12 @@ def _check_folder(out: Path, config: DaggerConfig, demo_set: DemoSet, initial: s
         raise ValueError(f"{path} is not readable JSON ({error}): delete the folder {out} (or this file) "
                          "to start the DAgger run again") from None
     saved.get("config", {}).pop("rounds", None)  # written by versions that kept K in the identity
+    if isinstance(saved.get("config"), dict) and isinstance(saved["config"].get("train"), dict):
+        # an option newer than the folder is missing from it: its rounds ran at the option's default
+        defaults = json.loads(json.dumps(TrainConfig().to_dict()))
+        for name, value in defaults.items():
+            if name in values["train"]:
+                saved["config"]["train"].setdefault(name, value)
     if _legacy_paths_match(saved, wanted):  # written by versions that kept the paths as typed
         saved.update(demos=wanted["demos"], initial_checkpoint=wanted["initial_checkpoint"])
         write_json(path, saved)

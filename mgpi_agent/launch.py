@@ -332,8 +332,13 @@ def _run_ray(tasks: Sequence[Task], launch: LaunchConfig, log: _Reporter) -> dic
             ray.init(address=launch.ray_address, **options)
         except ConnectionError as error:  # Ray's own text names its own flag (--address): say ours
             said = str(error).replace("`--address` flag", "--ray-address").replace("--address", "--ray-address")
-            raise ValueError(f"cannot reach the Ray cluster at {launch.ray_address!r}: {said} (start one with "
-                             "`ray start --head`, or leave --ray-address out to start a local instance)") from error
+            if launch.ray_address is None:  # Ray read $RAY_ADDRESS
+                where, what = (f"$RAY_ADDRESS ({os.environ.get('RAY_ADDRESS')!r})",
+                               "start it with `ray start --head`, or unset RAY_ADDRESS to start a local instance")
+            else:
+                where, what = (repr(launch.ray_address),
+                               "start one with `ray start --head`, or leave --ray-address out to start a local instance")
+            raise ValueError(f"cannot reach the Ray cluster at {where}: {said} ({what})") from error
     try:
         _check_ray_resources(ray.cluster_resources(), launch, local=started_here and launch.ray_address is None)
         remote = ray.remote(execute).options(

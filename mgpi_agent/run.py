@@ -116,9 +116,11 @@ _OPTION_FLAGS = {"n_neighbours": "J, --neighbours", "history": "H, --history", "
 
 def identity_differences(saved: dict[str, Any], current: dict[str, Any]) -> list[str]:
     """The options in which two run identities differ; an option newer than the saved run is
-    missing from its identity, and it ran at the option's default."""
+    missing from its identity, and it ran at the option's default; the split seed of a run
+    without a fold (older versions kept it) changes nothing."""
     defaults = TrainConfig().to_dict()
-    return sorted(k for k in set(saved) | set(current)
+    unused = {"split_seed"} if saved.get("fold") is None and current.get("fold") is None else set()
+    return sorted(k for k in (set(saved) | set(current)) - unused
                   if saved.get(k, defaults.get(k)) != current.get(k, defaults.get(k)))
 
 

@@ -36,7 +36,7 @@ from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from tqdm.auto import tqdm
 
 from mgpi_agent import augment, distributed
-from mgpi_agent.config import TrainConfig, resolve_device
+from mgpi_agent.config import RESUMABLE_CHANGES, TrainConfig, resolve_device
 from mgpi_agent.data import Batch, WindowDataset, two_fold_split
 from mgpi_agent.demonstrations import DemoSet, load_demonstrations
 from mgpi_agent.errors import OtherRunError
@@ -61,6 +61,9 @@ LOG_NAME = "log.jsonl"
 RESULT_NAME = "result.json"
 #: Epoch-log fields of wall time: in ``log.jsonl`` and ``result.json``, not in the checkpoint.
 TIMING_FIELDS = ("seconds", "samples_per_s")
+#: Options of how a run ran, not of what it trains: not in the checkpoint's ``train_config``
+#: (a run resumed on another device, or without progress bars, saves the same checkpoint).
+HOW_IT_RAN = tuple(name for name in RESUMABLE_CHANGES if name != "epochs")
 
 
 @dataclass
@@ -370,7 +373,7 @@ def _save(out: Path, config: TrainConfig, state: _State, identity: dict[str, Any
                    config.scenario, identity["rules"])
     # the same run saves the same bytes: no wall times (log.jsonl has them), no folder path
     extra = {"spec": spec.to_dict(), "identity": identity,
-             "train_config": dataclasses.replace(config, out_dir=None).to_dict(),
+             "train_config": {k: v for k, v in config.to_dict().items() if k not in HOW_IT_RAN},
              "optimizer": state.optimizer.state_dict(), "epoch": len(epoch_log),
              "generator_state": state.generator.get_state(),
              "epoch_log": [{k: v for k, v in row.items() if k not in TIMING_FIELDS} for row in epoch_log]}
@@ -448,7 +451,7 @@ def train(
         state.class_weights = torch.from_numpy(weights).to(device)
     if warm_start is not None:
         _load_weights(Path(warm_start), state)
-    if config.weight_average > 0:  # starts at the (warm-started) initial weights
+    if config.weight_average > 0:  # torch's average starts at the weights after the first step
         state.averaged = AveragedModel(state.model, multi_avg_fn=get_ema_multi_avg_fn(config.weight_average))
     out = _run_folder(config)
     start_epoch, epoch_log = 0, []

@@ -133,6 +133,14 @@ def test_more_rounds_extend_a_finished_run_and_fewer_reuse_it(
     assert [r["test"] for r in fresh][1:] == [None, grown[2]["test"]]  # the same run as one of 2 rounds
     again = dagger(one, tiny_demos, folder, initial_checkpoint=bc_checkpoint)  # round 1 is last again: tested
     assert again[1]["test"] == first[1]["test"]
+    # a folder written before an option existed ran at its default: it extends as the same run
+    record = json.loads((folder / "dagger.json").read_text())
+    del record["config"]["train"]["weight_average"]
+    (folder / "dagger.json").write_text(json.dumps(record))
+    assert dagger(two, tiny_demos, folder, initial_checkpoint=bc_checkpoint)[2]["test"] == grown[2]["test"]
+    with pytest.raises(ValueError, match="weight_average"):  # but not as a run of another value
+        dagger(dataclasses.replace(two, train=dataclasses.replace(TINY, weight_average=0.5)), tiny_demos, folder,
+               initial_checkpoint=bc_checkpoint)
 
 
 def test_soft_labels_train_on_the_expert_distribution(tiny_demos: Path) -> None:

@@ -56,8 +56,8 @@ def _documented_commands(text: str) -> list[list[str]]:
     """The ``mgpi`` command lines of a page's fenced code blocks, as argument lists: line
     continuations joined, ``$ `` prompts, comments, environment prefixes, redirections and
     shell chaining stripped, ``$NAME`` replaced by a literal ``NAME=value`` of the same block.
-    A line with a placeholder (``...``, ``[--option X]``, an unresolved ``$NAME``, a word in
-    capitals where the command needs a number) is left out."""
+    A line with a placeholder (``...``, ``[--option X]``, an unresolved ``$NAME``) is left
+    out; the pages write their other placeholders in brackets."""
     import re
     import shlex
 

@@ -426,3 +426,6 @@ def test_an_unreachable_ray_cluster_is_said_in_this_commands_terms(monkeypatch: 
     with pytest.raises(ValueError, match=r"at 'auto'.*setting --ray-address or .*ray start --head") as error:
         launch.run_tasks([launch.Task("a", print)], config)
     assert "`--address`" not in str(error.value)
+    monkeypatch.setenv("RAY_ADDRESS", "10.0.0.1:6379")  # no --ray-address: Ray read the variable
+    with pytest.raises(ValueError, match=r"at \$RAY_ADDRESS \('10.0.0.1:6379'\).*unset RAY_ADDRESS"):
+        launch.run_tasks([launch.Task("a", print)], launch.LaunchConfig(launcher="ray"))

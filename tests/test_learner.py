@@ -577,6 +577,8 @@ def test_the_split_seed_is_part_of_a_run_only_when_a_fold_uses_it(tiny_demos: Pa
     train(config, tiny_demos)  # every episode: no split
     again = train(dataclasses.replace(config, split_seed=5, epochs=2), tiny_demos)
     assert again.resumed_from_epoch == 1
+    older = {"fold": None, "split_seed": 3, "architecture": "mgpi"}  # a version that kept it without a fold
+    check_resume(tmp_path, older, {"fold": None, "architecture": "mgpi"})
     folded = dataclasses.replace(config, out_dir=str(tmp_path / "fold"))
     train(folded, tiny_demos, fold=0)
     with pytest.raises(ValueError, match=r"split_seed \(--split-seed\): 0 there, 5 now"):
