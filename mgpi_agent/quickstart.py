@@ -74,14 +74,16 @@ __all__ = ["PRESETS", "QuickstartConfig", "TINY", "add_run", "run_quickstart"]
 STEPS = ("demos", "train", "baselines", "dagger", "rollout", "kpm_map", "groups", "report")
 
 
-#: The main job's training: the ``small`` preset with J = 6 neighbour slots and 32 GRU units.
-#: Six slots hold a guest's whole group for 98 % of the guests of the procedural layouts
-#: (four: 86 %; a guest who cannot see a talking group mate cannot yield to it), and 32 units
-#: instead of 64 make each training sample about half as dear, which buys DAgger rounds of
-#: 75 000 samples within the five minutes. Over all eight held-out layouts, training seeds
-#: 0-3, DAgger's one talker 0.779 against 0.741 at J = 4 (docs/closed_loop.md, "The main
-#: job's J, width and rounds").
-MAIN_JOB_TRAINING = dataclasses.replace(SMALL, n_neighbours=6, hidden_size=32)
+#: The main job's training: the ``small`` preset with J = 6 neighbour slots, 32 GRU units, an
+#: Adam step of 0.01 and the weights averaged over the steps (decay 0.99). Six slots hold a
+#: guest's whole group for 98 % of the guests of the procedural layouts (four: 86 %; a guest
+#: who cannot see a talking group mate cannot yield to it), and 32 units instead of 64 make
+#: each training sample about half as dear, which buys DAgger rounds of 75 000 samples within
+#: the five minutes. The larger step with the average: BC's one talker 0.694 against 0.584
+#: and DAgger's 0.792 against 0.779, over all eight held-out layouts and training seeds 0-3
+#: (docs/closed_loop.md, "The main job's J, width and rounds").
+MAIN_JOB_TRAINING = dataclasses.replace(SMALL, n_neighbours=6, hidden_size=32, learning_rate=0.01,
+                                        weight_average=0.99)
 
 
 @dataclass(frozen=True)
