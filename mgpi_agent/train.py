@@ -371,7 +371,7 @@ def _train_epoch(state: _State, dataset: WindowDataset, config: TrainConfig, epo
 def _save(out: Path, config: TrainConfig, state: _State, identity: dict[str, Any], epoch_log: list) -> None:
     spec = RunSpec(ObservationLayout(config.n_neighbours, config.history, state.model_config.n_actions),
                    config.scenario, identity["rules"])
-    # the same run saves the same bytes: no wall times (log.jsonl has them), no folder path
+    # the same run saves the same values: no wall times (log.jsonl has them), no folder, device or progress
     extra = {"spec": spec.to_dict(), "identity": identity,
              "train_config": {k: v for k, v in config.to_dict().items() if k not in HOW_IT_RAN},
              "optimizer": state.optimizer.state_dict(), "epoch": len(epoch_log),
