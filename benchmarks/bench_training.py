@@ -40,9 +40,15 @@ def synchronize(device: torch.device) -> None:
         torch.cuda.synchronize(device)
 
 
-def time_training(model, dataset: WindowDataset, batch_size: int, batches: int, shared: bool, device) -> tuple[float, float]:
-    """(samples/s, mean real neighbours per sample) over ``batches`` after one warm-up batch."""
+def time_training(model, dataset: WindowDataset, batch_size: int, batches: int, shared: bool, device,
+                  weight_average: float = 0.0) -> tuple[float, float]:
+    """(samples/s, mean real neighbours per sample) over ``batches`` after one warm-up batch;
+    with ``weight_average`` every step also updates the weights' moving average, as
+    ``TrainConfig.weight_average`` does (torch's ``AveragedModel``)."""
+    from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
+
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
+    averaged = AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(weight_average)) if weight_average else None
     generator = torch.Generator().manual_seed(0)
     iterator = dataset.window_batches(batch_size, generator=generator)
     samples, neighbours, elapsed = 0, 0.0, 0.0
@@ -58,6 +64,8 @@ def time_training(model, dataset: WindowDataset, batch_size: int, batches: int, 
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
+        if averaged is not None:
+            averaged.update_parameters(model)
         synchronize(device)
         if k:  # the first batch warms up allocators and kernels
             elapsed += time.perf_counter() - start
@@ -114,12 +122,22 @@ def main_job_shapes(demos, device, batches: int) -> None:
         torch.manual_seed(0)
         model = build_model(ModelConfig(architecture="mgpi", n_actions=dataset.n_actions, hidden_size=hidden)).to(device)
         rates[n_neighbours, hidden], _ = time_training(model, dataset, 128, batches, True, device)
-    print(f"MGpi at the main job's shape: H=15, batch 128 (the job: J={MAIN_JOB_TRAINING.n_neighbours}, "
-          f"{MAIN_JOB_TRAINING.hidden_size} units)\n")
+    job = (MAIN_JOB_TRAINING.n_neighbours, MAIN_JOB_TRAINING.hidden_size)
+    if MAIN_JOB_TRAINING.weight_average:  # the job's own training: the average updated every step
+        dataset = WindowDataset(demos, n_neighbours=job[0], history=15, device=device)
+        torch.manual_seed(0)
+        model = build_model(ModelConfig(architecture="mgpi", n_actions=dataset.n_actions, hidden_size=job[1])).to(device)
+        rates["average"], _ = time_training(model, dataset, 128, batches, True, device, MAIN_JOB_TRAINING.weight_average)
+    print(f"MGpi at the main job's shape: H=15, batch 128 (the job: J={job[0]}, {job[1]} units, weights "
+          f"averaged with decay {MAIN_JOB_TRAINING.weight_average:g})\n")
     print("| J | GRU units | training samples/s | against J=4, 64 units |")
     print("|---|---|---|---|")
-    for (n_neighbours, hidden), rate in rates.items():
-        print(f"| {n_neighbours} | {hidden} | {rate:,.0f} | {rate / rates[4, 64]:.2f}x |")
+    for key, rate in rates.items():
+        n_neighbours, hidden = job if key == "average" else key
+        units = f"{hidden}, weights averaged" if key == "average" else hidden
+        print(f"| {n_neighbours} | {units} | {rate:,.0f} | {rate / rates[4, 64]:.2f}x |")
+    if "average" in rates:
+        print(f"\nthe average's cost: {rates[job] / rates['average']:.2f}x the time of a step without it")
 
 
 def main(argv: list[str] | None = None) -> None:
