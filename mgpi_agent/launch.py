@@ -214,13 +214,13 @@ def _run_pool(tasks: Sequence[Task], launch: LaunchConfig, log: _Reporter) -> di
     done: dict[str, Outcome] = {}
     todo = list(tasks)
     while todo:
-        suspects = _pool_round(todo, launch.workers, launch, log, done, len(tasks))
+        suspects = _pool_round(todo, launch.workers, launch, log, done)
         if suspects is None:
             break
         log(f"a worker process died: the {len(suspects)} task(s) it may have been running run again one at a "
             "time, then the others")
         for task in [t for t in todo if t.key in suspects]:
-            if _pool_round([task], 1, launch, log, done, len(tasks)) is not None:
+            if _pool_round([task], 1, launch, log, done) is not None:
                 done[task.key] = Outcome(task.key, error="its worker process died (killed, or out of memory)")
                 log.finished(done[task.key], len(done))
         todo = [t for t in todo if t.key not in done]
@@ -228,7 +228,7 @@ def _run_pool(tasks: Sequence[Task], launch: LaunchConfig, log: _Reporter) -> di
 
 
 def _pool_round(todo: Sequence[Task], workers: int, launch: LaunchConfig, log: _Reporter,
-                done: dict[str, Outcome], total: int) -> set[str] | None:
+                done: dict[str, Outcome]) -> set[str] | None:
     """Run ``todo`` on a new pool, filling ``done``; ``None`` when every task finished, else
     (a worker died) the keys of the tasks that were running then. Ctrl-C, or any error of
     the driver, stops the pool's processes before it propagates."""
