@@ -25,6 +25,10 @@ LR_SCHEDULES = ("constant", "cosine")
 
 #: Fields that may differ between a run and the run it resumes (they do not change the model).
 RESUMABLE_CHANGES = ("epochs", "device", "out_dir", "checkpoint_every", "progress")
+#: Of those, the options of how a run ran, not of what it trains: left out of a checkpoint's
+#: ``train_config`` and of a DAgger folder's record (another device, folder or progress bar,
+#: the same run).
+HOW_IT_RAN = tuple(name for name in RESUMABLE_CHANGES if name != "epochs")
 
 
 @dataclass(frozen=True)

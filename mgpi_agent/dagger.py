@@ -45,7 +45,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from mgpi_agent import _cli
-from mgpi_agent.config import SMALL, TrainConfig, resolve_device
+from mgpi_agent.config import HOW_IT_RAN, SMALL, TrainConfig, resolve_device
 from mgpi_agent.data import two_fold_split
 from mgpi_agent.demonstrations import (
     FORMAT,
@@ -216,7 +216,7 @@ def _check_folder(out: Path, config: DaggerConfig, demo_set: DemoSet, initial: s
     is the same run.
     """
     values = json.loads(json.dumps(config.to_dict()))
-    for name in ("progress", "device", "out_dir", "checkpoint_every"):  # they do not change the rounds
+    for name in HOW_IT_RAN:  # they do not change the rounds
         values["train"].pop(name)
     values.pop("rollout_device")
     values.pop("rounds")  # round k never depends on K: a longer run extends a shorter one

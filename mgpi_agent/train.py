@@ -36,7 +36,7 @@ from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from tqdm.auto import tqdm
 
 from mgpi_agent import augment, distributed
-from mgpi_agent.config import RESUMABLE_CHANGES, TrainConfig, resolve_device
+from mgpi_agent.config import HOW_IT_RAN, TrainConfig, resolve_device
 from mgpi_agent.data import Batch, WindowDataset, two_fold_split
 from mgpi_agent.demonstrations import DemoSet, load_demonstrations
 from mgpi_agent.errors import OtherRunError
@@ -61,9 +61,6 @@ LOG_NAME = "log.jsonl"
 RESULT_NAME = "result.json"
 #: Epoch-log fields of wall time: in ``log.jsonl`` and ``result.json``, not in the checkpoint.
 TIMING_FIELDS = ("seconds", "samples_per_s")
-#: Options of how a run ran, not of what it trains: not in the checkpoint's ``train_config``
-#: (a run resumed on another device, or without progress bars, saves the same checkpoint).
-HOW_IT_RAN = tuple(name for name in RESUMABLE_CHANGES if name != "epochs")
 
 
 @dataclass
