@@ -11,11 +11,13 @@ import os
 from collections.abc import Sequence
 
 from social_party_env.layouts.datasets import (
+    AUTO_SCALE,
     DATA_ENV_VAR,
     DATASET_NAMES,
     DATASET_SCALES,
     ConcatLayouts,
     DatasetLayouts,
+    _positive_number,
 )
 from social_party_env.layouts.layout import Layout
 from social_party_env.layouts.procedural import ProceduralLayouts, ProceduralParams
@@ -63,13 +65,13 @@ def split_folder_scale(source: str) -> tuple[str, float | str | None]:
     path, sep, scale = source.rpartition("@")
     if os.path.isdir(source) or not sep or not path or os.sep in scale or (os.altsep is not None and os.altsep in scale):
         return source, None  # no "@", or an "@" inside the path itself
-    if scale == "auto":
+    if scale == AUTO_SCALE:
         return path, scale
     try:
         value = float(scale)
     except ValueError:
-        value = float("nan")
-    if not (value > 0 and value != float("inf")):
+        value = None
+    if not _positive_number(value):  # the rule DatasetLayouts applies to its scale
         raise ValueError(f"layout source {source!r}: after '@' give the folder's units per metre (a positive "
                          f"number, e.g. {path}@100 for centimetres) or 'auto', not {scale!r}")
     return path, value
