@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from mgpi_agent.rollout import group_size_lines
+
 __all__ = ["render_report"]
 
 
@@ -77,6 +79,7 @@ def _closed_loop_lines(p: dict[str, Any]) -> list[str]:
     ]
     lines += [f"| {name} | {_pm(cl['expert'], key)} | {_pm(cl['bc'], key)} | {_pm(cl['dagger'], key)} |"
               for name, key in CLOSED_LOOP_ROWS]
+    lines += group_size_lines({name: cl[name] for name in ("expert", "bc", "dagger")})
     lines += ["", *_goal_lines(cl), "",
               "![Expert (left), BC and DAgger, same layout and seed](rollout.gif)"]
     return lines

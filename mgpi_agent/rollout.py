@@ -15,6 +15,8 @@ the frequencies and included in runs):
   (agents not MOVING, by ground-truth group), the share with exactly one talker
   (SPEAKING, STRONGLY/WEAKLY_ADDRESSING or RESPONDING); ``no_talker_fraction`` and
   ``many_talkers_fraction`` are the other two cases;
+- ``one_talker_fraction_by_group_size``: the one-talker fraction of each group size
+  (``{"2": ..., "3": ...}``, participants per group);
 - ``mean_turn_length``: mean length (steps) of the SPEAKING runs that end in an
   addressing action (a turn handed over);
 - ``mean_response_delay``: mean length (steps) of the addressing runs (consecutive
@@ -63,7 +65,7 @@ from social_party_env.core.observation import ObservationLayout
 from social_party_env.core.params import WorldParams
 from social_party_env.env import MAX_CYCLES
 
-__all__ = ["EXPERT", "add_rollout", "closed_loop", "closed_loop_lines", "compare", "rollout", "stats_distance",
+__all__ = ["EXPERT", "add_rollout", "closed_loop", "closed_loop_lines", "compare", "group_size_lines", "rollout", "stats_distance",
            "total_variation", "trajectory_stats"]
 
 EXPERT = "expert"
@@ -128,6 +130,8 @@ def _episode_counts(actions: np.ndarray, group_ids: np.ndarray, n_actions: int) 
         "group_steps": int(scored.sum()),
         "one_talker": int((scored & (talkers == 1)).sum()),
         "no_talker": int((scored & (talkers == 0)).sum()),
+        "scored_sizes": size[scored],  # participants of each scored (step, group), and whether one talked
+        "scored_one_talker": talkers[scored] == 1,
         "turns": turns.astype(np.int64),
         "response_delays": (a_end - a_start).astype(np.int64),
         "moves": moves,
@@ -162,6 +166,15 @@ def _group_size_distribution(member_sizes: Sequence[np.ndarray]) -> list[list[fl
     return (out / np.maximum(out.sum(axis=1, keepdims=True), 1)).tolist()
 
 
+def _one_talker_by_group_size(counts: Sequence[Mapping[str, Any]]) -> dict[str, float]:
+    """``{size: one-talker fraction}`` over the (step, group) pairs of groups of that many
+    participants (the sizes that occur; keys are strings, for JSON)."""
+    sizes = np.concatenate([c["scored_sizes"] for c in counts])
+    one = np.concatenate([c["scored_one_talker"] for c in counts])
+    steps, ones = np.bincount(sizes), np.bincount(sizes[one], minlength=sizes.max(initial=0) + 1)
+    return {str(size): float(ones[size] / steps[size]) for size in np.flatnonzero(steps).tolist()}
+
+
 def total_variation(p: Sequence[float], q: Sequence[float]) -> float | None:
     """TV between two histograms or distributions (normalised here; zero-padded to one length)."""
     a, b = np.asarray(p, dtype=float), np.asarray(q, dtype=float)
@@ -192,6 +205,7 @@ def trajectory_stats(
     turns = np.concatenate([c["turns"] for c in counts])
     delays = np.concatenate([c["response_delays"] for c in counts])
     names = [a.name.lower() for a in SCENARIO_ACTIONS["dynamic"][:n_actions]]
+    by_size = _one_talker_by_group_size(counts)
     sizes = _group_size_distribution([c["member_size"] for c in counts])
     stats: dict[str, Any] = {
         "episodes": len(episodes),
@@ -204,6 +218,7 @@ def trajectory_stats(
         "no_talker_fraction": none / group_steps if group_steps else None,
         "many_talkers_fraction": (group_steps - one - none) / group_steps if group_steps else None,
         "several_talkers_fraction": (group_steps - one - none) / group_steps if group_steps else None,
+        "one_talker_fraction_by_group_size": by_size,
         "turns": int(turns.size),
         "mean_turn_length": _mean(turns),
         "turn_length_counts": _histogram(turns),
@@ -491,6 +506,9 @@ def summary_lines(result: Mapping[str, Any]) -> list[str]:
     ]
     lines = [f"{'':30s} {'expert':>9s} {'learned':>9s}"]
     lines += [f"{name:30s} {fmt(e.get(key)):>9s} {fmt(m.get(key)):>9s}" for name, key in rows]
+    sizes = sorted({*e.get(BY_GROUP_SIZE, {}), *m.get(BY_GROUP_SIZE, {})}, key=int)
+    lines += [f"{'  one talker, groups of ' + size:30s} {fmt(e[BY_GROUP_SIZE].get(size)):>9s} "
+              f"{fmt(m[BY_GROUP_SIZE].get(size)):>9s}" for size in sizes]
     for k, name in enumerate(e["action_names"]):
         lines.append(f"{'freq ' + name:30s} {e['action_frequencies'][k]:9.3f} {m['action_frequencies'][k]:9.3f}")
     lines.append(f"TV(action frequencies) {d['action_tv']:.4f}   mean row TV(transitions) {fmt(d['transition_tv'], '.4f')}")
@@ -526,6 +544,8 @@ TABLE_ROWS = (
     ("joins per episode", "joins_per_episode", "stats"),
     ("mean expert reward", "mean_expert_reward", "stats"),
 )
+#: The one-talker fraction of each group size: a table's extra rows, not a scalar statistic.
+BY_GROUP_SIZE = "one_talker_fraction_by_group_size"
 #: The names a table uses for the distances (``action_tv`` is ``action_frequency_tv`` there).
 _TABLE_KEY = {"action_tv": "action_frequency_tv"}
 #: The expert's own row is a second, independent expert run (its sampling noise) against the reference.
@@ -579,6 +599,7 @@ def closed_loop(
     env_kwargs = _with_policies_rules(env_kwargs, loaded)
     env_kwargs = _with_policies_scenario(env_kwargs, loaded)  # checked before the expert's rollouts
     rows: dict[str, list[dict[str, Any]]] = {"expert": [], **{name: [] for name in loaded}}
+    by_size: dict[str, list[dict[str, float]]] = {name: [] for name in rows}
     common = {"episodes": episodes, "layouts": layouts, "progress": progress}
     chosen: list[int] = []
     for seed in seeds:
@@ -587,15 +608,27 @@ def closed_loop(
         again = rollout(EXPERT, env_kwargs, seed=seed + EXPERT_REPEAT_OFFSET, label=f"expert again, seed {seed}",
                         **common)
         rows["expert"].append(_table_row(again, stats_distance(reference, again)))
+        by_size["expert"].append(again[BY_GROUP_SIZE])
         for name, policy in loaded.items():
             stats = rollout(policy, env_kwargs, seed=seed, label=f"{name} seed {seed}", **common)
             rows[name].append(_table_row(stats, stats_distance(reference, stats)))
+            by_size[name].append(stats[BY_GROUP_SIZE])
     out: dict[str, Any] = {"seeds": [int(s) for s in seeds], "episodes": episodes, "layouts": chosen,
                            "temperature": float(temperature), "policies": {}}
     for name, per_seed in rows.items():
         mean, std = _mean_std(per_seed)
-        out["policies"][name] = {**mean, "std": std, "per_seed": per_seed}
+        size_mean, size_std = _mean_std_by_size(by_size[name])
+        out["policies"][name] = {**mean, BY_GROUP_SIZE: size_mean, "std": {**std, BY_GROUP_SIZE: size_std},
+                                 "per_seed": per_seed}
     return out
+
+
+def _mean_std_by_size(per_seed: Sequence[Mapping[str, float]]) -> tuple[dict[str, float], dict[str, float]]:
+    """Mean and std over the seeds of each group size's one-talker fraction (the seeds where it occurs)."""
+    sizes = sorted({size for row in per_seed for size in row}, key=int)
+    values = {size: np.array([row[size] for row in per_seed if size in row]) for size in sizes}
+    return ({size: float(v.mean()) for size, v in values.items()},
+            {size: float(v.std()) for size, v in values.items()})
 
 
 def _with_policies_scenario(env_kwargs: Mapping[str, Any], policies: Mapping[str, Any]) -> dict[str, Any]:
@@ -643,7 +676,21 @@ def closed_loop_lines(result: Mapping[str, Any]) -> list[str]:
             mean, std = row.get(key), row["std"].get(key)
             cells.append("–" if mean is None else f"{mean:.3f} ± {std:.3f}")
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
-    return lines
+    return lines + group_size_lines(result["policies"])
+
+
+def group_size_lines(rows: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    """Markdown rows of the one-talker fraction of each group size, one cell (mean +/- std
+    over the seeds) per row of ``rows`` (name -> a :func:`closed_loop` policy row); none for
+    rows without it (a report of an older version)."""
+    sizes = sorted({size for row in rows.values() for size in row.get(BY_GROUP_SIZE, {})}, key=int)
+
+    def cell(row: Mapping[str, Any], size: str) -> str:
+        mean = row.get(BY_GROUP_SIZE, {}).get(size)
+        return "–" if mean is None else f"{mean:.3f} ± {row['std'][BY_GROUP_SIZE][size]:.3f}"
+
+    return [f"| one-talker fraction, groups of {size} | " + " | ".join(cell(row, size) for row in rows.values()) + " |"
+            for size in sizes]
 
 
 #: The statistics a figure of :func:`save_table_figure` draws.

@@ -97,6 +97,7 @@ def test_trajectory_stats_by_hand() -> None:
     assert stats["one_talker_fraction"] == pytest.approx(5 / 6)
     assert stats["no_talker_fraction"] == 0
     assert stats["many_talkers_fraction"] == pytest.approx(1 / 6)
+    assert stats["one_talker_fraction_by_group_size"] == {"3": pytest.approx(5 / 6)}
     assert (stats["turns"], stats["mean_turn_length"]) == (1, 3.0)
     assert (stats["addressing_runs"], stats["mean_response_delay"]) == (1, 2.0)
     assert stats["moves_per_episode"] == 0 and stats["joins_per_episode"] == 0
@@ -129,7 +130,7 @@ def test_moves_joins_and_runs_cut_by_the_start() -> None:
     # nobody ever has another participant in their group: no step is scored
     assert stats["group_steps"] == 0
     assert stats["one_talker_fraction"] is None and stats["no_talker_fraction"] is None
-    assert stats["many_talkers_fraction"] is None
+    assert stats["many_talkers_fraction"] is None and stats["one_talker_fraction_by_group_size"] == {}
     static = trajectory_stats([{"actions": np.array([[L], [S]]), "group_ids": np.zeros((2, 1))}], 6)
     assert static["action_frequencies"] == [1.0, 0, 0, 0, 0, 0] and len(static["action_names"]) == 6
 
@@ -147,6 +148,8 @@ def test_moves_joins_and_groups_too_small_to_score() -> None:
     assert stats["no_talker_fraction"] == pytest.approx(1 / 7)
     assert stats["one_talker_fraction"] == pytest.approx(5 / 7)
     assert stats["mean_expert_reward"] == pytest.approx(0.5)
+    # by group size: the moving episode's one pair-step (no talker), the conversation's six 3-steps
+    assert stats["one_talker_fraction_by_group_size"] == {"2": 0.0, "3": pytest.approx(5 / 6)}
     alone = trajectory_stats([moving], 7)
     assert alone["turns"] == 0 and alone["mean_turn_length"] is None and alone["mean_response_delay"] is None
     assert alone["one_talker_fraction"] == 0 and alone["many_talkers_fraction"] == 0

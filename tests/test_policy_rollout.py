@@ -162,7 +162,13 @@ def test_closed_loop_table_has_mean_and_std_over_seeds(tiny_checkpoint: Path) ->
         assert len(row["per_seed"]) == 2 and row["std"]["one_talker_fraction"] >= 0.0
         values = [r["action_frequency_tv"] for r in row["per_seed"]]
         assert row["action_frequency_tv"] == pytest.approx(np.mean(values))
-    assert "| one-talker fraction |" in "\n".join(closed_loop_lines(result))
+        by_size, std = row["one_talker_fraction_by_group_size"], row["std"]["one_talker_fraction_by_group_size"]
+        assert by_size and set(by_size) == set(std) and all(int(size) >= 2 for size in by_size)
+        assert all(0.0 <= v <= 1.0 for v in by_size.values()) and all(v >= 0.0 for v in std.values())
+    lines = "\n".join(closed_loop_lines(result))
+    assert "| one-talker fraction |" in lines
+    assert all(f"| one-talker fraction, groups of {size} |" in lines
+               for size in result["policies"]["expert"]["one_talker_fraction_by_group_size"])
 
 
 def test_closed_loop_compares_with_the_expert_of_the_rules_the_policy_imitated(tiny_checkpoint: Path) -> None:
@@ -261,6 +267,8 @@ def test_run_tiny_writes_the_report(tmp_path: Path) -> None:
             assert 0.0 <= row[key] <= 1.0, (name, key)
     assert len(payload["dagger"]["rounds"]) == 2  # BC and one DAgger round
     assert "| statistic | expert | BC | DAgger |" in report
+    sizes = payload["closed_loop"]["expert"]["one_talker_fraction_by_group_size"]
+    assert sizes and all(f"| one-talker fraction, groups of {size} |" in report for size in sizes)
     assert 0.0 <= payload["groups"]["kpm_gate"]["f1_t1"] <= 1.0
     # groups and the KPM map use the final policy's gate (DAgger's last round), not BC's
     final = payload["dagger"]["checkpoint"]
