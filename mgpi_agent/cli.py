@@ -24,7 +24,7 @@ from mgpi_agent._cli import (
     from_args,
     report_json,
 )
-from social_party_env._io import check_writable_file
+from social_party_env._io import check_figure_path, check_writable_file
 
 # the old private names, still imported by mgpi_agent/groups/commands.py (which should import
 # mgpi_agent._cli instead: then nothing imports this module back)
@@ -165,7 +165,7 @@ def add_evaluate(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--layout-source", default=None,
                         help="only the episodes of this layout source (a table cell trained on one: --fold needs it)")
     parser.add_argument("--device", default="auto", help="torch device; auto = cuda if available, else cpu")
-    parser.add_argument("--confusion-png", default=None, help="save the confusion matrix as this PNG")
+    parser.add_argument("--confusion-png", default=None, help="save the confusion matrix as this figure (.png, .pdf or .svg)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_json_option(parser)
     parser.set_defaults(func=run_evaluate)
@@ -176,6 +176,8 @@ def run_evaluate(args: argparse.Namespace) -> int:
 
     if args.batch_size < 1:
         raise ValueError(f"--batch-size must be >= 1, got {args.batch_size}")
+    if args.confusion_png is not None:  # before the evaluation, not after it
+        check_figure_path(args.confusion_png, "--confusion-png")
 
     metrics = evaluate_checkpoint(
         args.checkpoint, args.demos, fold=args.fold, n_neighbours=args.neighbours,

@@ -346,15 +346,14 @@ def dagger(config: DaggerConfig, demos: str | os.PathLike[str], out_dir: str | o
     resolve_device(config.rollout_device)  # before any round is trained: a clear error for CUDA without a GPU
     resolve_device(config.train.device)
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     demo_set = load_demonstrations(demos, scenario=config.train.scenario)
-    _check_folder(out, config, demo_set, None if initial_checkpoint is None else str(initial_checkpoint),
-                  demo_set.rules)
+    checkpoint = None if initial_checkpoint is None else str(initial_checkpoint)
+    if checkpoint is not None:  # before the folder is made: a wrong file leaves nothing behind
+        _check_initial(checkpoint, config, demo_set.rules)
+    out.mkdir(parents=True, exist_ok=True)
+    _check_folder(out, config, demo_set, checkpoint, demo_set.rules)
     summaries: list[dict[str, Any]] = []
     aggregate, held_out = _folds(config, demo_set)
-    checkpoint = None if initial_checkpoint is None else str(initial_checkpoint)
-    if checkpoint is not None:
-        _check_initial(checkpoint, config, demo_set.rules)
     for k in range(config.rounds + 1):
         folder = out / f"round_{k:02d}"
         saved = _read_round(folder / ROUND_NAME)

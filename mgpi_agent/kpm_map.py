@@ -20,14 +20,13 @@ from __future__ import annotations
 
 import argparse
 import os
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from mgpi_agent import _cli
 from mgpi_agent.run import load_run
-from social_party_env._io import atomic_write
+from social_party_env._io import check_figure_path, save_figure
 
 __all__ = ["add_kpm_map", "gate_grid", "gate_to_map", "save_kpm_map"]
 
@@ -136,10 +135,10 @@ def save_kpm_map(
     axes.set_xlabel("neighbour x (m)")
     axes.set_ylabel("neighbour y (m)")
     figure.tight_layout()
-    path = Path(path)
-    with atomic_write(path) as handle:
-        figure.savefig(handle, format="png", dpi=dpi)
-    plt.close(figure)
+    try:
+        path = save_figure(figure, path, dpi=dpi, what="the KPM map's file")
+    finally:
+        plt.close(figure)
     ahead = float(values[np.argmin(np.abs(ys)), np.argmin(np.abs(xs - sign * 1.0))])
     behind = float(values[np.argmin(np.abs(ys)), np.argmin(np.abs(xs + sign * 1.0))])
     far = float(values[np.argmin(np.abs(ys)), np.argmin(np.abs(xs - sign * (extent_m * 0.95)))])
@@ -171,7 +170,7 @@ def add_kpm_map(subparsers: argparse._SubParsersAction) -> None:
     source = parser.add_mutually_exclusive_group(required=True)
     source.add_argument("--checkpoint", help="checkpoint.pt of an mgpi (or nso) training run")
     source.add_argument("--gate", help="a KPM gate JSON file (NumpyKPMGate.save)")
-    parser.add_argument("--out", required=True, help="PNG to write")
+    parser.add_argument("--out", required=True, help="figure to write (.png, .pdf or .svg)")
     parser.add_argument("--extent", type=float, default=2.5, help="half-width of the grid (metres)")
     parser.add_argument("--resolution", type=float, default=0.025, help="grid step (metres)")
     parser.add_argument("--neighbour-gaze", type=float, default=180.0,
@@ -182,12 +181,13 @@ def add_kpm_map(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--agent-looks", choices=sorted(AGENT_LOOKS_WORDS), default="right",
                         help="drawing frame: the agent looks right, along +x (the env's frame), or left, "
                         "along -x (the paper's figure)")
-    parser.add_argument("--dpi", type=int, default=90, help="resolution of the PNG")
+    parser.add_argument("--dpi", type=int, default=90, help="resolution of the figure (dots per inch)")
     _cli.add_json_option(parser)
     parser.set_defaults(func=run_kpm_map)
 
 
 def run_kpm_map(args: argparse.Namespace) -> int:
+    check_figure_path(args.out, "--out")  # before the gate is loaded
     gate = gate_to_map(args.checkpoint, args.gate)
     summary = save_kpm_map(gate, args.out, args.extent, args.resolution, args.neighbour_gaze, args.face_agent,
                            AGENT_LOOKS_WORDS[args.agent_looks], dpi=args.dpi)

@@ -29,7 +29,7 @@ from torch import nn
 
 from mgpi_agent.data import WindowDataset
 from mgpi_agent.demonstrations import DemoSet
-from social_party_env._io import atomic_write
+from social_party_env._io import save_figure
 from social_party_env.core.actions import Action
 
 __all__ = ["SCALARS", "action_names", "classification_metrics", "evaluate", "mean_recall", "predict", "save_confusion_png"]
@@ -161,8 +161,7 @@ def save_confusion_png(confusion: Sequence[Sequence[int]], path: str | os.PathLi
     figure.colorbar(image, ax=axes, fraction=0.046)
     axes.set_title(title)
     figure.tight_layout()
-    path = Path(path)
-    with atomic_write(path) as handle:
-        figure.savefig(handle, format="png", dpi=120)
-    plt.close(figure)
-    return path
+    try:
+        return save_figure(figure, path, dpi=120, what="the confusion matrix's file")
+    finally:
+        plt.close(figure)

@@ -59,7 +59,7 @@ from mgpi_agent.demonstrations import episode_seed, layout_indices
 from mgpi_agent.policy import MGpiPolicy, check_policy_actions
 from mgpi_agent.recorder import record_episode
 from mgpi_agent.run import load_run
-from social_party_env._io import check_writable_file
+from social_party_env._io import check_figure_path
 from social_party_env.core.actions import SCENARIO_ACTIONS, TALKING_ACTIONS, Action
 from social_party_env.core.observation import ObservationLayout
 from social_party_env.core.params import WorldParams
@@ -706,7 +706,7 @@ def save_table_figure(result: Mapping[str, Any], path: str | os.PathLike[str], t
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from social_party_env._io import atomic_write
+    from social_party_env._io import save_figure
 
     names = [n for n in result["policies"] if n != EXPERT]
     expert = result["policies"][EXPERT]
@@ -727,11 +727,10 @@ def save_table_figure(result: Mapping[str, Any], path: str | os.PathLike[str], t
     axes[0, 0].legend()
     if title:
         figure.suptitle(title)
-    path = Path(path)
-    with atomic_write(path) as handle:
-        figure.savefig(handle, format="png", dpi=90)
-    plt.close(figure)
-    return path
+    try:
+        return save_figure(figure, path, dpi=90, what="--figure")
+    finally:
+        plt.close(figure)
 
 
 # --------------------------------------------------------------------------- command
@@ -855,7 +854,7 @@ def _check_rollout_args(args: argparse.Namespace) -> None:
 
         check_video_path(args.video)  # before the rollouts, not after them
     if args.figure is not None:
-        check_writable_file(args.figure, "--figure")
+        check_figure_path(args.figure, "--figure")
 
 
 def run_rollout(args: argparse.Namespace) -> int:

@@ -27,7 +27,7 @@ from torch import nn
 from mgpi_agent.config import RESUMABLE_CHANGES, TrainConfig
 from mgpi_agent.demonstrations import DemoSet
 from mgpi_agent.errors import OtherRunError
-from mgpi_agent.models import ModelConfig, load_checkpoint
+from mgpi_agent.models import ModelConfig, load_checkpoint, read_checkpoint
 from social_party_env.core.observation import ObservationLayout
 
 __all__ = ["Run", "RunSpec", "check_resume", "demo_fingerprint", "identity_differences", "load_run", "run_identity"]
@@ -87,8 +87,7 @@ def demo_fingerprint(demo_set: DemoSet) -> str:
 def checkpoint_fingerprint(path: str | os.PathLike[str]) -> str:
     """A hash of a checkpoint's weights (names, shapes, values): the identity of a warm start,
     the same wherever the file lies (a copied folder is the same run)."""
-    payload = torch.load(Path(path), map_location="cpu", weights_only=True)
-    weights = payload.get("state_dict", payload) if isinstance(payload, dict) else {}
+    weights = read_checkpoint(path)["state_dict"]  # a file that is no checkpoint: a clear error
     digest = hashlib.sha256()
     for name in sorted(weights):
         tensor = weights[name]

@@ -144,3 +144,26 @@ def check_writable_file(path: str | os.PathLike[str], what: str) -> Path:
     if not os.access(folder, os.W_OK):
         raise ValueError(f"{what} {path}: the folder {folder} is not writable; choose another path")
     return Path(path)
+
+
+#: The file types a figure is written as, by the path's suffix (matplotlib's own writers).
+FIGURE_FORMATS = ("png", "pdf", "svg")
+
+
+def check_figure_path(path: str | os.PathLike[str], what: str) -> Path:
+    """``path`` if a figure can be written there: a writable file whose suffix names one of
+    :data:`FIGURE_FORMATS` (a ``.pdf`` written as PNG bytes would open nowhere)."""
+    suffix = Path(path).suffix.lower().lstrip(".")
+    if suffix not in FIGURE_FORMATS:
+        raise ValueError(f"{what} {path}: a figure is written as {', '.join('.' + f for f in FIGURE_FORMATS)} "
+                         f"(by its suffix), not {'.' + suffix if suffix else 'a file with no suffix'}")
+    return check_writable_file(path, what)
+
+
+def save_figure(figure: Any, path: str | os.PathLike[str], dpi: int, what: str = "figure") -> Path:
+    """Write a matplotlib ``figure`` atomically, in the format its suffix names (:func:`check_figure_path`)."""
+    path = check_figure_path(path, what)
+    with atomic_write(path) as handle:
+        figure.savefig(handle, format=path.suffix.lower().lstrip("."), dpi=dpi)
+    return path
+

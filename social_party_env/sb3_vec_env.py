@@ -25,6 +25,7 @@ present slots only. Importing this module imports SB3 (the ``sb3`` extra), not S
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Generator, Sequence
 from numbers import Integral
 from typing import Any
@@ -34,7 +35,11 @@ from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.type_aliases import RolloutBufferSamples
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
+from social_party_env.env import MAX_CYCLES, SocialPartyEnv, _check_int
 from social_party_env.vector import SocialPartyVectorEnv
+
+#: What ``vector_env(...)`` is built from: not attributes to set later (``set_attr`` refuses them).
+_BUILD_ARGUMENTS = frozenset(inspect.signature(SocialPartyEnv.__init__).parameters) | {"num_envs", "backend", "device"}
 
 __all__ = ["PartySlotsVecEnv", "PresentSlotsRolloutBuffer", "evaluate_present", "sb3_vec_env"]
 
@@ -138,7 +143,19 @@ class PartySlotsVecEnv(VecEnv):
         return [value for _ in self._get_indices(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        """Set an attribute of the vector env; every slot shares it, so ``indices`` must cover them all."""
+        """Set an attribute of the vector env; every slot shares it, so ``indices`` must cover
+        them all. Of its own attributes only ``max_cycles`` (an integer in 1 .. MAX_CYCLES,
+        read at every step) may change; the others (``num_envs``, ``history``, ``layouts``
+        ...) are fixed when it is built and are refused: set here, they would not change
+        what it does, or would break it. A new name (a user's own tag) is set as given."""
+        if attr_name == "max_cycles":
+            _check_int("max_cycles", value, 1, MAX_CYCLES)
+            value = int(value)
+        elif hasattr(self.vector_env, attr_name) or attr_name in _BUILD_ARGUMENTS:
+            raise AttributeError(
+                f"set_attr({attr_name!r}): the vector env's {attr_name} is fixed when it is built; make a new "
+                f"sb3_vec_env(...) with the value you want"
+            )
         if sorted(self._get_indices(indices)) != list(range(self.num_envs)):
             raise ValueError(
                 f"set_attr({attr_name!r}) on some slots only: the {self.num_envs} slots share one vector env, "

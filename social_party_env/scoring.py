@@ -68,7 +68,7 @@ def expert_policy(obs: np.ndarray, infos: Sequence[dict]) -> np.ndarray:
 
 def plot_reward_curve(curve: Sequence[tuple[int, float]], results: dict[str, float], learner: str, title: str,
                       path: Any) -> None:
-    """A PNG of a learner's training curve (``(agent-steps, mean expert reward)`` pairs)
+    """A figure (``.png``, ``.pdf`` or ``.svg``, by ``path``'s suffix) of a learner's training curve (``(agent-steps, mean expert reward)`` pairs)
     against the expert's and a random policy's scores and the learner's final greedy one
     (``results["expert"]``, ``["random"]``, ``["ppo"]``), written atomically to ``path``."""
     import matplotlib
@@ -76,7 +76,7 @@ def plot_reward_curve(curve: Sequence[tuple[int, float]], results: dict[str, flo
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from social_party_env.files import atomic_path
+    from social_party_env._io import save_figure
 
     steps, values = zip(*curve, strict=True) if curve else ((), ())
     fig, ax = plt.subplots(figsize=(6, 3.5))
@@ -90,6 +90,7 @@ def plot_reward_curve(curve: Sequence[tuple[int, float]], results: dict[str, flo
     ax.set_ylim(0, 1.05)
     ax.legend(loc="lower right", fontsize=8)
     fig.tight_layout()
-    with atomic_path(path) as temporary:  # never half a figure
-        fig.savefig(temporary, dpi=100, format="png")
-    plt.close(fig)
+    try:
+        save_figure(fig, path, dpi=100)  # atomically: never half a figure
+    finally:
+        plt.close(fig)

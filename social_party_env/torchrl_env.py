@@ -133,7 +133,11 @@ class SocialPartyTorchRLEnv(EnvBase):
         return self._reset_output()
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        actions = tensordict.get((GROUP, "action"))
+        actions = tensordict.get((GROUP, "action"), None)
+        if actions is None:
+            raise KeyError(f"step(): the tensordict has no {(GROUP, 'action')!r} entry; put the actions there, "
+                           f"shape (num_envs, max_agents) = {tuple(self.batch_size) + (self.max_agents,)}"
+                           f"{'' if self.categorical_actions else ' x n_actions (one-hot)'}")
         if not self.categorical_actions:
             actions = actions.argmax(-1)
         if self._started is None:

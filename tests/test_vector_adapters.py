@@ -97,6 +97,13 @@ def test_sb3_attributes_methods_and_bad_input(sb3_vec_env) -> None:
     assert vec.vector_env.max_cycles == 3
     with pytest.raises(ValueError, match="share one vector env"):
         vec.set_attr("max_cycles", 5, indices=[0])
+    with pytest.raises(ValueError, match="max_cycles must be an integer"):
+        vec.set_attr("max_cycles", 0)
+    for fixed in ("num_envs", "history", "layouts"):  # fixed when built: set, they would do nothing or break it
+        with pytest.raises(AttributeError, match=f"{fixed} is fixed when it is built"):
+            vec.set_attr(fixed, 3)
+    vec.set_attr("my_tag", "run-7")  # a name of the user's own
+    assert vec.get_attr("my_tag") == ["run-7"] * vec.num_envs and vec.vector_env.max_cycles == 3
     vec.reset()
     with pytest.raises(ValueError, match="one action per slot"):
         vec.step(np.zeros(5, dtype=np.int64))

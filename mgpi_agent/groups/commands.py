@@ -95,6 +95,11 @@ def read_scene(path: str | Path, orientation: str | None = None) -> tuple[np.nda
         positions.append(values[:2])
         orientations.append(values[2])
         ids.append(row.get("id", k))
+    named = [("id" in row) for row in rows]
+    if any(named) and not all(named):
+        k = named.index(False)
+        raise ValueError(f"{path}, {where[k]}: no id, while other people have one: give every person an id, "
+                         "or none (then they are numbered 0, 1, ...)")
     _check_unique_ids(ids, path)
     return np.asarray(positions, dtype=np.float64).reshape(-1, 2), np.asarray(orientations, dtype=np.float64), ids
 
@@ -115,6 +120,8 @@ def _json_people(path: Path, text: str) -> list[dict[str, Any]]:
 
 def _finite(value: Any, where: str) -> float:
     """A scene's number, or a ``ValueError`` naming where it is (a scene has no untracked people)."""
+    if isinstance(value, bool):  # JSON's true is no coordinate, though float(True) is 1.0
+        raise ValueError(f"{where}: expected a number, got {json.dumps(value)}")
     try:
         number = float(value)
     except (TypeError, ValueError):
@@ -217,10 +224,29 @@ def _add_gate_options(parser: argparse.ArgumentParser) -> None:
 # --------------------------------------------------------------------------- detect
 
 
+def _check_outputs(args: argparse.Namespace, read: str | None) -> None:
+    """Refuse an output (``--out``, ``--json``) that is the input ``read`` or an existing
+    recording's own file (``people.csv``, ``groups.csv``, the ``.mat`` files): writing there
+    would replace the user's data, not add to it."""
+    from mgpi_agent.groups.frames import GROUPS_CSV, MAT_FILES, PEOPLE_CSV
+
+    for flag in ("--out", "--json"):
+        value = getattr(args, flag[2:], None)
+        if not value:
+            continue
+        path = Path(value).expanduser()
+        if read is not None and path.exists() and path.resolve() == Path(read).expanduser().resolve():
+            raise ValueError(f"{flag} {value} is the file this command reads: give another file to write")
+        if path.is_file() and path.name.lower() in (PEOPLE_CSV, GROUPS_CSV, *MAT_FILES):
+            raise ValueError(f"{flag} {value}: that is a recording's own {path.name}, which writing would replace: "
+                             "give another file (e.g. detected_groups.csv, or a .json)")
+
+
 def run_detect(args: argparse.Namespace) -> int:
     from mgpi_agent.groups.detector import DEFAULT_POSE_EPS, GroupDetector, stored_detector
     from mgpi_agent.groups.frames import Frame
 
+    _check_outputs(args, args.scene)
     if Path(args.scene).is_dir():
         return _detect_recording(args)
     for option in ("out", "temporal_window"):
@@ -244,6 +270,8 @@ def run_detect(args: argparse.Namespace) -> int:
             _check_stored(gate, stored_detector(gate, args.method)[0], args.gate)
         detector = GroupDetector(gate, args.eps, method=args.method)
     groups = detector.groups(positions, orientations, ids) if len(ids) else []
+    if not groups:
+        print(f"{args.scene}: no people in the scene, so no group")
     for k, group in enumerate(groups):
         print(f"group {k}: {' '.join(map(str, group))}")
     _report(args, {"scene": str(args.scene), "gate": args.gate, "method": detector.method,
@@ -269,7 +297,7 @@ def _detect_recording(args: argparse.Namespace) -> int:
     window = TEMPORAL_WINDOW if args.temporal_window is None else args.temporal_window
     labels = detect_groups_over_time([f.positions for f in frames], [f.orientations for f in frames],
                                      [f.person_ids for f in frames], gate, args.eps, method=args.method,
-                                     window=window)
+                                     window=window, sequences=[f.sequence for f in frames])
     rows, sizes = [], []
     for key, frame, frame_labels in zip(keys, frames, labels, strict=True):
         groups = labels_to_groups(frame_labels, frame.person_ids, min_size=2)
@@ -522,6 +550,7 @@ def run_score(args: argparse.Namespace) -> int:
     from mgpi_agent.groups.detector import stored_detector
     from mgpi_agent.groups.gcff import SettingsFileGCFF
 
+    _check_outputs(args, args.path)
     gate = _load_gate(args.gate, args.quantisation_aware, args.method)
     args.method = "dbscan" if gate is None else stored_detector(gate, args.method)[0]
     if args.protocol_eps is None:  # the detector as shipped: the gate's stored threshold

@@ -457,7 +457,13 @@ def labels_to_groups(
     drops singletons; the metric drops them anyway).
     """
     lab = np.asarray(labels).reshape(-1)
-    ids = np.arange(lab.shape[0]) if person_ids is None else np.asarray(person_ids).reshape(-1)
+    if person_ids is None:
+        ids = np.arange(lab.shape[0])
+    elif isinstance(person_ids, np.ndarray):
+        ids = person_ids.reshape(-1)
+    else:  # a list keeps its ids as given: [7, 2.5] is not [7.0, 2.5], nor ["1", 2] two strings
+        ids = np.empty(len(person_ids), dtype=object)
+        ids[:] = list(person_ids)
     if ids.shape[0] != lab.shape[0]:
         raise ValueError(f"person_ids has {ids.shape[0]} entries but labels has {lab.shape[0]}")
     if lab.shape[0] == 0:

@@ -8,7 +8,8 @@ ids the groups are written with) and its true groups. Two folder formats are rea
   sorted order).
 * **plain text**: ``people.csv`` with the header ``frame,id,x,y,orientation`` (one row per
   person and frame; instead of ``orientation`` the columns ``head`` and ``body`` may be
-  given, read as ``--orientation`` says) and ``groups.csv`` with the header
+  given, read as ``--orientation`` says; an optional ``sequence`` column names the
+  recording each frame belongs to, when several are pooled) and ``groups.csv`` with the header
   ``frame,group,id`` (one row per member of an annotated group; the frames it names are the
   annotated ones; a person alone may be listed as a group of one, and ``frame,,`` annotates a
   frame with nobody in it).
@@ -62,6 +63,8 @@ __all__ = [
 
 PEOPLE_CSV = "people.csv"
 GROUPS_CSV = "groups.csv"
+#: A ``.mat`` recording's files (GCFF's format; ``settings_gc.mat`` holds its settings).
+MAT_FILES = ("features.mat", "groundtruth.mat", "settings_gc.mat")
 ORIENTATIONS = ("head", "body")
 
 
@@ -267,6 +270,10 @@ def read_csv_rows(path: Path, required: Sequence[str]) -> list[tuple[int, dict[s
     delimiter = max(",;\t", key=header.count) if header else ","
     reader = csv.reader(io.StringIO(text), delimiter=delimiter)
     fields = [f.strip().lower() for f in next(reader, [])]
+    repeated = sorted({f for f in fields if f and fields.count(f) > 1})
+    if repeated:
+        raise ValueError(f"{path}: the header names {', '.join(repeated)} more than once ({', '.join(fields)}): "
+                         "keep one column of each name")
     missing = [k for k in required if k not in fields]
     if missing:
         raise ValueError(f"{path}: the header must name {', '.join(required)} (missing {', '.join(missing)}; "
@@ -285,8 +292,10 @@ def read_csv_rows(path: Path, required: Sequence[str]) -> list[tuple[int, dict[s
 def orientation_column(fields: Sequence[str], orientation: str | None, path: Path) -> str:
     if orientation is not None and orientation not in ORIENTATIONS:
         raise ValueError(f"orientation must be 'head' or 'body', got {orientation!r}")
+    if orientation is not None and orientation in fields:  # asked for and there: read it, whatever else is
+        return orientation
     if "orientation" in fields:
-        if orientation is not None and orientation not in fields:
+        if orientation is not None:
             raise ValueError(f"{path}: --orientation {orientation} asks for a '{orientation}' column, but the file "
                              "has one 'orientation' column: leave --orientation out")
         return "orientation"
@@ -299,22 +308,30 @@ def orientation_column(fields: Sequence[str], orientation: str | None, path: Pat
                      "orientation (or head and body columns)")
 
 
-def _people(path: Path, scale: float, orientation: str | None,
-            untracked: list[tuple[str, str]]) -> dict[str, list[tuple[str, float, float, float]]]:
+def _people(path: Path, scale: float, orientation: str | None, untracked: list[tuple[str, str]],
+            sequences: dict[str, str] | None = None) -> dict[str, list[tuple[str, float, float, float]]]:
     """Tracked people per frame; ``(frame, id)`` of rows with no position or orientation
-    are appended to ``untracked`` (people the tracker lost: not in that frame)."""
+    are appended to ``untracked`` (people the tracker lost: not in that frame). A frame
+    written two ways (``1`` and ``1.0``) is one frame, under the name it first has. With an
+    optional ``sequence`` column, each frame's sequence goes into ``sequences``."""
     rows = read_csv_rows(path, ("frame", "id", "x", "y"))
     column = orientation_column(list(rows[0][1]) if rows else ["orientation"], orientation, path)
     frames: dict[str, list[tuple[str, float, float, float]]] = {}
+    names: dict[str, str] = {}  # a frame's key -> the name it is first written with
     seen: set[tuple[str, str]] = set()
     for line, row in rows:
         where = f"{path}, line {line}"
         key, person = row["frame"], row["id"]
         if not key or not person:
             raise ValueError(f"{where}: frame and id must not be empty")
+        key = names.setdefault(_frame_key(key), key)
         if (key, person) in seen:
             raise ValueError(f"{where}: person {person!r} appears twice in frame {key!r}")
         seen.add((key, person))
+        if sequences is not None and "sequence" in row:
+            if sequences.setdefault(key, row["sequence"]) != row["sequence"]:
+                raise ValueError(f"{where}: frame {key!r} is in sequence {sequences[key]!r} on an earlier line and "
+                                 f"{row['sequence']!r} here: a frame belongs to one sequence")
         values = [_measured(row, name, where) for name in ("x", "y", column)]
         people = frames.setdefault(key, [])  # the frame exists even if nobody in it is tracked
         if None in values:
@@ -340,8 +357,10 @@ def _measured(row: dict[str, str], key: str, where: str) -> float | None:
 def _groups(path: Path) -> dict[str, dict[str, list[str]]]:
     frames: dict[str, dict[str, list[str]]] = {}
     owner: dict[tuple[str, str], str] = {}
+    names: dict[str, str] = {}  # a frame written two ways is one frame, as in people.csv
     for line, row in read_csv_rows(path, ("frame", "group", "id")):
         key, group, person = row["frame"], row["group"], row["id"]
+        key = names.setdefault(_frame_key(key), key) if key else key
         if key and not group and not person:  # "frame,,": an annotated frame with nobody in it
             frames.setdefault(key, {})
             continue
@@ -393,14 +412,16 @@ def read_csv_folder(
 def _read_csv(folder: Path, scale: float, orientation: str | None,
               untracked: list[tuple[str, str]], notes: list[str] | None = None) -> list[Frame]:
     scale = check_scale(scale)
-    people = _people(folder / PEOPLE_CSV, scale, orientation, untracked)
+    sequences: dict[str, str] = {}
+    people = _people(folder / PEOPLE_CSV, scale, orientation, untracked, sequences)
     groups = _groups(folder / GROUPS_CSV)
     notes = [] if notes is None else notes
     _check_annotation(folder, people, groups, notes)
     tracked = {_frame_key(k): rows for k, rows in people.items()}
-    annotated = {_frame_key(k): k for k in groups}
+    sequence_of = {_frame_key(k): name for k, name in sequences.items()}
     keys = _frame_order(list(groups))  # the annotated frames: every one is scored (GCFF's convention)
-    return [_frame(tracked.get(_frame_key(key), []), groups[key]) for key in keys if _frame_key(key) in annotated]
+    return [_frame(tracked.get(_frame_key(key), []), groups[key], sequence_of.get(_frame_key(key), ""))
+            for key in keys]
 
 
 def _check_annotation(folder: Path, people: dict[str, list[tuple[str, float, float, float]]],
@@ -462,12 +483,13 @@ def _check_id_spelling(folder: Path, missing: list[tuple[str, str]], tracked: di
                          f"{match!r} in {PEOPLE_CSV}); ids are matched as text: write them alike in both files")
 
 
-def _frame(rows: list[tuple[str, float, float, float]], groups: dict[str, list[str]]) -> Frame:
+def _frame(rows: list[tuple[str, float, float, float]], groups: dict[str, list[str]], sequence: str = "") -> Frame:
     return Frame(
         np.array([[r[1], r[2]] for r in rows], dtype=np.float64).reshape(-1, 2),
         np.array([r[3] for r in rows], dtype=np.float64),
         np.array([r[0] for r in rows], dtype=object),
         [list(g) for g in groups.values()],
+        sequence,
     )
 
 
@@ -486,13 +508,17 @@ def read_recording(
     a note on rows read as untracked (or ``""``)."""
     folder = Path(path).expanduser()
     if not (folder / PEOPLE_CSV).is_file():
+        mat = (" It holds a .mat recording: `mgpi groups convert FOLDER OUT` writes it as people.csv + groups.csv, "
+               "and `mgpi groups score FOLDER` scores it as it is.") if (folder / "features.mat").is_file() else ""
         raise FileNotFoundError(f"{folder}: no {PEOPLE_CSV} (a recording is a folder with {PEOPLE_CSV}: "
-                                "frame,id,x,y,orientation)")
+                                f"frame,id,x,y,orientation).{mat}")
     untracked: list[tuple[str, str]] = []
-    people = _people(folder / PEOPLE_CSV, check_scale(scale), orientation, untracked)
+    sequences: dict[str, str] = {}
+    people = _people(folder / PEOPLE_CSV, check_scale(scale), orientation, untracked, sequences)
     keys = _frame_order(list(people))
     note = _untracked_note(untracked)
-    return keys, [_frame(people[key], {}) for key in keys], f"{folder.name}: {note}" if note else ""
+    frames = [_frame(people[key], {}, sequences.get(key, "")) for key in keys]
+    return keys, frames, f"{_folder_name(folder)}: {note}" if note else ""
 
 
 def mat_to_csv(
@@ -500,19 +526,31 @@ def mat_to_csv(
 ) -> tuple[Path, Path]:
     """Write a ``.mat`` folder as ``out/people.csv`` + ``out/groups.csv`` (its own units).
 
-    Frames are numbered ``0..`` in pooled order (sequences in sorted order). Returns the
-    two paths.
+    Frames are numbered ``0..`` in pooled order (sequences in sorted order); a folder of
+    several sequences gets a ``sequence`` column, so that the CSV scores as the ``.mat``
+    does (frames of two sequences are never steadied by each other). Returns the two paths.
+
+    Raises:
+        FileExistsError: ``out`` already holds a recording (``people.csv``, ``groups.csv``,
+            or the ``.mat`` files): nothing is overwritten.
     """
+    out = Path(out)
+    taken = [name for name in (PEOPLE_CSV, GROUPS_CSV, *MAT_FILES) if (out / name).exists()]
+    if taken:
+        raise FileExistsError(f"{out} already holds {', '.join(taken)}: converting there would overwrite or mix "
+                              "recordings; give an empty or new folder")
     frames, _ = read_mat_folder(path, 1.0, orientation)
     one_units_guess(frames, str(path))  # one CSV holds one unit: sequences in different units are refused
     body = _body_frames(path) if orientation is None else None  # 5-column rows: keep both orientations
     people, groups = io.StringIO(), io.StringIO()
     people_writer, groups_writer = csv.writer(people), csv.writer(groups)
-    people_writer.writerow(["frame", "id", "x", "y", *(("head", "body") if body else ("orientation",))])
+    several = len({frame.sequence for frame in frames}) > 1
+    people_writer.writerow(["frame", *(("sequence",) if several else ()), "id", "x", "y",
+                            *(("head", "body") if body else ("orientation",))])
     groups_writer.writerow(["frame", "group", "id"])
     for k, frame in enumerate(frames):
         for row in _people_rows(frame, body[k] if body else None):
-            people_writer.writerow([k, *row])
+            people_writer.writerow([k, *((frame.sequence,) if several else ()), *row])
         grouped = {pid for members in frame.truth for pid in members}
         alone = [[pid] for pid in frame.person_ids if pid not in grouped]  # so that the frame reads as annotated
         for g, members in enumerate([*frame.truth, *alone]):
@@ -520,7 +558,6 @@ def mat_to_csv(
                 groups_writer.writerow([k, g, pid])
         if not frame.truth and not alone:
             groups_writer.writerow([k, "", ""])  # annotated, and nobody in it
-    out = Path(out)
     write_text(out / PEOPLE_CSV, people.getvalue())
     write_text(out / GROUPS_CSV, groups.getvalue())
     return out / PEOPLE_CSV, out / GROUPS_CSV
@@ -584,9 +621,14 @@ def load_annotated(
             parts.append(f"{small} of {len(frames)} frames have fewer than 2 people")
         if untracked:
             parts.append(_untracked_note(untracked))
-        return frames, f"{folder.name}: " + "; ".join(parts) if parts else ""
+        return frames, f"{_folder_name(folder)}: " + "; ".join(parts) if parts else ""
     _check_no_csv_below(folder)
     return read_mat_folder(folder, scale, orientation)
+
+
+def _folder_name(folder: Path) -> str:
+    """A folder's name for a note (``.`` read as the folder it is)."""
+    return folder.resolve().name or str(folder)
 
 
 def _check_no_csv_below(folder: Path) -> None:

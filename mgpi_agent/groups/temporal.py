@@ -158,10 +158,12 @@ def _median_of_present(stack: np.ndarray) -> np.ndarray:
 
 
 def _recording(positions: Sequence[object], orientations: Sequence[object],
-               person_ids: Sequence[object]) -> list[Frame]:
+               person_ids: Sequence[object], sequences: Sequence[str] | None = None) -> list[Frame]:
     if not (len(positions) == len(orientations) == len(person_ids)):
         raise ValueError(f"positions, orientations and person_ids must have one entry per frame, got "
                          f"{len(positions)}, {len(orientations)} and {len(person_ids)} frames")
+    if sequences is not None and len(sequences) != len(positions):
+        raise ValueError(f"sequences must have one entry per frame: {len(sequences)} for {len(positions)} frames")
     frames = []
     for t, (pos, ori, ids) in enumerate(zip(positions, orientations, person_ids)):
         try:
@@ -172,7 +174,7 @@ def _recording(positions: Sequence[object], orientations: Sequence[object],
         if ids.shape != (pos.shape[0],) or len(set(ids.tolist())) != ids.size:
             raise ValueError(f"frame {t}: person_ids must be {pos.shape[0]} distinct ids (one per person), "
                              f"got shape {ids.shape}")
-        frames.append(Frame(pos, ori, ids, []))
+        frames.append(Frame(pos, ori, ids, [], "" if sequences is None else str(sequences[t])))
     return frames
 
 
@@ -185,6 +187,7 @@ def detect_groups_over_time(
     *,
     method: Method | None = None,
     window: int = TEMPORAL_WINDOW,
+    sequences: Sequence[str] | None = None,
 ) -> list[np.ndarray]:
     """Group labels of every frame of a recording: the gate's distances of each frame,
     steadied over ``window`` frames on each side (:func:`steadied_distances`), then the
@@ -201,11 +204,13 @@ def detect_groups_over_time(
         method: as :func:`~mgpi_agent.groups.detector.detect_groups`.
         window: frames on each side (0: each frame alone, the same labels as
             ``detect_groups``).
+        sequences: per frame, the sequence (recording) it belongs to, when several are
+            pooled: a frame is steadied by frames of its own sequence only (default: one).
 
     Returns:
         One ``(N_t,)`` int64 label array per frame.
     """
-    frames = _recording(positions, orientations, person_ids)
+    frames = _recording(positions, orientations, person_ids, sequences)
     window = _validate_window(window)
     spacing = implausible_spacing(frames)
     if spacing is not None:  # centimetres read as metres would come out as everyone alone, with no other sign

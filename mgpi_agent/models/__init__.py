@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
-from mgpi_agent.models.checkpoint import CHECKPOINT_FORMAT_VERSION, load_checkpoint, save_checkpoint
+from mgpi_agent.models.checkpoint import (
+    CHECKPOINT_FORMAT_VERSION,
+    load_checkpoint,
+    read_checkpoint,
+    save_checkpoint,
+)
 from mgpi_agent.models.config import ARCHITECTURES, ModelConfig
 from mgpi_agent.models.networks import (
     ConversationPolicy,
@@ -20,5 +25,6 @@ __all__ = [
     "build_model",
     "count_flops_per_sample",
     "load_checkpoint",
+    "read_checkpoint",
     "save_checkpoint",
 ]

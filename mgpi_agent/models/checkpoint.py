@@ -79,6 +79,54 @@ def save_checkpoint(
     return path
 
 
+#: How a file that ``torch.save`` wrote begins: a zip archive (torch >= 1.6) or a pickle.
+_TORCH_FILE_STARTS = (b"PK\x03\x04", b"\x80")
+
+
+def read_checkpoint(path: str | os.PathLike[str], map_location: str | torch.device = "cpu") -> dict[str, Any]:
+    """The checked payload of a checkpoint file (its ``format``, version and entries), not
+    yet a model: what :func:`load_checkpoint` builds from, and what a fingerprint reads.
+
+    Raises:
+        FileNotFoundError: no file at ``path``.
+        ValueError: not a torch file (e.g. a JSON or a script given by mistake), a torch
+            file that is corrupt or truncated, or not an MGpi checkpoint of this version.
+    """
+    path = Path(path)
+    if not path.is_file():
+        hint = f" (a run folder: its checkpoint is {path / 'checkpoint.pt'})" if path.is_dir() else ""
+        raise FileNotFoundError(f"no checkpoint file at {path}{hint}")
+    with open(path, "rb") as handle:
+        start = handle.read(4)
+    if not start.startswith(_TORCH_FILE_STARTS):
+        raise ValueError(f"{path} is not a checkpoint: it does not begin as the files of torch.save do. Give "
+                         "the checkpoint.pt that mgpi train, dagger or run wrote (e.g. runs/mgpi/checkpoint.pt); "
+                         "if one of them wrote this file, it is corrupt: delete it and rerun that command")
+    # a device this machine lacks is the caller's mistake, not a corrupt file: say so first
+    map_location = resolve_device(map_location) if isinstance(map_location, str | torch.device) else map_location
+    try:
+        payload = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as error:
+        # torch's own text suggests weights_only=False (running the file's code): not ours to give
+        detail = str(error).split("\n", 1)[0] if "weights_only" not in str(error) else type(error).__name__
+        raise ValueError(f"checkpoint {path} is corrupt, truncated or not an MGpi checkpoint ({detail}): "
+                         "if a command of this package wrote it, delete it and rerun that command") from error
+    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(
+            f"{path} is not an MGpi checkpoint (no format={CHECKPOINT_FORMAT!r} entry)"
+        )
+    version = payload.get("format_version")
+    if version != CHECKPOINT_FORMAT_VERSION:
+        raise ValueError(
+            f"checkpoint {path} has format version {version!r}; this code reads version "
+            f"{CHECKPOINT_FORMAT_VERSION}"
+        )
+    missing = sorted({"config", "state_dict", "extra"} - set(payload))
+    if missing:
+        raise ValueError(f"checkpoint {path} lacks the entries {missing}")
+    return payload
+
+
 def load_checkpoint(
     path: str | os.PathLike[str], map_location: str | torch.device = "cpu"
 ) -> tuple[nn.Module, ModelConfig, dict[str, Any]]:
@@ -95,31 +143,7 @@ def load_checkpoint(
             config states.
     """
     path = Path(path)
-    if not path.is_file():
-        hint = f" (a run folder: its checkpoint is {path / 'checkpoint.pt'})" if path.is_dir() else ""
-        raise FileNotFoundError(f"no checkpoint file at {path}{hint}")
-    # a device this machine lacks is the caller's mistake, not a corrupt file: say so first
-    map_location = resolve_device(map_location) if isinstance(map_location, str | torch.device) else map_location
-    try:
-        payload = torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as error:
-        # torch's own text suggests weights_only=False (running the file's code): not ours to give
-        detail = str(error).split("\n", 1)[0] if "weights_only" not in str(error) else type(error).__name__
-        raise ValueError(f"checkpoint {path} is corrupt, truncated or not an MGpi checkpoint ({detail}): "
-                         "delete it and rerun the command that wrote it") from error
-    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(
-            f"{path} is not an MGpi checkpoint (no format={CHECKPOINT_FORMAT!r} entry)"
-        )
-    version = payload.get("format_version")
-    if version != CHECKPOINT_FORMAT_VERSION:
-        raise ValueError(
-            f"checkpoint {path} has format version {version!r}; this code reads version "
-            f"{CHECKPOINT_FORMAT_VERSION}"
-        )
-    missing = sorted({"config", "state_dict", "extra"} - set(payload))
-    if missing:
-        raise ValueError(f"checkpoint {path} lacks the entries {missing}")
+    payload = read_checkpoint(path, map_location)
     try:
         config = ModelConfig.from_dict(payload["config"])
     except (TypeError, ValueError) as error:

@@ -384,7 +384,9 @@ def _sequence_folders(path: Path) -> list[Path]:
     found = sorted({p.parent for name in (FEATURES_FILE, GROUNDTRUTH_FILE) for p in path.rglob(name) if p.is_file()},
                    key=lambda folder: folder.relative_to(path).parts)
     if not found:
-        raise FileNotFoundError(f"{path}: no {FEATURES_FILE} + {GROUNDTRUTH_FILE} in this folder or below it")
+        csv_hint = (" (it holds a people.csv: plain-text recordings are read by `mgpi groups score/detect`; the env "
+                    "reads layouts from GCFF's .mat format only)") if (Path(path) / "people.csv").is_file() else ""
+        raise FileNotFoundError(f"{path}: no {FEATURES_FILE} + {GROUNDTRUTH_FILE} in this folder or below it{csv_hint}")
     return found
 
 

@@ -197,21 +197,25 @@ def markdown_table(stats: list[dict[str, Any]]) -> str:
 def main(argv: list[str] | None = None) -> int:
     from social_party_env.layouts.datasets import DATA_ENV_VAR, DATASET_NAMES, DatasetLayouts
     from social_party_env.layouts.procedural import ProceduralLayouts
+    from social_party_env.scoring import positive_int
 
     parser = argparse.ArgumentParser(
         prog="python -m social_party_env.layouts.statistics", description=__doc__.split("\n")[0],
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     parser.add_argument("--data-dir", default=None, help=f"data sets folder (default: ${DATA_ENV_VAR})")
-    parser.add_argument("--n", type=int, default=2000, help="procedural layouts to measure")
+    parser.add_argument("--n", type=positive_int, default=2000, help="procedural layouts to measure")
     parser.add_argument("--seed", type=int, default=0, help="procedural seed")
     args = parser.parse_args(argv)
 
-    stats = [layout_statistics(ProceduralLayouts(n_layouts=args.n, seed=args.seed))]
-    data_dir = args.data_dir or os.environ.get(DATA_ENV_VAR)
-    if data_dir:
-        stats += [layout_statistics(DatasetLayouts(name, data_dir)) for name in DATASET_NAMES]
-    else:
+    try:
+        stats = [layout_statistics(ProceduralLayouts(n_layouts=args.n, seed=args.seed))]
+        data_dir = args.data_dir or os.environ.get(DATA_ENV_VAR)
+        if data_dir:
+            stats += [layout_statistics(DatasetLayouts(name, data_dir)) for name in DATASET_NAMES]
+    except (OSError, ValueError) as error:  # a user's folder or option: the message, not a traceback
+        parser.exit(2, f"{parser.prog}: error: {error}\n")
+    if not data_dir:
         print(f"(set {DATA_ENV_VAR} or pass --data-dir to compare with the public data sets)\n")
     print(markdown_table(stats))
     return 0
