@@ -74,3 +74,26 @@ def test_its_closed_loop_is_the_rollouts(tool, tmp_path: Path, capsys: pytest.Ca
     assert float(printed["one"]) == pytest.approx(stats["one_talker_fraction"], abs=1e-3)
     assert float(printed.get("none", 0.0)) == pytest.approx(stats["no_talker_fraction"], abs=1e-3)
     assert np.isclose(float(printed.get("several", 0.0)), stats["several_talkers_fraction"], atol=1e-3)
+
+
+def test_mate_affinities_reads_the_gate_in_each_guests_frame() -> None:
+    """tools/mate_affinities.py: every ordered mate pair of the big groups once, by distance,
+    and K is the gate's own output for that pair as the env observes it."""
+    from mgpi_agent.groups.gate import load_gate
+
+    spec = importlib.util.spec_from_file_location("mate_affinities", TOOL.parent / "mate_affinities.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    gate = load_gate("mgpi_agent/weights/kpm_gate_default.json")
+    layout = make_layout_source("procedural")[78]  # one group of six
+    distances, affinity = module.mate_affinities(gate, layout, min_size=4)
+    assert distances.size == 6 * 5 and np.all(np.diff(distances) >= 0) and np.all((affinity >= 0) & (affinity <= 1))
+    # guest 0 and its nearest mate, by hand: the mate's gaze and position in guest 0's frame
+    positions, gazes = layout.positions, layout.gazes
+    mate = int(np.argsort(np.linalg.norm(positions - positions[0], axis=1))[1])
+    c, s = gazes[0]
+    rotation = np.array([[c, s], [-s, c]])
+    by_hand = gate((gazes[mate] @ rotation.T)[None], ((positions[mate] - positions[0]) @ rotation.T)[None])[0]
+    pair = np.flatnonzero(np.isclose(distances, np.linalg.norm(positions[mate] - positions[0])))
+    assert np.any(np.isclose(affinity[pair], by_hand))
+    assert module.mate_affinities(gate, layout, min_size=7)[0].size == 0

@@ -238,7 +238,20 @@ def read_mat_folder(
 
     # the commands choose the units themselves (one_units_guess), and say what they chose
     source = DatasetLayouts(Path(path), scale=check_scale(scale), orientation=orientation, check_units=False)
-    return _frames_of_source(source, source.scale), source.describe_skipped()
+    frames = _frames_of_source(source, source.scale)
+    notes = [note for note in (source.describe_skipped(), _absent_ids_note(frames)) if note]
+    return frames, "; ".join(notes)
+
+
+def _absent_ids_note(frames: Sequence[Frame]) -> str:
+    """How many annotated ids have no tracked row in their frame (kept in the truth, as the
+    plain-text reader says too), or ``""``."""
+    missing = [(k, pid) for k, frame in enumerate(frames) for group in frame.truth for pid in group
+               if pid not in set(frame.person_ids.tolist())]
+    if not missing:
+        return ""
+    return (f"{len(missing)} annotated ids have no tracked row in their frame (first: frame {missing[0][0]}, id "
+            f"{missing[0][1]!r}): people the tracker missed, kept in the truth (GCFF's convention)")
 
 
 def load_public_frames(
