@@ -88,6 +88,9 @@ class TrainConfig:
     action_durations: bool = False
     """Give the policy head everyone's time in their current action too (``ModelConfig.action_durations``)."""
 
+    two_hop_gate: bool = False
+    """Weight each neighbour by its best two-hop KPM gate path too (``ModelConfig.two_hop_gate``)."""
+
     lr_schedule: str = field(default="constant", metadata=cli(choices=LR_SCHEDULES))
     """How the Adam step size runs over the run's optimizer steps: constant, or cosine (from
     --lr down to 0 at the last step; with cosine the number of epochs defines the run)."""

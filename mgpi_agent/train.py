@@ -154,7 +154,8 @@ def _split(config: TrainConfig, demo_set: DemoSet, fold: int | None) -> tuple[De
 def model_config_of(config: TrainConfig, n_actions: int) -> ModelConfig:
     """The network a run of ``config`` trains (for ``n_actions`` actions)."""
     return ModelConfig(architecture=config.architecture, n_actions=n_actions, hidden_size=config.hidden_size,
-                       gaze_alignment=config.gaze_alignment, action_durations=config.action_durations)
+                       gaze_alignment=config.gaze_alignment, action_durations=config.action_durations,
+                       two_hop_gate=config.two_hop_gate)
 
 
 def _new_state(config: TrainConfig, n_actions: int, device: torch.device) -> _State:

@@ -30,7 +30,7 @@ GATED_ARCHITECTURES = ["histkpm", "mgpi", "nso"]
 
 
 def small_config(architecture: str, n_actions: int = 6, gaze_alignment: bool = False,
-                 durations: bool = False) -> ModelConfig:
+                 durations: bool = False, two_hop: bool = False) -> ModelConfig:
     return ModelConfig(
         architecture=architecture,
         n_actions=n_actions,
@@ -39,6 +39,7 @@ def small_config(architecture: str, n_actions: int = 6, gaze_alignment: bool = F
         policy_hidden_size=8,
         gaze_alignment=gaze_alignment,
         action_durations=durations,
+        two_hop_gate=two_hop,
     )
 
 
@@ -144,14 +145,18 @@ def test_wrong_action_count_is_a_clear_error() -> None:
 # ----------------------------------------------------------------------------- masking, J, H
 
 
-@pytest.mark.parametrize("architecture,gaze_alignment,durations",
-                         [(a, False, False) for a in ALL_ARCHITECTURES] + [("mgpi", True, False), ("histkpm", True, False)]
-                         + [(a, False, True) for a in ("mgpi", "socpool", "sso")])
+@pytest.mark.parametrize("architecture,gaze_alignment,durations,two_hop",
+                         [(a, False, False, False) for a in ALL_ARCHITECTURES]
+                         + [("mgpi", True, False, False), ("histkpm", True, False, False)]
+                         + [(a, False, True, False) for a in ("mgpi", "socpool", "sso")]
+                         + [(a, False, False, True) for a in GATED_ARCHITECTURES])
 @pytest.mark.parametrize("fill", ["garbage", "nan"])
-def test_padded_slots_change_nothing(architecture: str, fill: str, gaze_alignment: bool, durations: bool) -> None:
+def test_padded_slots_change_nothing(architecture: str, fill: str, gaze_alignment: bool, durations: bool,
+                                     two_hop: bool) -> None:
     generator = torch.Generator().manual_seed(3)
     torch.manual_seed(3)
-    model = build_model(small_config(architecture, gaze_alignment=gaze_alignment, durations=durations))
+    model = build_model(small_config(architecture, gaze_alignment=gaze_alignment, durations=durations,
+                                     two_hop=two_hop))
     observation = random_observation(generator, (16,), 4, 5, 6, real_probability=1.0)
     observation = observation._replace(mask=observation.mask.clone())
     observation.mask[0] = 0.0  # one sample with no neighbour at all
@@ -163,11 +168,11 @@ def test_padded_slots_change_nothing(architecture: str, fill: str, gaze_alignmen
     assert all(torch.isfinite(p.grad).all() for p in model.parameters() if p.grad is not None)
 
 
-@pytest.mark.parametrize("architecture", NEIGHBOUR_ARCHITECTURES)
-def test_neighbour_order_does_not_matter(architecture: str) -> None:
+@pytest.mark.parametrize("architecture,two_hop", [(a, False) for a in NEIGHBOUR_ARCHITECTURES] + [("mgpi", True)])
+def test_neighbour_order_does_not_matter(architecture: str, two_hop: bool) -> None:
     generator = torch.Generator().manual_seed(4)
     torch.manual_seed(4)
-    model = build_model(small_config(architecture))
+    model = build_model(small_config(architecture, two_hop=two_hop))
     observation = random_observation(generator, (12,), 6, 4, 6)
     permutation = torch.randperm(6, generator=generator)
     permuted = Observation(
@@ -524,3 +529,40 @@ def test_learns_a_target_given_by_the_neighbour_in_front(
     assert loss.item() < 0.25 * math.log(n_actions)
     if generalises:
         assert test_loss.item() < 0.5 * math.log(n_actions)
+
+
+def test_two_hop_gate_reaches_a_mate_through_the_one_beside_it() -> None:
+    """``two_hop_gate``: each neighbour's weight is ``max(K_j, max_k min(K_k, K_kj))``, ``K_kj``
+    the pairwise gate of j in k's frame, as the env would observe j from k; computed here by
+    hand from the model's own pairwise gate."""
+    from mgpi_agent.models.config import _KPM_GATED
+    from mgpi_agent.models.networks import POOLING
+
+    assert set(_KPM_GATED) == {name for name, pooling in POOLING.items() if pooling == "kpm"}
+    torch.manual_seed(5)
+    model = build_model(small_config("mgpi", two_hop=True))
+    generator = torch.Generator().manual_seed(5)
+    observation = random_observation(generator, (7,), 4, 3, 6, real_probability=0.8)
+    gaze, pos, real = observation.rel_gaze[:, :, -1], observation.rel_pos[:, :, -1], observation.mask > 0.5
+    direct = model.kpm_gate(gaze, pos)
+    expected = torch.zeros_like(direct)
+    for b in range(7):
+        for j in range(4):
+            best = direct[b, j]
+            for k in range(4):
+                if k == j or not (real[b, k] and real[b, j]):
+                    continue
+                c, s = gaze[b, k]
+                offset = pos[b, j] - pos[b, k]
+                seen = (torch.stack([c * gaze[b, j, 0] + s * gaze[b, j, 1], c * gaze[b, j, 1] - s * gaze[b, j, 0]]),
+                        torch.stack([c * offset[0] + s * offset[1], c * offset[1] - s * offset[0]]))
+                best = torch.maximum(best, torch.minimum(direct[b, k], model.kpm_gate(*seen)))
+            expected[b, j] = best * real[b, j]
+    got = model._two_hop(direct, gaze * real[..., None], pos * real[..., None], real) * real
+    torch.testing.assert_close(got, expected)
+    assert torch.all(got >= direct * real - 1e-7)  # a path never weighs a neighbour less
+    pairwise = build_model(small_config("mgpi"))
+    pairwise.load_state_dict(model.state_dict())  # the same weights: only the pooling differs
+    assert not torch.allclose(pairwise(observation), model(observation))
+    with pytest.raises(ValueError, match="two_hop_gate needs a KPM-gated architecture"):
+        ModelConfig(architecture="eqpool", two_hop_gate=True)

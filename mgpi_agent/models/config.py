@@ -18,6 +18,10 @@ ARCHITECTURES: dict[str, str] = {
 }
 
 
+#: The architectures whose pooling is weighted by the KPM gate (``networks.POOLING`` ``"kpm"``).
+_KPM_GATED = ("mgpi", "nso", "histkpm")
+
+
 @dataclass(frozen=True)
 class ModelConfig:
     """Everything needed to rebuild a network; plain types only (checkpoint-safe).
@@ -82,8 +86,18 @@ class ModelConfig:
     GRU learns slowly; the expert's hand-over rules read it (turn over after 10-11 steps,
     responding after 4-5, the longest talker keeping the floor). Off: the paper's network."""
 
+    two_hop_gate: bool = False
+    """Weight each neighbour by the better of its own KPM gate output and its best two-hop
+    path, ``max(K_j, max_k min(K_k, K_kj))``: ``K_kj`` is the same gate applied to neighbour
+    j as neighbour k sees it (j's position and gaze rotated into k's frame, computed from
+    the observation). A mate across a large circle that the pairwise gate misses (2 m
+    away) is reached through the mate beside it, and someone behind a mate's back is not
+    (the gate reads orientation). Context beyond the pair, from the same observation.
+    Off: the paper's gate. :meth:`ConversationPolicy.kpm_gate` (group identification, the
+    KPM map) stays the pairwise gate either way. KPM-gated architectures only."""
+
     def __post_init__(self) -> None:
-        for name in ("gaze_alignment", "action_durations"):
+        for name in ("gaze_alignment", "action_durations", "two_hop_gate"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"ModelConfig.{name} must be a bool, got {getattr(self, name)!r}")
         if self.architecture not in ARCHITECTURES:
@@ -100,6 +114,9 @@ class ModelConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"ModelConfig.{name} must be a positive int, got {value!r}")
+        if self.two_hop_gate and self.architecture not in _KPM_GATED:
+            raise ValueError(f"ModelConfig.two_hop_gate needs a KPM-gated architecture ({', '.join(_KPM_GATED)}), "
+                             f"not {self.architecture!r}")
         cell = self.socpool_cell_size_m
         if isinstance(cell, bool) or not isinstance(cell, (int, float)) or not cell > 0:
             raise ValueError(f"ModelConfig.socpool_cell_size_m must be > 0 metres, got {cell!r}")

@@ -262,11 +262,29 @@ class ConversationPolicy(nn.Module):
         if self.pooling == "grid":
             return self._grid_pool(messages, current_pos, is_real)
         if self.pooling == "kpm":
-            weights = self.kpm_gate(current_gaze, current_pos) * real_weight
+            weights = self.kpm_gate(current_gaze, current_pos)
+            if self.config.two_hop_gate:
+                weights = self._two_hop(weights, current_gaze, current_pos, is_real)
+            weights = weights * real_weight
         else:  # "mean": every real neighbour counts the same
             weights = real_weight
         n_real = real_weight.sum(dim=1, keepdim=True).clamp(min=1.0)  # no neighbour -> zero message
         return torch.einsum("bj,bjd->bd", weights, messages) / n_real
+
+    def _two_hop(self, direct: torch.Tensor, gaze: torch.Tensor, pos: torch.Tensor, is_real: torch.Tensor) -> torch.Tensor:
+        """``max(K_j, max_k min(K_k, K_kj))`` ``(B, J)`` (``ModelConfig.two_hop_gate``): ``K_kj``
+        the gate of neighbour j as neighbour k sees it, j's gaze and offset from k rotated into
+        k's frame by k's gaze ``(c, s)``, as the env rotates into an observer's: ``(c x + s y, c y - s x)``."""
+        c, s = gaze[:, :, None, 0], gaze[:, :, None, 1]  # neighbour k's gaze, (B, J, 1)
+        offset = pos[:, None, :, :] - pos[:, :, None, :]  # (B, k, j, 2): j's position from k
+        other = gaze[:, None, :, :].expand_as(offset)  # j's gaze
+        seen_by_k = torch.stack([c * offset[..., 0] + s * offset[..., 1], c * offset[..., 1] - s * offset[..., 0],
+                                 c * other[..., 0] + s * other[..., 1], c * other[..., 1] - s * other[..., 0]], -1)
+        via = self.kpm_gate(seen_by_k[..., 2:], seen_by_k[..., :2])  # (B, k, j)
+        n = direct.shape[1]
+        path = is_real[:, :, None] & is_real[:, None, :] & ~torch.eye(n, dtype=torch.bool, device=direct.device)
+        through = torch.where(path, torch.minimum(direct[:, :, None], via), 0.0)
+        return torch.maximum(direct, through.amax(dim=1)) if n > 1 else direct
 
     def _shared_conversational_messages(
         self, own_actions: torch.Tensor, neighbour_index: torch.Tensor
