@@ -15,7 +15,7 @@ from typing import Any
 
 from mgpi_agent._cli import cli
 from mgpi_agent.devices import resolve_device  # noqa: F401  (re-exported: one resolver)
-from mgpi_agent.models import ARCHITECTURES
+from mgpi_agent.models import ARCHITECTURES, KPM_GATED
 from social_party_env.env import MAX_HISTORY, MAX_NEIGHBOURS
 
 __all__ = ["PAPER", "SMALL", "TINY", "TRAIN_PRESETS", "TrainConfig", "check_window", "resolve_device"]
@@ -154,6 +154,16 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.learning_rate must be > 0, got {self.learning_rate}")
         if self.samples_per_epoch is not None and self.samples_per_epoch < 1:
             raise ValueError(f"TrainConfig.samples_per_epoch must be unset or >= 1, got {self.samples_per_epoch}")
+        if self.two_hop_gate and self.architecture not in KPM_GATED:
+            raise ValueError(f"--two-hop-gate weights the KPM gate's neighbours, and {self.architecture} has no KPM "
+                             f"gate: use it with {', '.join(KPM_GATED)}")
+
+    def for_architecture(self, architecture: str) -> TrainConfig:
+        """The same options for another architecture, as a grid or the main job trains its
+        baselines: an option of the KPM gate (``two_hop_gate``) applies to the gated ones and is
+        off for the others (given to one of those alone, ``mgpi train`` refuses it)."""
+        return dataclasses.replace(self, architecture=architecture,
+                                   two_hop_gate=self.two_hop_gate and architecture in KPM_GATED)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

@@ -212,7 +212,7 @@ def table_cells(config: TablesConfig, out: Path) -> list[TableCell]:
         for kind, history, source in table_grids(config):
             for arch, J, seed in itertools.product(config.architectures, config.n_neighbours, config.seeds):
                 run_dir = out / "runs" / f"{scenario}_{kind}_{arch}_J{J}_H{history}_seed{seed}"
-                run = dataclasses.replace(config.train, architecture=arch, scenario=scenario, n_neighbours=J,
+                run = dataclasses.replace(config.train.for_architecture(arch), scenario=scenario, n_neighbours=J,
                                           history=history, seed=seed, out_dir=str(run_dir))
                 cells.append(TableCell(scenario, kind, source, run))
     return cells

@@ -427,7 +427,7 @@ class _Job:
 
     def train_config(self, architecture: str, epochs: int, folder: str | None = None) -> TrainConfig:
         return dataclasses.replace(
-            self.config.train, architecture=architecture, epochs=epochs, split_seed=self.config.train.seed,
+            self.config.train.for_architecture(architecture), epochs=epochs, split_seed=self.config.train.seed,
             device="cpu", out_dir=str(self.out / "runs" / (folder or architecture)), progress=self.progress,
         )
 

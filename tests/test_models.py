@@ -535,10 +535,10 @@ def test_two_hop_gate_reaches_a_mate_through_the_one_beside_it() -> None:
     """``two_hop_gate``: each neighbour's weight is ``max(K_j, max_k min(K_k, K_kj))``, ``K_kj``
     the pairwise gate of j in k's frame, as the env would observe j from k; computed here by
     hand from the model's own pairwise gate."""
-    from mgpi_agent.models.config import _KPM_GATED
+    from mgpi_agent.models.config import KPM_GATED
     from mgpi_agent.models.networks import POOLING
 
-    assert set(_KPM_GATED) == {name for name, pooling in POOLING.items() if pooling == "kpm"}
+    assert set(KPM_GATED) == {name for name, pooling in POOLING.items() if pooling == "kpm"}
     torch.manual_seed(5)
     model = build_model(small_config("mgpi", two_hop=True))
     generator = torch.Generator().manual_seed(5)
@@ -566,3 +566,15 @@ def test_two_hop_gate_reaches_a_mate_through_the_one_beside_it() -> None:
     assert not torch.allclose(pairwise(observation), model(observation))
     with pytest.raises(ValueError, match="two_hop_gate needs a KPM-gated architecture"):
         ModelConfig(architecture="eqpool", two_hop_gate=True)
+
+
+def test_a_grid_gives_the_two_hop_gate_to_its_gated_architectures_only() -> None:
+    from mgpi_agent.config import TrainConfig
+    from mgpi_agent.train import model_config_of
+
+    config = TrainConfig(two_hop_gate=True)
+    assert [config.for_architecture(a).two_hop_gate for a in ("mgpi", "nso", "histkpm", "sso", "eqpool")] == [
+        True, True, True, False, False]
+    assert model_config_of(config.for_architecture("nso"), 6).two_hop_gate
+    with pytest.raises(ValueError, match="--two-hop-gate weights the KPM gate's neighbours, and sso has no KPM gate"):
+        TrainConfig(architecture="sso", two_hop_gate=True)

@@ -8,7 +8,7 @@ from mgpi_agent.models.checkpoint import (
     read_checkpoint,
     save_checkpoint,
 )
-from mgpi_agent.models.config import ARCHITECTURES, ModelConfig
+from mgpi_agent.models.config import ARCHITECTURES, KPM_GATED, ModelConfig
 from mgpi_agent.models.networks import (
     ConversationPolicy,
     NoKPMGateError,
@@ -18,6 +18,7 @@ from mgpi_agent.models.networks import (
 
 __all__ = [
     "ARCHITECTURES",
+    "KPM_GATED",
     "CHECKPOINT_FORMAT_VERSION",
     "ConversationPolicy",
     "ModelConfig",

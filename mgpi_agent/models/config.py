@@ -19,7 +19,7 @@ ARCHITECTURES: dict[str, str] = {
 
 
 #: The architectures whose pooling is weighted by the KPM gate (``networks.POOLING`` ``"kpm"``).
-_KPM_GATED = ("mgpi", "nso", "histkpm")
+KPM_GATED = ("mgpi", "nso", "histkpm")
 
 
 @dataclass(frozen=True)
@@ -114,8 +114,8 @@ class ModelConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"ModelConfig.{name} must be a positive int, got {value!r}")
-        if self.two_hop_gate and self.architecture not in _KPM_GATED:
-            raise ValueError(f"ModelConfig.two_hop_gate needs a KPM-gated architecture ({', '.join(_KPM_GATED)}), "
+        if self.two_hop_gate and self.architecture not in KPM_GATED:
+            raise ValueError(f"ModelConfig.two_hop_gate needs a KPM-gated architecture ({', '.join(KPM_GATED)}), "
                              f"not {self.architecture!r}")
         cell = self.socpool_cell_size_m
         if isinstance(cell, bool) or not isinstance(cell, (int, float)) or not cell > 0:
