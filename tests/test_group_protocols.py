@@ -230,7 +230,7 @@ def test_groups_detect_bad_scene_files(tmp_path: Path, capsys: pytest.CaptureFix
     empty = tmp_path / "empty.csv"
     empty.write_text("x,y,orientation\n")
     assert main(["groups", "detect", str(empty)]) == 0
-    assert capsys.readouterr().out == ""
+    assert capsys.readouterr().out == f"{empty}: no people in the scene, so no group\n"  # said, not silence
     one = tmp_path / "one.json"
     one.write_text('[{"x": 1, "y": 2, "orientation": 0}]')
     assert main(["groups", "detect", str(one)]) == 0
