@@ -21,7 +21,12 @@ import numpy as np
 from sklearn.metrics import adjusted_rand_score
 
 from mgpi_agent.groups import evaluation as ev
-from mgpi_agent.groups.detector import cluster, distance_function, labels_to_groups, resolve_default_gate
+from mgpi_agent.groups.detector import (
+    cluster,
+    distance_function,
+    labels_to_groups,
+    resolve_default_gate,
+)
 from mgpi_agent.groups.frames import load_annotated
 from mgpi_agent.groups.metric import TOLERANCE_ALL, score_frames
 
