@@ -624,11 +624,12 @@ def closed_loop(
 
 
 def _mean_std_by_size(per_seed: Sequence[Mapping[str, float]]) -> tuple[dict[str, float], dict[str, float]]:
-    """Mean and std over the seeds of each group size's one-talker fraction (the seeds where it occurs)."""
+    """Mean and std over the seeds of each group size's one-talker fraction (the seeds where it
+    occurs; the std is ``None`` for a size only one seed has)."""
     sizes = sorted({size for row in per_seed for size in row}, key=int)
     values = {size: np.array([row[size] for row in per_seed if size in row]) for size in sizes}
     return ({size: float(v.mean()) for size, v in values.items()},
-            {size: float(v.std()) for size, v in values.items()})
+            {size: float(v.std()) if v.size > 1 else None for size, v in values.items()})  # one seed: no spread
 
 
 def _with_policies_scenario(env_kwargs: Mapping[str, Any], policies: Mapping[str, Any]) -> dict[str, Any]:
@@ -687,7 +688,10 @@ def group_size_lines(rows: Mapping[str, Mapping[str, Any]]) -> list[str]:
 
     def cell(row: Mapping[str, Any], size: str) -> str:
         mean = row.get(BY_GROUP_SIZE, {}).get(size)
-        return "–" if mean is None else f"{mean:.3f} ± {row['std'][BY_GROUP_SIZE][size]:.3f}"
+        std = row["std"].get(BY_GROUP_SIZE, {}).get(size)
+        if mean is None:
+            return "–"
+        return f"{mean:.3f} (one seed)" if std is None else f"{mean:.3f} ± {std:.3f}"
 
     return [f"| one-talker fraction, groups of {size} | " + " | ".join(cell(row, size) for row in rows.values()) + " |"
             for size in sizes]
@@ -699,7 +703,7 @@ FIGURE_KEYS = ("one_talker_fraction", "several_talkers_fraction", "no_talker_fra
 
 
 def save_table_figure(result: Mapping[str, Any], path: str | os.PathLike[str], title: str = "") -> Path:
-    """A PNG of :func:`closed_loop`'s statistics against its policies in order (e.g. DAgger
+    """A figure (``.png``, ``.pdf`` or ``.svg``) of :func:`closed_loop`'s statistics against its policies in order (e.g. DAgger
     rounds 0 .. K), mean +/- std over the seeds, with the expert's mean and std as a band."""
     import matplotlib
 
@@ -750,8 +754,9 @@ def add_rollout(subparsers: argparse._SubParsersAction) -> None:
                         "with --seeds every statistic is mean +/- std over the seeds")
     parser.add_argument("--seeds", type=_cli.distinct(_cli.csv_ints), default=None,
                         help="root seeds of the side-by-side table (default: --seed alone)")
-    parser.add_argument("--figure", default=None, metavar="PNG",
-                        help="with --policy: draw the statistics against the policies in order (e.g. DAgger rounds)")
+    parser.add_argument("--figure", default=None, metavar="FIGURE",
+                        help="with --policy: draw the statistics against the policies in order (e.g. DAgger rounds) "
+                        "into this .png, .pdf or .svg")
     parser.add_argument("--layout-indices", type=_cli.csv_ints, default=None,
                         help="layout index of each episode, e.g. held-out layouts (default: evenly spaced)")
     parser.add_argument("--episodes", type=int, default=None,

@@ -35,7 +35,7 @@ from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.type_aliases import RolloutBufferSamples
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
-from social_party_env.env import MAX_CYCLES, SocialPartyEnv, _check_int
+from social_party_env.env import MAX_CYCLES, REWARD_MODES, SocialPartyEnv, _check_int
 from social_party_env.vector import SocialPartyVectorEnv
 
 #: What ``vector_env(...)`` is built from: not attributes to set later (``set_attr`` refuses them).
@@ -75,6 +75,8 @@ class PartySlotsVecEnv(VecEnv):
                 f"got backend={vector_env.backend!r}"
             )
         self.vector_env = vector_env
+        #: the vector env's own attributes and methods, as built (``set_attr`` refuses them, but for a few)
+        self._built_attributes = frozenset(dir(vector_env))
         self.n_parties, self.max_agents = vector_env.num_envs, vector_env.max_agents
         #: the presence of each slot in the step just taken (its reward is real where True)
         self.last_step_present = np.zeros(self.n_parties * self.max_agents, dtype=bool)
@@ -144,14 +146,18 @@ class PartySlotsVecEnv(VecEnv):
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
         """Set an attribute of the vector env; every slot shares it, so ``indices`` must cover
-        them all. Of its own attributes only ``max_cycles`` (an integer in 1 .. MAX_CYCLES,
-        read at every step) may change; the others (``num_envs``, ``history``, ``layouts``
-        ...) are fixed when it is built and are refused: set here, they would not change
-        what it does, or would break it. A new name (a user's own tag) is set as given."""
+        them all. Of its own attributes, the ones it reads at every step may change
+        (``max_cycles``, an integer in 1 .. MAX_CYCLES; ``reward_mode``, one of REWARD_MODES);
+        what it is built from (``num_envs``, ``history``, ``layouts``, ``params`` ...) is
+        refused: set here, it would not change what it does, or would break it. A name of the
+        user's own is set as given, and may be set again."""
         if attr_name == "max_cycles":
             _check_int("max_cycles", value, 1, MAX_CYCLES)
             value = int(value)
-        elif hasattr(self.vector_env, attr_name) or attr_name in _BUILD_ARGUMENTS:
+        elif attr_name == "reward_mode":
+            if value not in REWARD_MODES:
+                raise ValueError(f"reward_mode must be one of {REWARD_MODES}, got {value!r}")
+        elif attr_name in _BUILD_ARGUMENTS or attr_name in self._built_attributes:
             raise AttributeError(
                 f"set_attr({attr_name!r}): the vector env's {attr_name} is fixed when it is built; make a new "
                 f"sb3_vec_env(...) with the value you want"

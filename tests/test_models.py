@@ -578,3 +578,25 @@ def test_a_grid_gives_the_two_hop_gate_to_its_gated_architectures_only() -> None
     assert model_config_of(config.for_architecture("nso"), 6).two_hop_gate
     with pytest.raises(ValueError, match="--two-hop-gate weights the KPM gate's neighbours, and sso has no KPM gate"):
         TrainConfig(architecture="sso", two_hop_gate=True)
+
+
+def test_two_hop_gate_sees_each_neighbour_as_the_env_would_from_the_other() -> None:
+    """The two-hop path's ``K_kj`` is the gate of j observed from k by the env itself
+    (``pairwise_relative`` on world positions and gazes), not only a formula restated."""
+    from social_party_env.core.observation import pairwise_relative
+
+    torch.manual_seed(6)
+    model = build_model(small_config("mgpi", two_hop=True))
+    generator = torch.Generator().manual_seed(6)
+    positions = (torch.rand(5, 2, generator=generator) - 0.5) * 3.0  # the observer is person 0
+    angles = torch.rand(5, generator=generator) * 2 * math.pi
+    gazes = torch.stack([torch.cos(angles), torch.sin(angles)], dim=-1)
+    rel_gaze, rel_pos = (torch.as_tensor(a, dtype=torch.float32)
+                         for a in pairwise_relative(positions.double().numpy(), gazes.double().numpy()))
+    gate = model.kpm_gate(rel_gaze, rel_pos)  # (observer, observed)
+    seen_gaze, seen_pos = rel_gaze[0, 1:][None], rel_pos[0, 1:][None]  # neighbours 1..4 in 0's frame
+    weights = model._two_hop(gate[0, 1:][None], seen_gaze, seen_pos, torch.ones(1, 4, dtype=torch.bool))[0]
+    for j in range(4):
+        paths = [torch.minimum(gate[0, 1 + k], gate[1 + k, 1 + j]) for k in range(4) if k != j]
+        torch.testing.assert_close(weights[j], torch.maximum(gate[0, 1 + j], torch.stack(paths).max()),
+                                   rtol=1e-5, atol=1e-6)

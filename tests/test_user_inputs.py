@@ -73,6 +73,10 @@ def test_outputs_never_replace_a_recording(tmp_path: Path, capsys: pytest.Captur
     assert main(["groups", "detect", str(scene), "--json", str(scene)]) == 2
     assert "is the file this command reads" in capsys.readouterr().err
     assert {name: (folder / name).read_text() for name in before} == before
+    results = tmp_path / "results" / "groups.csv"  # a folder of results, no recording: written, and again
+    for _ in range(2):
+        assert main(["groups", "detect", str(folder), "--out", str(results)]) == 0
+    assert results.read_text().startswith("frame,group,id")
     # convert: into a folder that holds a recording (a CSV one, or the .mat folder itself)
     mat = write_mat(tmp_path / "mat", [np.array([[1, 0, 0, 0.0], [2, 0.8, 0, np.pi]])], [[[1, 2]]])
     with pytest.raises(FileExistsError, match="already holds people.csv, groups.csv"):
@@ -105,6 +109,21 @@ def test_a_frame_written_two_ways_is_one_frame(tmp_path: Path) -> None:
                         "frame,group,id\n1,g,a\n")
     with pytest.raises(ValueError, match="person 'a' appears twice in frame '1'"):
         read_csv_folder(twice)
+
+
+def test_frames_named_by_nanosecond_timestamps_stay_apart_and_in_order(tmp_path: Path) -> None:
+    """Numbers are matched by their exact value: two timestamps 1 ns apart are two frames
+    (as floats they would be one), in time order."""
+    later, earlier = "1700000000000000002", "1700000000000000001"
+    people = (f"frame,id,x,y,orientation\n{later},c,5,0,0\n{later},d,5.8,0,3.14159\n"
+              f"{earlier},a,0,0,0\n{earlier},b,0.8,0,3.14159\n")
+    folder = _csv_folder(tmp_path / "ns", people, f"frame,group,id\n{earlier},g,a\n{earlier},g,b\n{later},g,c\n"
+                                                  f"{later},g,d\n")
+    frames = read_csv_folder(folder)
+    assert [sorted(f.person_ids) for f in frames] == [["a", "b"], ["c", "d"]]
+    assert [f.truth for f in frames] == [[["a", "b"]], [["c", "d"]]]
+    keys, recording, _ = read_recording(folder)
+    assert keys == [earlier, later] and [sorted(f.person_ids) for f in recording] == [["a", "b"], ["c", "d"]]
 
 
 def test_a_header_naming_a_column_twice_is_refused(tmp_path: Path) -> None:

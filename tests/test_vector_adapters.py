@@ -102,8 +102,13 @@ def test_sb3_attributes_methods_and_bad_input(sb3_vec_env) -> None:
     for fixed in ("num_envs", "history", "layouts"):  # fixed when built: set, they would do nothing or break it
         with pytest.raises(AttributeError, match=f"{fixed} is fixed when it is built"):
             vec.set_attr(fixed, 3)
-    vec.set_attr("my_tag", "run-7")  # a name of the user's own
-    assert vec.get_attr("my_tag") == ["run-7"] * vec.num_envs and vec.vector_env.max_cycles == 3
+    vec.set_attr("my_tag", "run-7")  # a name of the user's own, set and set again
+    vec.set_attr("my_tag", "run-8")
+    assert vec.get_attr("my_tag") == ["run-8"] * vec.num_envs and vec.vector_env.max_cycles == 3
+    vec.set_attr("reward_mode", "none")  # read at every step
+    with pytest.raises(ValueError, match="reward_mode must be one of"):
+        vec.set_attr("reward_mode", "dense")
+    vec.set_attr("reward_mode", "expert")
     vec.reset()
     with pytest.raises(ValueError, match="one action per slot"):
         vec.step(np.zeros(5, dtype=np.int64))

@@ -65,6 +65,9 @@ def main() -> None:
             stable.append(stability(frames, labels))
             found = [labels_to_groups(lab, f.person_ids) for lab, f in zip(labels, frames, strict=True)]
             f1.append(score_frames(found, [f.truth for f in frames], TOLERANCE_ALL).f1)
+        if np.all(np.isnan(stable)):
+            print(f"| {spec} | no two consecutive frames share three people: nothing to read stability from | | | | |")
+            continue
         pick, best = int(np.nanargmax(stable)), int(np.argmax(f1))
         shipped = f1[int(np.flatnonzero(THRESHOLDS == SHIPPED)[0])]
         print(f"| {spec} | {THRESHOLDS[pick]:.2f} | {f1[pick]:.3f} | {THRESHOLDS[best]:.2f} | {f1[best]:.3f} | "

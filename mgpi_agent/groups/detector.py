@@ -462,8 +462,9 @@ def labels_to_groups(
     elif isinstance(person_ids, np.ndarray):
         ids = person_ids.reshape(-1)
     else:  # a list keeps its ids as given: [7, 2.5] is not [7.0, 2.5], nor ["1", 2] two strings
-        ids = np.empty(len(person_ids), dtype=object)
-        ids[:] = list(person_ids)
+        values = person_ids.tolist() if hasattr(person_ids, "tolist") else list(person_ids)  # a tensor's too
+        ids = np.empty(len(values), dtype=object)
+        ids[:] = [v.item() if isinstance(v, np.generic) else v for v in values]  # NumPy scalars as Python ones
     if ids.shape[0] != lab.shape[0]:
         raise ValueError(f"person_ids has {ids.shape[0]} entries but labels has {lab.shape[0]}")
     if lab.shape[0] == 0:

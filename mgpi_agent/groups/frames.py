@@ -31,6 +31,7 @@ import os
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
+from decimal import Decimal, InvalidOperation
 from pathlib import Path
 from typing import Any
 
@@ -239,8 +240,10 @@ def read_mat_folder(
     # the commands choose the units themselves (one_units_guess), and say what they chose
     source = DatasetLayouts(Path(path), scale=check_scale(scale), orientation=orientation, check_units=False)
     frames = _frames_of_source(source, source.scale)
-    notes = [note for note in (source.describe_skipped(), _absent_ids_note(frames)) if note]
-    return frames, "; ".join(notes)
+    skipped, absent = source.describe_skipped(), _absent_ids_note(frames)  # the first names the folder
+    if not absent:
+        return frames, skipped
+    return frames, f"{skipped}; {absent}" if skipped else f"{_folder_name(Path(path))}: {absent}"
 
 
 def _absent_ids_note(frames: Sequence[Frame]) -> str:
@@ -250,7 +253,7 @@ def _absent_ids_note(frames: Sequence[Frame]) -> str:
                if pid not in set(frame.person_ids.tolist())]
     if not missing:
         return ""
-    return (f"{len(missing)} annotated ids have no tracked row in their frame (first: frame {missing[0][0]}, id "
+    return (f"{len(missing)} annotated ids have no tracked row in their frame (first: annotated frame {missing[0][0] + 1}, id "
             f"{missing[0][1]!r}): people the tracker missed, kept in the truth (GCFF's convention)")
 
 
@@ -389,21 +392,31 @@ def _groups(path: Path) -> dict[str, dict[str, list[str]]]:
 
 
 def _frame_order(keys: Sequence[str]) -> list[str]:
-    """Numeric order when every frame key is a number, else natural order (runs of digits
-    compared as numbers: ``t9`` before ``t10``; ISO timestamps in time order)."""
+    """Numeric order when every frame key is a number (exactly: nanosecond timestamps keep
+    their order), else natural order (runs of digits compared as numbers: ``t9`` before
+    ``t10``; ISO timestamps in time order)."""
+    values = [_exact_number(key) for key in keys]
+    if all(value is not None for value in values):
+        return [key for _, key in sorted(zip(values, keys, strict=True), key=lambda pair: pair[0])]
+    return sorted(keys, key=lambda key: [(0, int(part), "") if part.isdigit() else (1, 0, part)
+                                         for part in re.split(r"(\d+)", key) if part])
+
+
+def _exact_number(name: str) -> Decimal | None:
+    """A frame name's exact value when it is a finite number (``Decimal``: no rounding, so
+    ``1700000000000000001`` is not ``1700000000000000002``), else ``None``."""
     try:
-        return sorted(keys, key=float)
-    except ValueError:
-        return sorted(keys, key=lambda key: [(0, int(part), "") if part.isdigit() else (1, 0, part)
-                                             for part in re.split(r"(\d+)", key) if part])
+        value = Decimal(name.strip())
+    except (InvalidOperation, ValueError):
+        return None
+    return value if value.is_finite() else None
 
 
 def _frame_key(name: str) -> str:
-    """The name two files' frames are matched by: a number's value (``0.0`` is ``0``), else the text."""
-    try:
-        return repr(float(name))
-    except ValueError:
-        return name
+    """The name two files' frames are matched by: a number's exact value (``0.0``, ``00`` and
+    ``0`` alike), else the text."""
+    value = _exact_number(name)
+    return name if value is None else format(value.normalize(), "f")
 
 
 def read_csv_folder(
