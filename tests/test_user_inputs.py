@@ -126,6 +126,16 @@ def test_frames_named_by_nanosecond_timestamps_stay_apart_and_in_order(tmp_path:
     assert keys == [earlier, later] and [sorted(f.person_ids) for f in recording] == [["a", "b"], ["c", "d"]]
 
 
+def test_a_file_named_in_capitals_is_told_its_name(tmp_path: Path) -> None:
+    folder = tmp_path / "caps"
+    folder.mkdir()
+    (folder / "People.csv").write_text(PAIR)
+    (folder / "groups.csv").write_text("frame,group,id\n1,g,a\n1,g,b\n")
+    for read in (load_annotated, read_recording):
+        with pytest.raises(FileNotFoundError, match="found People.csv, but the file is read as people.csv"):
+            read(folder)
+
+
 def test_a_header_naming_a_column_twice_is_refused(tmp_path: Path) -> None:
     scene = tmp_path / "dup.csv"
     scene.write_text("id,x,y,orientation,x\na,0,0,0,0\nb,0.8,0,3.14,50\n")

@@ -533,6 +533,7 @@ def read_recording(
     when every name is a number, else as they first appear), the frames (empty truth), and
     a note on rows read as untracked (or ``""``)."""
     folder = Path(path).expanduser()
+    _check_file_name_case(folder)
     if not (folder / PEOPLE_CSV).is_file():
         mat = (" It holds a .mat recording: `mgpi groups convert FOLDER OUT` writes it as people.csv + groups.csv, "
                "and `mgpi groups score FOLDER` scores it as it is.") if (folder / "features.mat").is_file() else ""
@@ -634,6 +635,7 @@ def load_annotated(
     if not folder.is_dir():
         raise FileNotFoundError(f"{folder}: not a folder (expected {PEOPLE_CSV} + {GROUPS_CSV}, "
                                 "or features.mat + groundtruth.mat)")
+    _check_file_name_case(folder)
     has_csv = (folder / PEOPLE_CSV).is_file() or (folder / GROUPS_CSV).is_file()
     if has_csv and ((folder / "features.mat").is_file() or (folder / "groundtruth.mat").is_file()):
         raise ValueError(f"{folder}: holds both {PEOPLE_CSV}/{GROUPS_CSV} and features.mat/groundtruth.mat; "
@@ -650,6 +652,20 @@ def load_annotated(
         return frames, f"{_folder_name(folder)}: " + "; ".join(parts) if parts else ""
     _check_no_csv_below(folder)
     return read_mat_folder(folder, scale, orientation)
+
+
+def _check_file_name_case(folder: Path) -> None:
+    """Refuse ``People.csv`` or ``GROUPS.CSV`` where ``people.csv`` / ``groups.csv`` is read: on
+    most file systems the names differ, and the folder would be read as holding neither."""
+    if not folder.is_dir():
+        return
+    for wanted in (PEOPLE_CSV, GROUPS_CSV):
+        if (folder / wanted).is_file():
+            continue
+        near = [p.name for p in folder.iterdir() if p.name.lower() == wanted and p.is_file()]
+        if near:
+            raise FileNotFoundError(f"{folder}: found {near[0]}, but the file is read as {wanted}: rename it "
+                                    f"{wanted} (names are lower case)")
 
 
 def _folder_name(folder: Path) -> str:
