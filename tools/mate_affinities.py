@@ -17,18 +17,15 @@ import argparse
 import numpy as np
 
 from mgpi_agent.kpm_map import gate_to_map
+from social_party_env.core.observation import pairwise_relative
 from social_party_env.layouts import make_layout_source
 
 
 def mate_affinities(gate, layout, min_size: int) -> tuple[np.ndarray, np.ndarray]:
     """``(distances, K)`` of the ordered mate pairs of groups of ``min_size`` or more, by distance."""
-    positions, gazes, groups = layout.positions, layout.gazes, layout.group_ids
+    positions, groups = layout.positions, layout.group_ids
     n = layout.n_agents
-    affinity = np.zeros((n, n))
-    for i in range(n):  # into guest i's frame: x along its gaze, as the env observes
-        c, s = gazes[i]
-        rotation = np.array([[c, s], [-s, c]])
-        affinity[i] = gate(gazes @ rotation.T, (positions - positions[i]) @ rotation.T)
+    affinity = gate(*pairwise_relative(positions, layout.gazes))  # [m, n]: n in m's frame, as the env observes
     mates = (groups[:, None] == groups[None, :]) & ~np.eye(n, dtype=bool)
     mates &= (np.bincount(groups)[groups] >= min_size)[:, None]
     distances = np.linalg.norm(positions[:, None] - positions[None, :], axis=-1)[mates]
