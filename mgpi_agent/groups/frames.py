@@ -249,8 +249,9 @@ def read_mat_folder(
 def _absent_ids_note(frames: Sequence[Frame]) -> str:
     """How many annotated ids have no tracked row in their frame (kept in the truth, as the
     plain-text reader says too), or ``""``."""
+    tracked = [set(frame.person_ids.tolist()) for frame in frames]  # once per frame, not once per id
     missing = [(k, pid) for k, frame in enumerate(frames) for group in frame.truth for pid in group
-               if pid not in set(frame.person_ids.tolist())]
+               if pid not in tracked[k]]
     if not missing:
         return ""
     return (f"{len(missing)} annotated ids have no tracked row in their frame (first: annotated frame {missing[0][0] + 1}, id "
