@@ -275,6 +275,8 @@ class ConversationPolicy(nn.Module):
         """``max(K_j, max_k min(K_k, K_kj))`` ``(B, J)`` (``ModelConfig.two_hop_gate``): ``K_kj``
         the gate of neighbour j as neighbour k sees it, j's gaze and offset from k rotated into
         k's frame by k's gaze ``(c, s)``, as the env rotates into an observer's: ``(c x + s y, c y - s x)``."""
+        # the env's rotate_into_frame writes into out= arrays, which autograd refuses: the same
+        # products, written out
         c, s = gaze[:, :, None, 0], gaze[:, :, None, 1]  # neighbour k's gaze, (B, J, 1)
         offset = pos[:, None, :, :] - pos[:, :, None, :]  # (B, k, j, 2): j's position from k
         other = gaze[:, None, :, :].expand_as(offset)  # j's gaze
