@@ -9,12 +9,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 
 from mgpi_agent.cli import main
 from mgpi_agent.groups.commands import read_scene
 from mgpi_agent.groups.frames import load_annotated, mat_to_csv, read_csv_folder, read_recording
-from mgpi_agent.models import read_checkpoint
 from mgpi_agent.run import checkpoint_fingerprint
 from tests.test_group_frames import _csv_folder, write_mat
 
@@ -165,10 +163,7 @@ def test_a_file_that_is_no_checkpoint_is_named_so(tmp_path: Path, capsys: pytest
     script.write_text("print('hello')\n")
     with pytest.raises(ValueError, match="gen.py is not a checkpoint: it does not begin as the files of torch.save"):
         checkpoint_fingerprint(script)
-    plain = tmp_path / "weights.pt"
-    torch.save({"w": torch.zeros(2)}, plain)
-    with pytest.raises(ValueError, match="weights.pt is not an MGpi checkpoint"):
-        read_checkpoint(plain)
+    # a torch file that is no MGpi checkpoint: tests/test_models.py (foreign.pt)
     # DAgger checks its initial checkpoint before it makes its folder: a wrong file leaves nothing
     demos = tmp_path / "demos"
     assert main(["simulate", "--out", str(demos), "--scenarios", "static", "--layouts-per-source", "2",
