@@ -69,6 +69,8 @@ __all__ = ["EXPERT", "add_rollout", "closed_loop", "closed_loop_lines", "compare
            "total_variation", "trajectory_stats"]
 
 EXPERT = "expert"
+#: The one-talker fraction of each group size: a table's extra rows, not a scalar statistic.
+BY_GROUP_SIZE = "one_talker_fraction_by_group_size"
 _TALKING = np.array([a in TALKING_ACTIONS for a in Action])
 _ADDRESSING = np.isin(np.arange(len(Action)), (Action.STRONGLY_ADDRESSING, Action.WEAKLY_ADDRESSING))
 
@@ -218,7 +220,7 @@ def trajectory_stats(
         "no_talker_fraction": none / group_steps if group_steps else None,
         "many_talkers_fraction": (group_steps - one - none) / group_steps if group_steps else None,
         "several_talkers_fraction": (group_steps - one - none) / group_steps if group_steps else None,
-        "one_talker_fraction_by_group_size": by_size,
+        BY_GROUP_SIZE: by_size,
         "turns": int(turns.size),
         "mean_turn_length": _mean(turns),
         "turn_length_counts": _histogram(turns),
@@ -507,8 +509,8 @@ def summary_lines(result: Mapping[str, Any]) -> list[str]:
     lines = [f"{'':30s} {'expert':>9s} {'learned':>9s}"]
     lines += [f"{name:30s} {fmt(e.get(key)):>9s} {fmt(m.get(key)):>9s}" for name, key in rows]
     sizes = sorted({*e.get(BY_GROUP_SIZE, {}), *m.get(BY_GROUP_SIZE, {})}, key=int)
-    lines += [f"{'  one talker, groups of ' + size:30s} {fmt(e[BY_GROUP_SIZE].get(size)):>9s} "
-              f"{fmt(m[BY_GROUP_SIZE].get(size)):>9s}" for size in sizes]
+    lines += [f"{'  one talker, groups of ' + size:30s} {fmt(e.get(BY_GROUP_SIZE, {}).get(size)):>9s} "
+              f"{fmt(m.get(BY_GROUP_SIZE, {}).get(size)):>9s}" for size in sizes]
     for k, name in enumerate(e["action_names"]):
         lines.append(f"{'freq ' + name:30s} {e['action_frequencies'][k]:9.3f} {m['action_frequencies'][k]:9.3f}")
     lines.append(f"TV(action frequencies) {d['action_tv']:.4f}   mean row TV(transitions) {fmt(d['transition_tv'], '.4f')}")
@@ -544,8 +546,6 @@ TABLE_ROWS = (
     ("joins per episode", "joins_per_episode", "stats"),
     ("mean expert reward", "mean_expert_reward", "stats"),
 )
-#: The one-talker fraction of each group size: a table's extra rows, not a scalar statistic.
-BY_GROUP_SIZE = "one_talker_fraction_by_group_size"
 #: The names a table uses for the distances (``action_tv`` is ``action_frequency_tv`` there).
 _TABLE_KEY = {"action_tv": "action_frequency_tv"}
 #: The expert's own row is a second, independent expert run (its sampling noise) against the reference.
