@@ -230,7 +230,7 @@ def _check_outputs(args: argparse.Namespace, read: str | None) -> None:
     holds a ``people.csv`` or a ``features.mat``): writing there would replace the user's data,
     not add to it. A ``groups.csv`` this command wrote before, in a folder of results, is
     written again."""
-    from mgpi_agent.groups.frames import GROUPS_CSV, MAT_FILES, PEOPLE_CSV
+    from mgpi_agent.groups.frames import FEATURES_FILE, GROUPS_CSV, MAT_FILES, PEOPLE_CSV
 
     for flag in ("--out", "--json"):
         value = getattr(args, flag[2:], None)
@@ -240,7 +240,7 @@ def _check_outputs(args: argparse.Namespace, read: str | None) -> None:
         if read is not None and path.exists() and path.resolve() == Path(read).expanduser().resolve():
             raise ValueError(f"{flag} {value} is the file this command reads: give another file to write")
         folder = path.parent
-        a_recording = (folder / PEOPLE_CSV).is_file() or (folder / "features.mat").is_file()
+        a_recording = (folder / PEOPLE_CSV).is_file() or (folder / FEATURES_FILE).is_file()
         if path.is_file() and path.name.lower() in (PEOPLE_CSV, GROUPS_CSV, *MAT_FILES) and a_recording:
             raise ValueError(f"{flag} {value}: that is a recording's own {path.name}, which writing would replace: "
                              "give another file (e.g. detected_groups.csv, or a .json)")

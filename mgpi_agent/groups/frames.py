@@ -37,8 +37,10 @@ from typing import Any
 
 import numpy as np
 
+from mgpi_agent.groups.gcff import SETTINGS_FILE
 from social_party_env._io import write_text
 from social_party_env.layouts import units
+from social_party_env.layouts.datasets import FEATURES_FILE, GROUNDTRUTH_FILE
 from social_party_env.layouts.units import (  # noqa: F401  (re-exported: the units of a user's recordings)
     PLAUSIBLE_SPACING_M,
     SPACING_QUANTILE,
@@ -65,7 +67,7 @@ __all__ = [
 PEOPLE_CSV = "people.csv"
 GROUPS_CSV = "groups.csv"
 #: A ``.mat`` recording's files (GCFF's format; ``settings_gc.mat`` holds its settings).
-MAT_FILES = ("features.mat", "groundtruth.mat", "settings_gc.mat")
+MAT_FILES = (FEATURES_FILE, GROUNDTRUTH_FILE, SETTINGS_FILE)
 ORIENTATIONS = ("head", "body")
 
 
@@ -537,7 +539,7 @@ def read_recording(
     _check_file_name_case(folder)
     if not (folder / PEOPLE_CSV).is_file():
         mat = (" It holds a .mat recording: `mgpi groups convert FOLDER OUT` writes it as people.csv + groups.csv, "
-               "and `mgpi groups score FOLDER` scores it as it is.") if (folder / "features.mat").is_file() else ""
+               "and `mgpi groups score FOLDER` scores it as it is.") if (folder / FEATURES_FILE).is_file() else ""
         raise FileNotFoundError(f"{folder}: no {PEOPLE_CSV} (a recording is a folder with {PEOPLE_CSV}: "
                                 f"frame,id,x,y,orientation).{mat}")
     untracked: list[tuple[str, str]] = []
