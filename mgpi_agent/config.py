@@ -91,6 +91,13 @@ class TrainConfig:
     two_hop_gate: bool = False
     """Weight each neighbour by its best two-hop KPM gate path too (``ModelConfig.two_hop_gate``)."""
 
+    gate_supervision: float = 0.0
+    """Weight of a second loss that teaches the KPM gate the simulator's groups: the logistic loss
+    of each neighbour's gate (its value before the hard sigmoid, read as a logit) against whether
+    the neighbour is in the agent's group, averaged over the agent's neighbours and added to the
+    agent's cross-entropy (0: off, the paper's gate learns from imitation alone). The groups are
+    the simulator's, never a real recording's; KPM-gated architectures only."""
+
     lr_schedule: str = field(default="constant", metadata=cli(choices=LR_SCHEDULES))
     """How the Adam step size runs over the run's optimizer steps: constant, or cosine (from
     --lr down to 0 at the last step; with cosine the number of epochs defines the run)."""
@@ -158,12 +165,19 @@ class TrainConfig:
             raise ValueError(f"--two-hop-gate weights the KPM gate's neighbours, and {self.architecture} has no KPM "
                              f"gate: use it with {', '.join(KPM_GATED)}")
 
+        if not self.gate_supervision >= 0:
+            raise ValueError(f"TrainConfig.gate_supervision must be >= 0, got {self.gate_supervision!r}")
+        if self.gate_supervision and self.architecture not in KPM_GATED:
+            raise ValueError(f"--gate-supervision teaches the KPM gate, and {self.architecture} has no KPM gate: "
+                             f"use it with {', '.join(KPM_GATED)}")
+
     def for_architecture(self, architecture: str) -> TrainConfig:
         """The same options for another architecture, as a grid or the main job trains its
-        baselines: an option of the KPM gate (``two_hop_gate``) applies to the gated ones and is
-        off for the others (given to one of those alone, ``mgpi train`` refuses it)."""
-        return dataclasses.replace(self, architecture=architecture,
-                                   two_hop_gate=self.two_hop_gate and architecture in KPM_GATED)
+        baselines: the options of the KPM gate (``two_hop_gate``, ``gate_supervision``) apply to the
+        gated ones and are off for the others (given to one of those alone, ``mgpi train`` refuses them)."""
+        gated = architecture in KPM_GATED
+        return dataclasses.replace(self, architecture=architecture, two_hop_gate=self.two_hop_gate and gated,
+                                   gate_supervision=self.gate_supervision if gated else 0.0)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

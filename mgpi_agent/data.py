@@ -50,6 +50,7 @@ class Batch:
     index: torch.Tensor  # sample indices (sample batches) or window indices
     valid: torch.Tensor | None = None  # (K, Nmax) bool
     neighbour_index: torch.Tensor | None = None  # (K, Nmax, J)
+    same_group: torch.Tensor | None = None  # (K, Nmax, J) bool: the neighbour is in the observer's group
 
     def logits(self, model: torch.nn.Module) -> torch.Tensor:
         """``(S, A)`` the model's logits for the batch's real samples."""
@@ -76,6 +77,7 @@ class WindowDataset:
         positions: ``(E, T+1, Nmax, 2)`` float32, zeros in padded slots.
         gazes: ``(E, T+1, Nmax, 2)`` float32.
         actions: ``(E, T+1, Nmax)`` int64.
+        group_ids: ``(E, T+1, Nmax)`` int64, the simulator's groups (-1 in padded slots).
         expert_probs: ``(E, T, Nmax, A)`` float32.
         present: ``(E, Nmax)`` bool, which slots are real people.
         samples: ``(S, 3)`` int64 rows ``(episode, t, agent)``.
@@ -115,6 +117,7 @@ class WindowDataset:
         gazes = np.zeros((E, T + 1, N, 2), dtype=np.float32)
         gazes[..., 0] = 1.0  # padded slots: any unit vector (they are masked out)
         actions = np.zeros((E, T + 1, N), dtype=np.int64)
+        group_ids = np.full((E, T + 1, N), -1, dtype=np.int64)
         labels = np.zeros((E, T, N), dtype=np.int64)
         expert_probs = np.zeros((E, T, N, self.n_actions), dtype=np.float32)
         present = np.zeros((E, N), dtype=bool)
@@ -124,6 +127,7 @@ class WindowDataset:
             positions[k, : steps + 1, :n] = e.positions
             gazes[k, : steps + 1, :n] = e.gazes
             actions[k, : steps + 1, :n] = e.actions
+            group_ids[k, : steps + 1, :n] = e.group_ids
             labels[k, :steps, :n] = e.labels
             expert_probs[k, :steps, :n] = e.expert_probs
             present[k, :n] = True
@@ -133,6 +137,7 @@ class WindowDataset:
         self.positions = torch.from_numpy(positions).to(to)
         self.gazes = torch.from_numpy(gazes).to(to)
         self.actions = torch.from_numpy(actions).to(to)
+        self.group_ids = torch.from_numpy(group_ids).to(to)
         self.labels = torch.from_numpy(labels).to(to)
         self.expert_probs = torch.from_numpy(expert_probs).to(to)
         self.present = torch.from_numpy(present).to(to)
@@ -182,6 +187,9 @@ class WindowDataset:
             n_neighbours=self.n_neighbours,
             n_actions=self.n_actions,
         )
+        groups = self.group_ids[episode, t]  # (K, Nmax): everyone's group at the window's last step
+        neighbour_groups = torch.gather(groups, 1, neighbour_index.clamp(min=0).flatten(1)).view(neighbour_index.shape)
+        same_group = (neighbour_index >= 0) & (neighbour_groups == groups[:, :, None])
         return Batch(
             observation=observation,
             target=self.labels[episode, t],
@@ -189,6 +197,7 @@ class WindowDataset:
             index=index,
             valid=present,
             neighbour_index=neighbour_index,
+            same_group=same_group,
         )
 
     def windows_per_batch(self, batch_size: int) -> int:

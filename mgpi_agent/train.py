@@ -50,7 +50,7 @@ from mgpi_agent.run import (
     run_identity,
 )
 from social_party_env._io import write_json, write_text
-from social_party_env.core.observation import ObservationLayout
+from social_party_env.core.observation import Observation, ObservationLayout
 
 __all__ = ["CHECKPOINT_NAME", "LOG_NAME", "RESULT_NAME", "TrainConfig", "TrainResult", "check_resumable", "epochs_done",
            "final_weights",
@@ -265,39 +265,68 @@ def _decision_weights(batch: Batch, config: TrainConfig) -> torch.Tensor | None:
 
 def _objective(model: nn.Module, batch: Batch, config: TrainConfig, class_weights: torch.Tensor | None,
                reduction: str) -> tuple[torch.Tensor, torch.Tensor]:
-    """``(logits, loss)``: the (class- and decision-weighted) cross-entropy, averaged with the
-    mirrored scene's; ``reduction`` "mean" divides by the summed weights, "sum" does not."""
+    """``(logits, loss)``: the (class- and decision-weighted) cross-entropy, plus the gate's
+    supervision when asked, averaged with the mirrored scene's; ``reduction`` "mean" divides by
+    the summed weights, "sum" does not."""
     # soft labels: F.cross_entropy against the expert's whole distribution
     label = batch.real_expert_probs if config.soft_labels else batch.real_target
     weights = _decision_weights(batch, config)
+    if config.gate_supervision and batch.same_group is None:
+        raise ValueError("TrainConfig.gate_supervision needs window batches (WindowDataset.window_batches), "
+                         "which know each neighbour's group")
 
-    def reduced(logits: torch.Tensor) -> torch.Tensor:
-        if weights is None:
+    def reduced(logits: torch.Tensor, observation: Observation) -> torch.Tensor:
+        if weights is None and not config.gate_supervision:
             return F.cross_entropy(logits, label, weight=class_weights, reduction=reduction)
-        losses = F.cross_entropy(logits, label, weight=class_weights, reduction="none") * weights
+        losses = F.cross_entropy(logits, label, weight=class_weights, reduction="none")
+        if weights is not None:
+            losses = losses * weights
+        if config.gate_supervision:  # weighed per sample as its cross-entropy is
+            losses = losses + config.gate_supervision * _gate_losses(model, observation, batch) * (
+                _sample_weights(batch, config, class_weights, weights))
         if reduction == "sum":
             return losses.sum()
         return losses.sum() / _normaliser(batch, config, class_weights, weights)
 
     logits = batch.logits(model)
-    loss = reduced(logits)
+    loss = reduced(logits, batch.observation)
     if config.mirror:  # the mirrored copy of every sample, in the same step
         mirrored = dataclasses.replace(batch, observation=augment.mirrored(batch.observation))
-        loss = 0.5 * (loss + reduced(mirrored.logits(model)))
+        loss = 0.5 * (loss + reduced(mirrored.logits(model), mirrored.observation))
     return logits, loss
 
 
-def _normaliser(batch: Batch, config: TrainConfig, class_weights: torch.Tensor | None,
-                decision_weights: torch.Tensor | None) -> torch.Tensor:
-    """What the weighted mean divides by, as F.cross_entropy's mean does: the samples' summed
-    weights (the targets' class weights with hard labels, times the decision weights)."""
+def _gate_losses(model: nn.Module, observation: Observation, batch: Batch) -> torch.Tensor:
+    """Per real sample, the mean over its real neighbours of the logistic loss of the KPM gate
+    (its pre-hard-sigmoid value read as a logit) against "the neighbour is in my group", the
+    simulator's group at the window's last step (``TrainConfig.gate_supervision``)."""
+    network = getattr(model, "module", model)  # under DistributedDataParallel
+    assert batch.same_group is not None and batch.valid is not None
+    real = (observation.mask > 0.5) & batch.valid[..., None]  # (K, Nmax, J)
+    logits = network.kpm_gate_logits(observation.rel_gaze[..., -1, :], observation.rel_pos[..., -1, :])
+    losses = F.binary_cross_entropy_with_logits(logits, batch.same_group.to(logits.dtype), reduction="none")
+    per_sample = torch.where(real, losses, 0.0).sum(dim=-1) / real.sum(dim=-1).clamp(min=1)
+    return per_sample[batch.valid]
+
+
+def _sample_weights(batch: Batch, config: TrainConfig, class_weights: torch.Tensor | None,
+                    decision_weights: torch.Tensor | None) -> torch.Tensor:
+    """Each real sample's weight in the loss: its target's class weight with hard labels, times
+    its decision weight (ones when neither is on)."""
     target = batch.real_target
     weights = torch.ones(target.shape, dtype=torch.float32, device=target.device)
     if class_weights is not None and not config.soft_labels:
         weights = class_weights[target]
     if decision_weights is not None:
         weights = weights * decision_weights
-    return weights.sum()
+    return weights
+
+
+def _normaliser(batch: Batch, config: TrainConfig, class_weights: torch.Tensor | None,
+                decision_weights: torch.Tensor | None) -> torch.Tensor:
+    """What the weighted mean divides by, as F.cross_entropy's mean does: the samples' summed
+    weights (the targets' class weights with hard labels, times the decision weights)."""
+    return _sample_weights(batch, config, class_weights, decision_weights).sum()
 
 
 def _summed_objective(model: nn.Module, batch: Batch, config: TrainConfig,

@@ -185,12 +185,21 @@ class ConversationPolicy(nn.Module):
         Raises:
             NoKPMGateError: the architecture has no KPM gate.
         """
+        return self._existing_gate()(torch.cat([rel_gaze, rel_pos], dim=-1)).squeeze(-1)
+
+    def kpm_gate_logits(self, rel_gaze: torch.Tensor, rel_pos: torch.Tensor) -> torch.Tensor:
+        """``(...)`` the gate's value z before its hard sigmoid (``K = clamp(z / 6 + 1/2, 0, 1)``),
+        which a logistic loss can read as a logit: unlike K, it has a gradient everywhere.
+        ``NoKPMGateError`` as :meth:`kpm_gate`."""
+        return self._existing_gate()[:-1](torch.cat([rel_gaze, rel_pos], dim=-1)).squeeze(-1)
+
+    def _existing_gate(self) -> nn.Sequential:
         if self.gate is None:
             gated = sorted(name for name, pooling in POOLING.items() if pooling == "kpm")
             raise NoKPMGateError(
                 f"architecture {self.config.architecture!r} has no KPM gate; only {gated} have one"
             )
-        return self.gate(torch.cat([rel_gaze, rel_pos], dim=-1)).squeeze(-1)
+        return self.gate
 
     def forward(self, observation: Observation, neighbour_index: torch.Tensor | None = None) -> torch.Tensor:
         """Action logits ``(*batch, A)`` of observations with leading dims ``(*batch)``.
