@@ -29,7 +29,7 @@ def record(env, layout: int, seed: int, episode: int):
     observations, infos = env.reset(seed=seed, options={"layout": layout})
     world = env.people  # the people: invisible partners are no agents
     slots = {a: int(a.split("_")[1]) for a in env.agents}
-    positions, gazes, actions = [world.positions], [world.gazes], [world.actions]
+    positions, gazes, actions, groups = [world.positions], [world.gazes], [world.actions], [world.group_ids]
     probs, shown = [], []
     for _ in range(STEPS):
         shown.append({slots[a]: observations[a] for a in env.agents})
@@ -38,9 +38,10 @@ def record(env, layout: int, seed: int, episode: int):
         positions.append(env.people.positions)
         gazes.append(env.people.gazes)
         actions.append(env.people.actions)
+        groups.append(env.people.group_ids)
     arrays = {
         "positions": np.array(positions, np.float32), "gazes": np.array(gazes, np.float32),
-        "actions": np.array(actions, np.int8), "group_ids": np.zeros((STEPS + 1, world.n_agents), np.int16),
+        "actions": np.array(actions, np.int8), "group_ids": np.array(groups, np.int16),
         "expert_probs": np.array(probs, np.float32),
     }
     ep = Episode(**arrays, scenario="dynamic", layout_source="procedural", layout_index=layout, seed=seed,
@@ -89,6 +90,25 @@ def test_window_batches_equal_the_env_field_by_field(recorded) -> None:
             assert batch.neighbour_index[row, slot].tolist() == want["neighbours"]
     # the real samples, in window order, are the dataset's samples
     assert batch.size == len(dataset)
+
+
+def test_window_batches_say_which_neighbours_share_the_observers_group(recorded) -> None:
+    """``same_group`` (the target of ``TrainConfig.gate_supervision``): neighbour j of slot n is in
+    n's group at the window's last step, by the recorded group ids; padding never is."""
+    dataset = WindowDataset(DemoSet(tuple(ep for ep, _ in recorded)), J, H)
+    batch = dataset.window_batch(torch.arange(len(dataset.windows)))
+    mates = others = 0
+    for row, (k, t) in enumerate(dataset.windows.tolist()):
+        episode = recorded[k][0]
+        for slot in range(batch.valid.shape[1]):
+            for j, neighbour in enumerate(batch.neighbour_index[row, slot].tolist()):
+                same = bool(batch.same_group[row, slot, j])
+                if neighbour < 0 or slot >= episode.n_agents:
+                    assert not same
+                    continue
+                assert same == (episode.group_ids[t, neighbour] == episode.group_ids[t, slot])
+                mates, others = mates + same, others + (not same)
+    assert mates > 0 and others > 0  # both kinds of neighbour were checked
 
 
 def test_window_batches_cover_every_window_once(recorded) -> None:
