@@ -91,6 +91,9 @@ class TrainConfig:
     two_hop_gate: bool = False
     """Weight each neighbour by its best two-hop KPM gate path too (``ModelConfig.two_hop_gate``)."""
 
+    history_gate: bool = False
+    """Let the KPM gate read each neighbour's gaze, position and action history too (``ModelConfig.history_gate``)."""
+
     gate_supervision: float = 0.0
     """Weight of a second loss that teaches the KPM gate the simulator's groups: the logistic loss
     of each neighbour's gate (its value before the hard sigmoid, read as a logit) against whether
@@ -161,9 +164,10 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.learning_rate must be > 0, got {self.learning_rate}")
         if self.samples_per_epoch is not None and self.samples_per_epoch < 1:
             raise ValueError(f"TrainConfig.samples_per_epoch must be unset or >= 1, got {self.samples_per_epoch}")
-        if self.two_hop_gate and self.architecture not in KPM_GATED:
-            raise ValueError(f"--two-hop-gate weights the KPM gate's neighbours, and {self.architecture} has no KPM "
-                             f"gate: use it with {', '.join(KPM_GATED)}")
+        for option, on in (("--two-hop-gate", self.two_hop_gate), ("--history-gate", self.history_gate)):
+            if on and self.architecture not in KPM_GATED:
+                raise ValueError(f"{option} changes the KPM gate, and {self.architecture} has no KPM gate: use it with "
+                                 f"{', '.join(KPM_GATED)}")
 
         if not self.gate_supervision >= 0:
             raise ValueError(f"TrainConfig.gate_supervision must be >= 0, got {self.gate_supervision!r}")
@@ -173,10 +177,11 @@ class TrainConfig:
 
     def for_architecture(self, architecture: str) -> TrainConfig:
         """The same options for another architecture, as a grid or the main job trains its
-        baselines: the options of the KPM gate (``two_hop_gate``, ``gate_supervision``) apply to the
+        baselines: the options of the KPM gate (``two_hop_gate``, ``history_gate``, ``gate_supervision``) apply to the
         gated ones and are off for the others (given to one of those alone, ``mgpi train`` refuses them)."""
         gated = architecture in KPM_GATED
         return dataclasses.replace(self, architecture=architecture, two_hop_gate=self.two_hop_gate and gated,
+                                   history_gate=self.history_gate and gated,
                                    gate_supervision=self.gate_supervision if gated else 0.0)
 
     def to_dict(self) -> dict[str, Any]:

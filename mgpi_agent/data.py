@@ -57,6 +57,12 @@ class Batch:
         logits = model(self.observation, neighbour_index=self.neighbour_index)
         return logits if self.valid is None else logits[self.valid]
 
+    def logits_and_gate_logits(self, model: torch.nn.Module) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """:meth:`logits`, and the KPM gate's logits of every slot's neighbours as the model
+        returns them (leading dims those of the observation; ``None`` without a gate)."""
+        logits, gate_logits = model(self.observation, neighbour_index=self.neighbour_index, with_gate_logits=True)
+        return (logits if self.valid is None else logits[self.valid]), gate_logits
+
     @property
     def real_target(self) -> torch.Tensor:
         return self.target if self.valid is None else self.target[self.valid]

@@ -50,7 +50,7 @@ from mgpi_agent.run import (
     run_identity,
 )
 from social_party_env._io import write_json, write_text
-from social_party_env.core.observation import Observation, ObservationLayout
+from social_party_env.core.observation import ObservationLayout
 
 __all__ = ["CHECKPOINT_NAME", "LOG_NAME", "RESULT_NAME", "TrainConfig", "TrainResult", "check_resumable", "epochs_done",
            "final_weights",
@@ -155,7 +155,7 @@ def model_config_of(config: TrainConfig, n_actions: int) -> ModelConfig:
     """The network a run of ``config`` trains (for ``n_actions`` actions)."""
     return ModelConfig(architecture=config.architecture, n_actions=n_actions, hidden_size=config.hidden_size,
                        gaze_alignment=config.gaze_alignment, action_durations=config.action_durations,
-                       two_hop_gate=config.two_hop_gate)
+                       two_hop_gate=config.two_hop_gate, history_gate=config.history_gate)
 
 
 def _new_state(config: TrainConfig, n_actions: int, device: torch.device) -> _State:
@@ -275,36 +275,40 @@ def _objective(model: nn.Module, batch: Batch, config: TrainConfig, class_weight
         raise ValueError("TrainConfig.gate_supervision needs window batches (WindowDataset.window_batches), "
                          "which know each neighbour's group")
 
-    def reduced(logits: torch.Tensor, observation: Observation) -> torch.Tensor:
-        if weights is None and not config.gate_supervision:
-            return F.cross_entropy(logits, label, weight=class_weights, reduction=reduction)
-        losses = F.cross_entropy(logits, label, weight=class_weights, reduction="none")
-        if weights is not None:
-            losses = losses * weights
-        if config.gate_supervision:  # weighed per sample as its cross-entropy is
-            losses = losses + config.gate_supervision * _gate_losses(model, observation, batch) * (
+    def reduced(part: Batch) -> tuple[torch.Tensor, torch.Tensor]:  # the batch or its mirrored copy
+        if not config.gate_supervision:
+            logits = part.logits(model)
+            if weights is None:
+                return logits, F.cross_entropy(logits, label, weight=class_weights, reduction=reduction)
+            losses = F.cross_entropy(logits, label, weight=class_weights, reduction="none") * weights
+        else:
+            logits, gate_logits = part.logits_and_gate_logits(model)
+            losses = F.cross_entropy(logits, label, weight=class_weights, reduction="none")
+            if weights is not None:
+                losses = losses * weights
+            # weighed per sample as its cross-entropy is
+            losses = losses + config.gate_supervision * _gate_losses(gate_logits, part) * (
                 _sample_weights(batch, config, class_weights, weights))
         if reduction == "sum":
-            return losses.sum()
-        return losses.sum() / _normaliser(batch, config, class_weights, weights)
+            return logits, losses.sum()
+        return logits, losses.sum() / _normaliser(batch, config, class_weights, weights)
 
-    logits = batch.logits(model)
-    loss = reduced(logits, batch.observation)
+    logits, loss = reduced(batch)
     if config.mirror:  # the mirrored copy of every sample, in the same step
         mirrored = dataclasses.replace(batch, observation=augment.mirrored(batch.observation))
-        loss = 0.5 * (loss + reduced(mirrored.logits(model), mirrored.observation))
+        loss = 0.5 * (loss + reduced(mirrored)[1])
     return logits, loss
 
 
-def _gate_losses(model: nn.Module, observation: Observation, batch: Batch) -> torch.Tensor:
-    """Per real sample, the mean over its real neighbours of the logistic loss of the KPM gate
-    (its pre-hard-sigmoid value read as a logit) against "the neighbour is in my group", the
+def _gate_losses(gate_logits: torch.Tensor | None, batch: Batch) -> torch.Tensor:
+    """Per real sample, the mean over its real neighbours of the logistic loss of the KPM gate's
+    logits (its value before the hard sigmoid) against "the neighbour is in my group", the
     simulator's group at the window's last step (``TrainConfig.gate_supervision``)."""
-    network = getattr(model, "module", model)  # under DistributedDataParallel
+    if gate_logits is None:
+        raise ValueError("TrainConfig.gate_supervision needs a KPM-gated architecture")
     assert batch.same_group is not None and batch.valid is not None
-    real = (observation.mask > 0.5) & batch.valid[..., None]  # (K, Nmax, J)
-    logits = network.kpm_gate_logits(observation.rel_gaze[..., -1, :], observation.rel_pos[..., -1, :])
-    losses = F.binary_cross_entropy_with_logits(logits, batch.same_group.to(logits.dtype), reduction="none")
+    real = (batch.observation.mask > 0.5) & batch.valid[..., None]  # (K, Nmax, J)
+    losses = F.binary_cross_entropy_with_logits(gate_logits, batch.same_group.to(gate_logits.dtype), reduction="none")
     per_sample = torch.where(real, losses, 0.0).sum(dim=-1) / real.sum(dim=-1).clamp(min=1)
     return per_sample[batch.valid]
 

@@ -30,7 +30,7 @@ GATED_ARCHITECTURES = ["histkpm", "mgpi", "nso"]
 
 
 def small_config(architecture: str, n_actions: int = 6, gaze_alignment: bool = False,
-                 durations: bool = False, two_hop: bool = False) -> ModelConfig:
+                 durations: bool = False, two_hop: bool = False, history_gate: bool = False) -> ModelConfig:
     return ModelConfig(
         architecture=architecture,
         n_actions=n_actions,
@@ -40,6 +40,7 @@ def small_config(architecture: str, n_actions: int = 6, gaze_alignment: bool = F
         gaze_alignment=gaze_alignment,
         action_durations=durations,
         two_hop_gate=two_hop,
+        history_gate=history_gate,
     )
 
 
@@ -145,18 +146,20 @@ def test_wrong_action_count_is_a_clear_error() -> None:
 # ----------------------------------------------------------------------------- masking, J, H
 
 
-@pytest.mark.parametrize("architecture,gaze_alignment,durations,two_hop",
-                         [(a, False, False, False) for a in ALL_ARCHITECTURES]
-                         + [("mgpi", True, False, False), ("histkpm", True, False, False)]
-                         + [(a, False, True, False) for a in ("mgpi", "socpool", "sso")]
-                         + [(a, False, False, True) for a in GATED_ARCHITECTURES])
+@pytest.mark.parametrize("architecture,gaze_alignment,durations,two_hop,history_gate",
+                         [(a, False, False, False, False) for a in ALL_ARCHITECTURES]
+                         + [("mgpi", True, False, False, False), ("histkpm", True, False, False, False)]
+                         + [(a, False, True, False, False) for a in ("mgpi", "socpool", "sso")]
+                         + [(a, False, False, True, False) for a in GATED_ARCHITECTURES]
+                         + [(a, False, False, False, True) for a in GATED_ARCHITECTURES]
+                         + [("mgpi", False, True, False, True)])
 @pytest.mark.parametrize("fill", ["garbage", "nan"])
 def test_padded_slots_change_nothing(architecture: str, fill: str, gaze_alignment: bool, durations: bool,
-                                     two_hop: bool) -> None:
+                                     two_hop: bool, history_gate: bool) -> None:
     generator = torch.Generator().manual_seed(3)
     torch.manual_seed(3)
     model = build_model(small_config(architecture, gaze_alignment=gaze_alignment, durations=durations,
-                                     two_hop=two_hop))
+                                     two_hop=two_hop, history_gate=history_gate))
     observation = random_observation(generator, (16,), 4, 5, 6, real_probability=1.0)
     observation = observation._replace(mask=observation.mask.clone())
     observation.mask[0] = 0.0  # one sample with no neighbour at all
@@ -168,11 +171,12 @@ def test_padded_slots_change_nothing(architecture: str, fill: str, gaze_alignmen
     assert all(torch.isfinite(p.grad).all() for p in model.parameters() if p.grad is not None)
 
 
-@pytest.mark.parametrize("architecture,two_hop", [(a, False) for a in NEIGHBOUR_ARCHITECTURES] + [("mgpi", True)])
-def test_neighbour_order_does_not_matter(architecture: str, two_hop: bool) -> None:
+@pytest.mark.parametrize("architecture,two_hop,history_gate",
+                         [(a, False, False) for a in NEIGHBOUR_ARCHITECTURES] + [("mgpi", True, False), ("mgpi", False, True)])
+def test_neighbour_order_does_not_matter(architecture: str, two_hop: bool, history_gate: bool) -> None:
     generator = torch.Generator().manual_seed(4)
     torch.manual_seed(4)
-    model = build_model(small_config(architecture, two_hop=two_hop))
+    model = build_model(small_config(architecture, two_hop=two_hop, history_gate=history_gate))
     observation = random_observation(generator, (12,), 6, 4, 6)
     permutation = torch.randperm(6, generator=generator)
     permuted = Observation(
@@ -259,15 +263,19 @@ def test_kpm_gate_is_the_gate_used_in_forward(architecture: str) -> None:
     model = build_model(small_config(architecture))
     observation = random_observation(generator, (3, 5), 6, 4, 6)
     seen: list[torch.Tensor] = []
-    handle = model.gate.register_forward_hook(lambda module, inputs, output: seen.append(output))
-    model(observation)
+    handle = model.gate[-1].register_forward_hook(lambda module, inputs, output: seen.append(output))
+    logits, gate_logits = model(observation, with_gate_logits=True)
     handle.remove()
     assert len(seen) == 1
-    inside = seen[0].squeeze(-1).reshape(3, 5, 6)
+    inside = seen[0].reshape(3, 5, 6)
     standalone = model.kpm_gate(observation.rel_gaze[..., -1, :], observation.rel_pos[..., -1, :])
     assert standalone.shape == (3, 5, 6)
     real = observation.mask > 0
     torch.testing.assert_close(inside[real], standalone[real])
+    # the logits it returns are the gate's before its hard sigmoid; the actions' logits are forward's
+    logit_standalone = model.kpm_gate_logits(observation.rel_gaze[..., -1, :], observation.rel_pos[..., -1, :])
+    torch.testing.assert_close(gate_logits[real], logit_standalone[real])
+    assert torch.equal(logits, model(observation))
 
 
 @pytest.mark.parametrize("architecture", ["sso", "eqpool", "socpool"])
@@ -568,16 +576,20 @@ def test_two_hop_gate_reaches_a_mate_through_the_one_beside_it() -> None:
         ModelConfig(architecture="eqpool", two_hop_gate=True)
 
 
-def test_a_grid_gives_the_two_hop_gate_to_its_gated_architectures_only() -> None:
+@pytest.mark.parametrize("option", ["two_hop_gate", "history_gate"])
+def test_a_grid_gives_the_gate_options_to_its_gated_architectures_only(option: str) -> None:
     from mgpi_agent.config import TrainConfig
     from mgpi_agent.train import model_config_of
 
-    config = TrainConfig(two_hop_gate=True)
-    assert [config.for_architecture(a).two_hop_gate for a in ("mgpi", "nso", "histkpm", "sso", "eqpool")] == [
+    config = TrainConfig(**{option: True})
+    assert [getattr(config.for_architecture(a), option) for a in ("mgpi", "nso", "histkpm", "sso", "eqpool")] == [
         True, True, True, False, False]
-    assert model_config_of(config.for_architecture("nso"), 6).two_hop_gate
-    with pytest.raises(ValueError, match="--two-hop-gate weights the KPM gate's neighbours, and sso has no KPM gate"):
-        TrainConfig(architecture="sso", two_hop_gate=True)
+    assert getattr(model_config_of(config.for_architecture("nso"), 6), option)
+    flag = "--" + option.replace("_", "-")
+    with pytest.raises(ValueError, match=f"{flag} changes the KPM gate, and sso has no KPM gate"):
+        TrainConfig(architecture="sso", **{option: True})
+    with pytest.raises(ValueError, match=f"ModelConfig.{option} needs a KPM-gated architecture"):
+        ModelConfig(architecture="eqpool", **{option: True})
 
 
 def test_two_hop_gate_sees_each_neighbour_as_the_env_would_from_the_other() -> None:
@@ -600,3 +612,26 @@ def test_two_hop_gate_sees_each_neighbour_as_the_env_would_from_the_other() -> N
         paths = [torch.minimum(gate[0, 1 + k], gate[1 + k, 1 + j]) for k in range(4) if k != j]
         torch.testing.assert_close(weights[j], torch.maximum(gate[0, 1 + j], torch.stack(paths).max()),
                                    rtol=1e-5, atol=1e-6)
+
+
+def test_the_history_gate_adds_a_term_of_the_neighbours_message_to_the_pairwise_logit() -> None:
+    """``history_gate``: the weight of neighbour j is ``hardsigmoid(z_pair(j) + h([N_j, C_j]))``, the
+    pairwise term the paper's gate (and ``kpm_gate``) computes; its logits come back from forward."""
+    generator = torch.Generator().manual_seed(8)
+    torch.manual_seed(8)
+    model = build_model(small_config("mgpi", history_gate=True))
+    observation = random_observation(generator, (4,), 5, 3, 6)
+    seen: list[torch.Tensor] = []
+    handle = model.history_gate.register_forward_hook(lambda module, inputs, output: seen.append(inputs[0]))
+    _, gate_logits = model(observation, with_gate_logits=True)
+    handle.remove()
+    messages = seen[0]  # (4, 5, 2h): the Social-STM messages
+    pair = model.kpm_gate_logits(observation.rel_gaze[..., -1, :], observation.rel_pos[..., -1, :])
+    real = observation.mask > 0
+    torch.testing.assert_close(gate_logits[real], (pair + model.history_gate(messages)[..., 0])[real])
+    # zero the history term and the network is the paper's gate again
+    plain = build_model(small_config("mgpi"))
+    plain.load_state_dict({k: v for k, v in model.state_dict().items() if not k.startswith("history_gate")})
+    torch.nn.init.zeros_(model.history_gate[-1].weight)
+    torch.nn.init.zeros_(model.history_gate[-1].bias)
+    torch.testing.assert_close(model(observation), plain(observation))

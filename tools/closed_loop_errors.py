@@ -29,7 +29,7 @@ from social_party_env.core import expert as expert_rules
 from social_party_env.core import paper
 from social_party_env.core import world as world_rules
 from social_party_env.core.actions import Action
-from social_party_env.core.observation import ObservationLayout
+from social_party_env.core.observation import ObservationLayout, pairwise_relative
 from social_party_env.core.params import WorldParams
 from social_party_env.core.state import IS_ADDRESSING, IS_TALKING, RESPONDING, SPEAKING
 from social_party_env.layouts import make_layout_source
@@ -78,6 +78,8 @@ def run(args) -> None:
     blame = {"none": Counter(), "several": Counter()}
     group_steps = Counter()
     curves = {"speaker": defaultdict(lambda: np.zeros(3)), "addressee": defaultdict(lambda: np.zeros(3))}
+    extra_talkers: list[tuple[float, float, float]] = []
+    gated = policy.model.has_kpm_gate
     for seed in args.seeds:
         for i, index in enumerate(args.layouts):
             env_seed = episode_seed(seed, i)
@@ -103,6 +105,8 @@ def run(args) -> None:
                     s["reward"] += float(probs[p, chosen[p]])
                     s["confusion"][(NAMES[likely[p]], NAMES[chosen[p]])] += 1
                 _curves(world, probs, mine.numpy(), people, curves)
+                if gated:
+                    _extra_talkers(world, params, rules, mine.numpy(), policy.model, extra_talkers)
                 joint = world_rules.complete_actions(world, expert_actions[:people] if args.expert_drives else chosen,
                                                      expert_actions)
                 before = world
@@ -111,6 +115,44 @@ def run(args) -> None:
                 _blame(before, world, rules, likely, chosen, people, blame, group_steps)
     _print(stats, blame, group_steps)
     _print_curves(curves)
+    if gated:
+        _print_extra_talkers(np.array(extra_talkers, dtype=float).reshape(-1, 3))
+
+
+def _extra_talkers(world, params, rules, mine, model, rows) -> None:
+    """For each extra talker (one who should yield) whose group has a floor keeper: the distance
+    to the keeper (m), the policy's KPM gate K of the keeper as the extra talker observes it, and
+    the policy's probability of talking on."""
+    people = world.n_people
+    extra = np.flatnonzero(rules == "extra talker->listen")
+    if extra.size == 0:
+        return
+    keeps, _, _ = paper.floor_claims(world, params.observable_steps)
+    groups = world.group_ids[:people]
+    rel_gaze, rel_pos = pairwise_relative(world.positions[:people], world.gazes[:people])
+    with torch.no_grad():
+        gate = model.kpm_gate(torch.as_tensor(rel_gaze, dtype=torch.float32),
+                              torch.as_tensor(rel_pos, dtype=torch.float32)).numpy()
+    talks = IS_TALKING[: mine.shape[1]]
+    for p in extra:
+        keepers = [k for k in np.flatnonzero(keeps[:people]) if groups[k] == groups[p] and k != p]
+        if keepers:
+            k = keepers[0]
+            distance = float(np.linalg.norm(world.positions[k] - world.positions[p]))
+            rows.append((distance, float(gate[p, k]), float(mine[p, talks].sum())))
+
+
+def _print_extra_talkers(rows: np.ndarray) -> None:
+    """P(talk on) of the extra talkers by the gate's K of their floor keeper, and by its distance."""
+    print(f"\nextra talkers with a floor keeper in their group ({len(rows)}): the policy's P(talk on) "
+          "(expert: 0)")
+    for name, column, edges in (("K of the keeper", 1, (0.0, 0.1, 0.3, 0.5, 1.01)),
+                                ("distance to it (m)", 0, (0.0, 1.0, 1.6, 2.2, 99.0))):
+        for lo, hi in zip(edges[:-1], edges[1:]):
+            inside = (rows[:, column] >= lo) & (rows[:, column] < hi)
+            if inside.any():
+                print(f"  {name} {lo:.1f}-{hi:.1f}: {int(inside.sum()):5d}  mean K {rows[inside, 1].mean():.3f}  "
+                      f"P(talk on) {rows[inside, 2].mean():.3f}")
 
 
 def _curves(world, probs, mine, people, curves) -> None:

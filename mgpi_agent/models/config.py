@@ -96,8 +96,17 @@ class ModelConfig:
     Off: the paper's gate. :meth:`ConversationPolicy.kpm_gate` (group identification, the
     KPM map) stays the pairwise gate either way. KPM-gated architectures only."""
 
+    history_gate: bool = False
+    """Let the KPM gate read each neighbour's Social-STM message too, not only its current gaze
+    and position: the gate's value before its hard sigmoid becomes the paper's pairwise term
+    plus ``Linear -> ELU -> Linear`` of the message (``[N, C]``: the neighbour's gaze,
+    position and action history), so that who talks when can tell a mate from someone of
+    another group. The same observation (no new information). Off: the paper's gate, which
+    reads one instant. :meth:`ConversationPolicy.kpm_gate` (group identification, the KPM
+    map) stays the pairwise term either way. KPM-gated architectures only."""
+
     def __post_init__(self) -> None:
-        for name in ("gaze_alignment", "action_durations", "two_hop_gate"):
+        for name in ("gaze_alignment", "action_durations", "two_hop_gate", "history_gate"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"ModelConfig.{name} must be a bool, got {getattr(self, name)!r}")
         if self.architecture not in ARCHITECTURES:
@@ -114,9 +123,10 @@ class ModelConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"ModelConfig.{name} must be a positive int, got {value!r}")
-        if self.two_hop_gate and self.architecture not in KPM_GATED:
-            raise ValueError(f"ModelConfig.two_hop_gate needs a KPM-gated architecture ({', '.join(KPM_GATED)}), "
-                             f"not {self.architecture!r}")
+        for name in ("two_hop_gate", "history_gate"):
+            if getattr(self, name) and self.architecture not in KPM_GATED:
+                raise ValueError(f"ModelConfig.{name} needs a KPM-gated architecture ({', '.join(KPM_GATED)}), "
+                                 f"not {self.architecture!r}")
         cell = self.socpool_cell_size_m
         if isinstance(cell, bool) or not isinstance(cell, (int, float)) or not cell > 0:
             raise ValueError(f"ModelConfig.socpool_cell_size_m must be > 0 metres, got {cell!r}")

@@ -157,6 +157,11 @@ class ConversationPolicy(nn.Module):
                 nn.Linear(config.gate_hidden_size, 1),
                 nn.Hardsigmoid(),
             )
+        self.history_gate: nn.Sequential | None = None
+        if self.pooling == "kpm" and config.history_gate:
+            self.history_gate = nn.Sequential(
+                nn.Linear(message_size, config.gate_hidden_size), nn.ELU(), nn.Linear(config.gate_hidden_size, 1)
+            )
         if self.has_self_memory:
             self.self_encoder = nn.GRU(n_actions, hidden, batch_first=True)
             policy_inputs += hidden + (n_actions if config.action_durations else 0)
@@ -201,7 +206,9 @@ class ConversationPolicy(nn.Module):
             )
         return self.gate
 
-    def forward(self, observation: Observation, neighbour_index: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(
+        self, observation: Observation, neighbour_index: torch.Tensor | None = None, with_gate_logits: bool = False
+    ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor | None]:
         """Action logits ``(*batch, A)`` of observations with leading dims ``(*batch)``.
 
         ``neighbour_index`` (optional, ``(W, N, J)``, -1 for padding) says that the
@@ -210,6 +217,11 @@ class ConversationPolicy(nn.Module):
         on the neighbour's own action history, which is that slot's ``own_actions``,
         so it then runs once per person instead of once per (observer, neighbour)
         pair; the result is the same up to float rounding.
+
+        With ``with_gate_logits`` it returns ``(logits, gate_logits)``: the KPM gate's value
+        before its hard sigmoid for every neighbour slot, ``(*batch, J)`` (padded slots hold
+        the value of zero inputs), or ``None`` for an architecture without the gate; what
+        ``TrainConfig.gate_supervision`` trains.
         """
         own_actions = observation.own_actions
         batch_shape = own_actions.shape[:-2]
@@ -220,15 +232,19 @@ class ConversationPolicy(nn.Module):
                 f"A={self.config.n_actions}"
             )
         features: list[torch.Tensor] = []
+        gate_logits = None
         if self.pooling is not None:
-            features.append(self._pooled_neighbour_message(observation, neighbour_index))
+            pooled, gate_logits = self._pooled_neighbour_message(observation, neighbour_index)
+            features.append(pooled)
         if self.self_encoder is not None:
             own = own_actions.reshape(-1, history, n_actions)
             features.append(last_hidden_state(self.self_encoder, own))
             if self.config.action_durations:
                 features.append(action_durations(own))
-        logits = self.policy(torch.cat(features, dim=-1))
-        return logits.reshape(*batch_shape, n_actions)
+        logits = self.policy(torch.cat(features, dim=-1)).reshape(*batch_shape, n_actions)
+        if not with_gate_logits:
+            return logits
+        return logits, None if gate_logits is None else gate_logits.reshape(*batch_shape, -1)
 
     def probs(self, observation: Observation) -> torch.Tensor:
         """Action probabilities ``(*batch, A)`` (softmax of :meth:`forward`)."""
@@ -238,8 +254,9 @@ class ConversationPolicy(nn.Module):
 
     def _pooled_neighbour_message(
         self, observation: Observation, neighbour_index: torch.Tensor | None = None
-    ) -> torch.Tensor:
-        """``(B, P)`` pooled neighbour message, ``B`` the flattened batch."""
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """``(B, P)`` pooled neighbour message, ``B`` the flattened batch, and the KPM gate's
+        logits ``(B, J)`` (``None`` without the gate)."""
         rel_gaze, rel_pos = observation.rel_gaze, observation.rel_pos
         n_neighbours, history = rel_gaze.shape[-3:-1]
         n_actions = self.config.n_actions
@@ -268,17 +285,22 @@ class ConversationPolicy(nn.Module):
         current_pos = torch.where(is_real[..., None], rel_pos[:, :, -1], 0.0)
         real_weight = is_real.to(messages.dtype)
 
+        gate_logits = None
         if self.pooling == "grid":
-            return self._grid_pool(messages, current_pos, is_real)
+            return self._grid_pool(messages, current_pos, is_real), None
         if self.pooling == "kpm":
-            weights = self.kpm_gate(current_gaze, current_pos)
+            gate = self._existing_gate()
+            gate_logits = gate[:-1](torch.cat([current_gaze, current_pos], dim=-1)).squeeze(-1)
+            if self.history_gate is not None:  # padded slots' messages are zeros, and masked below
+                gate_logits = gate_logits + self.history_gate(messages).squeeze(-1)
+            weights = gate[-1](gate_logits)
             if self.config.two_hop_gate:
                 weights = self._two_hop(weights, current_gaze, current_pos, is_real)
             weights = weights * real_weight
         else:  # "mean": every real neighbour counts the same
             weights = real_weight
         n_real = real_weight.sum(dim=1, keepdim=True).clamp(min=1.0)  # no neighbour -> zero message
-        return torch.einsum("bj,bjd->bd", weights, messages) / n_real
+        return torch.einsum("bj,bjd->bd", weights, messages) / n_real, gate_logits
 
     def _two_hop(self, direct: torch.Tensor, gaze: torch.Tensor, pos: torch.Tensor, is_real: torch.Tensor) -> torch.Tensor:
         """``max(K_j, max_k min(K_k, K_kj))`` ``(B, J)`` (``ModelConfig.two_hop_gate``): ``K_kj``
