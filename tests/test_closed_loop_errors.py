@@ -97,3 +97,69 @@ def test_mate_affinities_reads_the_gate_in_each_guests_frame() -> None:
     pair = np.flatnonzero(np.isclose(distances, np.linalg.norm(positions[mate] - positions[0])))
     assert np.any(np.isclose(affinity[pair], by_hand))
     assert module.mate_affinities(gate, layout, min_size=7)[0].size == 0
+
+
+@pytest.fixture(scope="module")
+def oracle_tool():
+    spec = importlib.util.spec_from_file_location("oracle_gate", TOOL.parent / "oracle_gate.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_oracle_gate_weighs_mates_one_and_everyone_else_zero(oracle_tool) -> None:
+    """tools/oracle_gate.py: with nobody marked a mate the pooled message is that of no neighbour
+    at all; marking some changes it; the gate's own output is replaced, not mixed in."""
+    from mgpi_agent.models import ModelConfig, build_model
+    from social_party_env.core.observation import Observation
+
+    torch.manual_seed(0)
+    model = build_model(ModelConfig(architecture="mgpi", n_actions=6, hidden_size=8))
+    hook = oracle_tool.OracleGate(model)
+    generator = torch.Generator().manual_seed(1)
+    B, J, H = 5, 4, 3
+    actions = torch.nn.functional.one_hot(torch.randint(0, 6, (B, J + 1, H), generator=generator), 6).float()
+    gaze = torch.nn.functional.normalize(torch.randn(B, J, H, 2, generator=generator), dim=-1)
+    observation = Observation(gaze, torch.randn(B, J, H, 2, generator=generator), actions[:, :J], actions[:, J],
+                              torch.ones(B, J))
+    hook.same_group = torch.zeros(B, J, dtype=torch.bool)
+    alone = observation._replace(mask=torch.zeros(B, J))
+    torch.testing.assert_close(model(observation), model(alone))
+    hook.same_group = torch.tensor([[True, False, False, False]] * B)
+    assert not torch.allclose(model(observation), model(alone))
+    # only the first neighbour counts: moving the others changes nothing
+    moved = observation._replace(rel_pos=observation.rel_pos.clone())
+    moved.rel_pos[:, 1:] += 5.0
+    torch.testing.assert_close(model(moved), model(observation))
+
+
+def test_the_oracle_tools_closed_loop_is_the_rollouts(oracle_tool, tmp_path: Path) -> None:
+    """Without the oracle, the tool's closed loop of a trained policy is ``mgpi rollout``'s."""
+    from mgpi_agent.models import load_checkpoint
+
+    demos = simulate(DemoConfig(layouts=(("procedural", 2),), scenarios=("static",), steps=30), tmp_path / "demos",
+                     progress=False)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        checkpoint = train(TrainConfig(epochs=1, batch_size=256, hidden_size=16, samples_per_epoch=500, device="cpu",
+                                       out_dir=str(tmp_path / "run"), progress=False), demos).checkpoint
+        loaded = load_checkpoint(checkpoint)
+        model = (loaded[0] if isinstance(loaded, tuple) else loaded).eval()
+        fractions = oracle_tool.closed_loop(model, None, [667, 4000], [3], 40, n_neighbours=12, history=15)
+        stats = rollout(MGpiPolicy.from_checkpoint(checkpoint), {"scenario": "static", "max_cycles": 40}, episodes=2,
+                        seed=3, layouts=[667, 4000])
+    finally:
+        torch.set_num_threads(threads)
+    assert fractions["one"] == pytest.approx(stats["one_talker_fraction"], abs=1e-3)
+    assert fractions["none"] == pytest.approx(stats["no_talker_fraction"], abs=1e-3)
+    assert fractions["several"] == pytest.approx(stats["several_talkers_fraction"], abs=1e-3)
+    # the oracle's own training and closed loop run, and the same seed gives the same numbers
+    from mgpi_agent.data import WindowDataset
+    from mgpi_agent.demonstrations import load_demonstrations
+
+    dataset = WindowDataset(load_demonstrations(demos, scenario="static"), 6, 15)
+    config = TrainConfig(n_neighbours=6, epochs=1, batch_size=128, hidden_size=8, weight_average=0.9, progress=False)
+    runs = [oracle_tool.closed_loop(*oracle_tool.train_bc(dataset, config, oracle=True), [667], [0], 12, 6, 15)
+            for _ in range(2)]
+    assert runs[0] == runs[1] and sum(runs[0].values()) == pytest.approx(1.0)

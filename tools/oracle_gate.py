@@ -1,0 +1,156 @@
+"""Behaviour cloning with an oracle KPM gate: how much of the closed loop's failure is not knowing
+who is in one's group.
+
+Trains MGpi by behaviour cloning on a main job's training fold, with the main job's BC settings
+(its batch size, Adam step, weight average, hard or soft labels, J, H and width; 4 epochs unless
+``--epochs``), its KPM gate either learned (the paper's, optionally
+supervised by the simulator's groups, optionally reading the neighbour's history) or replaced by
+the **oracle**: K = 1 for the simulator's group mates, 0 for everyone else. Then every guest of
+the job's held-out layouts is driven by the policy, decentrally and sampling, as ``mgpi rollout``
+does, and the fractions of group-steps with one, no and several talkers are printed:
+
+    PYTHONPATH=. python tools/oracle_gate.py JOB [--gate oracle|learned] [--history-gate]
+        [--gate-supervision W] [--epochs 4] [--seeds 0,1] [--steps 150]
+
+The oracle is no policy a guest could run (it reads the simulator's groups): it bounds what a
+gate that knew the groups would give. A diagnosis tool (docs/closed_loop.md, "What the policy
+does not know: who is in its group"), not part of the package.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
+
+from mgpi_agent.config import TrainConfig
+from mgpi_agent.data import WindowDataset, episode_layouts, two_fold_split
+from mgpi_agent.demonstrations import episode_seed, load_demonstrations
+from mgpi_agent.models import build_model
+from mgpi_agent.recorder import episode_generators
+from mgpi_agent.train import _objective, model_config_of
+from social_party_env.core import expert as expert_rules
+from social_party_env.core import world as world_rules
+from social_party_env.core.observation import observe_with_neighbours
+from social_party_env.core.params import WorldParams
+from social_party_env.core.state import IS_TALKING
+from social_party_env.layouts import make_layout_source
+
+
+class OracleGate:
+    """A forward hook on the gate's hard sigmoid that replaces its output by ``same_group``
+    (set before each forward): the pooling then weighs mates 1 and everyone else 0."""
+
+    def __init__(self, model: torch.nn.Module) -> None:
+        self.same_group: torch.Tensor | None = None
+        model.gate[-1].register_forward_hook(self._replace)
+
+    def _replace(self, module, inputs, output: torch.Tensor) -> torch.Tensor:
+        assert self.same_group is not None, "set OracleGate.same_group before the forward pass"
+        return self.same_group.reshape(output.shape).to(output.dtype)
+
+
+def train_bc(dataset: WindowDataset, config: TrainConfig, oracle: bool, seed: int = 0) -> tuple[torch.nn.Module,
+                                                                                                 OracleGate | None]:
+    """The weight-averaged policy after ``config.epochs`` epochs over ``dataset``'s windows."""
+    torch.manual_seed(seed)
+    model = build_model(model_config_of(config, dataset.n_actions))
+    average = AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(config.weight_average))  # before the hook:
+    hook = OracleGate(model) if oracle else None  # a copy would carry it
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.learning_rate)
+    generator = torch.Generator().manual_seed(seed)
+    for _ in range(config.epochs):
+        for batch in dataset.window_batches(config.batch_size, generator=generator):
+            if hook is not None:
+                hook.same_group = batch.same_group
+            loss = _objective(model, batch, config, None, "mean")[1]
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            average.update_parameters(model)
+    policy = average.module.eval()
+    return policy, (OracleGate(policy) if oracle else None)
+
+
+def closed_loop(policy: torch.nn.Module, hook: OracleGate | None, layouts: list[int], seeds: list[int], steps: int,
+                n_neighbours: int, history: int) -> dict[str, float]:
+    """Fractions of (step, group of two or more) with one, no and several talkers."""
+    params = WorldParams(scenario="static", rules="paper")
+    source = make_layout_source("procedural")
+    counts = {"one": 0, "none": 0, "several": 0}
+    for seed in seeds:
+        for i, index in enumerate(layouts):
+            env_seed = episode_seed(seed, i)
+            _, world_rng, expert_rng = episode_generators(env_seed)
+            sampler = torch.Generator().manual_seed(env_seed % (2**63))
+            world = world_rules.initial(source[index], params, world_rng)
+            n = world.n_people
+            past = {"positions": [world.positions[:n]], "gazes": [world.gazes[:n]], "actions": [world.actions[:n]]}
+            for t in range(steps):
+                window = np.clip(np.arange(t - history + 1, t + 1), 0, None)
+                arrays = [torch.as_tensor(np.array(past[k])[window][None]) for k in ("positions", "gazes", "actions")]
+                observation, neighbours = observe_with_neighbours(
+                    arrays[0].float(), arrays[1].float(), arrays[2].long(), torch.ones(1, n, dtype=torch.bool),
+                    n_neighbours=n_neighbours, n_actions=params.n_actions)
+                if hook is not None:
+                    groups = torch.as_tensor(world.group_ids[:n])
+                    hook.same_group = (neighbours[0] >= 0) & (groups[neighbours[0].clamp(min=0)] == groups[:, None])
+                with torch.no_grad():
+                    probs = torch.softmax(policy(observation)[0], dim=-1)
+                chosen = torch.multinomial(probs, 1, generator=sampler)[:, 0].numpy()
+                expert = expert_rules.sample_actions(expert_rules.action_probs(world, params), expert_rng)
+                world = world_rules.transition(world, world_rules.complete_actions(world, chosen, expert), params,
+                                               world_rng)
+                for key, value in (("positions", world.positions), ("gazes", world.gazes), ("actions", world.actions)):
+                    past[key].append(value[:n])
+                _count(world, n, counts)
+    total = sum(counts.values())
+    return {name: count / total for name, count in counts.items()}
+
+
+def _count(world, n: int, counts: dict[str, int]) -> None:
+    talking = IS_TALKING[world.actions[:n]]
+    groups = world.group_ids[:n]
+    for group in np.unique(groups):
+        members = groups == group
+        if members.sum() >= 2:
+            talkers = int(talking[members].sum())
+            counts["one" if talkers == 1 else "none" if talkers == 0 else "several"] += 1
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("job", help="a main job's folder (mgpi run --out JOB): its demos/ and report.json")
+    parser.add_argument("--gate", choices=("oracle", "learned"), default="oracle")
+    parser.add_argument("--history-gate", action="store_true", help="the learned gate reads the history too")
+    parser.add_argument("--gate-supervision", type=float, default=0.0, help="weight of the gate's supervision")
+    parser.add_argument("--epochs", type=int, default=4)
+    parser.add_argument("--seeds", type=lambda s: [int(x) for x in s.split(",")], default=None,
+                        help="env seeds (default: the job's)")
+    parser.add_argument("--steps", type=int, default=150)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    job = Path(args.job)
+    report = json.loads((job / "report.json").read_text())
+    run = report["config"]["train"]
+    config = TrainConfig(n_neighbours=run["n_neighbours"], history=run["history"], hidden_size=run["hidden_size"],
+                         learning_rate=run["learning_rate"], weight_average=run["weight_average"],
+                         batch_size=run["batch_size"], epochs=args.epochs, soft_labels=run["soft_labels"],
+                         history_gate=args.history_gate, gate_supervision=args.gate_supervision, progress=False)
+    train_fold, test_fold = two_fold_split(load_demonstrations(job / "demos", scenario="static"), run["split_seed"])
+    layouts = sorted(index for _, index in episode_layouts(test_fold.episodes))
+    policy, hook = train_bc(WindowDataset(train_fold, config.n_neighbours, config.history), config,
+                            oracle=args.gate == "oracle", seed=run["seed"])
+    seeds = args.seeds if args.seeds is not None else report["closed_loop"]["seeds"]
+    fractions = closed_loop(policy, hook, layouts, seeds, args.steps, config.n_neighbours, config.history)
+    name = args.gate + (" + history" if args.history_gate else "") + (
+        f" + supervision {args.gate_supervision:g}" if args.gate_supervision else "")
+    print(f"| {name} | {fractions['one']:.3f} | {fractions['none']:.3f} | {fractions['several']:.3f} |")
+
+
+if __name__ == "__main__":
+    main()
