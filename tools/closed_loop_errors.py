@@ -29,7 +29,12 @@ from social_party_env.core import expert as expert_rules
 from social_party_env.core import paper
 from social_party_env.core import world as world_rules
 from social_party_env.core.actions import Action
-from social_party_env.core.observation import ObservationLayout, pairwise_relative
+from social_party_env.core.observation import (
+    Observation,
+    ObservationLayout,
+    observe_with_neighbours,
+    window_times,
+)
 from social_party_env.core.params import WorldParams
 from social_party_env.core.state import IS_ADDRESSING, IS_TALKING, RESPONDING, SPEAKING
 from social_party_env.layouts import make_layout_source
@@ -106,7 +111,7 @@ def run(args) -> None:
                     s["confusion"][(NAMES[likely[p]], NAMES[chosen[p]])] += 1
                 _curves(world, probs, mine.numpy(), people, curves)
                 if gated:
-                    _extra_talkers(world, params, rules, mine.numpy(), policy.model, extra_talkers)
+                    _extra_talkers(world, params, rules, mine.numpy(), policy.model, buffers, t, layout, extra_talkers)
                 joint = world_rules.complete_actions(world, expert_actions[:people] if args.expert_drives else chosen,
                                                      expert_actions)
                 before = world
@@ -119,9 +124,10 @@ def run(args) -> None:
         _print_extra_talkers(np.array(extra_talkers, dtype=float).reshape(-1, 3))
 
 
-def _extra_talkers(world, params, rules, mine, model, rows) -> None:
+def _extra_talkers(world, params, rules, mine, model, buffers, t, layout, rows) -> None:
     """For each extra talker (one who should yield) whose group has a floor keeper: the distance
-    to the keeper (m), the policy's KPM gate K of the keeper as the extra talker observes it, and
+    to the keeper (m), the weight the policy's pooling gives the keeper (its KPM gate, with the
+    history term where the model has one; 0 if the keeper is not among the J neighbours), and
     the policy's probability of talking on."""
     people = world.n_people
     extra = np.flatnonzero(rules == "extra talker->listen")
@@ -129,23 +135,27 @@ def _extra_talkers(world, params, rules, mine, model, rows) -> None:
         return
     keeps, _, _ = paper.floor_claims(world, params.observable_steps)
     groups = world.group_ids[:people]
-    rel_gaze, rel_pos = pairwise_relative(world.positions[:people], world.gazes[:people])
+    times = window_times(np.array([t]), layout.history)[0]
+    observation, neighbours = observe_with_neighbours(
+        buffers.positions32[times][None], buffers.gazes32[times][None], buffers.actions[times][None],
+        np.ones((1, people), dtype=bool), n_neighbours=layout.n_neighbours, n_actions=layout.n_actions)
     with torch.no_grad():
-        gate = model.kpm_gate(torch.as_tensor(rel_gaze, dtype=torch.float32),
-                              torch.as_tensor(rel_pos, dtype=torch.float32)).numpy()
+        _, gate_logits = model(Observation(*(torch.as_tensor(field) for field in observation)), with_gate_logits=True)
+    weights = torch.nn.functional.hardsigmoid(gate_logits[0]).numpy()  # (people, J)
     talks = IS_TALKING[: mine.shape[1]]
     for p in extra:
         keepers = [k for k in np.flatnonzero(keeps[:people]) if groups[k] == groups[p] and k != p]
         if keepers:
             k = keepers[0]
+            slot = np.flatnonzero(neighbours[0, p] == k)
             distance = float(np.linalg.norm(world.positions[k] - world.positions[p]))
-            rows.append((distance, float(gate[p, k]), float(mine[p, talks].sum())))
+            rows.append((distance, float(weights[p, slot[0]]) if slot.size else 0.0, float(mine[p, talks].sum())))
 
 
 def _print_extra_talkers(rows: np.ndarray) -> None:
     """P(talk on) of the extra talkers by the gate's K of their floor keeper, and by its distance."""
     print(f"\nextra talkers with a floor keeper in their group ({len(rows)}): the policy's P(talk on) "
-          "(expert: 0)")
+          "(expert: 0), by the weight its pooling gives the keeper (K) and by the distance to it")
     for name, column, edges in (("K of the keeper", 1, (0.0, 0.1, 0.3, 0.5, 1.01)),
                                 ("distance to it (m)", 0, (0.0, 1.0, 1.6, 2.2, 99.0))):
         for lo, hi in zip(edges[:-1], edges[1:]):
