@@ -163,3 +163,30 @@ def test_the_oracle_tools_closed_loop_is_the_rollouts(oracle_tool, tmp_path: Pat
     runs = [oracle_tool.closed_loop(*oracle_tool.train_bc(dataset, config, oracle=True), [667], [0], 12, 6, 15)
             for _ in range(2)]
     assert runs[0] == runs[1] and sum(runs[0].values()) == pytest.approx(1.0)
+    # a frozen gate keeps its weights through the training; the rest trains
+    hidden = oracle_tool.config_gate_hidden(config)
+    frozen = torch.nn.Sequential(torch.nn.Linear(4, hidden), torch.nn.ELU(), torch.nn.Linear(hidden, 1))
+    policy, hook = oracle_tool.train_bc(dataset, config, oracle=False, frozen_gate=frozen)
+    assert hook is None
+    for k in (0, 2):
+        assert torch.equal(policy.gate[k].weight, frozen[k].weight) and torch.equal(policy.gate[k].bias, frozen[k].bias)
+    fresh, _ = oracle_tool.train_bc(dataset, config, oracle=False)
+    assert not torch.equal(policy.policy[0].weight, fresh.policy[0].weight)
+
+
+def test_the_pretrained_gate_learns_the_simulators_groups_of_held_out_scenes(oracle_tool, monkeypatch) -> None:
+    """tools/oracle_gate.py --gate pretrained: a same-group classifier of procedural frames that
+    beats "everyone is a stranger" on a layout it did not train on."""
+    from mgpi_agent.groups.transfer import pair_features
+
+    monkeypatch.setattr(oracle_tool, "PRETRAIN_STEPS", 300)
+    held_out = 4001  # 1 + 50 k: in the training range unless held out
+    net = oracle_tool.pretrained_pair_gate([held_out], hidden=16, every=50)
+    layout = make_layout_source("procedural")[held_out]
+    features = pair_features(layout.positions, layout.orientations)[..., :4]
+    same = layout.group_ids[:, None] == layout.group_ids[None, :]
+    near = (np.linalg.norm(features[..., 2:], axis=-1) < 3.0) & ~np.eye(layout.n_agents, dtype=bool)
+    with torch.no_grad():
+        predicted = net(torch.as_tensor(features[near], dtype=torch.float32))[:, 0].numpy() > 0
+    accuracy = float((predicted == same[near]).mean())
+    assert accuracy > max(same[near].mean(), 1 - same[near].mean())

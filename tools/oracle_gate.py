@@ -9,11 +9,14 @@ the **oracle**: K = 1 for the simulator's group mates, 0 for everyone else. Then
 the job's held-out layouts is driven by the policy, decentrally and sampling, as ``mgpi rollout``
 does, and the fractions of group-steps with one, no and several talkers are printed:
 
-    PYTHONPATH=. python tools/oracle_gate.py JOB [--gate oracle|learned] [--history-gate]
+    PYTHONPATH=. python tools/oracle_gate.py JOB [--gate oracle|learned|pretrained] [--history-gate]
         [--gate-supervision W] [--epochs 4] [--seeds 0,1] [--steps 150]
 
 The oracle is no policy a guest could run (it reads the simulator's groups): it bounds what a
-gate that knew the groups would give. A diagnosis tool (docs/closed_loop.md, "What the policy
+gate that knew the groups would give. ``pretrained`` is one a guest could run: the pairwise
+gate trained first as a same-group classifier of one frame (every ordered pair within 3 m of
+every third procedural layout but the job's held-out ones, the simulator's groups; 6 000
+Adam steps of 2 048 pairs), then frozen through the behaviour cloning. A diagnosis tool (docs/closed_loop.md, "What the policy
 does not know: who is in its group"), not part of the package.
 """
 
@@ -54,14 +57,49 @@ class OracleGate:
         return self.same_group.reshape(output.shape).to(output.dtype)
 
 
-def train_bc(dataset: WindowDataset, config: TrainConfig, oracle: bool, seed: int = 0) -> tuple[torch.nn.Module,
-                                                                                                 OracleGate | None]:
-    """The weight-averaged policy after ``config.epochs`` epochs over ``dataset``'s windows."""
+PRETRAIN_STEPS = 6000
+PRETRAIN_BATCH = 2048
+PRETRAIN_RADIUS_M = 3.0
+
+
+def pretrained_pair_gate(held_out: list[int], hidden: int, seed: int = 0, every: int = 3) -> torch.nn.Sequential:
+    """The KPM gate's ``Linear -> ELU -> Linear`` trained as a same-group classifier (logistic loss)
+    on the ordered pairs within ``PRETRAIN_RADIUS_M`` of every ``every``-th procedural layout but
+    ``held_out``, from their initial positions and gazes and the simulator's groups."""
+    from mgpi_agent.groups.frames import Frame
+    from mgpi_agent.groups.transfer import _pair_dataset
+
+    source = make_layout_source("procedural")
+    frames = [Frame(source[k].positions, source[k].orientations, np.arange(source[k].n_agents), source[k].groups())
+              for k in range(1, len(source), every) if k not in held_out]
+    features, same = _pair_dataset(frames)
+    near = np.linalg.norm(features[:, 2:4], axis=1) < PRETRAIN_RADIUS_M
+    x, y = torch.from_numpy(features[near]).float(), torch.from_numpy(same[near]).float()
+    torch.manual_seed(seed)
+    net = torch.nn.Sequential(torch.nn.Linear(4, hidden), torch.nn.ELU(), torch.nn.Linear(hidden, 1))
+    optimizer = torch.optim.Adam(net.parameters(), lr=5e-3)
+    rng = np.random.default_rng(seed)
+    for _ in range(PRETRAIN_STEPS):
+        pick = torch.from_numpy(rng.integers(0, len(y), PRETRAIN_BATCH))
+        loss = torch.nn.functional.binary_cross_entropy_with_logits(net(x[pick])[:, 0], y[pick])
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    return net
+
+
+def train_bc(dataset: WindowDataset, config: TrainConfig, oracle: bool, seed: int = 0,
+             frozen_gate: torch.nn.Sequential | None = None) -> tuple[torch.nn.Module, OracleGate | None]:
+    """The weight-averaged policy after ``config.epochs`` epochs over ``dataset``'s windows
+    (with ``frozen_gate``, the gate's first layers are its weights and do not train)."""
     torch.manual_seed(seed)
     model = build_model(model_config_of(config, dataset.n_actions))
+    if frozen_gate is not None:
+        model.gate[:-1].load_state_dict(frozen_gate.state_dict())
+        model.gate.requires_grad_(False)
     average = AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(config.weight_average))  # before the hook:
     hook = OracleGate(model) if oracle else None  # a copy would carry it
-    optimizer = torch.optim.Adam(model.parameters(), lr=config.learning_rate)
+    optimizer = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=config.learning_rate)
     generator = torch.Generator().manual_seed(seed)
     for _ in range(config.epochs):
         for batch in dataset.window_batches(config.batch_size, generator=generator):
@@ -112,6 +150,11 @@ def closed_loop(policy: torch.nn.Module, hook: OracleGate | None, layouts: list[
     return {name: count / total for name, count in counts.items()}
 
 
+def config_gate_hidden(config: TrainConfig) -> int:
+    """Hidden units of the KPM gate a run of ``config`` builds."""
+    return model_config_of(config, 6).gate_hidden_size
+
+
 def _count(world, n: int, counts: dict[str, int]) -> None:
     talking = IS_TALKING[world.actions[:n]]
     groups = world.group_ids[:n]
@@ -125,7 +168,7 @@ def _count(world, n: int, counts: dict[str, int]) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("job", help="a main job's folder (mgpi run --out JOB): its demos/ and report.json")
-    parser.add_argument("--gate", choices=("oracle", "learned"), default="oracle")
+    parser.add_argument("--gate", choices=("oracle", "learned", "pretrained"), default="oracle")
     parser.add_argument("--history-gate", action="store_true", help="the learned gate reads the history too")
     parser.add_argument("--gate-supervision", type=float, default=0.0, help="weight of the gate's supervision")
     parser.add_argument("--epochs", type=int, default=4)
@@ -143,8 +186,9 @@ def main() -> None:
                          history_gate=args.history_gate, gate_supervision=args.gate_supervision, progress=False)
     train_fold, test_fold = two_fold_split(load_demonstrations(job / "demos", scenario="static"), run["split_seed"])
     layouts = sorted(index for _, index in episode_layouts(test_fold.episodes))
+    frozen = pretrained_pair_gate(layouts, config_gate_hidden(config), run["seed"]) if args.gate == "pretrained" else None
     policy, hook = train_bc(WindowDataset(train_fold, config.n_neighbours, config.history), config,
-                            oracle=args.gate == "oracle", seed=run["seed"])
+                            oracle=args.gate == "oracle", seed=run["seed"], frozen_gate=frozen)
     seeds = args.seeds if args.seeds is not None else report["closed_loop"]["seeds"]
     fractions = closed_loop(policy, hook, layouts, seeds, args.steps, config.n_neighbours, config.history)
     name = args.gate + (" + history" if args.history_gate else "") + (
