@@ -85,6 +85,9 @@ def pretrained_pair_gate(held_out: list[int], hidden: int, seed: int = 0, every:
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
+    with torch.no_grad():
+        accuracy = float(((net(x)[:, 0] > 0).float() == y).float().mean())
+    print(f"pretrained gate: {len(y)} ordered pairs of {len(frames)} layouts, accuracy {accuracy:.3f} on them")
     return net
 
 
