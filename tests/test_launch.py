@@ -275,12 +275,14 @@ def _one_window_left(demos: Path) -> int:
 
 
 @pytest.mark.slow
-def test_two_gloo_processes_train_like_one(demos: Path, tmp_path: Path) -> None:
+@pytest.mark.parametrize("gate_options", [[], ["--history-gate", "--gate-supervision", "1"]], ids=["paper", "taught-gate"])
+def test_two_gloo_processes_train_like_one(demos: Path, tmp_path: Path, gate_options: list[str]) -> None:
     import torch
 
     from mgpi_agent.models import load_checkpoint
 
-    options = [*TRAIN, "--samples-per-epoch", str(_one_window_left(demos))]  # the last one counts
+    # the last batch counts; the gate's supervision is a second loss summed across the processes too
+    options = [*TRAIN, "--samples-per-epoch", str(_one_window_left(demos)), *gate_options]
     assert cli_main(["train", "--demos", str(demos), "--out", str(tmp_path / "one"), *options]) == 0
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]),
            "OMP_NUM_THREADS": "1"}
