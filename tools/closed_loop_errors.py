@@ -5,7 +5,9 @@ each guest's state is put in the expert rule that decides it (``paper`` rules, f
 match wins, as in :func:`social_party_env.core.paper.action_probs`) and the policy's
 distribution there is compared with the expert's ``action_probs``. Then every
 (step, group) with no talker or several talkers after the step is blamed on the guests
-whose action differed from the expert's most likely one, by their rule.
+whose action differed from the expert's most likely one, by their rule. For a KPM-gated
+policy, last, the extra talkers' probability of talking on against the weight the pooling
+gives the talker who keeps the floor, and against its distance.
 
     PYTHONPATH=. python tools/closed_loop_errors.py CHECKPOINT [--layouts 667,4000] [--steps 300]
         [--seeds 0,1] [--temperature 1.0] [--greedy] [--expert-drives]
