@@ -635,3 +635,12 @@ def test_the_history_gate_adds_a_term_of_the_neighbours_message_to_the_pairwise_
     torch.nn.init.zeros_(model.history_gate[-1].weight)
     torch.nn.init.zeros_(model.history_gate[-1].bias)
     torch.testing.assert_close(model(observation), plain(observation))
+
+
+@pytest.mark.parametrize("architecture", ["mgpi", "histkpm"])
+def test_the_history_gate_is_kept_by_checkpoints_and_counted_in_the_flops(tmp_path: Path, architecture: str) -> None:
+    config = small_config(architecture, history_gate=True)
+    assert reloaded(tmp_path, build_model(config), config, seed=14).history_gate
+    message = 8 * (1 if architecture == "histkpm" else 2)  # hidden 8; histkpm's message is one GRU's
+    assert (count_flops_per_sample(config, 12, 15) - count_flops_per_sample(small_config(architecture), 12, 15)
+            == 2 * 12 * (message * 8 + 8))  # gate_hidden_size 8

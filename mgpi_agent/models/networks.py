@@ -420,7 +420,8 @@ def count_flops_per_sample(config: ModelConfig, n_neighbours: int, history: int)
       ``H * 3h * (I + h)`` multiply-adds (reset, update and candidate gates, each
       an input and a hidden projection);
     - Social-STM: ``J * (GRU(I=4) + GRU(I=A))`` (histkpm: ``J * GRU(I=4+A)``);
-    - KPM gate (mgpi, nso, histkpm): ``J * (4 g + g)``, ``g = gate_hidden_size``;
+    - KPM gate (mgpi, nso, histkpm): ``J * (4 g + g)``, ``g = gate_hidden_size``, and with
+      ``history_gate`` ``J * (M g + g)`` more, ``M`` the size of a neighbour's message;
     - Self-STM (all but nso): ``GRU(I=A)``;
     - policy: ``P_in * p + p * A``, ``p = policy_hidden_size`` and ``P_in`` the
       pooled message (``2h``, or ``G^2 * 2h`` for socpool) plus ``h`` with a Self-STM.
@@ -449,6 +450,10 @@ def count_flops_per_sample(config: ModelConfig, n_neighbours: int, history: int)
     if pooling == "kpm":
         gate_hidden = config.gate_hidden_size
         multiply_adds += n_neighbours * (NONVERBAL_FEATURES * gate_hidden + gate_hidden)
+        if config.history_gate:  # its term of the neighbour's message
+            message = hidden * (1 if config.architecture in JOINT_SOCIAL_STM else 2)
+            message += n_actions if config.action_durations else 0
+            multiply_adds += n_neighbours * (message * gate_hidden + gate_hidden)
     if HAS_SELF_MEMORY[config.architecture]:
         multiply_adds += gru_multiply_adds(n_actions)
         policy_inputs += hidden + (n_actions if config.action_durations else 0)
