@@ -94,14 +94,19 @@ class _Buffers:
         self.positions32[t], self.gazes32[t] = world.positions[:n], world.gazes[:n]
         self.actions[t], self.group_ids[t] = world.actions[:n], world.group_ids[:n]
 
+    def window(self, t: int, history: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``observe``'s inputs at step ``t``: float32 positions and gazes ``(1, H, n, 2)``,
+        actions ``(1, H, n)`` and presence ``(1, n)``, the window padded with step 0 as the env's."""
+        times = window_times(np.array([t]), history)[0]
+        n = self.actions.shape[1]
+        return (self.positions32[times][None], self.gazes32[times][None], self.actions[times][None],
+                np.ones((1, n), dtype=bool))
+
     def observations(self, t: int, layout: ObservationLayout) -> dict[str, np.ndarray]:
         """The env's flat observations at step ``t`` (``observation_format="flat"``)."""
-        times = window_times(np.array([t]), layout.history)[0]
-        n = self.actions.shape[1]
-        observation = observe(self.positions32[times][None], self.gazes32[times][None], self.actions[times][None],
-                              np.ones((1, n), dtype=bool), n_neighbours=layout.n_neighbours,
+        observation = observe(*self.window(t, layout.history), n_neighbours=layout.n_neighbours,
                               n_actions=layout.n_actions)
-        return dict(zip(agent_names(n), layout.flatten(observation)[0]))
+        return dict(zip(agent_names(self.actions.shape[1]), layout.flatten(observation)[0]))
 
 
 def _joint(chosen: Mapping[str, Any], n: int, n_actions: int) -> np.ndarray:

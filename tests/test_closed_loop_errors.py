@@ -55,21 +55,32 @@ def test_each_rule_is_what_the_expert_does_there(tool) -> None:
     assert not seen & {"extra talker->listen", "nobody talks", "lapsed addressee"}
 
 
-def test_its_closed_loop_is_the_rollouts(tool, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    demos = simulate(DemoConfig(layouts=(("procedural", 2),), scenarios=("static",), steps=30), tmp_path / "demos",
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """``(demos, checkpoint)``: two static demonstrations and an MGpi run of seconds on them."""
+    folder = tmp_path_factory.mktemp("tiny_run")
+    demos = simulate(DemoConfig(layouts=(("procedural", 2),), scenarios=("static",), steps=30), folder / "demos",
                      progress=False)
+    checkpoint = train(TrainConfig(epochs=1, batch_size=256, hidden_size=16, samples_per_epoch=500, device="cpu",
+                                   out_dir=str(folder / "run"), progress=False), demos).checkpoint
+    return Path(demos), Path(checkpoint)
+
+
+@pytest.fixture
+def one_thread():
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
-    try:
-        checkpoint = train(TrainConfig(epochs=1, batch_size=256, hidden_size=16, samples_per_epoch=500, device="cpu",
-                                       out_dir=str(tmp_path / "run"), progress=False), demos).checkpoint
-        args = argparse.Namespace(checkpoint=checkpoint, layouts=[667, 4000], seeds=[3], steps=40, temperature=1.0,
-                                  greedy=False, expert_drives=False)
-        tool.run(args)
-        stats = rollout(MGpiPolicy.from_checkpoint(checkpoint), {"scenario": "static", "max_cycles": 40}, episodes=2,
-                        seed=3, layouts=[667, 4000])
-    finally:
-        torch.set_num_threads(threads)
+    yield
+    torch.set_num_threads(threads)
+
+
+def test_its_closed_loop_is_the_rollouts(tool, tiny_run, one_thread, capsys: pytest.CaptureFixture) -> None:
+    checkpoint = tiny_run[1]
+    args = argparse.Namespace(checkpoint=checkpoint, layouts=[667, 4000], seeds=[3], steps=40, temperature=1.0,
+                              greedy=False, expert_drives=False)
+    tool.run(args)
+    stats = rollout(MGpiPolicy.from_checkpoint(checkpoint), {"scenario": "static", "max_cycles": 40}, episodes=2,
+                    seed=3, layouts=[667, 4000])
     printed = dict(re.findall(r"'(one|none|several)': ([0-9.]+)", capsys.readouterr().out.splitlines()[0]))
     assert float(printed["one"]) == pytest.approx(stats["one_talker_fraction"], abs=1e-3)
     assert float(printed.get("none", 0.0)) == pytest.approx(stats["no_talker_fraction"], abs=1e-3)
@@ -133,24 +144,15 @@ def test_the_oracle_gate_weighs_mates_one_and_everyone_else_zero(oracle_tool) ->
     torch.testing.assert_close(model(moved), model(observation))
 
 
-def test_the_oracle_tools_closed_loop_is_the_rollouts(oracle_tool, tmp_path: Path) -> None:
+def test_the_oracle_tools_closed_loop_is_the_rollouts(oracle_tool, tiny_run, one_thread) -> None:
     """Without the oracle, the tool's closed loop of a trained policy is ``mgpi rollout``'s."""
     from mgpi_agent.models import load_checkpoint
 
-    demos = simulate(DemoConfig(layouts=(("procedural", 2),), scenarios=("static",), steps=30), tmp_path / "demos",
-                     progress=False)
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        checkpoint = train(TrainConfig(epochs=1, batch_size=256, hidden_size=16, samples_per_epoch=500, device="cpu",
-                                       out_dir=str(tmp_path / "run"), progress=False), demos).checkpoint
-        loaded = load_checkpoint(checkpoint)
-        model = (loaded[0] if isinstance(loaded, tuple) else loaded).eval()
-        fractions = oracle_tool.closed_loop(model, None, [667, 4000], [3], 40, n_neighbours=12, history=15)
-        stats = rollout(MGpiPolicy.from_checkpoint(checkpoint), {"scenario": "static", "max_cycles": 40}, episodes=2,
-                        seed=3, layouts=[667, 4000])
-    finally:
-        torch.set_num_threads(threads)
+    demos, checkpoint = tiny_run
+    model = load_checkpoint(checkpoint)[0].eval()
+    fractions = oracle_tool.closed_loop(model, None, [667, 4000], [3], 40, n_neighbours=12, history=15)
+    stats = rollout(MGpiPolicy.from_checkpoint(checkpoint), {"scenario": "static", "max_cycles": 40}, episodes=2,
+                    seed=3, layouts=[667, 4000])
     assert fractions["one"] == pytest.approx(stats["one_talker_fraction"], abs=1e-3)
     assert fractions["none"] == pytest.approx(stats["no_talker_fraction"], abs=1e-3)
     assert fractions["several"] == pytest.approx(stats["several_talkers_fraction"], abs=1e-3)
@@ -164,7 +166,9 @@ def test_the_oracle_tools_closed_loop_is_the_rollouts(oracle_tool, tmp_path: Pat
             for _ in range(2)]
     assert runs[0] == runs[1] and sum(runs[0].values()) == pytest.approx(1.0)
     # a frozen gate keeps its weights through the training; the rest trains
-    hidden = oracle_tool.config_gate_hidden(config)
+    from mgpi_agent.train import model_config_of
+
+    hidden = model_config_of(config, dataset.n_actions).gate_hidden_size
     frozen = torch.nn.Sequential(torch.nn.Linear(4, hidden), torch.nn.ELU(), torch.nn.Linear(hidden, 1))
     policy, hook = oracle_tool.train_bc(dataset, config, oracle=False, frozen_gate=frozen)
     assert hook is None

@@ -35,7 +35,6 @@ from social_party_env.core.observation import (
     Observation,
     ObservationLayout,
     observe_with_neighbours,
-    window_times,
 )
 from social_party_env.core.params import WorldParams
 from social_party_env.core.state import IS_ADDRESSING, IS_TALKING, RESPONDING, SPEAKING
@@ -137,10 +136,8 @@ def _extra_talkers(world, params, rules, mine, model, buffers, t, layout, rows) 
         return
     keeps, _, _ = paper.floor_claims(world, params.observable_steps)
     groups = world.group_ids[:people]
-    times = window_times(np.array([t]), layout.history)[0]
-    observation, neighbours = observe_with_neighbours(
-        buffers.positions32[times][None], buffers.gazes32[times][None], buffers.actions[times][None],
-        np.ones((1, people), dtype=bool), n_neighbours=layout.n_neighbours, n_actions=layout.n_actions)
+    observation, neighbours = observe_with_neighbours(*buffers.window(t, layout.history),
+                                                      n_neighbours=layout.n_neighbours, n_actions=layout.n_actions)
     with torch.no_grad():
         _, gate_logits = model(Observation(*(torch.as_tensor(field) for field in observation)), with_gate_logits=True)
     weights = torch.nn.functional.hardsigmoid(gate_logits[0]).numpy()  # (people, J)

@@ -34,13 +34,13 @@ from mgpi_agent.config import TrainConfig
 from mgpi_agent.data import WindowDataset, episode_layouts, two_fold_split
 from mgpi_agent.demonstrations import episode_seed, load_demonstrations
 from mgpi_agent.models import build_model
-from mgpi_agent.recorder import episode_generators
+from mgpi_agent.recorder import _Buffers, episode_generators
+from mgpi_agent.rollout import trajectory_stats
 from mgpi_agent.train import _objective, model_config_of
 from social_party_env.core import expert as expert_rules
 from social_party_env.core import world as world_rules
-from social_party_env.core.observation import observe_with_neighbours
+from social_party_env.core.observation import Observation, observe_with_neighbours
 from social_party_env.core.params import WorldParams
-from social_party_env.core.state import IS_TALKING
 from social_party_env.layouts import make_layout_source
 
 
@@ -119,10 +119,11 @@ def train_bc(dataset: WindowDataset, config: TrainConfig, oracle: bool, seed: in
 
 def closed_loop(policy: torch.nn.Module, hook: OracleGate | None, layouts: list[int], seeds: list[int], steps: int,
                 n_neighbours: int, history: int) -> dict[str, float]:
-    """Fractions of (step, group of two or more) with one, no and several talkers."""
+    """Fractions of (step, group of two or more) with one, no and several talkers, as ``mgpi
+    rollout`` counts them (:func:`~mgpi_agent.rollout.trajectory_stats`)."""
     params = WorldParams(scenario="static", rules="paper")
     source = make_layout_source("procedural")
-    counts = {"one": 0, "none": 0, "several": 0}
+    episodes = []
     for seed in seeds:
         for i, index in enumerate(layouts):
             env_seed = episode_seed(seed, i)
@@ -130,42 +131,26 @@ def closed_loop(policy: torch.nn.Module, hook: OracleGate | None, layouts: list[
             sampler = torch.Generator().manual_seed(env_seed % (2**63))
             world = world_rules.initial(source[index], params, world_rng)
             n = world.n_people
-            past = {"positions": [world.positions[:n]], "gazes": [world.gazes[:n]], "actions": [world.actions[:n]]}
+            buffers = _Buffers(steps, n, params.n_actions)
+            buffers.record(world)
             for t in range(steps):
-                window = np.clip(np.arange(t - history + 1, t + 1), 0, None)
-                arrays = [torch.as_tensor(np.array(past[k])[window][None]) for k in ("positions", "gazes", "actions")]
-                observation, neighbours = observe_with_neighbours(
-                    arrays[0].float(), arrays[1].float(), arrays[2].long(), torch.ones(1, n, dtype=torch.bool),
-                    n_neighbours=n_neighbours, n_actions=params.n_actions)
+                observation, neighbours = observe_with_neighbours(*buffers.window(t, history), n_neighbours=n_neighbours,
+                                                                  n_actions=params.n_actions)
                 if hook is not None:
-                    groups = torch.as_tensor(world.group_ids[:n])
-                    hook.same_group = (neighbours[0] >= 0) & (groups[neighbours[0].clamp(min=0)] == groups[:, None])
+                    groups = world.group_ids[:n]
+                    hook.same_group = torch.as_tensor((neighbours[0] >= 0)
+                                                      & (groups[neighbours[0].clip(min=0)] == groups[:, None]))
                 with torch.no_grad():
-                    probs = torch.softmax(policy(observation)[0], dim=-1)
+                    probs = torch.softmax(policy(Observation(*(torch.as_tensor(f) for f in observation)))[0], dim=-1)
                 chosen = torch.multinomial(probs, 1, generator=sampler)[:, 0].numpy()
                 expert = expert_rules.sample_actions(expert_rules.action_probs(world, params), expert_rng)
                 world = world_rules.transition(world, world_rules.complete_actions(world, chosen, expert), params,
                                                world_rng)
-                for key, value in (("positions", world.positions), ("gazes", world.gazes), ("actions", world.actions)):
-                    past[key].append(value[:n])
-                _count(world, n, counts)
-    total = sum(counts.values())
-    return {name: count / total for name, count in counts.items()}
-
-
-def config_gate_hidden(config: TrainConfig) -> int:
-    """Hidden units of the KPM gate a run of ``config`` builds."""
-    return model_config_of(config, 6).gate_hidden_size
-
-
-def _count(world, n: int, counts: dict[str, int]) -> None:
-    talking = IS_TALKING[world.actions[:n]]
-    groups = world.group_ids[:n]
-    for group in np.unique(groups):
-        members = groups == group
-        if members.sum() >= 2:
-            talkers = int(talking[members].sum())
-            counts["one" if talkers == 1 else "none" if talkers == 0 else "several"] += 1
+                buffers.record(world)
+            episodes.append({"actions": buffers.actions, "group_ids": buffers.group_ids})
+    stats = trajectory_stats(episodes, params.n_actions)
+    return {"one": stats["one_talker_fraction"], "none": stats["no_talker_fraction"],
+            "several": stats["several_talkers_fraction"]}
 
 
 def main() -> None:
@@ -189,9 +174,10 @@ def main() -> None:
                          history_gate=args.history_gate, gate_supervision=args.gate_supervision, progress=False)
     train_fold, test_fold = two_fold_split(load_demonstrations(job / "demos", scenario="static"), run["split_seed"])
     layouts = sorted(index for _, index in episode_layouts(test_fold.episodes))
-    frozen = pretrained_pair_gate(layouts, config_gate_hidden(config), run["seed"]) if args.gate == "pretrained" else None
-    policy, hook = train_bc(WindowDataset(train_fold, config.n_neighbours, config.history), config,
-                            oracle=args.gate == "oracle", seed=run["seed"], frozen_gate=frozen)
+    dataset = WindowDataset(train_fold, config.n_neighbours, config.history)
+    gate_hidden = model_config_of(config, dataset.n_actions).gate_hidden_size
+    frozen = pretrained_pair_gate(layouts, gate_hidden, run["seed"]) if args.gate == "pretrained" else None
+    policy, hook = train_bc(dataset, config, oracle=args.gate == "oracle", seed=run["seed"], frozen_gate=frozen)
     seeds = args.seeds if args.seeds is not None else report["closed_loop"]["seeds"]
     fractions = closed_loop(policy, hook, layouts, seeds, args.steps, config.n_neighbours, config.history)
     name = args.gate + (" + history" if args.history_gate else "") + (
