@@ -276,17 +276,13 @@ def _objective(model: nn.Module, batch: Batch, config: TrainConfig, class_weight
                          "which know each neighbour's group")
 
     def reduced(part: Batch) -> tuple[torch.Tensor, torch.Tensor]:  # the batch or its mirrored copy
-        if not config.gate_supervision:
-            logits = part.logits(model)
-            if weights is None:
-                return logits, F.cross_entropy(logits, label, weight=class_weights, reduction=reduction)
-            losses = F.cross_entropy(logits, label, weight=class_weights, reduction="none") * weights
-        else:
-            logits, gate_logits = part.logits_and_gate_logits(model)
-            losses = F.cross_entropy(logits, label, weight=class_weights, reduction="none")
-            if weights is not None:
-                losses = losses * weights
-            # weighed per sample as its cross-entropy is
+        logits, gate_logits = part.logits_and_gate_logits(model) if config.gate_supervision else (part.logits(model), None)
+        if weights is None and not config.gate_supervision:
+            return logits, F.cross_entropy(logits, label, weight=class_weights, reduction=reduction)
+        losses = F.cross_entropy(logits, label, weight=class_weights, reduction="none")
+        if weights is not None:
+            losses = losses * weights
+        if config.gate_supervision:  # weighed per sample as its cross-entropy is
             losses = losses + config.gate_supervision * _gate_losses(gate_logits, part) * (
                 _sample_weights(batch, config, class_weights, weights))
         if reduction == "sum":

@@ -273,7 +273,8 @@ def test_kpm_gate_is_the_gate_used_in_forward(architecture: str) -> None:
     real = observation.mask > 0
     torch.testing.assert_close(inside[real], standalone[real])
     # the logits it returns are the gate's before its hard sigmoid; the actions' logits are forward's
-    logit_standalone = model.kpm_gate_logits(observation.rel_gaze[..., -1, :], observation.rel_pos[..., -1, :])
+    current = torch.cat([observation.rel_gaze[..., -1, :], observation.rel_pos[..., -1, :]], dim=-1)
+    logit_standalone = model.gate[:-1](current).squeeze(-1)  # the gate before its hard sigmoid
     torch.testing.assert_close(gate_logits[real], logit_standalone[real])
     assert torch.equal(logits, model(observation))
 
@@ -626,7 +627,7 @@ def test_the_history_gate_adds_a_term_of_the_neighbours_message_to_the_pairwise_
     _, gate_logits = model(observation, with_gate_logits=True)
     handle.remove()
     messages = seen[0]  # (4, 5, 2h): the Social-STM messages
-    pair = model.kpm_gate_logits(observation.rel_gaze[..., -1, :], observation.rel_pos[..., -1, :])
+    pair = model.gate[:-1](torch.cat([observation.rel_gaze[..., -1, :], observation.rel_pos[..., -1, :]], -1))[..., 0]
     real = observation.mask > 0
     torch.testing.assert_close(gate_logits[real], (pair + model.history_gate(messages)[..., 0])[real])
     # zero the history term and the network is the paper's gate again

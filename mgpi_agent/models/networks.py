@@ -192,12 +192,6 @@ class ConversationPolicy(nn.Module):
         """
         return self._existing_gate()(torch.cat([rel_gaze, rel_pos], dim=-1)).squeeze(-1)
 
-    def kpm_gate_logits(self, rel_gaze: torch.Tensor, rel_pos: torch.Tensor) -> torch.Tensor:
-        """``(...)`` the gate's value z before its hard sigmoid (``K = clamp(z / 6 + 1/2, 0, 1)``),
-        which a logistic loss can read as a logit: unlike K, it has a gradient everywhere.
-        ``NoKPMGateError`` as :meth:`kpm_gate`."""
-        return self._existing_gate()[:-1](torch.cat([rel_gaze, rel_pos], dim=-1)).squeeze(-1)
-
     def _existing_gate(self) -> nn.Sequential:
         if self.gate is None:
             gated = sorted(name for name, pooling in POOLING.items() if pooling == "kpm")
@@ -218,10 +212,11 @@ class ConversationPolicy(nn.Module):
         so it then runs once per person instead of once per (observer, neighbour)
         pair; the result is the same up to float rounding.
 
-        With ``with_gate_logits`` it returns ``(logits, gate_logits)``: the KPM gate's value
-        before its hard sigmoid for every neighbour slot, ``(*batch, J)`` (padded slots hold
-        the value of zero inputs), or ``None`` for an architecture without the gate; what
-        ``TrainConfig.gate_supervision`` trains.
+        With ``with_gate_logits`` it returns ``(logits, gate_logits)``: the KPM gate's value z
+        before its hard sigmoid (``K = clamp(z / 6 + 1/2, 0, 1)``) for every neighbour slot,
+        ``(*batch, J)`` (padded slots hold the value of zero inputs), or ``None`` for an
+        architecture without the gate; what ``TrainConfig.gate_supervision`` trains, reading z
+        as a logit (unlike K, it has a gradient everywhere).
         """
         own_actions = observation.own_actions
         batch_shape = own_actions.shape[:-2]
