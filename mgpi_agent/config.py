@@ -101,6 +101,23 @@ class TrainConfig:
     agent's cross-entropy (0: off, the paper's gate learns from imitation alone). The groups are
     the simulator's, never a real recording's; KPM-gated architectures only."""
 
+    context_gate_steps: int = 0
+    """Add a context term to the KPM gate: a set network over all the agent's neighbours and
+    their last this many steps (``ModelConfig.context_gate_steps``; at most H; 0: off)."""
+
+    gate_pretraining: str | None = field(default=None, metadata=cli(metavar="DEMOS"))
+    """A demonstration folder (``mgpi simulate``) whose simulator groups the KPM gate learns
+    first, as a same-group classifier: before behaviour cloning, ``gate_pretraining_updates``
+    Adam steps (step size 0.002, batches of about 256 samples) of the logistic loss of every
+    (agent, neighbour) pair's gate value against whether they are in one group (episodes of
+    the run's own layouts are left out), after which the gate (every term of it) stays frozen
+    through the run and through DAgger's rounds, and the policy learns to use it. The groups
+    are the simulator's, never a real recording's (unset: the paper's gate, learned from
+    imitation alone); KPM-gated architectures only."""
+
+    gate_pretraining_updates: int = 3000
+    """Optimizer steps of the gate's pretraining (``gate_pretraining``)."""
+
     lr_schedule: str = field(default="constant", metadata=cli(choices=LR_SCHEDULES))
     """How the Adam step size runs over the run's optimizer steps: constant, or cosine (from
     --lr down to 0 at the last step; with cosine the number of epochs defines the run)."""
@@ -171,18 +188,31 @@ class TrainConfig:
 
         if not self.gate_supervision >= 0:
             raise ValueError(f"TrainConfig.gate_supervision must be >= 0, got {self.gate_supervision!r}")
+        steps = self.context_gate_steps
+        if isinstance(steps, bool) or not isinstance(steps, int) or not 0 <= steps <= self.history:
+            raise ValueError(f"--context-gate-steps must be an int from 0 (off) to H={self.history}, got {steps!r}")
+        if isinstance(self.gate_pretraining_updates, bool) or not isinstance(self.gate_pretraining_updates, int) \
+                or self.gate_pretraining_updates < 1:
+            raise ValueError(f"--gate-pretraining-updates must be a positive int, got {self.gate_pretraining_updates!r}")
+        for option, on in (("--context-gate-steps", steps), ("--gate-pretraining", self.gate_pretraining)):
+            if on and self.architecture not in KPM_GATED:
+                raise ValueError(f"{option} changes the KPM gate, and {self.architecture} has no KPM gate: use it with "
+                                 f"{', '.join(KPM_GATED)}")
         if self.gate_supervision and self.architecture not in KPM_GATED:
             raise ValueError(f"--gate-supervision teaches the KPM gate, and {self.architecture} has no KPM gate: "
                              f"use it with {', '.join(KPM_GATED)}")
 
     def for_architecture(self, architecture: str) -> TrainConfig:
         """The same options for another architecture, as a grid or the main job trains its
-        baselines: the options of the KPM gate (``two_hop_gate``, ``history_gate``, ``gate_supervision``) apply to the
-        gated ones and are off for the others (given to one of those alone, ``mgpi train`` refuses them)."""
+        baselines: the options of the KPM gate (``two_hop_gate``, ``history_gate``, ``gate_supervision``,
+        ``context_gate_steps``, ``gate_pretraining``) apply to the gated ones and are off for the others (given to
+        one of those alone, ``mgpi train`` refuses them)."""
         gated = architecture in KPM_GATED
         return dataclasses.replace(self, architecture=architecture, two_hop_gate=self.two_hop_gate and gated,
                                    history_gate=self.history_gate and gated,
-                                   gate_supervision=self.gate_supervision if gated else 0.0)
+                                   gate_supervision=self.gate_supervision if gated else 0.0,
+                                   context_gate_steps=self.context_gate_steps if gated else 0,
+                                   gate_pretraining=self.gate_pretraining if gated else None)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

@@ -86,6 +86,11 @@ MAIN_JOB_TRAINING = dataclasses.replace(SMALL, n_neighbours=6, hidden_size=32, l
                                         weight_average=0.99)
 
 
+#: Steps of each episode recorded for the gate's pretraining (``--gate-pretraining-layouts``):
+#: many layouts of a few turns each, since what the gate learns is who stands with whom.
+GATE_SCENE_STEPS = 60
+
+
 @dataclass(frozen=True)
 class QuickstartConfig:
     """Sizes of the main job (defaults: a few minutes on a 2-core CPU)."""
@@ -98,6 +103,12 @@ class QuickstartConfig:
 
     steps: int = 300
     """Steps per demonstration episode."""
+
+    gate_pretraining_layouts: int = 0
+    """Procedural layouts recorded (one episode of ``GATE_SCENE_STEPS`` steps each, into
+    ``DIR/gate_demos``) for the KPM gate to learn the simulator's groups from before behaviour
+    cloning (``TrainConfig.gate_pretraining``; the job's own layouts are left out); 0: none,
+    the paper's gate."""
 
     baseline_epochs: int = 2
     """Epochs of each baseline (MGpi is also tested after this many)."""
@@ -148,6 +159,11 @@ class QuickstartConfig:
 
         if self.n_layouts < 2:
             raise ValueError("--layouts must be >= 2 (half are held out)")
+        if self.gate_pretraining_layouts < 0:
+            raise ValueError(f"--gate-pretraining-layouts must be >= 0, got {self.gate_pretraining_layouts}")
+        if self.gate_pretraining_layouts and self.train.gate_pretraining is not None:
+            raise ValueError("give either --gate-pretraining-layouts (the job records the gate's scenes) or "
+                             "--gate-pretraining DEMOS (your own), not both")
         for name in ("rollout_episodes", "rollout_seeds", "rollout_steps", "dagger_steps", "dagger_samples",
                      "baseline_epochs", "dagger_epochs", "video_steps", "group_frame_every"):
             if getattr(self, name) is not None and getattr(self, name) < 1:
@@ -197,7 +213,7 @@ def step_options(name: str, config: QuickstartConfig) -> dict[str, Any]:
     values = config.to_dict()
     train = values["train"]
     demos = {"n_layouts": values["n_layouts"], "steps": values["steps"], "scenario": train["scenario"],
-             "seed": train["seed"]}
+             "seed": train["seed"], "gate_pretraining_layouts": values["gate_pretraining_layouts"]}
     early_epochs = min(values["baseline_epochs"], train["epochs"])
     policy = {**demos, "train": train}  # what MGpi's BC policy depends on
     mgpi = {**policy, "early_epochs": early_epochs}  # the step's result also carries part 1's metrics
@@ -425,9 +441,16 @@ class _Job:
     def demos_dir(self) -> Path:
         return self.out / "demos"
 
+    @property
+    def gate_demos_dir(self) -> Path:
+        return self.out / "gate_demos"
+
     def train_config(self, architecture: str, epochs: int, folder: str | None = None) -> TrainConfig:
+        options = self.config.train
+        if self.config.gate_pretraining_layouts:
+            options = dataclasses.replace(options, gate_pretraining=str(self.gate_demos_dir))
         return dataclasses.replace(
-            self.config.train.for_architecture(architecture), epochs=epochs, split_seed=self.config.train.seed,
+            options.for_architecture(architecture), epochs=epochs, split_seed=self.config.train.seed,
             device="cpu", out_dir=str(self.out / "runs" / (folder or architecture)), progress=self.progress,
         )
 
@@ -438,8 +461,15 @@ class _Job:
                                  steps=self.config.steps, seed=train_options.seed)
         simulate(demo_config, self.demos_dir, progress=self.progress)
         demo_set = load_demonstrations(self.demos_dir)
-        return {"folder": str(self.demos_dir), "episodes": len(demo_set), "samples": demo_set.n_samples,
-                "config": demo_config.to_manifest()}
+        result = {"folder": str(self.demos_dir), "episodes": len(demo_set), "samples": demo_set.n_samples,
+                  "config": demo_config.to_manifest()}
+        if self.config.gate_pretraining_layouts:  # other env seeds than the demonstrations'
+            gate_config = DemoConfig(layouts=(("procedural", self.config.gate_pretraining_layouts),),
+                                     scenarios=(train_options.scenario,), steps=GATE_SCENE_STEPS,
+                                     seed=train_options.seed + 1)
+            simulate(gate_config, self.gate_demos_dir, progress=self.progress)
+            result["gate_pretraining"] = {"folder": str(self.gate_demos_dir), "config": gate_config.to_manifest()}
+        return result
 
     def folds(self) -> tuple[DemoSet, DemoSet, DemoSet]:
         """(every episode, training fold 0, held-out fold 1)."""

@@ -37,15 +37,17 @@ from tqdm.auto import tqdm
 
 from mgpi_agent import augment, distributed
 from mgpi_agent.config import HOW_IT_RAN, TrainConfig, resolve_device
-from mgpi_agent.data import Batch, WindowDataset, two_fold_split
+from mgpi_agent.data import Batch, WindowDataset, episode_layouts, two_fold_split
 from mgpi_agent.demonstrations import DemoSet, load_demonstrations
 from mgpi_agent.errors import OtherRunError
+from mgpi_agent.gate_pretraining import freeze_gate, pretrain_gate
 from mgpi_agent.metrics import classification_metrics, evaluate
 from mgpi_agent.models import ModelConfig, build_model, load_checkpoint, save_checkpoint
 from mgpi_agent.run import (
     RunSpec,
     check_resume,
     checkpoint_fingerprint,
+    demo_fingerprint,
     identity_differences,
     run_identity,
 )
@@ -151,11 +153,26 @@ def _split(config: TrainConfig, demo_set: DemoSet, fold: int | None) -> tuple[De
     return folds[fold], folds[1 - fold]
 
 
+def gate_pretraining_set(config: TrainConfig, run_demos: DemoSet) -> DemoSet | None:
+    """The episodes of ``config.gate_pretraining`` the gate learns from: those of the run's
+    scenario on none of the run's own layouts (``None`` when unset)."""
+    if config.gate_pretraining is None:
+        return None
+    every = _load_demos(config.gate_pretraining, config.scenario)
+    own = episode_layouts(run_demos.episodes)
+    kept = tuple(e for e in every.episodes if (e.layout_source, e.layout_index) not in own)
+    if not kept:
+        raise ValueError(f"--gate-pretraining {config.gate_pretraining}: none of its {len(every)} {config.scenario} "
+                         "episodes is on a layout other than the run's own: record other layouts for it")
+    return dataclasses.replace(every, episodes=kept)
+
+
 def model_config_of(config: TrainConfig, n_actions: int) -> ModelConfig:
     """The network a run of ``config`` trains (for ``n_actions`` actions)."""
     return ModelConfig(architecture=config.architecture, n_actions=n_actions, hidden_size=config.hidden_size,
                        gaze_alignment=config.gaze_alignment, action_durations=config.action_durations,
-                       two_hop_gate=config.two_hop_gate, history_gate=config.history_gate)
+                       two_hop_gate=config.two_hop_gate, history_gate=config.history_gate,
+                       context_gate_steps=config.context_gate_steps)
 
 
 def _new_state(config: TrainConfig, n_actions: int, device: torch.device) -> _State:
@@ -469,6 +486,9 @@ def train(
     identity = run_identity(config, whole, fold)
     if warm_start is not None:  # its weights, not its path: a copied folder resumes as the same run
         identity["warm_start"] = checkpoint_fingerprint(warm_start)
+    gate_set = gate_pretraining_set(config, whole)
+    if gate_set is not None:  # its episodes, not its path
+        identity["gate_pretraining"] = demo_fingerprint(gate_set)
     device = resolve_device(config.device)
     train_set = augment.with_input_noise(train_set, config.position_noise_m, config.gaze_noise, config.seed)
     dataset = WindowDataset(train_set, config.n_neighbours, config.history, device)
@@ -478,11 +498,20 @@ def train(
         state.class_weights = torch.from_numpy(weights).to(device)
     if warm_start is not None:
         _load_weights(Path(warm_start), state)
+    out = _run_folder(config)
+    saved = saved_checkpoint(out)
+    if gate_set is not None:  # pretrained once, at the run's start; a resumed or warm run has its gate already
+        if saved is None and warm_start is None:
+            pretrained = pretrain_gate(state.model, WindowDataset(gate_set, config.n_neighbours, config.history, device),
+                                       config.gate_pretraining_updates, config.seed, config.progress)
+            if config.progress:
+                tqdm.write(f"gate pretrained on {len(gate_set)} episodes: loss {pretrained['loss']:.4f}, "
+                           f"accuracy {pretrained['accuracy']:.3f} over its last steps")
+        freeze_gate(state.model)
     if config.weight_average > 0:  # torch's average starts at the weights after the first step
         state.averaged = AveragedModel(state.model, multi_avg_fn=get_ema_multi_avg_fn(config.weight_average))
-    out = _run_folder(config)
     start_epoch, epoch_log = 0, []
-    if (saved := saved_checkpoint(out)) is not None:
+    if saved is not None:
         start_epoch, epoch_log = _resume(saved, config, identity, state)
         if config.progress and start_epoch < config.epochs:
             tqdm.write(f"resuming {out / CHECKPOINT_NAME} after epoch {start_epoch}")

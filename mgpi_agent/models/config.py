@@ -28,7 +28,8 @@ class ModelConfig:
 
     The number of neighbour slots ``J`` and the history length ``H`` are *not*
     here: a model accepts any ``J`` (each sample's real neighbours given by the
-    mask) and, being recurrent, any ``H``.
+    mask) and, being recurrent, any ``H`` (with a context gate, any ``H >=
+    context_gate_steps``).
     """
 
     architecture: str = "mgpi"
@@ -105,6 +106,19 @@ class ModelConfig:
     reads one instant. :meth:`ConversationPolicy.kpm_gate` (group identification, the KPM
     map) stays the pairwise term either way. KPM-gated architectures only."""
 
+    context_gate_steps: int = 0
+    """Add to the KPM gate's value a **context term**: a set network over every neighbour the
+    agent sees, reading each one's last ``context_gate_steps`` steps of relative gaze, position
+    and one-hot actions, together with the agent's own actions (``Linear -> ELU -> Linear ->
+    ELU`` of width 64 per neighbour, one masked self-attention layer of 4 heads across the
+    neighbours, ``Linear -> ELU -> Linear`` to one number each). So whether a neighbour is a
+    mate can depend on everyone else in view and on who talked when, not on one instant of
+    the pair. The same observation (no new information); observations need ``H >=
+    context_gate_steps``. 0: no context term, the paper's gate. Best trained as a same-group
+    classifier of simulated scenes first (``TrainConfig.gate_pretraining``).
+    :meth:`ConversationPolicy.kpm_gate` (group identification, the KPM map) stays the
+    pairwise term either way. KPM-gated architectures only."""
+
     def __post_init__(self) -> None:
         for name in ("gaze_alignment", "action_durations", "two_hop_gate", "history_gate"):
             if not isinstance(getattr(self, name), bool):
@@ -123,7 +137,10 @@ class ModelConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"ModelConfig.{name} must be a positive int, got {value!r}")
-        for name in ("two_hop_gate", "history_gate"):
+        steps = self.context_gate_steps
+        if isinstance(steps, bool) or not isinstance(steps, int) or steps < 0:
+            raise ValueError(f"ModelConfig.context_gate_steps must be an int >= 0 (0: off), got {steps!r}")
+        for name in ("two_hop_gate", "history_gate", "context_gate_steps"):
             if getattr(self, name) and self.architecture not in KPM_GATED:
                 raise ValueError(f"ModelConfig.{name} needs a KPM-gated architecture ({', '.join(KPM_GATED)}), "
                                  f"not {self.architecture!r}")

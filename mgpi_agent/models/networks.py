@@ -98,6 +98,57 @@ HAS_SELF_MEMORY: dict[str, bool] = {
 }
 
 
+#: Width of the context gate's per-neighbour embedding and attention (``ModelConfig.context_gate_steps``).
+CONTEXT_GATE_WIDTH = 64
+#: Attention heads of the context gate.
+CONTEXT_GATE_HEADS = 4
+
+
+class ContextGate(nn.Module):
+    """The KPM gate's context term (``ModelConfig.context_gate_steps``): one logit per neighbour
+    slot from a set network over all the agent's neighbours.
+
+    Each neighbour's last ``steps`` steps of ``[rel_gaze, rel_pos, actions]``, flattened, with
+    the agent's own last ``steps`` one-hot actions, are embedded by ``Linear -> ELU -> Linear
+    -> ELU``; one self-attention layer lets every neighbour's embedding read the others' (padded
+    slots are no keys); ``[embedding, attended]`` goes through ``Linear -> ELU -> Linear``.
+    Equivariant to the order of the slots; padded slots' inputs are zeroed, so garbage (even
+    NaN) in them changes nothing.
+    """
+
+    def __init__(self, steps: int, n_actions: int) -> None:
+        super().__init__()
+        self.steps = steps
+        width = CONTEXT_GATE_WIDTH
+        inputs = steps * (NONVERBAL_FEATURES + 2 * n_actions)
+        self.embed = nn.Sequential(nn.Linear(inputs, width), nn.ELU(), nn.Linear(width, width), nn.ELU())
+        self.attention = nn.MultiheadAttention(width, CONTEXT_GATE_HEADS, batch_first=True)
+        self.out = nn.Sequential(nn.Linear(2 * width, width), nn.ELU(), nn.Linear(width, 1))
+
+    def forward(self, rel_gaze: torch.Tensor, rel_pos: torch.Tensor, neighbour_actions: torch.Tensor,
+                own_actions: torch.Tensor, is_real: torch.Tensor) -> torch.Tensor:
+        """``(B, J)`` logits from ``(B, J, H, 2)``, ``(B, J, H, 2)``, ``(B, J, H, A)``, own ``(B, H, A)``
+        and ``is_real (B, J)``; ``H >= steps``, of which the last ``steps`` are read."""
+        steps, history = self.steps, rel_gaze.shape[-2]
+        if history < steps:
+            raise ValueError(f"the context gate reads the last {steps} steps (ModelConfig.context_gate_steps), "
+                             f"but the observation has H={history}: observe with H >= {steps}")
+        window = torch.cat([rel_gaze[:, :, -steps:], rel_pos[:, :, -steps:], neighbour_actions[:, :, -steps:]], dim=-1)
+        window = torch.where(is_real[..., None], window.flatten(2), 0.0)  # (B, J, steps * (4 + A))
+        own = own_actions[:, -steps:].flatten(1)[:, None, :].expand(-1, window.shape[1], -1)
+        embedded = self.embed(torch.cat([window, own], dim=-1))
+        no_key = ~is_real & ~(~is_real).all(dim=1, keepdim=True)  # nobody real: attend to all (masked later)
+        attended, _ = self.attention(embedded, embedded, embedded, key_padding_mask=no_key, need_weights=False)
+        return self.out(torch.cat([embedded, attended], dim=-1)).squeeze(-1)
+
+    def multiply_adds(self, n_neighbours: int) -> int:
+        """Multiply-adds of one agent's term over ``n_neighbours`` slots (the attention's
+        projections and its score and value products included)."""
+        width, inputs = CONTEXT_GATE_WIDTH, self.embed[0].in_features
+        per_slot = inputs * width + width * width + 4 * width * width + 2 * n_neighbours * width + 2 * width * width + width
+        return n_neighbours * per_slot
+
+
 class NoKPMGateError(RuntimeError):
     """Raised when the KPM gate of an architecture that has none is asked for."""
 
@@ -119,6 +170,8 @@ class ConversationPolicy(nn.Module):
         nonverbal_encoder: N, GRU over a neighbour's ``[rel_gaze, rel_pos]`` history.
         conversational_encoder: C, GRU over a neighbour's one-hot action history.
         gate: K, the KPM gate ``Linear(4, G) -> ELU -> Linear(G, 1) -> hard-sigmoid``.
+        history_gate, context_gate: the optional terms added to the gate's value before its
+            hard sigmoid (``ModelConfig.history_gate``, ``ModelConfig.context_gate_steps``).
         self_encoder: C', GRU over the agent's own one-hot action history.
         policy: ``Linear -> ELU -> Linear`` to action logits.
         Modules an architecture does not use are ``None``.
@@ -162,6 +215,9 @@ class ConversationPolicy(nn.Module):
             self.history_gate = nn.Sequential(
                 nn.Linear(message_size, config.gate_hidden_size), nn.ELU(), nn.Linear(config.gate_hidden_size, 1)
             )
+        self.context_gate: ContextGate | None = None
+        if self.pooling == "kpm" and config.context_gate_steps:
+            self.context_gate = ContextGate(config.context_gate_steps, n_actions)
         if self.has_self_memory:
             self.self_encoder = nn.GRU(n_actions, hidden, batch_first=True)
             policy_inputs += hidden + (n_actions if config.action_durations else 0)
@@ -288,6 +344,9 @@ class ConversationPolicy(nn.Module):
             gate_logits = gate[:-1](torch.cat([current_gaze, current_pos], dim=-1)).squeeze(-1)
             if self.history_gate is not None:  # padded slots' messages are zeros, and masked below
                 gate_logits = gate_logits + self.history_gate(messages).squeeze(-1)
+            if self.context_gate is not None:
+                own_actions = observation.own_actions.reshape(-1, history, n_actions)
+                gate_logits = gate_logits + self.context_gate(rel_gaze, rel_pos, neighbour_actions, own_actions, is_real)
             weights = gate[-1](gate_logits)
             if self.config.two_hop_gate:
                 weights = self._two_hop(weights, current_gaze, current_pos, is_real)
@@ -416,7 +475,8 @@ def count_flops_per_sample(config: ModelConfig, n_neighbours: int, history: int)
       an input and a hidden projection);
     - Social-STM: ``J * (GRU(I=4) + GRU(I=A))`` (histkpm: ``J * GRU(I=4+A)``);
     - KPM gate (mgpi, nso, histkpm): ``J * (4 g + g)``, ``g = gate_hidden_size``, and with
-      ``history_gate`` ``J * (M g + g)`` more, ``M`` the size of a neighbour's message;
+      ``history_gate`` ``J * (M g + g)`` more, ``M`` the size of a neighbour's message, and
+      with ``context_gate_steps`` :meth:`ContextGate.multiply_adds` more;
     - Self-STM (all but nso): ``GRU(I=A)``;
     - policy: ``P_in * p + p * A``, ``p = policy_hidden_size`` and ``P_in`` the
       pooled message (``2h``, or ``G^2 * 2h`` for socpool) plus ``h`` with a Self-STM.
@@ -449,6 +509,8 @@ def count_flops_per_sample(config: ModelConfig, n_neighbours: int, history: int)
             message = hidden * (1 if config.architecture in JOINT_SOCIAL_STM else 2)
             message += n_actions if config.action_durations else 0
             multiply_adds += n_neighbours * (message * gate_hidden + gate_hidden)
+        if config.context_gate_steps:
+            multiply_adds += ContextGate(config.context_gate_steps, n_actions).multiply_adds(n_neighbours)
     if HAS_SELF_MEMORY[config.architecture]:
         multiply_adds += gru_multiply_adds(n_actions)
         policy_inputs += hidden + (n_actions if config.action_durations else 0)
