@@ -78,7 +78,7 @@ def pretrain_gate(model: nn.Module, dataset: WindowDataset, updates: int, seed: 
     device = parameters[0].device
     for step in bar:
         batch = next(batches)
-        _, gate_logits = model(batch.observation, neighbour_index=batch.neighbour_index, with_gate_logits=True)
+        gate_logits = model.gate_logits(batch.observation, neighbour_index=batch.neighbour_index)
         losses = pair_losses(gate_logits, batch)
         optimizer.zero_grad()
         losses.mean().backward()

@@ -30,7 +30,8 @@ GATED_ARCHITECTURES = ["histkpm", "mgpi", "nso"]
 
 
 def small_config(architecture: str, n_actions: int = 6, gaze_alignment: bool = False,
-                 durations: bool = False, two_hop: bool = False, history_gate: bool = False) -> ModelConfig:
+                 durations: bool = False, two_hop: bool = False, history_gate: bool = False,
+                 context_steps: int = 0) -> ModelConfig:
     return ModelConfig(
         architecture=architecture,
         n_actions=n_actions,
@@ -41,6 +42,7 @@ def small_config(architecture: str, n_actions: int = 6, gaze_alignment: bool = F
         action_durations=durations,
         two_hop_gate=two_hop,
         history_gate=history_gate,
+        context_gate_steps=context_steps,
     )
 
 
@@ -154,12 +156,15 @@ def test_wrong_action_count_is_a_clear_error() -> None:
                          + [(a, False, False, False, True) for a in GATED_ARCHITECTURES]
                          + [("mgpi", False, True, False, True)])
 @pytest.mark.parametrize("fill", ["garbage", "nan"])
+@pytest.mark.parametrize("context_steps", [0, 3])
 def test_padded_slots_change_nothing(architecture: str, fill: str, gaze_alignment: bool, durations: bool,
-                                     two_hop: bool, history_gate: bool) -> None:
+                                     two_hop: bool, history_gate: bool, context_steps: int) -> None:
+    if context_steps and architecture not in GATED_ARCHITECTURES:
+        pytest.skip("the context gate is a term of the KPM gate")
     generator = torch.Generator().manual_seed(3)
     torch.manual_seed(3)
     model = build_model(small_config(architecture, gaze_alignment=gaze_alignment, durations=durations,
-                                     two_hop=two_hop, history_gate=history_gate))
+                                     two_hop=two_hop, history_gate=history_gate, context_steps=context_steps))
     observation = random_observation(generator, (16,), 4, 5, 6, real_probability=1.0)
     observation = observation._replace(mask=observation.mask.clone())
     observation.mask[0] = 0.0  # one sample with no neighbour at all
@@ -171,12 +176,16 @@ def test_padded_slots_change_nothing(architecture: str, fill: str, gaze_alignmen
     assert all(torch.isfinite(p.grad).all() for p in model.parameters() if p.grad is not None)
 
 
-@pytest.mark.parametrize("architecture,two_hop,history_gate",
-                         [(a, False, False) for a in NEIGHBOUR_ARCHITECTURES] + [("mgpi", True, False), ("mgpi", False, True)])
-def test_neighbour_order_does_not_matter(architecture: str, two_hop: bool, history_gate: bool) -> None:
+@pytest.mark.parametrize("architecture,two_hop,history_gate,context_steps",
+                         [(a, False, False, 0) for a in NEIGHBOUR_ARCHITECTURES]
+                         + [("mgpi", True, False, 0), ("mgpi", False, True, 0), ("mgpi", False, False, 4),
+                            ("histkpm", False, True, 2)])
+def test_neighbour_order_does_not_matter(architecture: str, two_hop: bool, history_gate: bool,
+                                         context_steps: int) -> None:
     generator = torch.Generator().manual_seed(4)
     torch.manual_seed(4)
-    model = build_model(small_config(architecture, two_hop=two_hop, history_gate=history_gate))
+    model = build_model(small_config(architecture, two_hop=two_hop, history_gate=history_gate,
+                                     context_steps=context_steps))
     observation = random_observation(generator, (12,), 6, 4, 6)
     permutation = torch.randperm(6, generator=generator)
     permuted = Observation(
@@ -645,3 +654,60 @@ def test_the_history_gate_is_kept_by_checkpoints_and_counted_in_the_flops(tmp_pa
     message = 8 * (1 if architecture == "histkpm" else 2)  # hidden 8; histkpm's message is one GRU's
     assert (count_flops_per_sample(config, 12, 15) - count_flops_per_sample(small_config(architecture), 12, 15)
             == 2 * 12 * (message * 8 + 8))  # gate_hidden_size 8
+
+
+def test_the_context_gate_adds_a_set_networks_term_that_reads_every_neighbour() -> None:
+    """``context_gate_steps``: the gate's value is the pairwise term plus the context term, which
+    reads the last ``steps`` steps only, and whose value for one neighbour changes with another's."""
+    generator = torch.Generator().manual_seed(9)
+    torch.manual_seed(9)
+    model = build_model(small_config("mgpi", context_steps=2))
+    observation = random_observation(generator, (6,), 4, 5, 6, real_probability=1.0)
+    _, gate_logits = model(observation, with_gate_logits=True)
+    pair = model.gate[:-1](torch.cat([observation.rel_gaze[..., -1, :], observation.rel_pos[..., -1, :]], -1))[..., 0]
+    context = model.context_gate(observation.rel_gaze, observation.rel_pos, observation.neighbour_actions,
+                                 observation.own_actions, observation.mask > 0.5)
+    torch.testing.assert_close(gate_logits, pair + context)
+    # steps before the last two are not read
+    older = observation._replace(rel_pos=torch.cat([observation.rel_pos[..., :3, :] + 5.0,
+                                                    observation.rel_pos[..., 3:, :]], dim=-2))
+    torch.testing.assert_close(model(older, with_gate_logits=True)[1], gate_logits)
+    # moving neighbour 3 changes neighbour 0's term: context beyond the pair
+    moved = observation.rel_pos.clone()
+    moved[:, 3] += 1.0
+    moved_context = model.context_gate(observation.rel_gaze, moved, observation.neighbour_actions,
+                                       observation.own_actions, observation.mask > 0.5)
+    assert not torch.allclose(moved_context[:, 0], context[:, 0])
+    # zero its last layer and the network is the paper's again
+    plain = build_model(small_config("mgpi"))
+    plain.load_state_dict({k: v for k, v in model.state_dict().items() if not k.startswith("context_gate")})
+    torch.nn.init.zeros_(model.context_gate.out[-1].weight)
+    torch.nn.init.zeros_(model.context_gate.out[-1].bias)
+    torch.testing.assert_close(model(observation), plain(observation))
+
+
+def test_the_context_gate_needs_its_steps_a_gate_and_is_kept_by_checkpoints(tmp_path: Path) -> None:
+    config = small_config("nso", context_steps=4)
+    model = build_model(config)
+    with pytest.raises(ValueError, match="reads the last 4 steps.*H=3: observe with H >= 4"):
+        model(random_observation(torch.Generator().manual_seed(1), (2,), 3, 3, 6))
+    with pytest.raises(ValueError, match="context_gate_steps needs a KPM-gated architecture"):
+        small_config("eqpool", context_steps=4)
+    with pytest.raises(ValueError, match="context_gate_steps must be an int >= 0"):
+        small_config("mgpi", context_steps=-1)
+    assert reloaded(tmp_path, model, config, seed=15).context_gate_steps == 4
+    extra = count_flops_per_sample(config, 12, 15) - count_flops_per_sample(small_config("nso"), 12, 15)
+    assert extra == 2 * model.context_gate.multiply_adds(12) > 0
+
+
+@pytest.mark.parametrize("architecture,history_gate,context_steps",
+                         [("mgpi", False, 0), ("mgpi", False, 3), ("histkpm", True, 2), ("nso", True, 0)])
+def test_gate_logits_alone_are_forwards(architecture: str, history_gate: bool, context_steps: int) -> None:
+    torch.manual_seed(10)
+    model = build_model(small_config(architecture, history_gate=history_gate, context_steps=context_steps))
+    observation = random_observation(torch.Generator().manual_seed(10), (3, 4), 5, 4, 6)
+    expected = model(observation, with_gate_logits=True)[1]
+    assert expected.shape == (3, 4, 5)
+    torch.testing.assert_close(model.gate_logits(observation), expected, rtol=0, atol=0)
+    with pytest.raises(NoKPMGateError):
+        build_model(small_config("eqpool")).gate_logits(observation)

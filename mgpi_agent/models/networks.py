@@ -341,12 +341,8 @@ class ConversationPolicy(nn.Module):
             return self._grid_pool(messages, current_pos, is_real), None
         if self.pooling == "kpm":
             gate = self._existing_gate()
-            gate_logits = gate[:-1](torch.cat([current_gaze, current_pos], dim=-1)).squeeze(-1)
-            if self.history_gate is not None:  # padded slots' messages are zeros, and masked below
-                gate_logits = gate_logits + self.history_gate(messages).squeeze(-1)
-            if self.context_gate is not None:
-                own_actions = observation.own_actions.reshape(-1, history, n_actions)
-                gate_logits = gate_logits + self.context_gate(rel_gaze, rel_pos, neighbour_actions, own_actions, is_real)
+            own_actions = observation.own_actions.reshape(-1, history, n_actions)
+            gate_logits = self._gate_value(rel_gaze, rel_pos, neighbour_actions, own_actions, is_real, messages)
             weights = gate[-1](gate_logits)
             if self.config.two_hop_gate:
                 weights = self._two_hop(weights, current_gaze, current_pos, is_real)
@@ -355,6 +351,37 @@ class ConversationPolicy(nn.Module):
             weights = real_weight
         n_real = real_weight.sum(dim=1, keepdim=True).clamp(min=1.0)  # no neighbour -> zero message
         return torch.einsum("bj,bjd->bd", weights, messages) / n_real, gate_logits
+
+    def _gate_value(self, rel_gaze: torch.Tensor, rel_pos: torch.Tensor, neighbour_actions: torch.Tensor,
+                    own_actions: torch.Tensor, is_real: torch.Tensor, messages: torch.Tensor | None) -> torch.Tensor:
+        """The KPM gate's value before its hard sigmoid ``(B, J)``: the pairwise term of the current
+        step (padded slots read zeros), plus the history term of ``messages`` and the context term
+        where the model has them."""
+        current = torch.cat([rel_gaze[:, :, -1], rel_pos[:, :, -1]], dim=-1)
+        current = torch.where(is_real[..., None], current, 0.0)  # garbage (even NaN) stays out
+        value = self._existing_gate()[:-1](current).squeeze(-1)
+        if self.history_gate is not None:  # padded slots' messages are zeros, and masked after
+            assert messages is not None
+            value = value + self.history_gate(messages).squeeze(-1)
+        if self.context_gate is not None:
+            value = value + self.context_gate(rel_gaze, rel_pos, neighbour_actions, own_actions, is_real)
+        return value
+
+    def gate_logits(self, observation: Observation, neighbour_index: torch.Tensor | None = None) -> torch.Tensor:
+        """``(*batch, J)``: the KPM gate's value before its hard sigmoid, as ``forward(...,
+        with_gate_logits=True)`` gives it, without the policy (and without the Social-STM unless
+        the history term reads its messages); what the gate's pretraining trains."""
+        rel_gaze, rel_pos = observation.rel_gaze, observation.rel_pos
+        batch_shape, (n_neighbours, history) = rel_gaze.shape[:-3], rel_gaze.shape[-3:-1]
+        if self.history_gate is not None:
+            return self(observation, neighbour_index=neighbour_index, with_gate_logits=True)[1]
+        n_actions = self.config.n_actions
+        value = self._gate_value(rel_gaze.reshape(-1, n_neighbours, history, 2),
+                                 rel_pos.reshape(-1, n_neighbours, history, 2),
+                                 observation.neighbour_actions.reshape(-1, n_neighbours, history, n_actions),
+                                 observation.own_actions.reshape(-1, history, n_actions),
+                                 observation.mask.reshape(-1, n_neighbours) > 0.5, None)
+        return value.reshape(*batch_shape, n_neighbours)
 
     def _two_hop(self, direct: torch.Tensor, gaze: torch.Tensor, pos: torch.Tensor, is_real: torch.Tensor) -> torch.Tensor:
         """``max(K_j, max_k min(K_k, K_kj))`` ``(B, J)`` (``ModelConfig.two_hop_gate``): ``K_kj``

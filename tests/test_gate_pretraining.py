@@ -1,0 +1,144 @@
+"""The KPM gate pretrained as a same-group classifier of simulated scenes, then frozen
+(``TrainConfig.gate_pretraining``, ``--gate-pretraining-layouts``)."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from mgpi_agent.data import WindowDataset, episode_layouts
+from mgpi_agent.demonstrations import DemoConfig, load_demonstrations, simulate
+from mgpi_agent.gate_pretraining import gate_parameters, pair_losses, pretrain_gate
+from mgpi_agent.models import load_checkpoint
+from mgpi_agent.quickstart import QuickstartConfig
+from mgpi_agent.train import TrainConfig, final_weights, gate_pretraining_set, seeded_model, train
+
+RUN = DemoConfig(layouts=(("procedural", 4),), scenarios=("static",), steps=30, seed=3)
+#: The gate's scenes: twelve layouts evenly spaced, two of which (0 and 9999) are also RUN's.
+SCENES = DemoConfig(layouts=(("procedural", 12),), scenarios=("static",), steps=25, seed=4)
+
+
+class Killed(Exception):
+    pass
+
+
+@pytest.fixture(scope="module")
+def folders(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    root = tmp_path_factory.mktemp("gate")
+    return simulate(RUN, root / "run", progress=False), simulate(SCENES, root / "scenes", progress=False)
+
+
+def config_of(scenes: Path, **changes: object) -> TrainConfig:
+    values: dict[str, object] = dict(n_neighbours=3, history=4, hidden_size=8, batch_size=256, epochs=2,
+                                     samples_per_epoch=512, learning_rate=3e-3, progress=False,
+                                     gate_pretraining=str(scenes), gate_pretraining_updates=40, context_gate_steps=3)
+    values.update(changes)
+    return TrainConfig(**values)  # type: ignore[arg-type]
+
+
+def test_the_gates_scenes_leave_out_the_runs_own_layouts(folders: tuple[Path, Path]) -> None:
+    run, scenes = folders
+    run_set = load_demonstrations(run)
+    kept = gate_pretraining_set(config_of(scenes), run_set)
+    every = load_demonstrations(scenes)
+    own = episode_layouts(run_set.episodes)
+    assert own & episode_layouts(every.episodes)  # the two folders share layouts ...
+    assert not own & episode_layouts(kept.episodes)  # ... which the gate never sees
+    assert len(kept) == len(every) - len(own & episode_layouts(every.episodes))
+    with pytest.raises(ValueError, match="none of its 4 static episodes is on a layout other than the run's own"):
+        gate_pretraining_set(config_of(run), run_set)
+
+
+def test_pretraining_teaches_the_gate_the_groups_and_freezes_it_alone(folders: tuple[Path, Path]) -> None:
+    _, scenes = folders
+    config = config_of(scenes)
+    dataset = WindowDataset(load_demonstrations(scenes), config.n_neighbours, config.history)
+    model = seeded_model(dataset_model_config(config, dataset), seed=0)
+    before = {name: p.detach().clone() for name, p in model.named_parameters()}
+    batch = next(dataset.window_batches(4096, generator=torch.Generator().manual_seed(0)))
+
+    def loss() -> float:
+        with torch.no_grad():
+            return float(pair_losses(model(batch.observation, neighbour_index=batch.neighbour_index,
+                                           with_gate_logits=True)[1], batch).mean())
+
+    initial = loss()
+    result = pretrain_gate(model, dataset, updates=150, seed=0)
+    assert loss() < 0.7 * initial and result["accuracy"] > 0.8
+    gate = {id(p) for p in gate_parameters(model)}
+    assert {name.split(".")[0] for name, p in model.named_parameters() if id(p) in gate} == {"gate", "context_gate"}
+    for name, p in model.named_parameters():
+        if id(p) not in gate:  # the gate alone trained ...
+            assert torch.equal(p, before[name]) and p.requires_grad, name
+        else:  # ... and is frozen after
+            assert not p.requires_grad, name
+    assert any(not torch.equal(p, before[name]) for name, p in model.named_parameters() if id(p) in gate)
+
+
+def dataset_model_config(config: TrainConfig, dataset: WindowDataset):
+    from mgpi_agent.train import model_config_of
+
+    return model_config_of(config, dataset.n_actions)
+
+
+def test_the_pretrained_gate_stays_frozen_through_training_and_a_resumed_run_is_the_same_run(
+        folders: tuple[Path, Path], tmp_path: Path) -> None:
+    run, scenes = folders
+    config = config_of(scenes, out_dir=str(tmp_path / "whole"))
+    whole = train(config, run, fold=0)
+    # the gate is what the pretraining alone makes
+    dataset = WindowDataset(gate_pretraining_set(config, load_demonstrations(run)), 3, 4)
+    alone = seeded_model(dataset_model_config(config, dataset), seed=config.seed)
+    pretrain_gate(alone, dataset, config.gate_pretraining_updates, config.seed)
+    weights = final_weights(whole)
+    for name, p in alone.named_parameters():
+        if "gate" in name:
+            np.testing.assert_array_equal(weights[name], p.detach().numpy(), err_msg=name)
+        else:  # behaviour cloning trained the rest
+            assert not np.array_equal(weights[name], p.detach().numpy()), name
+
+    def kill(row: dict[str, float]) -> None:
+        if row["epoch"] == 1:
+            raise Killed
+
+    killed = dataclasses.replace(config, out_dir=str(tmp_path / "killed"))
+    with pytest.raises(Killed):
+        train(killed, run, fold=0, on_epoch_end=kill)
+    resumed = final_weights(train(killed, run, fold=0))
+    for name in weights:
+        np.testing.assert_array_equal(resumed[name], weights[name], err_msg=name)
+    # a warm start (a DAgger round) keeps the gate as it is, frozen
+    warm = train(dataclasses.replace(config, out_dir=str(tmp_path / "warm"), epochs=1), run, fold=0,
+                 warm_start=tmp_path / "whole" / "checkpoint.pt")
+    warm_weights = final_weights(warm)
+    for name in weights:
+        if "gate" in name:
+            np.testing.assert_array_equal(warm_weights[name], weights[name], err_msg=name)
+    # other scenes are another run
+    other = simulate(dataclasses.replace(RUN, seed=9, layouts=(("procedural", 5),)), tmp_path / "other", progress=False)
+    with pytest.raises(ValueError, match="gate_pretraining"):
+        train(dataclasses.replace(config, gate_pretraining=str(other)), run, fold=0)
+    assert load_checkpoint(tmp_path / "whole" / "checkpoint.pt")[1].context_gate_steps == 3
+
+
+def test_gate_options_are_refused_where_they_cannot_apply(folders: tuple[Path, Path]) -> None:
+    _, scenes = folders
+    with pytest.raises(ValueError, match="--context-gate-steps must be an int from 0 .off. to H=4, got 5"):
+        TrainConfig(history=4, context_gate_steps=5)
+    with pytest.raises(ValueError, match="--gate-pretraining changes the KPM gate, and sso has no KPM gate"):
+        TrainConfig(architecture="sso", gate_pretraining=str(scenes))
+    with pytest.raises(ValueError, match="--gate-pretraining-updates must be a positive int"):
+        TrainConfig(gate_pretraining_updates=0)
+    config = TrainConfig(context_gate_steps=5, gate_pretraining=str(scenes))
+    assert config.for_architecture("eqpool").context_gate_steps == 0
+    assert config.for_architecture("eqpool").gate_pretraining is None
+    assert config.for_architecture("nso") == dataclasses.replace(config, architecture="nso")
+    with pytest.raises(ValueError, match="either --gate-pretraining-layouts .* or --gate-pretraining DEMOS"):
+        QuickstartConfig(gate_pretraining_layouts=8, train=dataclasses.replace(QuickstartConfig().train,
+                                                                               gate_pretraining=str(scenes)))
+    with pytest.raises(ValueError, match="--gate-pretraining-layouts must be >= 0"):
+        QuickstartConfig(gate_pretraining_layouts=-1)
