@@ -111,7 +111,8 @@ class TrainConfig:
     Adam steps (step size 0.002, batches of about 256 samples) of the logistic loss of every
     (agent, neighbour) pair's gate value against whether they are in one group (episodes of
     the run's own layouts are left out), after which the gate (every term of it) stays frozen
-    through the run and through DAgger's rounds, and the policy learns to use it. The groups
+    through the run and through DAgger's rounds, and the policy learns to use it, unless
+    ``gate_supervision`` goes on teaching it the groups on the run's own states. The groups
     are the simulator's, never a real recording's (unset: the paper's gate, learned from
     imitation alone); KPM-gated architectures only."""
 

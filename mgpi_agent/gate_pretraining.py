@@ -62,7 +62,7 @@ def _endless_batches(dataset: WindowDataset, generator: torch.Generator) -> Iter
 def pretrain_gate(model: nn.Module, dataset: WindowDataset, updates: int, seed: int,
                   progress: bool = False) -> dict[str, float]:
     """Train ``model``'s gate parameters alone for ``updates`` Adam steps on ``dataset``'s windows
-    (shuffled from ``seed``), then freeze them. Returns the mean loss and the accuracy (gate value
+    (shuffled from ``seed``). Returns the mean loss and the accuracy (gate value
     > 0 against same group) over the last tenth of the steps' pairs."""
     parameters = gate_parameters(model)
     optimizer = torch.optim.Adam(parameters, lr=PRETRAINING_LEARNING_RATE)
@@ -90,5 +90,4 @@ def pretrain_gate(model: nn.Module, dataset: WindowDataset, updates: int, seed: 
                 correct += float(((gate_logits[real] > 0) == batch.same_group[real].to(device)).sum())
                 pairs += losses.numel()
     model.zero_grad(set_to_none=True)
-    freeze_gate(model)
     return {"updates": updates, "loss": loss_sum / max(pairs, 1.0), "accuracy": correct / max(pairs, 1.0)}

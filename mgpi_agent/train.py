@@ -507,7 +507,8 @@ def train(
             if config.progress:
                 tqdm.write(f"gate pretrained on {len(gate_set)} episodes: loss {pretrained['loss']:.4f}, "
                            f"accuracy {pretrained['accuracy']:.3f} over its last steps")
-        freeze_gate(state.model)
+        if not config.gate_supervision:  # else the supervision goes on teaching it, on the run's own states
+            freeze_gate(state.model)
     if config.weight_average > 0:  # torch's average starts at the weights after the first step
         state.averaged = AveragedModel(state.model, multi_avg_fn=get_ema_multi_avg_fn(config.weight_average))
     start_epoch, epoch_log = 0, []

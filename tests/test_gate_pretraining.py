@@ -12,7 +12,7 @@ import torch
 
 from mgpi_agent.data import WindowDataset, episode_layouts
 from mgpi_agent.demonstrations import DemoConfig, load_demonstrations, simulate
-from mgpi_agent.gate_pretraining import gate_parameters, pair_losses, pretrain_gate
+from mgpi_agent.gate_pretraining import freeze_gate, gate_parameters, pair_losses, pretrain_gate
 from mgpi_agent.models import load_checkpoint
 from mgpi_agent.quickstart import QuickstartConfig
 from mgpi_agent.train import TrainConfig, final_weights, gate_pretraining_set, seeded_model, train
@@ -53,7 +53,7 @@ def test_the_gates_scenes_leave_out_the_runs_own_layouts(folders: tuple[Path, Pa
         gate_pretraining_set(config_of(run), run_set)
 
 
-def test_pretraining_teaches_the_gate_the_groups_and_freezes_it_alone(folders: tuple[Path, Path]) -> None:
+def test_pretraining_teaches_the_gate_alone_the_groups(folders: tuple[Path, Path]) -> None:
     _, scenes = folders
     config = config_of(scenes)
     dataset = WindowDataset(load_demonstrations(scenes), config.n_neighbours, config.history)
@@ -71,11 +71,11 @@ def test_pretraining_teaches_the_gate_the_groups_and_freezes_it_alone(folders: t
     assert loss() < 0.7 * initial and result["accuracy"] > 0.8
     gate = {id(p) for p in gate_parameters(model)}
     assert {name.split(".")[0] for name, p in model.named_parameters() if id(p) in gate} == {"gate", "context_gate"}
-    for name, p in model.named_parameters():
-        if id(p) not in gate:  # the gate alone trained ...
-            assert torch.equal(p, before[name]) and p.requires_grad, name
-        else:  # ... and is frozen after
-            assert not p.requires_grad, name
+    for name, p in model.named_parameters():  # the gate alone trained
+        assert id(p) in gate or torch.equal(p, before[name]), name
+    freeze_gate(model)
+    assert [name for name, p in model.named_parameters() if not p.requires_grad] == [
+        name for name, p in model.named_parameters() if id(p) in gate]
     assert any(not torch.equal(p, before[name]) for name, p in model.named_parameters() if id(p) in gate)
 
 
@@ -118,6 +118,9 @@ def test_the_pretrained_gate_stays_frozen_through_training_and_a_resumed_run_is_
     for name in weights:
         if "gate" in name:
             np.testing.assert_array_equal(warm_weights[name], weights[name], err_msg=name)
+    # with the supervision the gate goes on learning the groups, on the run's own states
+    supervised = final_weights(train(dataclasses.replace(config, out_dir=None, gate_supervision=1.0), run, fold=0))
+    assert not np.array_equal(supervised["gate.0.weight"], weights["gate.0.weight"])
     # other scenes are another run
     other = simulate(dataclasses.replace(RUN, seed=9, layouts=(("procedural", 5),)), tmp_path / "other", progress=False)
     with pytest.raises(ValueError, match="gate_pretraining"):
