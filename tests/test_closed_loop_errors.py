@@ -14,7 +14,7 @@ import torch
 from mgpi_agent.demonstrations import DemoConfig, episode_seed, simulate
 from mgpi_agent.policy import MGpiPolicy
 from mgpi_agent.recorder import episode_generators
-from mgpi_agent.rollout import rollout
+from mgpi_agent.rollout import EXPERT, rollout
 from mgpi_agent.train import TrainConfig, train
 from social_party_env.core import expert as expert_rules
 from social_party_env.core import world as world_rules
@@ -176,6 +176,24 @@ def test_the_oracle_tools_closed_loop_is_the_rollouts(oracle_tool, tiny_run, one
         assert torch.equal(policy.gate[k].weight, frozen[k].weight) and torch.equal(policy.gate[k].bias, frozen[k].bias)
     fresh, _ = oracle_tool.train_bc(dataset, config, oracle=False)
     assert not torch.equal(policy.policy[0].weight, fresh.policy[0].weight)
+
+
+def test_the_gate_accuracy_counts_each_pair_against_the_simulators_groups(oracle_tool, tiny_run, one_thread) -> None:
+    """tools/oracle_gate.py --gate-accuracy: a gate that calls everyone a mate is right on every
+    mate and no other; the expert acting keeps the expert's one talker whatever the policy."""
+    from mgpi_agent.models import load_checkpoint
+
+    model = load_checkpoint(tiny_run[1])[0].eval()
+    with torch.no_grad():
+        model.gate[2].bias.fill_(100.0)  # the gate's value far above 0 for everyone
+    accuracy = oracle_tool.GateAccuracy()
+    driven = oracle_tool.closed_loop(model, None, [667], [3], 30, 6, 15, expert_drives=True, gate_accuracy=accuracy)
+    right, counts = accuracy.fractions(), accuracy.counts
+    assert right["mates"] == 1.0 and right["others"] == 0.0 and counts["others"][1] > 0
+    assert counts["all"][1] == counts["mates"][1] + counts["others"][1]
+    assert right["all"] == pytest.approx(counts["mates"][1] / counts["all"][1])
+    expert = rollout(EXPERT, {"scenario": "static", "max_cycles": 30}, episodes=1, seed=3, layouts=[667])
+    assert driven["one"] == pytest.approx(expert["one_talker_fraction"], abs=1e-3)
 
 
 def test_the_pretrained_gate_learns_the_simulators_groups_of_held_out_scenes(oracle_tool, monkeypatch) -> None:

@@ -11,6 +11,12 @@ does, and the fractions of group-steps with one, no and several talkers are prin
 
     PYTHONPATH=. python tools/oracle_gate.py JOB [--gate oracle|learned|pretrained] [--history-gate]
         [--gate-supervision W] [--epochs 4] [--seeds 0,1] [--steps 150]
+    PYTHONPATH=. python tools/oracle_gate.py JOB --gate-accuracy CHECKPOINT
+
+(The second trains nothing: it tells how often a policy's gate, K > 1/2, says "mate" exactly when
+the simulator's groups do, over every (agent, neighbour) pair of the job's held-out layouts, with
+the expert acting and with the policy acting: what the gate knows on the expert's states and on
+its own.)
 
 The oracle is no policy a guest could run (it reads the simulator's groups): it bounds what a
 gate that knew the groups would give. ``pretrained`` is one a guest could run: the pairwise
@@ -117,10 +123,32 @@ def train_bc(dataset: WindowDataset, config: TrainConfig, oracle: bool, seed: in
     return policy, (OracleGate(policy) if oracle else None)
 
 
+class GateAccuracy:
+    """Counts of the policy's KPM gate (its value > 0, i.e. K > 1/2) against the simulator's
+    groups over every (agent, real neighbour) pair of every step: all pairs, mates, others."""
+
+    def __init__(self) -> None:
+        self.counts = {kind: [0, 0] for kind in ("all", "mates", "others")}
+
+    def add(self, policy: torch.nn.Module, observation: Observation, same_group: np.ndarray) -> None:
+        with torch.no_grad():
+            says_mate = policy.gate_logits(observation)[0].numpy() > 0
+        real = observation.mask[0].numpy() > 0.5
+        for kind, pairs in (("all", real), ("mates", real & same_group), ("others", real & ~same_group)):
+            self.counts[kind][0] += int((says_mate == same_group)[pairs].sum())
+            self.counts[kind][1] += int(pairs.sum())
+
+    def fractions(self) -> dict[str, float]:
+        return {kind: right / max(total, 1) for kind, (right, total) in self.counts.items()}
+
+
 def closed_loop(policy: torch.nn.Module, hook: OracleGate | None, layouts: list[int], seeds: list[int], steps: int,
-                n_neighbours: int, history: int) -> dict[str, float]:
+                n_neighbours: int, history: int, expert_drives: bool = False,
+                gate_accuracy: GateAccuracy | None = None) -> dict[str, float]:
     """Fractions of (step, group of two or more) with one, no and several talkers, as ``mgpi
-    rollout`` counts them (:func:`~mgpi_agent.rollout.trajectory_stats`)."""
+    rollout`` counts them (:func:`~mgpi_agent.rollout.trajectory_stats`). ``expert_drives``: the
+    expert acts instead (the policy still observes); ``gate_accuracy`` counts the policy's gate
+    at every step."""
     params = WorldParams(scenario="static", rules="paper")
     source = make_layout_source("procedural")
     episodes = []
@@ -136,14 +164,19 @@ def closed_loop(policy: torch.nn.Module, hook: OracleGate | None, layouts: list[
             for t in range(steps):
                 observation, neighbours = observe_with_neighbours(*buffers.window(t, history), n_neighbours=n_neighbours,
                                                                   n_actions=params.n_actions)
+                groups = world.group_ids[:n]
+                same_group = (neighbours[0] >= 0) & (groups[neighbours[0].clip(min=0)] == groups[:, None])
                 if hook is not None:
-                    groups = world.group_ids[:n]
-                    hook.same_group = torch.as_tensor((neighbours[0] >= 0)
-                                                      & (groups[neighbours[0].clip(min=0)] == groups[:, None]))
+                    hook.same_group = torch.as_tensor(same_group)
+                observed = Observation(*(torch.as_tensor(f) for f in observation))
+                if gate_accuracy is not None:
+                    gate_accuracy.add(policy, observed, same_group)
                 with torch.no_grad():
-                    probs = torch.softmax(policy(Observation(*(torch.as_tensor(f) for f in observation)))[0], dim=-1)
+                    probs = torch.softmax(policy(observed)[0], dim=-1)
                 chosen = torch.multinomial(probs, 1, generator=sampler)[:, 0].numpy()
                 expert = expert_rules.sample_actions(expert_rules.action_probs(world, params), expert_rng)
+                if expert_drives:
+                    chosen = expert[:n]
                 world = world_rules.transition(world, world_rules.complete_actions(world, chosen, expert), params,
                                                world_rng)
                 buffers.record(world)
@@ -151,6 +184,24 @@ def closed_loop(policy: torch.nn.Module, hook: OracleGate | None, layouts: list[
     stats = trajectory_stats(episodes, params.n_actions)
     return {"one": stats["one_talker_fraction"], "none": stats["no_talker_fraction"],
             "several": stats["several_talkers_fraction"]}
+
+
+def print_gate_accuracy(checkpoint: str, report: dict, seeds: list[int] | None, steps: int) -> None:
+    """The table of ``--gate-accuracy``: the fraction of (agent, neighbour) pairs whose gate says
+    mate (K > 1/2) exactly when the simulator does, with the expert and with the policy acting."""
+    from mgpi_agent.models import load_checkpoint
+
+    policy = load_checkpoint(checkpoint)[0].eval()
+    run = report["config"]["train"]
+    layouts, seeds = report["mgpi"]["test_layouts"], seeds if seeds is not None else report["closed_loop"]["seeds"]
+    print("| who acts | all pairs | mates | others | one talker |\n|---|---|---|---|---|")
+    for expert_drives in (True, False):
+        accuracy = GateAccuracy()
+        fractions = closed_loop(policy, None, layouts, seeds, steps, run["n_neighbours"], run["history"],
+                                expert_drives=expert_drives, gate_accuracy=accuracy)
+        right = accuracy.fractions()
+        print(f"| {'the expert' if expert_drives else 'the policy'} | {right['all']:.3f} | {right['mates']:.3f} | "
+              f"{right['others']:.3f} | {fractions['one']:.3f} |")
 
 
 def main() -> None:
@@ -163,11 +214,17 @@ def main() -> None:
     parser.add_argument("--seeds", type=lambda s: [int(x) for x in s.split(",")], default=None,
                         help="env seeds (default: the job's)")
     parser.add_argument("--steps", type=int, default=150)
+    parser.add_argument("--gate-accuracy", metavar="CHECKPOINT",
+                        help="train nothing: the checkpoint's gate against the simulator's groups on the job's "
+                             "held-out layouts, the expert driving and the policy driving")
     args = parser.parse_args()
     torch.set_num_threads(1)
     job = Path(args.job)
     report = json.loads((job / "report.json").read_text())
     run = report["config"]["train"]
+    if args.gate_accuracy:
+        print_gate_accuracy(args.gate_accuracy, report, args.seeds, args.steps)
+        return
     config = TrainConfig(n_neighbours=run["n_neighbours"], history=run["history"], hidden_size=run["hidden_size"],
                          learning_rate=run["learning_rate"], weight_average=run["weight_average"],
                          batch_size=run["batch_size"], epochs=args.epochs, soft_labels=run["soft_labels"],
