@@ -105,6 +105,13 @@ class DaggerConfig:
     fold: int | None = 0
     """Train on this fold of the two-fold split by layout, test on the other (unset: every layout)."""
 
+    visit_layouts: str | None = None
+    """A demonstration folder whose layouts the rounds visit instead of the training fold's:
+    episode i of round k on its layout number ``(k - 1) * n + i`` in turn (``n`` episodes a
+    round), so that the policy's own states, and the simulator's groups in them, come from many
+    scenes. Its layouts that the demonstrations also hold (either fold) are left out, so the
+    held-out ones are never visited (unset: the training fold's layouts, every round)."""
+
     rollout_device: str = "cpu"
     """Torch device of the policy while recording (a few rows per step: the CPU is faster)."""
 
@@ -141,19 +148,33 @@ def round_seed(seed: int, round_index: int, episode: int) -> int:
 
 
 def _training_layouts(config: DaggerConfig, demo_set: DemoSet) -> list[tuple[str, int]]:
-    """The layouts DAgger may visit: those of the training fold (never the held-out ones)."""
+    """The training fold's layouts (never the held-out ones)."""
     episodes = demo_set.episodes if config.fold is None else two_fold_split(demo_set, config.train.split_seed)[
         config.fold].episodes
     return sorted({e.layout_key for e in episodes})
 
 
+def visited_layouts(config: DaggerConfig, demo_set: DemoSet) -> list[tuple[str, int]]:
+    """The layouts of ``config.visit_layouts`` that DAgger may visit: none of the demonstrations'."""
+    assert config.visit_layouts is not None
+    own = {e.layout_key for e in demo_set.episodes}
+    pool = sorted({e.layout_key for e in load_demonstrations(config.visit_layouts).episodes} - own)
+    if not pool:
+        raise ValueError(f"DaggerConfig.visit_layouts {config.visit_layouts}: it holds no layout that the "
+                         "demonstrations do not: record other layouts for DAgger to visit")
+    return pool
+
+
 def plan_round(config: DaggerConfig, demo_set: DemoSet, round_index: int) -> list[dict[str, Any]]:
     """The episodes of round ``round_index``, as rows of a demonstration manifest."""
-    layouts = _training_layouts(config, demo_set)
-    count = config.episodes_per_round or len(layouts)
+    training = _training_layouts(config, demo_set)
+    count = config.episodes_per_round or len(training)
+    layouts, first = training, 0
+    if config.visit_layouts is not None:
+        layouts, first = visited_layouts(config, demo_set), (round_index - 1) * count
     plan = []
     for i in range(count):
-        source, index = layouts[i % len(layouts)]
+        source, index = layouts[(first + i) % len(layouts)]
         episode = round_index * 100_000 + i  # unique over the demonstrations and every round
         plan.append({"episode": episode, "scenario": config.train.scenario, "layout_source": source,
                      "layout_index": index, "seed": round_seed(config.train.seed, round_index, i),
@@ -220,6 +241,11 @@ def _check_folder(out: Path, config: DaggerConfig, demo_set: DemoSet, initial: s
         values["train"].pop(name)
     values.pop("rollout_device")
     values.pop("rounds")  # round k never depends on K: a longer run extends a shorter one
+    # folders by what they hold, not by where they are: a copied job is the same run
+    if config.visit_layouts is not None:
+        values["visit_layouts"] = [list(key) for key in visited_layouts(config, demo_set)]
+    if config.train.gate_pretraining is not None:
+        values["train"]["gate_pretraining"] = demo_fingerprint(load_demonstrations(config.train.gate_pretraining))
     # the expert's constants label every recorded state: a folder labelled under others is another run
     expert = dataclasses.asdict(WorldParams(scenario=config.train.scenario, rules=rules))
     wanted = {"config": values, "demos": demo_fingerprint(demo_set),

@@ -110,6 +110,10 @@ class QuickstartConfig:
     cloning (``TrainConfig.gate_pretraining``; the job's own layouts are left out); 0: none,
     the paper's gate."""
 
+    dagger_visits_gate_layouts: bool = False
+    """DAgger's rounds visit the layouts recorded for the gate (``--gate-pretraining-layouts``),
+    a new set each round, instead of the training fold's (``DaggerConfig.visit_layouts``)."""
+
     baseline_epochs: int = 2
     """Epochs of each baseline (MGpi is also tested after this many)."""
 
@@ -161,6 +165,9 @@ class QuickstartConfig:
             raise ValueError("--layouts must be >= 2 (half are held out)")
         if self.gate_pretraining_layouts < 0:
             raise ValueError(f"--gate-pretraining-layouts must be >= 0, got {self.gate_pretraining_layouts}")
+        if self.dagger_visits_gate_layouts and not self.gate_pretraining_layouts:
+            raise ValueError("--dagger-visits-gate-layouts needs the layouts the job records for the gate: "
+                             "give --gate-pretraining-layouts N too")
         if self.gate_pretraining_layouts and self.train.gate_pretraining is not None:
             raise ValueError("give either --gate-pretraining-layouts (the job records the gate's scenes) or "
                              "--gate-pretraining DEMOS (your own), not both")
@@ -199,7 +206,7 @@ JOB_SET = ("train.architecture", "train.out_dir", "train.checkpoint_every", "tra
 
 
 _DAGGER_OPTIONS = ("dagger_rounds", "dagger_beta_decay", "dagger_epochs", "dagger_samples", "dagger_steps",
-                   "dagger_soft_labels")
+                   "dagger_soft_labels", "dagger_visits_gate_layouts")
 _ROLLOUT_OPTIONS = ("rollout_episodes", "rollout_seeds", "rollout_steps", "video_steps")
 
 
@@ -527,7 +534,8 @@ class _Job:
         round_training = dataclasses.replace(self.train_config("mgpi", c.train.epochs), soft_labels=c.dagger_soft_labels,
                                              samples_per_epoch=c.dagger_samples)
         config = DaggerConfig(train=round_training, rounds=c.dagger_rounds, beta_decay=c.dagger_beta_decay,
-                              round_epochs=c.dagger_epochs, steps=c.dagger_steps, fold=0)
+                              round_epochs=c.dagger_epochs, steps=c.dagger_steps, fold=0,
+                              visit_layouts=str(self.gate_demos_dir) if c.dagger_visits_gate_layouts else None)
         rounds = dagger(config, self.demos_dir, self.out / "dagger", initial_checkpoint=checkpoint)
         return {"folder": "dagger", "rounds": rounds, "checkpoint": rounds[-1]["checkpoint"]}
 
