@@ -79,6 +79,23 @@ def test_labels_of_a_round_are_the_expert_action_probs_of_the_recorded_worlds(
     assert sum(_check_labels(episode) for episode in data.episodes) > 0  # the policy acted: labels differ
 
 
+def test_visited_layouts_come_in_turn_round_after_round_and_never_the_demonstrations_own(
+        tiny_demos: Path, bc_checkpoint: str, tmp_path: Path) -> None:
+    demo_set = load_demonstrations(tiny_demos)  # layouts 0, 3333, 6666, 9999
+    scenes = simulate(DemoConfig(layouts=(("procedural", 8),), scenarios=("static",), steps=20, seed=5),
+                      tmp_path / "scenes", progress=False)  # 0, 1428, ..., 9999
+    config = DaggerConfig(train=TINY, rounds=3, steps=20, visit_layouts=str(scenes))
+    own = {e.layout_index for e in demo_set.episodes}
+    visited = [[item["layout_index"] for item in plan_round(config, demo_set, k)] for k in (1, 2, 3, 4)]
+    assert visited == [[1428, 2857], [4285, 5714], [7142, 8571], [1428, 2857]]  # 2 a round, 6 not the demos'
+    assert not own & {index for row in visited for index in row}
+    data = record_round(config, demo_set, 2, bc_checkpoint, tmp_path / "round")
+    assert sorted(e.layout_index for e in data.episodes) == [4285, 5714]
+    assert sum(_check_labels(episode) for episode in data.episodes) > 0  # its labels are the expert's there
+    with pytest.raises(ValueError, match="holds no layout that the demonstrations do not"):
+        plan_round(dataclasses.replace(config, visit_layouts=str(tiny_demos)), demo_set, 1)
+
+
 def test_full_expert_share_is_the_expert_episode(bc_checkpoint: str) -> None:
     layout = make_layout_source("procedural")[2]
     params = WorldParams(scenario="static")

@@ -143,5 +143,7 @@ def test_gate_options_are_refused_where_they_cannot_apply(folders: tuple[Path, P
     with pytest.raises(ValueError, match="either --gate-pretraining-layouts .* or --gate-pretraining DEMOS"):
         QuickstartConfig(gate_pretraining_layouts=8, train=dataclasses.replace(QuickstartConfig().train,
                                                                                gate_pretraining=str(scenes)))
+    with pytest.raises(ValueError, match="--dagger-visits-gate-layouts needs .* --gate-pretraining-layouts N"):
+        QuickstartConfig(dagger_visits_gate_layouts=True)
     with pytest.raises(ValueError, match="--gate-pretraining-layouts must be >= 0"):
         QuickstartConfig(gate_pretraining_layouts=-1)

@@ -11,7 +11,7 @@ import torch
 
 from mgpi_agent.cli import main
 from mgpi_agent.demonstrations import DemoConfig, load_demonstrations, simulate
-from mgpi_agent.models import ModelConfig, build_model, save_checkpoint
+from mgpi_agent.models import ModelConfig, build_model, load_checkpoint, save_checkpoint
 from mgpi_agent.policy import MGpiPolicy
 from mgpi_agent.rollout import (
     EXPERT,
@@ -500,3 +500,22 @@ def test_run_refuses_tiny_with_another_preset(capsys) -> None:
     assert main(["run", "--tiny", "--preset", "small", "--out", "never-made"]) == 2
     assert "--tiny is --preset tiny: give it or --preset small, not both" in capsys.readouterr().err
     assert not Path("never-made").exists()
+
+
+def test_a_job_with_a_pretrained_gate_records_its_scenes_and_dagger_visits_them(tmp_path: Path) -> None:
+    """--gate-pretraining-layouts: the job records the gate's scenes (none of its own layouts reach
+    the gate), MGpi's gate is pretrained and frozen through DAgger, whose round visits those scenes."""
+    out = tmp_path / "gated"
+    assert main(["run", "--tiny", "--out", str(out), "--no-progress", "--gate-pretraining-layouts", "8",
+                 "--gate-pretraining-updates", "10", "--context-gate-steps", "3", "--dagger-visits-gate-layouts"]) == 0
+    payload = json.loads((out / "report.json").read_text())
+    scenes = load_demonstrations(out / "gate_demos")
+    assert payload["demos"]["gate_pretraining"]["folder"] == str(out / "gate_demos") and len(scenes) == 8
+    own = {index for index in payload["mgpi"]["train_layouts"] + payload["mgpi"]["test_layouts"]}
+    visited = {e.layout_index for e in load_demonstrations(out / "dagger" / "round_01" / "data").episodes}
+    assert visited and visited <= {e.layout_index for e in scenes.episodes} - own
+    bc, final = (load_checkpoint(path)[0].state_dict() for path in (payload["mgpi"]["checkpoint"],
+                                                                      payload["dagger"]["checkpoint"]))
+    assert all(torch.equal(bc[name], final[name]) for name in bc if "gate" in name)  # frozen
+    assert not torch.equal(bc["policy.0.weight"], final["policy.0.weight"])
+    assert load_checkpoint(payload["dagger"]["checkpoint"])[1].context_gate_steps == 3
