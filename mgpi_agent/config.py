@@ -116,6 +116,13 @@ class TrainConfig:
     are the simulator's, never a real recording's (unset: the paper's gate, learned from
     imitation alone); KPM-gated architectures only."""
 
+    gate_learns_groups_only: bool = False
+    """Keep the imitation loss's gradient from the KPM gate: its weights enter the pooling as
+    constants, and it learns from ``gate_supervision`` (and its pretraining) alone, a
+    same-group classifier that the policy uses but does not bend to its own ends (DAgger's
+    aggregate, the policy's own states with the simulator's groups, included). Needs
+    ``gate_supervision``."""
+
     gate_pretraining_updates: int = 3000
     """Optimizer steps of the gate's pretraining (``gate_pretraining``)."""
 
@@ -199,6 +206,9 @@ class TrainConfig:
             if on and self.architecture not in KPM_GATED:
                 raise ValueError(f"{option} changes the KPM gate, and {self.architecture} has no KPM gate: use it with "
                                  f"{', '.join(KPM_GATED)}")
+        if self.gate_learns_groups_only and not self.gate_supervision:
+            raise ValueError("--gate-learns-groups-only leaves the gate nothing to learn from without "
+                             "--gate-supervision W (W > 0)")
         if self.gate_supervision and self.architecture not in KPM_GATED:
             raise ValueError(f"--gate-supervision teaches the KPM gate, and {self.architecture} has no KPM gate: "
                              f"use it with {', '.join(KPM_GATED)}")
@@ -206,12 +216,13 @@ class TrainConfig:
     def for_architecture(self, architecture: str) -> TrainConfig:
         """The same options for another architecture, as a grid or the main job trains its
         baselines: the options of the KPM gate (``two_hop_gate``, ``history_gate``, ``gate_supervision``,
-        ``context_gate_steps``, ``gate_pretraining``) apply to the gated ones and are off for the others (given to
+        ``gate_learns_groups_only``, ``context_gate_steps``, ``gate_pretraining``) apply to the gated ones and are off for the others (given to
         one of those alone, ``mgpi train`` refuses them)."""
         gated = architecture in KPM_GATED
         return dataclasses.replace(self, architecture=architecture, two_hop_gate=self.two_hop_gate and gated,
                                    history_gate=self.history_gate and gated,
                                    gate_supervision=self.gate_supervision if gated else 0.0,
+                                   gate_learns_groups_only=self.gate_learns_groups_only and gated,
                                    context_gate_steps=self.context_gate_steps if gated else 0,
                                    gate_pretraining=self.gate_pretraining if gated else None)
 

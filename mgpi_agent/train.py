@@ -493,6 +493,7 @@ def train(
     train_set = augment.with_input_noise(train_set, config.position_noise_m, config.gaze_noise, config.seed)
     dataset = WindowDataset(train_set, config.n_neighbours, config.history, device)
     state = _new_state(config, dataset.n_actions, device)
+    state.model.pooling_trains_gate = not config.gate_learns_groups_only
     if config.class_balanced:
         weights = augment.balanced_class_weights(augment.training_targets(train_set), dataset.n_actions)
         state.class_weights = torch.from_numpy(weights).to(device)

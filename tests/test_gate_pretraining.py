@@ -147,3 +147,28 @@ def test_gate_options_are_refused_where_they_cannot_apply(folders: tuple[Path, P
         QuickstartConfig(dagger_visits_gate_layouts=True)
     with pytest.raises(ValueError, match="--gate-pretraining-layouts must be >= 0"):
         QuickstartConfig(gate_pretraining_layouts=-1)
+
+
+def test_a_gate_that_learns_the_groups_only_gets_no_gradient_from_the_imitation(folders: tuple[Path, Path]) -> None:
+    from mgpi_agent.train import _objective, model_config_of
+
+    run, _ = folders
+    dataset = WindowDataset(load_demonstrations(run), 3, 4)
+    batch = next(dataset.window_batches(512, generator=torch.Generator().manual_seed(0)))
+    grads = {}
+    for supervision, groups_only in ((0.0, False), (1.0, False), (1.0, True)):
+        config = TrainConfig(n_neighbours=3, history=4, hidden_size=8, context_gate_steps=2,
+                             gate_supervision=supervision, gate_learns_groups_only=groups_only)
+        model = seeded_model(model_config_of(config, dataset.n_actions), seed=0)
+        model.pooling_trains_gate = not groups_only
+        _objective(model, batch, config, None, "mean")[1].backward()
+        grads[supervision, groups_only] = {name: p.grad.clone() for name, p in model.named_parameters()}
+    plain, supervised, only = grads[0.0, False], grads[1.0, False], grads[1.0, True]
+    for name in plain:
+        if name.startswith(("gate.", "context_gate.")):  # the supervision's gradient alone
+            torch.testing.assert_close(only[name], supervised[name] - plain[name], rtol=1e-4, atol=1e-6)
+        else:  # the rest learns as before
+            torch.testing.assert_close(only[name], supervised[name], rtol=0, atol=0)
+    assert any(float(plain[name].abs().max()) > 0 for name in plain if name.startswith("gate."))
+    with pytest.raises(ValueError, match="--gate-learns-groups-only leaves the gate nothing to learn from"):
+        TrainConfig(gate_learns_groups_only=True)

@@ -215,6 +215,9 @@ class ConversationPolicy(nn.Module):
             self.history_gate = nn.Sequential(
                 nn.Linear(message_size, config.gate_hidden_size), nn.ELU(), nn.Linear(config.gate_hidden_size, 1)
             )
+        self.pooling_trains_gate = True
+        """Whether the pooling's gradient reaches the gate (a training switch, not part of the
+        network: ``TrainConfig.gate_learns_groups_only`` turns it off)."""
         self.context_gate: ContextGate | None = None
         if self.pooling == "kpm" and config.context_gate_steps:
             self.context_gate = ContextGate(config.context_gate_steps, n_actions)
@@ -343,7 +346,8 @@ class ConversationPolicy(nn.Module):
             gate = self._existing_gate()
             own_actions = observation.own_actions.reshape(-1, history, n_actions)
             gate_logits = self._gate_value(rel_gaze, rel_pos, neighbour_actions, own_actions, is_real, messages)
-            weights = gate[-1](gate_logits)
+            # the imitation loss may be kept from the gate (TrainConfig.gate_learns_groups_only)
+            weights = gate[-1](gate_logits if self.pooling_trains_gate else gate_logits.detach())
             if self.config.two_hop_gate:
                 weights = self._two_hop(weights, current_gaze, current_pos, is_real)
             weights = weights * real_weight
