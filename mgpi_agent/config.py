@@ -105,6 +105,9 @@ class TrainConfig:
     """Add a context term to the KPM gate: a set network over all the agent's neighbours and
     their last this many steps (``ModelConfig.context_gate_steps``; at most H; 0: off)."""
 
+    context_gate_actions: bool = False
+    """The context term reads the actions too (``ModelConfig.context_gate_actions``)."""
+
     gate_pretraining: str | None = field(default=None, metadata=cli(metavar="DEMOS"))
     """A demonstration folder (``mgpi simulate``) whose simulator groups the KPM gate learns
     first, as a same-group classifier: before behaviour cloning, ``gate_pretraining_updates``
@@ -202,6 +205,8 @@ class TrainConfig:
         if isinstance(self.gate_pretraining_updates, bool) or not isinstance(self.gate_pretraining_updates, int) \
                 or self.gate_pretraining_updates < 1:
             raise ValueError(f"--gate-pretraining-updates must be a positive int, got {self.gate_pretraining_updates!r}")
+        if self.context_gate_actions and not steps:
+            raise ValueError("--context-gate-actions needs a context gate: give --context-gate-steps S too")
         for option, on in (("--context-gate-steps", steps), ("--gate-pretraining", self.gate_pretraining)):
             if on and self.architecture not in KPM_GATED:
                 raise ValueError(f"{option} changes the KPM gate, and {self.architecture} has no KPM gate: use it with "
@@ -224,6 +229,7 @@ class TrainConfig:
                                    gate_supervision=self.gate_supervision if gated else 0.0,
                                    gate_learns_groups_only=self.gate_learns_groups_only and gated,
                                    context_gate_steps=self.context_gate_steps if gated else 0,
+                                   context_gate_actions=self.context_gate_actions and gated,
                                    gate_pretraining=self.gate_pretraining if gated else None)
 
     def to_dict(self) -> dict[str, Any]:

@@ -172,7 +172,7 @@ def model_config_of(config: TrainConfig, n_actions: int) -> ModelConfig:
     return ModelConfig(architecture=config.architecture, n_actions=n_actions, hidden_size=config.hidden_size,
                        gaze_alignment=config.gaze_alignment, action_durations=config.action_durations,
                        two_hop_gate=config.two_hop_gate, history_gate=config.history_gate,
-                       context_gate_steps=config.context_gate_steps)
+                       context_gate_steps=config.context_gate_steps, context_gate_actions=config.context_gate_actions)
 
 
 def _new_state(config: TrainConfig, n_actions: int, device: torch.device) -> _State:

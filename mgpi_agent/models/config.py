@@ -108,19 +108,26 @@ class ModelConfig:
 
     context_gate_steps: int = 0
     """Add to the KPM gate's value a **context term**: a set network over every neighbour the
-    agent sees, reading each one's last ``context_gate_steps`` steps of relative gaze, position
-    and one-hot actions, together with the agent's own actions (``Linear -> ELU -> Linear ->
-    ELU`` of width 64 per neighbour, one masked self-attention layer of 4 heads across the
-    neighbours, ``Linear -> ELU -> Linear`` to one number each). So whether a neighbour is a
-    mate can depend on everyone else in view and on who talked when, not on one instant of
-    the pair. The same observation (no new information); observations need ``H >=
-    context_gate_steps``. 0: no context term, the paper's gate. Best trained as a same-group
-    classifier of simulated scenes first (``TrainConfig.gate_pretraining``).
-    :meth:`ConversationPolicy.kpm_gate` (group identification, the KPM map) stays the
-    pairwise term either way. KPM-gated architectures only."""
+    agent sees, reading each one's last ``context_gate_steps`` steps of relative gaze and
+    position (``Linear -> ELU -> Linear -> ELU`` of width 64 per neighbour, one masked
+    self-attention layer of 4 heads across the neighbours, ``Linear -> ELU -> Linear`` to one
+    number each). So whether a neighbour is a mate can depend on everyone else in view and on
+    how they turned over the last steps, not on one instant of the pair. The same observation
+    (no new information); observations need ``H >= context_gate_steps``. 0: no context term,
+    the paper's gate. Best trained as a same-group classifier of simulated scenes first
+    (``TrainConfig.gate_pretraining``). :meth:`ConversationPolicy.kpm_gate` (group
+    identification, the KPM map) stays the pairwise term either way. KPM-gated architectures
+    only."""
+
+    context_gate_actions: bool = False
+    """The context term also reads every neighbour's one-hot actions and the agent's own over
+    those steps. Off by default: in the expert's conversations mates never talk at once, a cue
+    that a gate reading the actions learns and that points the wrong way once the policy's
+    own conversations break it (docs/closed_loop.md, "A gate that learns the groups in
+    simulation")."""
 
     def __post_init__(self) -> None:
-        for name in ("gaze_alignment", "action_durations", "two_hop_gate", "history_gate"):
+        for name in ("gaze_alignment", "action_durations", "two_hop_gate", "history_gate", "context_gate_actions"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"ModelConfig.{name} must be a bool, got {getattr(self, name)!r}")
         if self.architecture not in ARCHITECTURES:
@@ -140,6 +147,8 @@ class ModelConfig:
         steps = self.context_gate_steps
         if isinstance(steps, bool) or not isinstance(steps, int) or steps < 0:
             raise ValueError(f"ModelConfig.context_gate_steps must be an int >= 0 (0: off), got {steps!r}")
+        if self.context_gate_actions and not self.context_gate_steps:
+            raise ValueError("ModelConfig.context_gate_actions needs a context gate (context_gate_steps >= 1)")
         for name in ("two_hop_gate", "history_gate", "context_gate_steps"):
             if getattr(self, name) and self.architecture not in KPM_GATED:
                 raise ValueError(f"ModelConfig.{name} needs a KPM-gated architecture ({', '.join(KPM_GATED)}), "

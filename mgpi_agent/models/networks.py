@@ -108,19 +108,19 @@ class ContextGate(nn.Module):
     """The KPM gate's context term (``ModelConfig.context_gate_steps``): one logit per neighbour
     slot from a set network over all the agent's neighbours.
 
-    Each neighbour's last ``steps`` steps of ``[rel_gaze, rel_pos, actions]``, flattened, with
-    the agent's own last ``steps`` one-hot actions, are embedded by ``Linear -> ELU -> Linear
-    -> ELU``; one self-attention layer lets every neighbour's embedding read the others' (padded
+    Each neighbour's last ``steps`` steps of ``[rel_gaze, rel_pos]`` (with ``reads_actions``,
+    ``[rel_gaze, rel_pos, actions]`` and the agent's own last ``steps`` one-hot actions),
+    flattened, are embedded by ``Linear -> ELU -> Linear -> ELU``; one self-attention layer lets every neighbour's embedding read the others' (padded
     slots are no keys); ``[embedding, attended]`` goes through ``Linear -> ELU -> Linear``.
     Equivariant to the order of the slots; padded slots' inputs are zeroed, so garbage (even
     NaN) in them changes nothing.
     """
 
-    def __init__(self, steps: int, n_actions: int) -> None:
+    def __init__(self, steps: int, n_actions: int, reads_actions: bool = False) -> None:
         super().__init__()
-        self.steps = steps
+        self.steps, self.reads_actions = steps, reads_actions
         width = CONTEXT_GATE_WIDTH
-        inputs = steps * (NONVERBAL_FEATURES + 2 * n_actions)
+        inputs = steps * (NONVERBAL_FEATURES + (2 * n_actions if reads_actions else 0))
         self.embed = nn.Sequential(nn.Linear(inputs, width), nn.ELU(), nn.Linear(width, width), nn.ELU())
         self.attention = nn.MultiheadAttention(width, CONTEXT_GATE_HEADS, batch_first=True)
         self.out = nn.Sequential(nn.Linear(2 * width, width), nn.ELU(), nn.Linear(width, 1))
@@ -133,10 +133,14 @@ class ContextGate(nn.Module):
         if history < steps:
             raise ValueError(f"the context gate reads the last {steps} steps (ModelConfig.context_gate_steps), "
                              f"but the observation has H={history}: observe with H >= {steps}")
-        window = torch.cat([rel_gaze[:, :, -steps:], rel_pos[:, :, -steps:], neighbour_actions[:, :, -steps:]], dim=-1)
-        window = torch.where(is_real[..., None], window.flatten(2), 0.0)  # (B, J, steps * (4 + A))
-        own = own_actions[:, -steps:].flatten(1)[:, None, :].expand(-1, window.shape[1], -1)
-        embedded = self.embed(torch.cat([window, own], dim=-1))
+        fields = [rel_gaze[:, :, -steps:], rel_pos[:, :, -steps:]]
+        if self.reads_actions:
+            fields.append(neighbour_actions[:, :, -steps:])
+        window = torch.where(is_real[..., None], torch.cat(fields, dim=-1).flatten(2), 0.0)  # (B, J, steps * F)
+        if self.reads_actions:
+            own = own_actions[:, -steps:].flatten(1)[:, None, :].expand(-1, window.shape[1], -1)
+            window = torch.cat([window, own], dim=-1)
+        embedded = self.embed(window)
         no_key = ~is_real & ~(~is_real).all(dim=1, keepdim=True)  # nobody real: attend to all (masked later)
         attended, _ = self.attention(embedded, embedded, embedded, key_padding_mask=no_key, need_weights=False)
         return self.out(torch.cat([embedded, attended], dim=-1)).squeeze(-1)
@@ -220,7 +224,7 @@ class ConversationPolicy(nn.Module):
         network: ``TrainConfig.gate_learns_groups_only`` turns it off)."""
         self.context_gate: ContextGate | None = None
         if self.pooling == "kpm" and config.context_gate_steps:
-            self.context_gate = ContextGate(config.context_gate_steps, n_actions)
+            self.context_gate = ContextGate(config.context_gate_steps, n_actions, config.context_gate_actions)
         if self.has_self_memory:
             self.self_encoder = nn.GRU(n_actions, hidden, batch_first=True)
             policy_inputs += hidden + (n_actions if config.action_durations else 0)
@@ -541,7 +545,8 @@ def count_flops_per_sample(config: ModelConfig, n_neighbours: int, history: int)
             message += n_actions if config.action_durations else 0
             multiply_adds += n_neighbours * (message * gate_hidden + gate_hidden)
         if config.context_gate_steps:
-            multiply_adds += ContextGate(config.context_gate_steps, n_actions).multiply_adds(n_neighbours)
+            context = ContextGate(config.context_gate_steps, n_actions, config.context_gate_actions)
+            multiply_adds += context.multiply_adds(n_neighbours)
     if HAS_SELF_MEMORY[config.architecture]:
         multiply_adds += gru_multiply_adds(n_actions)
         policy_inputs += hidden + (n_actions if config.action_durations else 0)
