@@ -134,10 +134,13 @@ def test_gate_options_are_refused_where_they_cannot_apply(folders: tuple[Path, P
         TrainConfig(history=4, context_gate_steps=5)
     with pytest.raises(ValueError, match="--gate-pretraining changes the KPM gate, and sso has no KPM gate"):
         TrainConfig(architecture="sso", gate_pretraining=str(scenes))
+    with pytest.raises(ValueError, match="--context-gate-actions needs a context gate: give --context-gate-steps"):
+        TrainConfig(context_gate_actions=True)
     with pytest.raises(ValueError, match="--gate-pretraining-updates must be a positive int"):
         TrainConfig(gate_pretraining_updates=0)
-    config = TrainConfig(context_gate_steps=5, gate_pretraining=str(scenes))
+    config = TrainConfig(context_gate_steps=5, context_gate_actions=True, gate_pretraining=str(scenes))
     assert config.for_architecture("eqpool").context_gate_steps == 0
+    assert not config.for_architecture("eqpool").context_gate_actions
     assert config.for_architecture("eqpool").gate_pretraining is None
     assert config.for_architecture("nso") == dataclasses.replace(config, architecture="nso")
     with pytest.raises(ValueError, match="either --gate-pretraining-layouts .* or --gate-pretraining DEMOS"):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Iterator
 from pathlib import Path
@@ -711,3 +712,22 @@ def test_gate_logits_alone_are_forwards(architecture: str, history_gate: bool, c
     torch.testing.assert_close(model.gate_logits(observation), expected, rtol=0, atol=0)
     with pytest.raises(NoKPMGateError):
         build_model(small_config("eqpool")).gate_logits(observation)
+
+
+@pytest.mark.parametrize("reads_actions", [False, True])
+def test_the_context_gate_reads_the_actions_only_when_asked(tmp_path: Path, reads_actions: bool) -> None:
+    torch.manual_seed(11)
+    config = dataclasses.replace(small_config("mgpi", context_steps=3), context_gate_actions=reads_actions)
+    model = build_model(config)
+    observation = random_observation(torch.Generator().manual_seed(11), (6,), 4, 5, 6, real_probability=1.0)
+    _, logits = model(observation, with_gate_logits=True)
+    other = observation._replace(neighbour_actions=observation.neighbour_actions.roll(1, dims=-1),
+                                 own_actions=observation.own_actions.roll(1, dims=-1))
+    pair = model.gate[:-1](torch.cat([observation.rel_gaze[..., -1, :], observation.rel_pos[..., -1, :]], -1))[..., 0]
+    changed = model(other, with_gate_logits=True)[1]
+    assert torch.allclose(changed, logits) != reads_actions
+    torch.testing.assert_close(changed - pair, model.context_gate(other.rel_gaze, other.rel_pos, other.neighbour_actions,
+                                                                  other.own_actions, other.mask > 0.5))
+    assert reloaded(tmp_path, model, config, seed=16).context_gate_actions == reads_actions
+    with pytest.raises(ValueError, match="context_gate_actions needs a context gate"):
+        dataclasses.replace(small_config("mgpi"), context_gate_actions=True)
