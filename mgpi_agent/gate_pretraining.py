@@ -15,13 +15,16 @@ simulator's: no real recording, and none of the run's own layouts, is used.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterator
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from mgpi_agent.data import Batch, WindowDataset
+from mgpi_agent.config import TrainConfig
+from mgpi_agent.data import Batch, WindowDataset, episode_layouts
+from mgpi_agent.demonstrations import DemoSet, load_demonstrations
 
 #: Adam's step size of the pretraining.
 PRETRAINING_LEARNING_RATE = 2e-3
@@ -29,6 +32,20 @@ PRETRAINING_LEARNING_RATE = 2e-3
 PRETRAINING_BATCH_SAMPLES = 256
 #: Names of the modules that make the KPM gate's value (those the model has are trained and frozen).
 GATE_MODULES = ("gate", "history_gate", "context_gate")
+
+
+def gate_pretraining_set(config: TrainConfig, run_demos: DemoSet) -> DemoSet | None:
+    """The episodes of ``config.gate_pretraining`` the gate learns from: those of the run's
+    scenario on none of the run's own layouts (``None`` when unset)."""
+    if config.gate_pretraining is None:
+        return None
+    every = load_demonstrations(config.gate_pretraining, scenario=config.scenario)
+    own = episode_layouts(run_demos.episodes)
+    kept = tuple(e for e in every.episodes if (e.layout_source, e.layout_index) not in own)
+    if not kept:
+        raise ValueError(f"--gate-pretraining {config.gate_pretraining}: none of its {len(every)} {config.scenario} "
+                         "episodes is on a layout other than the run's own: record other layouts for it")
+    return dataclasses.replace(every, episodes=kept)
 
 
 def gate_parameters(model: nn.Module) -> list[nn.Parameter]:

@@ -27,6 +27,7 @@ from torch import nn
 from mgpi_agent.config import RESUMABLE_CHANGES, TrainConfig
 from mgpi_agent.demonstrations import DemoSet
 from mgpi_agent.errors import OtherRunError
+from mgpi_agent.gate_pretraining import gate_pretraining_set
 from mgpi_agent.models import ModelConfig, load_checkpoint, read_checkpoint
 from social_party_env.core.observation import ObservationLayout
 
@@ -106,6 +107,8 @@ def run_identity(config: TrainConfig, demo_set: DemoSet, fold: int | None) -> di
     identity = {k: v for k, v in config.to_dict().items() if k not in resumable}
     identity.update(fold=fold, demonstrations=demo_fingerprint(demo_set), demo_episodes=len(demo_set),
                     rules=demo_set.rules)
+    if config.gate_pretraining is not None:  # the gate's scenes by what they hold, not by their path
+        identity["gate_pretraining"] = demo_fingerprint(gate_pretraining_set(config, demo_set))
     return identity
 
 

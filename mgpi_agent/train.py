@@ -37,17 +37,16 @@ from tqdm.auto import tqdm
 
 from mgpi_agent import augment, distributed
 from mgpi_agent.config import HOW_IT_RAN, TrainConfig, resolve_device
-from mgpi_agent.data import Batch, WindowDataset, episode_layouts, two_fold_split
+from mgpi_agent.data import Batch, WindowDataset, two_fold_split
 from mgpi_agent.demonstrations import DemoSet, load_demonstrations
 from mgpi_agent.errors import OtherRunError
-from mgpi_agent.gate_pretraining import freeze_gate, pretrain_gate
+from mgpi_agent.gate_pretraining import freeze_gate, gate_pretraining_set, pretrain_gate
 from mgpi_agent.metrics import classification_metrics, evaluate
 from mgpi_agent.models import ModelConfig, build_model, load_checkpoint, save_checkpoint
 from mgpi_agent.run import (
     RunSpec,
     check_resume,
     checkpoint_fingerprint,
-    demo_fingerprint,
     identity_differences,
     run_identity,
 )
@@ -151,20 +150,6 @@ def _split(config: TrainConfig, demo_set: DemoSet, fold: int | None) -> tuple[De
         raise ValueError(f"fold must be None, 0 or 1, got {fold!r}")
     folds = two_fold_split(demo_set, config.split_seed)
     return folds[fold], folds[1 - fold]
-
-
-def gate_pretraining_set(config: TrainConfig, run_demos: DemoSet) -> DemoSet | None:
-    """The episodes of ``config.gate_pretraining`` the gate learns from: those of the run's
-    scenario on none of the run's own layouts (``None`` when unset)."""
-    if config.gate_pretraining is None:
-        return None
-    every = _load_demos(config.gate_pretraining, config.scenario)
-    own = episode_layouts(run_demos.episodes)
-    kept = tuple(e for e in every.episodes if (e.layout_source, e.layout_index) not in own)
-    if not kept:
-        raise ValueError(f"--gate-pretraining {config.gate_pretraining}: none of its {len(every)} {config.scenario} "
-                         "episodes is on a layout other than the run's own: record other layouts for it")
-    return dataclasses.replace(every, episodes=kept)
 
 
 def model_config_of(config: TrainConfig, n_actions: int) -> ModelConfig:
@@ -487,8 +472,6 @@ def train(
     if warm_start is not None:  # its weights, not its path: a copied folder resumes as the same run
         identity["warm_start"] = checkpoint_fingerprint(warm_start)
     gate_set = gate_pretraining_set(config, whole)
-    if gate_set is not None:  # its episodes, not its path
-        identity["gate_pretraining"] = demo_fingerprint(gate_set)
     device = resolve_device(config.device)
     train_set = augment.with_input_noise(train_set, config.position_noise_m, config.gaze_noise, config.seed)
     dataset = WindowDataset(train_set, config.n_neighbours, config.history, device)

@@ -12,10 +12,16 @@ import torch
 
 from mgpi_agent.data import WindowDataset, episode_layouts
 from mgpi_agent.demonstrations import DemoConfig, load_demonstrations, simulate
-from mgpi_agent.gate_pretraining import freeze_gate, gate_parameters, pair_losses, pretrain_gate
+from mgpi_agent.gate_pretraining import (
+    freeze_gate,
+    gate_parameters,
+    gate_pretraining_set,
+    pair_losses,
+    pretrain_gate,
+)
 from mgpi_agent.models import load_checkpoint
 from mgpi_agent.quickstart import QuickstartConfig
-from mgpi_agent.train import TrainConfig, final_weights, gate_pretraining_set, seeded_model, train
+from mgpi_agent.train import TrainConfig, epochs_done, final_weights, seeded_model, train
 
 RUN = DemoConfig(layouts=(("procedural", 4),), scenarios=("static",), steps=30, seed=3)
 #: The gate's scenes: twelve layouts evenly spaced, two of which (0 and 9999) are also RUN's.
@@ -108,6 +114,7 @@ def test_the_pretrained_gate_stays_frozen_through_training_and_a_resumed_run_is_
     killed = dataclasses.replace(config, out_dir=str(tmp_path / "killed"))
     with pytest.raises(Killed):
         train(killed, run, fold=0, on_epoch_end=kill)
+    assert epochs_done(killed, load_demonstrations(run), 0) == 1  # the job's check of a folder: the same run
     resumed = final_weights(train(killed, run, fold=0))
     for name in weights:
         np.testing.assert_array_equal(resumed[name], weights[name], err_msg=name)
