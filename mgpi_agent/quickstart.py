@@ -105,7 +105,7 @@ class QuickstartConfig:
     """Steps per demonstration episode."""
 
     gate_pretraining_layouts: int = 0
-    """Procedural layouts recorded (one episode of ``GATE_SCENE_STEPS`` steps each, into
+    """Procedural layouts recorded (one episode of 60 steps each, ``GATE_SCENE_STEPS``, into
     ``DIR/gate_demos``) for the KPM gate to learn the simulator's groups from before behaviour
     cloning (``TrainConfig.gate_pretraining``; the job's own layouts are left out); 0: none,
     the paper's gate."""
