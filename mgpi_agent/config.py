@@ -126,6 +126,11 @@ class TrainConfig:
     aggregate, the policy's own states with the simulator's groups, included). Needs
     ``gate_supervision``."""
 
+    gate_pretraining_scope: str = field(default="gate", metadata=cli(choices=("gate", "context")))
+    """What the pretraining trains and then freezes: the whole gate, or its context term alone
+    (``context``: the pairwise term, and a history term, then learn from imitation as the
+    paper's gate does, so that ``kpm_gate`` stays the paper's label-free gate)."""
+
     gate_pretraining_updates: int = 3000
     """Optimizer steps of the gate's pretraining (``gate_pretraining``)."""
 
@@ -205,6 +210,10 @@ class TrainConfig:
         if isinstance(self.gate_pretraining_updates, bool) or not isinstance(self.gate_pretraining_updates, int) \
                 or self.gate_pretraining_updates < 1:
             raise ValueError(f"--gate-pretraining-updates must be a positive int, got {self.gate_pretraining_updates!r}")
+        if self.gate_pretraining_scope not in ("gate", "context"):
+            raise ValueError(f"--gate-pretraining-scope must be gate or context, got {self.gate_pretraining_scope!r}")
+        if self.gate_pretraining_scope == "context" and not steps:
+            raise ValueError("--gate-pretraining-scope context pretrains the context term: give --context-gate-steps S")
         if self.context_gate_actions and not steps:
             raise ValueError("--context-gate-actions needs a context gate: give --context-gate-steps S too")
         for option, on in (("--context-gate-steps", steps), ("--gate-pretraining", self.gate_pretraining)):
@@ -230,6 +239,7 @@ class TrainConfig:
                                    gate_learns_groups_only=self.gate_learns_groups_only and gated,
                                    context_gate_steps=self.context_gate_steps if gated else 0,
                                    context_gate_actions=self.context_gate_actions and gated,
+                                   gate_pretraining_scope=self.gate_pretraining_scope if gated else "gate",
                                    gate_pretraining=self.gate_pretraining if gated else None)
 
     def to_dict(self) -> dict[str, Any]:

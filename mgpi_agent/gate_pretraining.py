@@ -48,17 +48,25 @@ def gate_pretraining_set(config: TrainConfig, run_demos: DemoSet) -> DemoSet | N
     return dataclasses.replace(every, episodes=kept)
 
 
-def gate_parameters(model: nn.Module) -> list[nn.Parameter]:
-    """Every parameter of the model's KPM gate terms (``ValueError`` for a model without the gate)."""
-    modules = [getattr(model, name, None) for name in GATE_MODULES]
-    if modules[0] is None:
+#: What ``TrainConfig.gate_pretraining_scope`` may name: the modules each pretrains and freezes.
+PRETRAINING_SCOPES = {"gate": GATE_MODULES, "context": ("context_gate",)}
+
+
+def gate_parameters(model: nn.Module, scope: str = "gate") -> list[nn.Parameter]:
+    """Every parameter of the model's KPM gate terms in ``scope`` (``ValueError`` for a model
+    without the gate, or without a context term for scope ``"context"``)."""
+    if getattr(model, "gate", None) is None:
         raise ValueError(f"gate pretraining needs a KPM-gated architecture, not {model.config.architecture!r}")
+    modules = [getattr(model, name, None) for name in PRETRAINING_SCOPES[scope]]
+    if not any(module is not None for module in modules):
+        raise ValueError(f"gate pretraining of scope {scope!r} needs a context term: give --context-gate-steps S")
     return [p for module in modules if module is not None for p in module.parameters()]
 
 
-def freeze_gate(model: nn.Module) -> None:
-    """Stop every gate parameter from training (the optimizer skips parameters without gradients)."""
-    for parameter in gate_parameters(model):
+def freeze_gate(model: nn.Module, scope: str = "gate") -> None:
+    """Stop the gate parameters of ``scope`` from training (the optimizer skips parameters
+    without gradients)."""
+    for parameter in gate_parameters(model, scope):
         parameter.requires_grad_(False)
 
 
@@ -77,11 +85,11 @@ def _endless_batches(dataset: WindowDataset, generator: torch.Generator) -> Iter
 
 
 def pretrain_gate(model: nn.Module, dataset: WindowDataset, updates: int, seed: int,
-                  progress: bool = False) -> dict[str, float]:
-    """Train ``model``'s gate parameters alone for ``updates`` Adam steps on ``dataset``'s windows
-    (shuffled from ``seed``). Returns the mean loss and the accuracy (gate value
+                  progress: bool = False, scope: str = "gate") -> dict[str, float]:
+    """Train ``model``'s gate parameters of ``scope`` alone for ``updates`` Adam steps on
+    ``dataset``'s windows (shuffled from ``seed``). Returns the mean loss and the accuracy (gate value
     > 0 against same group) over the last tenth of the steps' pairs."""
-    parameters = gate_parameters(model)
+    parameters = gate_parameters(model, scope)
     optimizer = torch.optim.Adam(parameters, lr=PRETRAINING_LEARNING_RATE)
     generator = torch.Generator().manual_seed(seed)
     batches = _endless_batches(dataset, generator)

@@ -487,12 +487,13 @@ def train(
     if gate_set is not None:  # pretrained once, at the run's start; a resumed or warm run has its gate already
         if saved is None and warm_start is None:
             pretrained = pretrain_gate(state.model, WindowDataset(gate_set, config.n_neighbours, config.history, device),
-                                       config.gate_pretraining_updates, config.seed, config.progress)
+                                       config.gate_pretraining_updates, config.seed, config.progress,
+                                       config.gate_pretraining_scope)
             if config.progress:
                 tqdm.write(f"gate pretrained on {len(gate_set)} episodes: loss {pretrained['loss']:.4f}, "
                            f"accuracy {pretrained['accuracy']:.3f} over its last steps")
         if not config.gate_supervision:  # else the supervision goes on teaching it, on the run's own states
-            freeze_gate(state.model)
+            freeze_gate(state.model, config.gate_pretraining_scope)
     if config.weight_average > 0:  # torch's average starts at the weights after the first step
         state.averaged = AveragedModel(state.model, multi_avg_fn=get_ema_multi_avg_fn(config.weight_average))
     start_epoch, epoch_log = 0, []
