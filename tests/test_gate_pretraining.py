@@ -182,3 +182,27 @@ def test_a_gate_that_learns_the_groups_only_gets_no_gradient_from_the_imitation(
     assert any(float(plain[name].abs().max()) > 0 for name in plain if name.startswith("gate."))
     with pytest.raises(ValueError, match="--gate-learns-groups-only leaves the gate nothing to learn from"):
         TrainConfig(gate_learns_groups_only=True)
+
+
+def test_the_context_scope_pretrains_the_context_term_alone_and_leaves_the_pairwise_gate_to_imitation(
+        folders: tuple[Path, Path], tmp_path: Path) -> None:
+    run, scenes = folders
+    config = config_of(scenes, gate_pretraining_scope="context")
+    dataset = WindowDataset(gate_pretraining_set(config, load_demonstrations(run)), 3, 4)
+    alone = seeded_model(dataset_model_config(config, dataset), seed=config.seed)
+    initial = {name: p.detach().clone() for name, p in alone.named_parameters()}
+    pretrain_gate(alone, dataset, config.gate_pretraining_updates, config.seed, scope="context")
+    for name, p in alone.named_parameters():  # the context term alone trained
+        assert name.startswith("context_gate.") or torch.equal(p, initial[name]), name
+    weights = final_weights(train(config, run, fold=0))
+    for name, p in alone.named_parameters():
+        if name.startswith("context_gate."):  # frozen from its pretraining on
+            np.testing.assert_array_equal(weights[name], p.detach().numpy(), err_msg=name)
+        elif name.startswith("gate."):  # the paper's gate, learned by imitation
+            assert not np.array_equal(weights[name], initial[name].numpy()), name
+    with pytest.raises(ValueError, match="--gate-pretraining-scope context pretrains the context term"):
+        config_of(scenes, gate_pretraining_scope="context", context_gate_steps=0)
+    with pytest.raises(ValueError, match="--gate-pretraining-scope must be gate or context"):
+        config_of(scenes, gate_pretraining_scope="pairwise")
+    assert TrainConfig(context_gate_steps=3, gate_pretraining_scope="context").for_architecture(
+        "sso").gate_pretraining_scope == "gate"
