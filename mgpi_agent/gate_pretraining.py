@@ -21,6 +21,7 @@ from collections.abc import Iterator
 import torch
 import torch.nn.functional as F
 from torch import nn
+from tqdm.auto import tqdm
 
 from mgpi_agent.config import TrainConfig
 from mgpi_agent.data import Batch, WindowDataset, episode_layouts
@@ -95,13 +96,8 @@ def pretrain_gate(model: nn.Module, dataset: WindowDataset, updates: int, seed: 
     batches = _endless_batches(dataset, generator)
     tail = max(1, updates // 10)
     loss_sum = correct = pairs = 0.0
-    bar = range(updates)
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(bar, desc="gate pretraining", unit="step", leave=False)
     device = parameters[0].device
-    for step in bar:
+    for step in tqdm(range(updates), desc="gate pretraining", unit="step", leave=False, disable=not progress):
         batch = next(batches)
         gate_logits = model.gate_logits(batch.observation, neighbour_index=batch.neighbour_index)
         losses = pair_losses(gate_logits, batch)
