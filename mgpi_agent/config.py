@@ -31,6 +31,14 @@ RESUMABLE_CHANGES = ("epochs", "device", "out_dir", "checkpoint_every", "progres
 HOW_IT_RAN = tuple(name for name in RESUMABLE_CHANGES if name != "epochs")
 
 
+#: The options of the KPM gate, each with its value when off: an architecture without the gate
+#: refuses any other value, and :meth:`TrainConfig.for_architecture` turns them off for it.
+GATE_OPTIONS_OFF: dict[str, Any] = {
+    "two_hop_gate": False, "history_gate": False, "gate_supervision": 0.0, "gate_learns_groups_only": False,
+    "context_gate_steps": 0, "context_gate_actions": False, "gate_pretraining": None, "gate_pretraining_scope": "gate",
+}
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """Hyper-parameters of one training run (defaults: the paper's Sec. 5 values, preset ``paper``)."""
@@ -197,11 +205,6 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.learning_rate must be > 0, got {self.learning_rate}")
         if self.samples_per_epoch is not None and self.samples_per_epoch < 1:
             raise ValueError(f"TrainConfig.samples_per_epoch must be unset or >= 1, got {self.samples_per_epoch}")
-        for option, on in (("--two-hop-gate", self.two_hop_gate), ("--history-gate", self.history_gate)):
-            if on and self.architecture not in KPM_GATED:
-                raise ValueError(f"{option} changes the KPM gate, and {self.architecture} has no KPM gate: use it with "
-                                 f"{', '.join(KPM_GATED)}")
-
         if not self.gate_supervision >= 0:
             raise ValueError(f"TrainConfig.gate_supervision must be >= 0, got {self.gate_supervision!r}")
         steps = self.context_gate_steps
@@ -216,31 +219,21 @@ class TrainConfig:
             raise ValueError("--gate-pretraining-scope context pretrains the context term: give --context-gate-steps S")
         if self.context_gate_actions and not steps:
             raise ValueError("--context-gate-actions needs a context gate: give --context-gate-steps S too")
-        for option, on in (("--context-gate-steps", steps), ("--gate-pretraining", self.gate_pretraining)):
-            if on and self.architecture not in KPM_GATED:
-                raise ValueError(f"{option} changes the KPM gate, and {self.architecture} has no KPM gate: use it with "
-                                 f"{', '.join(KPM_GATED)}")
         if self.gate_learns_groups_only and not self.gate_supervision:
             raise ValueError("--gate-learns-groups-only leaves the gate nothing to learn from without "
                              "--gate-supervision W (W > 0)")
-        if self.gate_supervision and self.architecture not in KPM_GATED:
-            raise ValueError(f"--gate-supervision teaches the KPM gate, and {self.architecture} has no KPM gate: "
-                             f"use it with {', '.join(KPM_GATED)}")
+        if self.architecture not in KPM_GATED:
+            for name, off in GATE_OPTIONS_OFF.items():
+                if getattr(self, name) != off:
+                    raise ValueError(f"--{name.replace('_', '-')} changes the KPM gate, and {self.architecture} has "
+                                     f"no KPM gate: use it with {', '.join(KPM_GATED)}")
 
     def for_architecture(self, architecture: str) -> TrainConfig:
         """The same options for another architecture, as a grid or the main job trains its
-        baselines: the options of the KPM gate (``two_hop_gate``, ``history_gate``, ``gate_supervision``,
-        ``gate_learns_groups_only``, ``context_gate_steps``, ``gate_pretraining``) apply to the gated ones and are off for the others (given to
-        one of those alone, ``mgpi train`` refuses them)."""
-        gated = architecture in KPM_GATED
-        return dataclasses.replace(self, architecture=architecture, two_hop_gate=self.two_hop_gate and gated,
-                                   history_gate=self.history_gate and gated,
-                                   gate_supervision=self.gate_supervision if gated else 0.0,
-                                   gate_learns_groups_only=self.gate_learns_groups_only and gated,
-                                   context_gate_steps=self.context_gate_steps if gated else 0,
-                                   context_gate_actions=self.context_gate_actions and gated,
-                                   gate_pretraining_scope=self.gate_pretraining_scope if gated else "gate",
-                                   gate_pretraining=self.gate_pretraining if gated else None)
+        baselines: the options of the KPM gate (:data:`GATE_OPTIONS_OFF`) apply to the gated ones
+        and are off for the others (given to one of those alone, ``mgpi train`` refuses them)."""
+        gate_options = {} if architecture in KPM_GATED else GATE_OPTIONS_OFF
+        return dataclasses.replace(self, architecture=architecture, **gate_options)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
