@@ -98,8 +98,11 @@ def checkpoint_fingerprint(path: str | os.PathLike[str]) -> str:
     return digest.hexdigest()[:16]
 
 
-def run_identity(config: TrainConfig, demo_set: DemoSet, fold: int | None) -> dict[str, Any]:
-    """Everything that defines a run; two runs with the same identity train the same weights."""
+def run_identity(config: TrainConfig, demo_set: DemoSet, fold: int | None,
+                 gate_set: DemoSet | None = None) -> dict[str, Any]:
+    """Everything that defines a run; two runs with the same identity train the same weights.
+    ``gate_set``: the run's :func:`~mgpi_agent.gate_pretraining.gate_pretraining_set`, when the
+    caller has it already (else it is read from ``config.gate_pretraining``)."""
     # more epochs extend a run, unless its step size decays over the epochs it was asked for
     resumable = [k for k in RESUMABLE_CHANGES if not (k == "epochs" and config.lr_schedule != "constant")]
     if fold is None:  # no split: its seed changes nothing
@@ -108,7 +111,7 @@ def run_identity(config: TrainConfig, demo_set: DemoSet, fold: int | None) -> di
     identity.update(fold=fold, demonstrations=demo_fingerprint(demo_set), demo_episodes=len(demo_set),
                     rules=demo_set.rules)
     if config.gate_pretraining is not None:  # the gate's scenes by what they hold, not by their path
-        identity["gate_pretraining"] = demo_fingerprint(gate_pretraining_set(config, demo_set))
+        identity["gate_pretraining"] = demo_fingerprint(gate_set or gate_pretraining_set(config, demo_set))
     return identity
 
 

@@ -468,10 +468,10 @@ def train(
     whole = _load_demos(demos, config.scenario)
     train_set, test_set = _split(config, whole, fold)
     check_windows(config, train_set)
-    identity = run_identity(config, whole, fold)
+    gate_set = gate_pretraining_set(config, whole)
+    identity = run_identity(config, whole, fold, gate_set)
     if warm_start is not None:  # its weights, not its path: a copied folder resumes as the same run
         identity["warm_start"] = checkpoint_fingerprint(warm_start)
-    gate_set = gate_pretraining_set(config, whole)
     device = resolve_device(config.device)
     train_set = augment.with_input_noise(train_set, config.position_noise_m, config.gaze_noise, config.seed)
     dataset = WindowDataset(train_set, config.n_neighbours, config.history, device)
