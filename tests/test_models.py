@@ -698,7 +698,10 @@ def test_the_context_gate_needs_its_steps_a_gate_and_is_kept_by_checkpoints(tmp_
         small_config("mgpi", context_steps=-1)
     assert reloaded(tmp_path, model, config, seed=15).context_gate_steps == 4
     extra = count_flops_per_sample(config, 12, 15) - count_flops_per_sample(small_config("nso"), 12, 15)
-    assert extra == 2 * model.context_gate.multiply_adds(12) > 0
+    # by hand, 16 inputs (4 steps x gaze and position), width 64, 12 slots: the embedding 16 x 64 + 64 x 64, the
+    # attention's projections 4 x 64 x 64, its scores and values 2 x 12 x 64, the output 2 x 64 x 64 + 64
+    per_slot = 16 * 64 + 64 * 64 + 4 * 64 * 64 + 2 * 12 * 64 + 2 * 64 * 64 + 64
+    assert extra == 2 * 12 * per_slot == 2 * model.context_gate.multiply_adds(12)
 
 
 @pytest.mark.parametrize("architecture,history_gate,context_steps",

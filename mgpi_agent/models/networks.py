@@ -120,7 +120,7 @@ class ContextGate(nn.Module):
         super().__init__()
         self.steps, self.reads_actions = steps, reads_actions
         width = CONTEXT_GATE_WIDTH
-        inputs = steps * (NONVERBAL_FEATURES + (2 * n_actions if reads_actions else 0))
+        inputs = context_gate_inputs(steps, n_actions, reads_actions)
         self.embed = nn.Sequential(nn.Linear(inputs, width), nn.ELU(), nn.Linear(width, width), nn.ELU())
         self.attention = nn.MultiheadAttention(width, CONTEXT_GATE_HEADS, batch_first=True)
         self.out = nn.Sequential(nn.Linear(2 * width, width), nn.ELU(), nn.Linear(width, 1))
@@ -148,9 +148,21 @@ class ContextGate(nn.Module):
     def multiply_adds(self, n_neighbours: int) -> int:
         """Multiply-adds of one agent's term over ``n_neighbours`` slots (the attention's
         projections and its score and value products included)."""
-        width, inputs = CONTEXT_GATE_WIDTH, self.embed[0].in_features
-        per_slot = inputs * width + width * width + 4 * width * width + 2 * n_neighbours * width + 2 * width * width + width
-        return n_neighbours * per_slot
+        return context_gate_multiply_adds(self.embed[0].in_features, n_neighbours)
+
+
+def context_gate_inputs(steps: int, n_actions: int, reads_actions: bool) -> int:
+    """Inputs per neighbour of the context gate: ``steps`` steps of gaze and position, and with
+    ``reads_actions`` the neighbour's and the agent's one-hot actions."""
+    return steps * (NONVERBAL_FEATURES + (2 * n_actions if reads_actions else 0))
+
+
+def context_gate_multiply_adds(inputs: int, n_neighbours: int) -> int:
+    """Multiply-adds of :class:`ContextGate` for one agent with ``inputs`` per neighbour: the
+    embedding, the attention's four projections, its scores and values, and the output layers."""
+    width = CONTEXT_GATE_WIDTH
+    per_slot = inputs * width + width * width + 4 * width * width + 2 * n_neighbours * width + 2 * width * width + width
+    return n_neighbours * per_slot
 
 
 class NoKPMGateError(RuntimeError):
@@ -545,8 +557,8 @@ def count_flops_per_sample(config: ModelConfig, n_neighbours: int, history: int)
             message += n_actions if config.action_durations else 0
             multiply_adds += n_neighbours * (message * gate_hidden + gate_hidden)
         if config.context_gate_steps:
-            context = ContextGate(config.context_gate_steps, n_actions, config.context_gate_actions)
-            multiply_adds += context.multiply_adds(n_neighbours)
+            inputs = context_gate_inputs(config.context_gate_steps, n_actions, config.context_gate_actions)
+            multiply_adds += context_gate_multiply_adds(inputs, n_neighbours)
     if HAS_SELF_MEMORY[config.architecture]:
         multiply_adds += gru_multiply_adds(n_actions)
         policy_inputs += hidden + (n_actions if config.action_durations else 0)
