@@ -71,11 +71,16 @@ def freeze_gate(model: nn.Module, scope: str = "gate") -> None:
         parameter.requires_grad_(False)
 
 
+def _real_pairs(batch: Batch) -> torch.Tensor:
+    """``(K, Nmax, J)`` bool: the (agent, neighbour) slots of a window batch that are two real people."""
+    assert batch.same_group is not None and batch.valid is not None
+    return (batch.observation.mask > 0.5) & batch.valid[..., None]
+
+
 def pair_losses(gate_logits: torch.Tensor, batch: Batch) -> torch.Tensor:
     """The logistic loss of every real (agent, neighbour) pair's gate value ``(P,)`` against
     whether the simulator has them in one group."""
-    assert batch.same_group is not None and batch.valid is not None
-    real = (batch.observation.mask > 0.5) & batch.valid[..., None]
+    real = _real_pairs(batch)
     return F.binary_cross_entropy_with_logits(gate_logits[real], batch.same_group[real].to(gate_logits.dtype),
                                               reduction="none")
 
@@ -96,7 +101,6 @@ def pretrain_gate(model: nn.Module, dataset: WindowDataset, updates: int, seed: 
     batches = _endless_batches(dataset, generator)
     tail = max(1, updates // 10)
     loss_sum = correct = pairs = 0.0
-    device = parameters[0].device
     for step in tqdm(range(updates), desc="gate pretraining", unit="step", leave=False, disable=not progress):
         batch = next(batches)
         gate_logits = model.gate_logits(batch.observation, neighbour_index=batch.neighbour_index)
@@ -106,9 +110,9 @@ def pretrain_gate(model: nn.Module, dataset: WindowDataset, updates: int, seed: 
         optimizer.step()
         if step >= updates - tail:
             with torch.no_grad():
-                real = (batch.observation.mask > 0.5) & batch.valid[..., None]
+                real = _real_pairs(batch)
                 loss_sum += float(losses.sum())
-                correct += float(((gate_logits[real] > 0) == batch.same_group[real].to(device)).sum())
+                correct += float(((gate_logits[real] > 0) == batch.same_group[real]).sum())
                 pairs += losses.numel()
     model.zero_grad(set_to_none=True)
     return {"updates": updates, "loss": loss_sum / max(pairs, 1.0), "accuracy": correct / max(pairs, 1.0)}
