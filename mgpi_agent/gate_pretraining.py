@@ -71,7 +71,7 @@ def freeze_gate(model: nn.Module, scope: str = "gate") -> None:
         parameter.requires_grad_(False)
 
 
-def _real_pairs(batch: Batch) -> torch.Tensor:
+def real_pairs(batch: Batch) -> torch.Tensor:
     """``(K, Nmax, J)`` bool: the (agent, neighbour) slots of a window batch that are two real people."""
     assert batch.same_group is not None and batch.valid is not None
     return (batch.observation.mask > 0.5) & batch.valid[..., None]
@@ -80,7 +80,7 @@ def _real_pairs(batch: Batch) -> torch.Tensor:
 def pair_losses(gate_logits: torch.Tensor, batch: Batch) -> torch.Tensor:
     """The logistic loss of every real (agent, neighbour) pair's gate value ``(P,)`` against
     whether the simulator has them in one group."""
-    real = _real_pairs(batch)
+    real = real_pairs(batch)
     return F.binary_cross_entropy_with_logits(gate_logits[real], batch.same_group[real].to(gate_logits.dtype),
                                               reduction="none")
 
@@ -110,7 +110,7 @@ def pretrain_gate(model: nn.Module, dataset: WindowDataset, updates: int, seed: 
         optimizer.step()
         if step >= updates - tail:
             with torch.no_grad():
-                real = _real_pairs(batch)
+                real = real_pairs(batch)
                 loss_sum += float(losses.sum())
                 correct += float(((gate_logits[real] > 0) == batch.same_group[real]).sum())
                 pairs += losses.numel()

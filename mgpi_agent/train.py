@@ -40,7 +40,7 @@ from mgpi_agent.config import HOW_IT_RAN, TrainConfig, resolve_device
 from mgpi_agent.data import Batch, WindowDataset, two_fold_split
 from mgpi_agent.demonstrations import DemoSet, load_demonstrations
 from mgpi_agent.errors import OtherRunError
-from mgpi_agent.gate_pretraining import freeze_gate, gate_pretraining_set, pretrain_gate
+from mgpi_agent.gate_pretraining import freeze_gate, gate_pretraining_set, pretrain_gate, real_pairs
 from mgpi_agent.metrics import classification_metrics, evaluate
 from mgpi_agent.models import ModelConfig, build_model, load_checkpoint, save_checkpoint
 from mgpi_agent.run import (
@@ -304,8 +304,7 @@ def _gate_losses(gate_logits: torch.Tensor | None, batch: Batch) -> torch.Tensor
     simulator's group at the window's last step (``TrainConfig.gate_supervision``)."""
     if gate_logits is None:
         raise ValueError("TrainConfig.gate_supervision needs a KPM-gated architecture")
-    assert batch.same_group is not None and batch.valid is not None
-    real = (batch.observation.mask > 0.5) & batch.valid[..., None]  # (K, Nmax, J)
+    real = real_pairs(batch)  # (K, Nmax, J)
     losses = F.binary_cross_entropy_with_logits(gate_logits, batch.same_group.to(gate_logits.dtype), reduction="none")
     per_sample = torch.where(real, losses, 0.0).sum(dim=-1) / real.sum(dim=-1).clamp(min=1)
     return per_sample[batch.valid]
